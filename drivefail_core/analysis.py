@@ -1,0 +1,543 @@
+"""What the app asks on a slider move, vectorised and cached per run.
+
+:class:`RunAnalysis` is built once per run (the app keeps it in a resource cache). Building it does
+the work that does not depend on the thresholds: absolute errors, one descending sort per score
+column, projected GPS and map cells. Every threshold or budget query afterwards is a handful of
+O(N) numpy passes (no sort, no Python loop over frames), a few milliseconds on a million frames.
+
+The reduction numbers follow ``DESIGN.md`` exactly (``failure_reduction``: ties in the score take
+the expected value over random tie order), so the app shows what ``metrics.json`` holds.
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .errors import DrivefailError
+
+FPS = 4
+PAPER_THRESHOLDS: tuple[tuple[float, float], ...] = ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0))
+GAIN_BUDGETS: tuple[float, ...] = (0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40)
+CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
+METHODS = ("learned", "mc_dropout", "regular_interval", "random", "oracle")
+METHOD_LABELS = {
+    "learned": "Failure prediction (learned)",
+    "mc_dropout": "MC dropout uncertainty",
+    "regular_interval": "Regular intervals",
+    "random": "Random",
+    "oracle": "Oracle (upper bound)",
+}
+REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
+SAFE_RGB = (30, 160, 70)
+HAZARD_RGB = (220, 35, 35)
+HUMAN_RGB = (40, 110, 230)
+
+
+def hazard_column(t_a: float, t_s: float) -> str:
+    """Column name of the hazard head trained for [t_a deg, t_s km/h] (architecture.md)."""
+    return f"hazard_ta{float(t_a):g}_ts{float(t_s):g}".replace(".", "p")
+
+
+@dataclass(frozen=True)
+class Ranking:
+    """One score column sorted once, descending (NaN scores rank last)."""
+
+    order: np.ndarray      # frame indices, highest score first
+    rank: np.ndarray       # rank[i] = position of frame i in ``order``
+    sorted_scores: np.ndarray
+    ends: np.ndarray       # last position of each tie group
+
+
+@dataclass(frozen=True)
+class HazardChoice:
+    column: str | None     # None: the run has no hazard head at all
+    t_a: float | None      # thresholds the chosen head was trained for
+    t_s: float | None
+    exact: bool
+
+    def describe(self) -> str:
+        if self.column is None:
+            return "this run has no hazard head"
+        if self.exact:
+            return f"hazard head trained for [{self.t_a:g}°, {self.t_s:g} km/h]"
+        return (f"no head for these thresholds: using the nearest head, trained for "
+                f"[{self.t_a:g}°, {self.t_s:g} km/h]")
+
+
+@dataclass
+class MapLayer:
+    """What one map sends to the browser.
+
+    ``points`` has ``lon``, ``lat``, ``r``, ``g``, ``b``, ``radius_m``, ``n_frames``,
+    ``n_hazardous``, ``row`` (the frame a click opens), ``tip`` (tooltip text). Hazardous points come
+    last so they are drawn on top. When ``aggregated``, each point is a square cell of
+    ``cell_m`` metres, red if *any* of its frames is hazardous — hazardous frames are never dropped.
+    """
+
+    points: pd.DataFrame
+    aggregated: bool
+    cell_m: float
+    n_frames: int
+    n_hazardous: int
+    n_handed_over: int
+    n_no_gps: int
+
+    def note(self) -> str:
+        parts = []
+        if self.aggregated:
+            parts.append(
+                f"{self.n_frames:,} frames drawn as {len(self.points):,} cells of {self.cell_m:g} m; "
+                f"a cell is red when any of its frames is hazardous "
+                f"({self.n_hazardous:,} hazardous frames, none hidden)")
+        else:
+            parts.append(f"all {self.n_frames:,} frames drawn ({self.n_hazardous:,} hazardous)")
+        if self.n_handed_over:
+            parts.append(f"{self.n_handed_over:,} frames handed to the human driver")
+        if self.n_no_gps:
+            parts.append(f"{self.n_no_gps:,} frames without GPS not on the map")
+        return "; ".join(parts) + "."
+
+
+def _tie_ends(s: np.ndarray) -> np.ndarray:
+    """Last index of each tie group in descending scores ``s`` (NaNs form one group at the end)."""
+    differs = ~((s[1:] == s[:-1]) | (np.isnan(s[1:]) & np.isnan(s[:-1])))
+    return np.flatnonzero(np.append(differs, True))
+
+
+def _interp_reduction(ends: np.ndarray, sorted_flags: np.ndarray,
+                      budgets: np.ndarray) -> np.ndarray:
+    """DESIGN.md's failure_reduction on frames already sorted by descending score: linear
+    interpolation of cumulative failures through the tie-group ends (expected value over ties)."""
+    n = len(sorted_flags)
+    cum = np.cumsum(sorted_flags, dtype=np.int64)
+    total = int(cum[-1]) if n else 0
+    if total == 0:
+        return np.full(len(budgets), np.nan)
+    xs = np.concatenate(([0], ends + 1)).astype(np.float64)
+    ys = np.concatenate(([0], cum[ends])).astype(np.float64)
+    return np.interp(np.asarray(budgets, dtype=np.float64) * n, xs, ys) / total
+
+
+def safety_gain(r_model, r_base):
+    """(1 − r_base) / (1 − r_model) − 1 (DESIGN.md; the paper's Table 2)."""
+    r_model = np.asarray(r_model, dtype=np.float64)
+    r_base = np.asarray(r_base, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (1.0 - r_base) / (1.0 - r_model) - 1.0
+
+
+class RunAnalysis:
+    """Per-run precomputation behind every interactive view.
+
+    ``frames`` has the ``frames.parquet`` columns of DESIGN.md; ``hazard_heads`` is
+    ``run.json["hazard_heads"]``. The frames are sorted by (drive, t) once, here; ``row`` numbers in
+    results refer to that order (``self.frames``).
+    """
+
+    def __init__(self, frames: pd.DataFrame, hazard_heads: list[dict] | None = None,
+                 *, source: str = "frames.parquet"):
+        missing = [c for c in REQUIRED if c not in frames.columns]
+        if missing:
+            raise DrivefailError(f"{source}: missing column(s) {', '.join(missing)}; "
+                                 f"expected {', '.join(REQUIRED)}")
+        if len(frames) == 0:
+            raise DrivefailError(f"{source}: no frames (expected one row per evaluated frame)")
+        frames = frames.sort_values(["drive_id", "t"], kind="stable").reset_index(drop=True)
+        frames["drive_id"] = frames["drive_id"].astype(str)
+        self.frames = frames
+        self.n = len(frames)
+        self.source = source
+        cols = {}
+        for c in ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"):
+            v = frames[c].to_numpy(dtype=np.float64)
+            bad = ~np.isfinite(v)
+            if bad.any():
+                raise DrivefailError(f"{source}: column {c} has a NaN/inf value in row "
+                                     f"{int(np.flatnonzero(bad)[0])} (expected finite numbers)")
+            cols[c] = v
+        self.steer_err_deg = np.abs(cols["steer_deg"] - cols["steer_pred_deg"])
+        self.speed_err_kmh = np.abs(cols["speed_kmh"] - cols["speed_pred_kmh"])
+        codes, uniques = pd.factorize(frames["drive_id"], sort=True)
+        self.drive_codes = codes.astype(np.int32)
+        self.drive_ids: list[str] = [str(u) for u in uniques]
+        self.t_s = frames["t"].to_numpy(dtype=np.float64)
+        self.heads = [dict(h) for h in (hazard_heads or []) if h.get("column") in frames.columns]
+        if not self.heads:  # runs written before hazard_heads: take the paper-named columns
+            for t_a, t_s in PAPER_THRESHOLDS:
+                c = hazard_column(t_a, t_s)
+                if c in frames.columns:
+                    self.heads.append({"column": c, "t_a": t_a, "t_s": t_s, "kind": "paper"})
+        self.has_mc = "mc_score" in frames.columns
+        self.has_gps = {"lat", "lon"} <= set(frames.columns) and bool(
+            frames["lat"].notna().any())
+        self._rankings: dict[str, Ranking] = {}
+        self._flags: OrderedDict = OrderedDict()
+        self._cell_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._cell_size: dict = {}
+        self._xy = None
+
+    # -- selection ------------------------------------------------------------------------------
+    def drive_mask(self, drive_ids=None) -> np.ndarray | None:
+        """Boolean mask of the frames of ``drive_ids`` (None or empty: all frames → None)."""
+        if not drive_ids:
+            return None
+        wanted = np.zeros(len(self.drive_ids), dtype=bool)
+        index = {d: i for i, d in enumerate(self.drive_ids)}
+        for d in drive_ids:
+            if d in index:
+                wanted[index[d]] = True
+        return wanted[self.drive_codes]
+
+    def drive_rows(self, drive_id: str) -> np.ndarray:
+        """Row numbers of one drive, in time order."""
+        try:
+            code = self.drive_ids.index(str(drive_id))
+        except ValueError:
+            raise DrivefailError(f"{self.source}: no drive {drive_id!r} in this run "
+                                 f"(drives: {', '.join(self.drive_ids[:5])}…)") from None
+        lo, hi = np.searchsorted(self.drive_codes, [code, code + 1])
+        return np.arange(lo, hi)
+
+    # -- thresholds -----------------------------------------------------------------------------
+    def flags(self, t_a: float, t_s: float) -> np.ndarray:
+        """g_t = (|A − Â| ≥ T_a) OR (|S − Ŝ| ≥ T_s) per frame (≥, as DESIGN.md says)."""
+        key = (float(t_a), float(t_s))
+        if key in self._flags:
+            self._flags.move_to_end(key)
+            return self._flags[key]
+        g = (self.steer_err_deg >= key[0]) | (self.speed_err_kmh >= key[1])
+        g.flags.writeable = False
+        self._flags[key] = g
+        if len(self._flags) > 8:
+            self._flags.popitem(last=False)
+        return g
+
+    def failure_rate(self, t_a: float, t_s: float, mask=None) -> float:
+        g = self.flags(t_a, t_s)
+        if mask is not None:
+            g = g[mask]
+        return float(g.mean()) if len(g) else float("nan")
+
+    def hazard_choice(self, t_a: float, t_s: float) -> HazardChoice:
+        """The exact head for [t_a, t_s] if the run has one, else the nearest on log-scaled axes."""
+        if not self.heads:
+            return HazardChoice(None, None, None, False)
+        la, ls = math.log(float(t_a)), math.log(float(t_s))
+        best = min(self.heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2
+                   + (math.log(h["t_s"]) - ls) ** 2)
+        exact = math.isclose(best["t_a"], t_a) and math.isclose(best["t_s"], t_s)
+        return HazardChoice(best["column"], float(best["t_a"]), float(best["t_s"]), exact)
+
+    def hazard_score(self, t_a: float, t_s: float) -> np.ndarray | None:
+        """P(Hazardous) per frame from the head chosen by :meth:`hazard_choice`."""
+        col = self.hazard_choice(t_a, t_s).column
+        return None if col is None else self.frames[col].to_numpy(dtype=np.float64)
+
+    # -- rankings and reduction curves ------------------------------------------------------------
+    def ranking(self, column: str) -> Ranking:
+        """``column`` sorted once per run, descending; NaN scores last."""
+        r = self._rankings.get(column)
+        if r is None:
+            s = self.frames[column].to_numpy(dtype=np.float64)
+            key = np.where(np.isnan(s), -np.inf, s)
+            order = np.argsort(-key, kind="stable")
+            rank = np.empty(self.n, dtype=np.int64)
+            rank[order] = np.arange(self.n)
+            r = Ranking(order, rank, s[order], _tie_ends(s[order]))
+            self._rankings[column] = r
+        return r
+
+    def _reduction_for(self, column: str, g: np.ndarray, budgets, mask) -> np.ndarray:
+        r = self.ranking(column)
+        if mask is None:
+            return _interp_reduction(r.ends, g[r.order], budgets)
+        keep = mask[r.order]  # the global order restricted to the selection: no re-sort
+        order = r.order[keep]
+        return _interp_reduction(_tie_ends(r.sorted_scores[keep]), g[order], budgets)
+
+    def reduction_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
+                         mask=None) -> pd.DataFrame:
+        """Fraction of failures removed at each budget, per method (columns = METHODS present)."""
+        budgets = np.asarray(budgets, dtype=np.float64)
+        g = self.flags(t_a, t_s)
+        gs = g if mask is None else g[mask]
+        total = int(gs.sum())
+        out = {"budget": budgets}
+        col = self.hazard_choice(t_a, t_s).column
+        if col is not None:
+            out["learned"] = self._reduction_for(col, g, budgets, mask)
+        if self.has_mc:
+            out["mc_dropout"] = self._reduction_for("mc_score", g, budgets, mask)
+        nan = np.full(len(budgets), np.nan)
+        out["regular_interval"] = budgets.copy() if total else nan
+        out["random"] = budgets.copy() if total else nan
+        # oracle: failure_reduction(g, g, b) = min(b·N, F) / F (the F failures form the top tie group)
+        out["oracle"] = np.minimum(budgets * len(gs), total) / total if total else nan
+        return pd.DataFrame(out)
+
+    def handover_mask(self, t_a: float, t_s: float, budget: float, mask=None) -> np.ndarray:
+        """Frames driven by the human at ``budget``: the ⌊b·N⌉ most hazardous by the learned head."""
+        col = self.hazard_choice(t_a, t_s).column
+        if col is None or budget <= 0:
+            return np.zeros(self.n, dtype=bool)
+        r = self.ranking(col)
+        if mask is None:
+            k = int(round(budget * self.n))
+            return r.rank < k
+        order = r.order[mask[r.order]]
+        k = int(round(budget * len(order)))
+        out = np.zeros(self.n, dtype=bool)
+        out[order[:k]] = True
+        return out
+
+    def gain_table(self, thresholds=PAPER_THRESHOLDS, budgets=GAIN_BUDGETS,
+                   method: str = "learned", mask=None) -> pd.DataFrame:
+        """The paper's Table 2 layout: rows = manual-driving budget, columns = thresholds;
+        values = safety gain of ``method`` over regular intervals (fractions, +0.25 = +25 %)."""
+        data = {}
+        for t_a, t_s in thresholds:
+            cur = self.reduction_curves(t_a, t_s, budgets, mask)
+            label = f"[{t_a:g}°, {t_s:g} km/h]"
+            data[label] = (safety_gain(cur[method], cur["regular_interval"])
+                           if method in cur else np.full(len(budgets), np.nan))
+        index = pd.Index([f"{b:.1%}" for b in budgets], name="Manual driving")
+        return pd.DataFrame(data, index=index)
+
+    # -- run at a glance ------------------------------------------------------------------------
+    def summary(self, mask=None) -> dict:
+        """Drives, frames, hours and km (speed integrated over the 1/FPS frame period)."""
+        sel = slice(None) if mask is None else mask
+        speed = self.frames["speed_kmh"].to_numpy(dtype=np.float64)[sel]
+        n = int(len(speed))
+        drives = int(len(np.unique(self.drive_codes[sel]))) if n else 0
+        return {"drives": drives, "frames": n, "hours": n / FPS / 3600.0,
+                "km": float(speed.sum()) / FPS / 3600.0}
+
+    def mae(self, mask=None) -> dict:
+        sel = slice(None) if mask is None else mask
+        speed_kmh = float(self.speed_err_kmh[sel].mean())
+        return {"steer_deg": float(self.steer_err_deg[sel].mean()), "speed_kmh": speed_kmh,
+                "speed_ms": speed_kmh / 3.6}
+
+    # -- maps -----------------------------------------------------------------------------------
+    def _project(self):
+        """Equirectangular metres around the run's mean position (enough for city-sized runs)."""
+        if self._xy is None:
+            lat = self.frames["lat"].to_numpy(dtype=np.float64) if self.has_gps else np.full(self.n, np.nan)
+            lon = self.frames["lon"].to_numpy(dtype=np.float64) if self.has_gps else np.full(self.n, np.nan)
+            ok = np.isfinite(lat) & np.isfinite(lon)
+            lat0 = float(np.mean(lat[ok])) if ok.any() else 0.0
+            lon0 = float(np.mean(lon[ok])) if ok.any() else 0.0
+            k = 111_320.0
+            x = (lon - lon0) * k * math.cos(math.radians(lat0))
+            y = (lat - lat0) * k
+            self._xy = (x, y, ok, lat, lon)
+        return self._xy
+
+    def _cells(self, cell_m: float):
+        """Per-frame cell id on a square grid of ``cell_m`` metres (cached per size)."""
+        c = self._cell_cache.get(cell_m)
+        if c is None:
+            x, y, ok, _, _ = self._project()
+            ix = np.where(ok, np.floor(np.nan_to_num(x) / cell_m), 0).astype(np.int64)
+            iy = np.where(ok, np.floor(np.nan_to_num(y) / cell_m), 0).astype(np.int64)
+            key = (ix << 32) ^ (iy & 0xFFFFFFFF)
+            _, inverse = np.unique(key, return_inverse=True)
+            c = (inverse.astype(np.int64).ravel(), np.int64(inverse.max() + 1))
+            self._cell_cache[cell_m] = c
+        return c
+
+    def map_layer(self, t_a: float, t_s: float, *, budget: float | None = None, mask=None,
+                  max_points: int = 20_000, show_handover: bool = False) -> MapLayer:
+        """Safe/Hazardous points for one map, thinned by aggregation when there are too many.
+
+        ``budget``: the paper's Fig. 3 right column — the ``budget`` most hazardous frames by the
+        learned head are human-driven, so they count as Safe (``show_handover`` draws them blue).
+        """
+        x, y, ok, lat, lon = self._project()
+        sel = ok if mask is None else (ok & mask)
+        n_no_gps = int((~ok if mask is None else (~ok & mask)).sum())
+        g = self.flags(t_a, t_s)
+        hand = (self.handover_mask(t_a, t_s, budget, mask) if budget
+                else np.zeros(self.n, dtype=bool))
+        haz = g & ~hand
+        score = self.hazard_score(t_a, t_s)
+        rows = np.flatnonzero(sel)
+        n_sel = len(rows)
+        n_haz = int(haz[rows].sum())
+        n_hand = int(hand[rows].sum())
+        if n_sel <= max_points:
+            return MapLayer(self._point_frame(rows, haz, hand, score, show_handover, None, None),
+                            False, 0.0, n_sel, n_haz, n_hand, n_no_gps)
+        size_key = (max_points, hash(sel.tobytes()))
+        cell_m = self._cell_size.get(size_key)
+        if cell_m is None:  # the finest grid with at most max_points occupied cells
+            cell_m = 5.0
+            while True:
+                cell, n_cells = self._cells(cell_m)
+                if np.count_nonzero(np.bincount(cell[rows], minlength=n_cells)) <= max_points \
+                        or cell_m > 50_000:
+                    break
+                cell_m *= 2
+            self._cell_size[size_key] = cell_m
+        cell, n_cells = self._cells(cell_m)
+        cell_sel = cell[rows]
+        counts = np.bincount(cell_sel, minlength=n_cells)
+        haz_counts = np.bincount(cell_sel, weights=haz[rows], minlength=n_cells).astype(np.int64)
+        hand_counts = np.bincount(cell_sel, weights=hand[rows], minlength=n_cells).astype(np.int64)
+        # representative frame per cell: its first hazardous frame, else its first frame
+        # representative frame per cell: one of its hazardous frames if it has any (fancy
+        # assignment keeps one of the duplicates; which one does not matter, no sort needed)
+        rep = np.full(n_cells, -1, dtype=np.int64)
+        rep[cell_sel] = rows
+        hrows = rows[haz[rows]]
+        rep[cell[hrows]] = hrows
+        cells = np.flatnonzero(counts)
+        reps = rep[cells]
+        pts = self._point_frame(reps, haz_counts[cells] > 0, hand_counts[cells] > 0, score,
+                                show_handover, counts[cells], haz_counts[cells], sort=False)
+        # cell centre = mean position of its frames
+        w = counts[cells].astype(np.float64)
+        pts["lon"] = np.bincount(cell_sel, weights=lon[rows], minlength=n_cells)[cells] / w
+        pts["lat"] = np.bincount(cell_sel, weights=lat[rows], minlength=n_cells)[cells] / w
+        pts["radius_m"] = cell_m * 0.6
+        pts = pts.sort_values("n_hazardous", kind="stable").reset_index(drop=True)
+        return MapLayer(pts, True, cell_m, n_sel, n_haz, n_hand, n_no_gps)
+
+    def _point_frame(self, rows, haz, hand, score, show_handover, counts, haz_counts,
+                     sort: bool = True) -> pd.DataFrame:
+        """Points DataFrame for ``rows``; ``haz``/``hand`` are per-row when counts is given,
+        else per-frame masks indexed by ``rows``."""
+        if counts is None:
+            h, m = haz[rows], hand[rows]
+        else:
+            h, m = np.asarray(haz), np.asarray(hand)
+        colour = np.where(h[:, None], np.array(HAZARD_RGB), np.array(SAFE_RGB))
+        if show_handover:
+            colour = np.where((m & ~h)[:, None], np.array(HUMAN_RGB), colour)
+        f = self.frames
+        p = score[rows] if score is not None else np.full(len(rows), np.nan)
+        pts = pd.DataFrame({
+            "lon": f["lon"].to_numpy()[rows], "lat": f["lat"].to_numpy()[rows],
+            "r": colour[:, 0], "g": colour[:, 1], "b": colour[:, 2],
+            "radius_m": 4.0,
+            "n_frames": 1 if counts is None else counts,
+            "n_hazardous": h.astype(np.int64) if haz_counts is None else haz_counts,
+            "row": rows,
+        })
+        verdict = np.where(h, "Hazardous", np.where(m, "Human-driven", "Safe"))
+        tip = (f["drive_id"].to_numpy()[rows].astype(object) + " · t = "
+               + pd.Series(self.t_s[rows]).map("{:.2f} s".format).to_numpy(dtype=object)
+               + " · " + verdict.astype(object)
+               + "<br>steer error " + pd.Series(self.steer_err_deg[rows]).map("{:.1f}°".format).to_numpy(dtype=object)
+               + " · speed error " + pd.Series(self.speed_err_kmh[rows]).map("{:.1f} km/h".format).to_numpy(dtype=object)
+               + "<br>P(hazardous) " + pd.Series(p).map(lambda v: "n/a" if v != v else f"{v:.2f}").to_numpy(dtype=object))
+        if counts is not None:
+            tip = (pd.Series(counts).map("{:,} frames".format).to_numpy(dtype=object) + ", "
+                   + pd.Series(haz_counts).map("{:,} hazardous".format).to_numpy(dtype=object)
+                   + "<br>shown: " + tip)
+        pts["tip"] = tip
+        if sort:
+            pts = pts.sort_values("n_hazardous", kind="stable").reset_index(drop=True)
+        return pts
+
+    # -- frame explorer -------------------------------------------------------------------------
+    def hazard_spans(self, rows: np.ndarray, t_a: float, t_s: float) -> list[tuple[float, float]]:
+        """(t_start, t_end) of each run of hazardous frames among ``rows`` (one drive, in order)."""
+        g = self.flags(t_a, t_s)[rows].astype(np.int8)
+        if not g.any():
+            return []
+        edges = np.diff(np.concatenate(([0], g, [0])))
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+        t = self.t_s[rows]
+        half = 0.5 / FPS
+        return list(zip((t[starts] - half).tolist(), (t[stops] + half).tolist()))
+
+    def gallery(self, t_a: float, t_s: float, mask=None) -> pd.DataFrame:
+        """The paper's Fig. 6: one frame per (predicted class × confidence).
+
+        Predicted Hazardous when P ≥ 0.5. Confidence |P − 0.5| · 2: high = the most confident
+        frame of that class, medium = the one nearest the middle of the class's range, low = the
+        one nearest the decision boundary. Rows missing from the run are left out.
+        """
+        p = self.hazard_score(t_a, t_s)
+        cols = ["verdict", "confidence", "row", "p_hazard", "drive_id", "t", "failed"]
+        if p is None:
+            return pd.DataFrame(columns=cols)
+        sel = np.isfinite(p) if mask is None else (np.isfinite(p) & mask)
+        g = self.flags(t_a, t_s)
+        picks = []
+        for verdict, cls in (("Safe", sel & (p < 0.5)), ("Hazardous", sel & (p >= 0.5))):
+            idx = np.flatnonzero(cls)
+            if not len(idx):
+                continue
+            conf = np.abs(p[idx] - 0.5) * 2
+            targets = {"high": conf.max(), "medium": (conf.max() + conf.min()) / 2,
+                       "low": conf.min()}
+            used = set()
+            for level, target in targets.items():
+                dist = np.abs(conf - target)
+                for j in np.argsort(dist, kind="stable")[:4]:  # avoid showing one frame twice
+                    if int(idx[j]) not in used:
+                        break
+                r = int(idx[j])
+                used.add(r)
+                picks.append((verdict, level, r, float(p[r]), self.frames["drive_id"].iat[r],
+                              float(self.t_s[r]), bool(g[r])))
+        return pd.DataFrame(picks, columns=cols)
+
+
+# -- words and tables for the budget page ---------------------------------------------------------
+
+def _pct(v: float) -> str:
+    return "n/a" if v != v else f"{v:.0%}"
+
+
+def reading_sentence(curves_row: dict, budget: float) -> str:
+    """One sentence that reads the curves at ``budget``, e.g. "With 25 % manual driving the
+    predictor removes 61 % of failures; regular intervals remove 25 %"."""
+    if all(curves_row.get(k, np.nan) != curves_row.get(k, np.nan) for k in METHODS):
+        return "There are no failures at these thresholds, so there is nothing to remove."
+    head = f"With {budget:.0%} manual driving"
+    parts = []
+    if "learned" in curves_row:
+        parts.append(f"{head} the failure predictor removes {_pct(curves_row['learned'])} of failures")
+    else:
+        parts.append(f"{head} (this run has no failure predictor)")
+    if "mc_dropout" in curves_row:
+        parts.append(f"MC-dropout uncertainty removes {_pct(curves_row['mc_dropout'])}")
+    parts.append(f"regular intervals remove {_pct(curves_row['regular_interval'])}")
+    text = "; ".join(parts)
+    if "learned" in curves_row:
+        gain = float(safety_gain(curves_row["learned"], curves_row["regular_interval"]))
+        if gain == gain and np.isfinite(gain):
+            text += f" — a safety gain of {gain:+.1%} over regular intervals"
+    return text + "."
+
+
+def curves_csv(curves: pd.DataFrame, t_a: float, t_s: float, run_id: str) -> bytes:
+    """The reduction curves as CSV (one row per budget), with the thresholds and run in columns."""
+    out = curves.copy()
+    out.insert(0, "t_s_kmh", float(t_s))
+    out.insert(0, "t_a_deg", float(t_a))
+    out.insert(0, "run_id", run_id)
+    return out.to_csv(index=False, float_format="%.6g").encode()
+
+
+def warning_table(metrics: dict, t_a: float, t_s: float) -> pd.DataFrame | None:
+    """Precision / recall / F1 (and AUROC/AUPRC) per horizon from metrics.json, or None."""
+    for th in metrics.get("thresholds", []) if metrics else []:
+        if math.isclose(th.get("t_a", -1), t_a) and math.isclose(th.get("t_s", -1), t_s):
+            w = th.get("warning")
+            if not w:
+                return None
+            rows = []
+            for horizon, vals in sorted(w.items(), key=lambda kv: float(kv[0])):
+                rows.append({"horizon": f"{float(horizon):g} s", **{k: vals.get(k) for k in
+                             ("precision", "recall", "f1", "auroc", "auprc") if k in vals}})
+            return pd.DataFrame(rows).set_index("horizon")
+    return None
