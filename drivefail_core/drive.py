@@ -10,8 +10,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .errors import DrivefailError
+
 FPS = 4  # the paper's f: every drive is resampled to this rate
+STEP_S = 1.0 / FPS
 CANONICAL = ("t", "steer_deg", "speed_kmh", "lat", "lon")
+REQUIRED = ("t", "steer_deg", "speed_kmh")
+MAX_GAP_S = 1.0  # NaN gaps up to this long are interpolated; longer ones are rejected
+# Valid ranges, inclusive: the paper's ±720° steering-wheel range, a generous speed cap, WGS84.
+RANGES = {
+    "steer_deg": (-720.0, 720.0),
+    "speed_kmh": (0.0, 400.0),
+    "lat": (-90.0, 90.0),
+    "lon": (-180.0, 180.0),
+}
 
 
 @dataclass
@@ -21,6 +33,8 @@ class Drive:
     ``signals``: DataFrame with ``t`` (s, from 0, step 0.25), ``steer_deg``, ``speed_kmh``,
     ``lat``, ``lon`` (NaN without GPS), ``scene_*`` where known, and — when the source has
     frames — ``frame`` (int index into ``video_path``) or ``image`` (path of one image per row).
+    ``meta`` holds what the source said about itself, plus ``t0`` (the source clock at row 0)
+    and ``source_rate_hz`` (median sampling rate before resampling).
     """
 
     drive_id: str
@@ -38,6 +52,10 @@ class Drive:
     def has_frames(self) -> bool:
         return self.video_path is not None or "image" in self.signals.columns
 
+    @property
+    def duration_s(self) -> float:
+        return float(self.signals["t"].iloc[-1]) if len(self.signals) else 0.0
+
     def __len__(self) -> int:
         return len(self.signals)
 
@@ -49,3 +67,208 @@ class Drive:
         from .frames import read_frames_for_drive
 
         return read_frames_for_drive(self, rows, size)
+
+
+# --- make_drive ---------------------------------------------------------------------------------
+
+def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path=None,
+               meta: dict | None = None, row_label: str = "row") -> Drive:
+    """Validate a signal table at any rate and resample it to 4 Hz.
+
+    ``df`` has at least ``t`` (s, strictly increasing), ``steer_deg`` and ``speed_kmh``; optional
+    ``lat``/``lon``, ``frame`` (video frame index), ``image`` (path per row) and ``scene_*``.
+    Other columns are dropped. Errors name ``file``, the column and the row: the row is the
+    label in ``df.index``, called ``row_label`` (loaders of text files set the index to the
+    file's line numbers and pass ``row_label="line"``).
+
+    Resampling: ``t`` = 0, 0.25, … over the drive's span; linear interpolation for continuous
+    columns (float ``scene_*`` included), nearest sample for ``frame``, ``image`` and integer,
+    boolean or text ``scene_*``. NaN gaps up to 1 s are filled (linearly; at the ends with the
+    nearest value), longer gaps are rejected, as are time jumps longer than 1 s.
+    """
+    where = str(file)
+    if not isinstance(df, pd.DataFrame):
+        raise DrivefailError(f"{where}: expected a table of signals, got {type(df).__name__}")
+    dup = df.columns[df.columns.duplicated()].unique().tolist()
+    if dup:
+        raise DrivefailError(f"{where}: duplicate column(s) {', '.join(map(repr, dup))}; "
+                             "each column must appear once")
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise DrivefailError(f"{where}: missing column(s) {', '.join(map(repr, missing))}; "
+                             f"expected at least {', '.join(REQUIRED)} "
+                             f"(found: {', '.join(map(str, df.columns)) or 'none'})")
+    n = len(df)
+    if n == 0:
+        raise DrivefailError(f"{where}: no rows; a drive needs at least two samples")
+    if n == 1:
+        raise DrivefailError(f"{where}: only one row; a drive needs at least two samples")
+    labels = df.index
+
+    def row(i: int):
+        return labels[int(i)]
+
+    numeric_cols = [c for c in df.columns if c in CANONICAL or c == "frame"]
+    cols: dict[str, np.ndarray] = {}
+    for c in numeric_cols:
+        cols[c] = _numeric(df[c], c, where, row, row_label)
+    for c in df.columns:
+        if str(c).startswith("scene_"):
+            cols[c] = df[c].to_numpy()
+    if "image" in df.columns:
+        cols["image"] = df["image"].to_numpy(dtype=object)
+
+    t = cols["t"]
+    bad = np.flatnonzero(np.isnan(t))
+    if bad.size:
+        raise DrivefailError(f"{where}: column 't' is empty at {row_label} {row(bad[0])}; "
+                             "every sample needs a time")
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = bad[0] + 1
+        what = "repeats" if dt[bad[0]] == 0 else "goes backwards"
+        raise DrivefailError(f"{where}: time {what} at {row_label} {row(i)} "
+                             f"(t = {t[i]:g} s after {t[i - 1]:g} s); "
+                             "'t' must be strictly increasing")
+    big = np.flatnonzero(dt > MAX_GAP_S)
+    if big.size:
+        i = big[0] + 1
+        raise DrivefailError(f"{where}: no samples from t = {t[i - 1]:g} s to {t[i]:g} s "
+                             f"({dt[big[0]]:.2f} s, before {row_label} {row(i)}); "
+                             f"gaps up to {MAX_GAP_S:g} s can be filled")
+
+    for c, (lo, hi) in RANGES.items():
+        if c not in cols:
+            continue
+        x = cols[c]
+        bad = np.flatnonzero((x < lo) | (x > hi))
+        if bad.size:
+            raise DrivefailError(f"{where}: column {c!r} is {x[bad[0]]:g} at {row_label} "
+                                 f"{row(bad[0])}; expected {lo:g} to {hi:g}")
+
+    continuous = [c for c in ("steer_deg", "speed_kmh", "lat", "lon") if c in cols]
+    continuous += [c for c in cols if str(c).startswith("scene_")
+                   and cols[c].dtype.kind == "f"]
+    for c in continuous:
+        x = cols[c]
+        if c in ("lat", "lon") and np.isnan(x).all():
+            continue  # no GPS at all is allowed: the columns stay NaN
+        _check_gaps(t, x, c, where, row, row_label)
+    if "frame" in cols:
+        f = cols["frame"]
+        _check_gaps(t, f, "frame", where, row, row_label)
+        ok = ~np.isnan(f)
+        bad = np.flatnonzero(ok & ((f < 0) | (f != np.round(f))))
+        if bad.size:
+            raise DrivefailError(f"{where}: column 'frame' is {f[bad[0]]:g} at {row_label} "
+                                 f"{row(bad[0])}; expected a video frame index (integer >= 0)")
+
+    # --- resample to 4 Hz on t0 + k/4 ---
+    t0 = float(t[0])
+    n_out = int(np.floor((t[-1] - t0) / STEP_S + 1e-9)) + 1
+    if n_out < 2:
+        raise DrivefailError(f"{where}: the drive spans {t[-1] - t0:.3f} s; at least "
+                             f"{STEP_S:g} s (two samples at {FPS} Hz) is needed")
+    rel = t - t0
+    grid = np.arange(n_out) * STEP_S
+    out = {"t": grid}
+    for c in ("steer_deg", "speed_kmh", "lat", "lon"):
+        out[c] = _linear(grid, rel, cols[c]) if c in cols else np.full(n_out, np.nan)
+    nearest = _nearest_index(grid, rel)
+    if "frame" in cols:
+        f = cols["frame"]
+        ok = ~np.isnan(f)
+        # nearest *valid* sample, so short NaN gaps in frame take a neighbour's index
+        idx = np.flatnonzero(ok)[_nearest_index(grid, rel[ok])]
+        out["frame"] = f[idx].astype(np.int64)
+    if "image" in cols:
+        out["image"] = cols["image"][nearest]
+    for c in cols:
+        if not str(c).startswith("scene_"):
+            continue
+        x = cols[c]
+        out[c] = _linear(grid, rel, x) if x.dtype.kind == "f" else x[nearest]
+
+    signals = pd.DataFrame(out)
+    m = dict(meta or {})
+    m["t0"] = t0  # always recomputed: a meta dict copied from an earlier drive must not lie
+    m["source_rate_hz"] = float(1.0 / np.median(dt))
+    return Drive(drive_id=str(drive_id), signals=signals, source=source,
+                 path=Path(file) if file is not None else None,
+                 video_path=Path(video_path) if video_path is not None else None, meta=m)
+
+
+_BLANKS = ["", "nan", "na", "n/a", "null", "none"]  # spellings of "missing", not text
+
+
+def _numeric(s: pd.Series, col: str, where: str, row, row_label: str) -> np.ndarray:
+    """The column as float64; text names the column and the first bad row, inf is rejected."""
+    if s.dtype == bool or s.dtype.kind == "b":
+        raise DrivefailError(f"{where}: column {col!r} holds true/false values; expected numbers")
+    if s.dtype.kind in "iuf":
+        x = s.to_numpy(dtype=np.float64, na_value=np.nan)
+    else:
+        conv = pd.to_numeric(s, errors="coerce")
+        blank = s.astype(str).str.strip().str.lower().isin(_BLANKS).to_numpy()
+        bad = np.flatnonzero(conv.isna().to_numpy() & s.notna().to_numpy() & ~blank)
+        if bad.size:
+            raise DrivefailError(f"{where}: column {col!r} must be numeric, but {row_label} "
+                                 f"{row(bad[0])} holds {s.iloc[bad[0]]!r}")
+        x = conv.to_numpy(dtype=np.float64, na_value=np.nan)
+    bad = np.flatnonzero(np.isinf(x))
+    if bad.size:
+        raise DrivefailError(f"{where}: column {col!r} is {x[bad[0]]} at {row_label} "
+                             f"{row(bad[0])}; expected a finite number")
+    return x
+
+
+def _check_gaps(t: np.ndarray, x: np.ndarray, col: str, where: str, row, row_label: str) -> None:
+    """Reject NaN stretches longer than MAX_GAP_S (measured between the valid neighbours)."""
+    ok = ~np.isnan(x)
+    if ok.all():
+        return
+    vi = np.flatnonzero(ok)
+    if vi.size == 0:
+        raise DrivefailError(f"{where}: column {col!r} has no values; expected numbers")
+    # stretch lengths in seconds: before the first valid, between valid neighbours, after the last
+    starts = np.concatenate(([0], vi[:-1] + 1, [vi[-1] + 1]))
+    ends = np.concatenate(([vi[0]], vi[1:], [len(x)]))  # exclusive: first valid after the gap
+    t_from = np.concatenate(([t[0]], t[vi[:-1]], [t[vi[-1]]]))
+    t_to = np.concatenate(([t[vi[0]]], t[vi[1:]], [t[-1]]))
+    lens = t_to - t_from
+    bad = np.flatnonzero((ends > starts) & (lens > MAX_GAP_S + 1e-9))
+    if bad.size:
+        b = bad[0]
+        raise DrivefailError(f"{where}: column {col!r} is empty from t = {t[starts[b]]:g} s "
+                             f"({row_label} {row(starts[b])}) for {lens[b]:.2f} s; "
+                             f"gaps up to {MAX_GAP_S:g} s can be filled")
+
+
+def _linear(grid: np.ndarray, rel: np.ndarray, x: np.ndarray) -> np.ndarray:
+    ok = ~np.isnan(x)
+    if not ok.any():
+        return np.full(len(grid), np.nan)
+    return np.interp(grid, rel[ok], x[ok])
+
+
+def _nearest_index(grid: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """Index into ``rel`` (sorted) of the sample nearest to each grid time (ties: earlier)."""
+    j = np.searchsorted(rel, grid)
+    j = np.clip(j, 1, len(rel) - 1) if len(rel) > 1 else np.zeros_like(j)
+    if len(rel) == 1:
+        return j
+    left = rel[j - 1]
+    right = rel[j]
+    return np.where(grid - left <= right - grid, j - 1, j)
+
+
+def numeric_column(df: pd.DataFrame, col: str, file, row_label: str = "row") -> np.ndarray:
+    """``df[col]`` as float64 with make_drive's errors (text and inf name the column and row).
+
+    For loaders that compute with a column (unit conversion, clocks) before ``make_drive``.
+    """
+    if col not in df.columns:
+        raise DrivefailError(f"{file}: missing column {col!r}")
+    labels = df.index
+    return _numeric(df[col], col, str(file), lambda i: labels[int(i)], row_label)

@@ -1,0 +1,139 @@
+"""Drive loaders, one module per format, and the entry points that pick one.
+
+``load_drive(path, format="auto", **options) -> Drive`` for one drive;
+``load_drives(path, ...) -> list[Drive]`` for a file that holds several (a Drive360 CSV, one
+drive per chapter); ``load_dataset(folder) -> (drives, splits)`` for a folder of drives with
+``splits.json``. The formats and their options are documented in docs/formats.md.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..drive import Drive
+from ..errors import DrivefailError
+from . import comma2k19, drive360, native, udacity
+from ._io import read_json
+
+FORMATS = {
+    "native": native,
+    "drive360": drive360,
+    "comma2k19": comma2k19,
+    "udacity": udacity,
+}
+
+
+def detect_format(path) -> str:
+    """The format name of a drive path; DrivefailError if the path is missing or not recognised."""
+    path = Path(path)
+    if not path.exists():
+        raise DrivefailError(f"{path}: no such file or folder")
+    if native.is_native(path):
+        return "native"
+    if comma2k19.is_comma2k19(path):
+        return "comma2k19"
+    if udacity.is_udacity(path):
+        return "udacity"
+    if drive360.is_drive360(path):
+        return "drive360"
+    if path.is_file() and path.suffix.lower() == ".csv":
+        from ._io import header_fields
+
+        if {"t", "steer_deg", "speed_kmh"} & set(header_fields(path)):
+            return "native"
+    raise DrivefailError(
+        f"{path}: unknown drive format; expected a native drive folder (signals.parquet or "
+        "signals.csv), a Drive360 CSV, a comma2k19 segment folder (processed_log/) or a Udacity "
+        "interpolated.csv / driving_log.csv (see docs/formats.md)")
+
+
+def _module(path, format: str):
+    if format == "auto":
+        format = detect_format(path)
+    elif format not in FORMATS:
+        raise DrivefailError(f"unknown format {format!r}; expected auto, "
+                             + ", ".join(FORMATS))
+    if not Path(path).exists():
+        raise DrivefailError(f"{path}: no such file or folder")
+    return FORMATS[format]
+
+
+def load_drive(path, format: str = "auto", **options) -> Drive:
+    """One drive at 4 Hz. ``options`` go to the format's loader (docs/formats.md), e.g.
+    ``chapter=3`` for Drive360, ``speed_unit="kmh"``, ``camera="cameraFront"``."""
+    return _module(path, format).load(Path(path), **options)
+
+
+def load_drives(path, format: str = "auto", **options) -> list[Drive]:
+    """Every drive in ``path``: all chapters of a Drive360 CSV, else ``[load_drive(path)]``."""
+    mod = _module(path, format)
+    if hasattr(mod, "load_all"):
+        return mod.load_all(Path(path), **options)
+    return [mod.load(Path(path), **options)]
+
+
+def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[str]]]:
+    """A dataset folder: one drive per sub-folder (any format) and ``splits.json``.
+
+    Returns ``({drive_id: Drive}, {"1": [ids], "2": [ids], "3": [ids]})``.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DrivefailError(f"{folder}: no such dataset folder")
+    split_file = folder / "splits.json"
+    if not split_file.is_file():
+        raise DrivefailError(f"{split_file}: missing; a dataset needs a split manifest "
+                             '{"1": [drive ids], "2": [...], "3": [...]}')
+    raw = read_json(split_file)
+    drives: dict[str, Drive] = {}
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for d in load_drives(sub, **options):
+            if d.drive_id in drives:
+                raise DrivefailError(f"{sub}: drive id {d.drive_id!r} is also used by "
+                                     f"{drives[d.drive_id].path}; drive ids must be unique")
+            drives[d.drive_id] = d
+    if not drives:
+        raise DrivefailError(f"{folder}: no drive folders in this dataset")
+    return drives, _check_splits(raw, split_file, drives)
+
+
+def _check_splits(raw: dict, where: Path, drives: dict) -> dict[str, list[str]]:
+    keys = sorted(map(str, raw))
+    if keys != ["1", "2", "3"]:
+        raise DrivefailError(f"{where}: keys are {keys}; expected exactly \"1\", \"2\", \"3\" "
+                             "(train driving model / train failure predictor / evaluate)")
+    splits: dict[str, list[str]] = {}
+    seen: dict[str, str] = {}
+    for k in ("1", "2", "3"):
+        ids = raw[k]
+        if not isinstance(ids, list) or not ids or not all(isinstance(i, str) for i in ids):
+            raise DrivefailError(f"{where}: split {k!r} must be a non-empty list of drive ids")
+        for i in ids:
+            if i in seen:
+                raise DrivefailError(f"{where}: drive {i!r} is in split {seen[i]!r} and {k!r}; "
+                                     "the splits must be disjoint")
+            if i not in drives:
+                raise DrivefailError(f"{where}: split {k!r} names drive {i!r}, which is not in "
+                                     f"{where.parent} (found: {', '.join(sorted(drives))})")
+            seen[i] = k
+        splits[k] = list(ids)
+    return splits
+
+
+def summarize_drive(drive: Drive) -> str:
+    """One line for ``drivefail validate``: rows, duration, rate, GPS, frames."""
+    rate = drive.meta.get("source_rate_hz")
+    src = f", source {rate:.3g} Hz" if rate else ""
+    if drive.video_path is not None:
+        n = drive.meta.get("video_frames")
+        frames = f"video yes ({drive.video_path.name}" + (f", {n} frames)" if n else ")")
+    elif "image" in drive.signals.columns:
+        frames = "frames yes (one image per row)"
+    else:
+        note = drive.meta.get("frames_note")
+        frames = "video no" + (f" ({note})" if note else "")
+    return (f"{drive.drive_id} [{drive.source}]: {len(drive)} rows, {drive.duration_s:.2f} s "
+            f"at 4 Hz{src}, GPS {'yes' if drive.has_gps else 'no'}, {frames}")
+
+
+__all__ = ["FORMATS", "detect_format", "load_drive", "load_drives", "load_dataset",
+           "summarize_drive"]

@@ -1,0 +1,107 @@
+"""Small readers shared by the loaders: tables and JSON with errors that name the file."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import DrivefailError
+
+
+def read_csv(path: Path, **kw) -> pd.DataFrame:
+    """A CSV as a DataFrame whose index is the file's line number of each row (header = line 1).
+
+    Use with ``make_drive(..., row_label="line")`` so errors point at the line to fix.
+    """
+    try:
+        df = pd.read_csv(path, **kw)
+    except pd.errors.EmptyDataError:
+        raise DrivefailError(f"{path}: empty file; expected a CSV table of signals") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
+        raise DrivefailError(f"{path}: not a readable CSV table ({_first_line(e)})") from None
+    first = 1 if kw.get("header", "infer") is None else 2
+    df.index = np.arange(first, first + len(df))
+    return df
+
+
+def read_parquet(path: Path) -> pd.DataFrame:
+    try:
+        df = pd.read_parquet(path)
+    except Exception as e:  # pyarrow raises several types for a damaged file
+        raise DrivefailError(f"{path}: not a readable Parquet file ({_first_line(e)})") from None
+    return df.reset_index(drop=True)
+
+
+def read_json(path: Path) -> dict:
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DrivefailError(f"{path}: not readable JSON ({_first_line(e)})") from None
+    if not isinstance(data, dict):
+        raise DrivefailError(f"{path}: expected a JSON object {{...}}, got {type(data).__name__}")
+    return data
+
+
+def header_fields(path: Path) -> list[str]:
+    """The first line of a text file split on commas ([] if unreadable or binary)."""
+    try:
+        with open(path, "rb") as f:
+            line = f.readline(65536)
+    except OSError:
+        return []
+    try:
+        text = line.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return []
+    return [p.strip().strip('"') for p in text.strip().split(",")]
+
+
+def _first_line(e: Exception) -> str:
+    s = str(e).strip().splitlines()
+    return s[0] if s else type(e).__name__
+
+
+def resolve_images(rel: pd.Series, root: Path, where, row_label: str = "line",
+                   candidates=None) -> tuple[np.ndarray | None, str | None]:
+    """Absolute image paths for a column of paths relative to ``root``.
+
+    Returns (paths, None) when every image exists, (None, note) when none does (a signals-only
+    drive: the CSV came without its images), and raises naming the first missing row when only
+    some exist. ``candidates`` maps the column to a second guess per row (e.g. IMG/<basename>).
+    Existence is checked by listing each distinct folder once, not one stat per row.
+    """
+    if rel.isna().any():
+        i = int(np.flatnonzero(rel.isna().to_numpy())[0])
+        raise DrivefailError(f"{where}: image column {rel.name!r} is empty at {row_label} "
+                             f"{rel.index[i]}")
+    guesses = [rel.astype(str)]
+    if candidates is not None:
+        guesses.append(candidates.astype(str))
+    found = np.zeros(len(rel), bool)
+    paths = np.empty(len(rel), dtype=object)
+    listing: dict[str, set] = {}
+    for g in guesses:
+        full = pd.Series([str(root / p) if not Path(p).is_absolute() else p for p in g],
+                         dtype=object)
+        full = full.map(os.path.normpath)
+        dirs = full.map(os.path.dirname)
+        for d in dirs.unique():
+            if d not in listing:
+                try:
+                    listing[d] = {os.path.join(d, n) for n in os.listdir(d)}
+                except OSError:
+                    listing[d] = set()
+        exists = np.fromiter((p in listing[d] for p, d in zip(full, dirs)), bool, len(full))
+        take = exists & ~found
+        paths[take] = full.to_numpy()[take]
+        found |= exists
+    if found.all():
+        return paths, None
+    if not found.any():
+        return None, f"{rel.name} images not found under {root}"
+    i = int(np.flatnonzero(~found)[0])
+    raise DrivefailError(f"{where}: image {rel.iloc[i]!r} ({row_label} {rel.index[i]}) not found "
+                         f"under {root}, though other images are there")
