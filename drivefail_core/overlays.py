@@ -1,0 +1,140 @@
+"""OpenCV overlays for the frame strip (the paper's Fig. 6 look).
+
+Human (blue) versus model (green) steering as a wheel gauge, speed as two bars, the hazard
+confidence as a bar and the Safe/Hazardous verdict as a badge. RGB uint8 in, RGB uint8 out.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+HUMAN = (40, 110, 230)    # RGB
+MODEL = (30, 190, 70)
+HAZARD = (220, 35, 35)
+SAFE = (30, 160, 70)
+INK = (245, 245, 245)
+SHADE = (20, 20, 20)
+MIN_WIDTH = 320           # frames are upscaled to this so the text stays readable
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _text(img, text, org, scale, colour=INK, thickness=1):
+    """Text with a dark drop shadow, readable on any frame."""
+    cv2.putText(img, text, (org[0] + 1, org[1] + 1), FONT, scale, SHADE, thickness + 1, cv2.LINE_AA)
+    cv2.putText(img, text, org, FONT, scale, colour, thickness, cv2.LINE_AA)
+
+
+def _panel(img, x0, y0, x1, y1, alpha=0.55):
+    """Darken a rectangle so gauges read on bright frames."""
+    x0, y0 = max(0, x0), max(0, y0)
+    roi = img[y0:y1, x0:x1]
+    roi[:] = (roi.astype(np.float32) * (1 - alpha)).astype(np.uint8)
+
+
+def hazard_colour(p: float) -> tuple[int, int, int]:
+    """Green (0) → amber (0.5) → red (1)."""
+    p = min(max(float(p), 0.0), 1.0)
+    amber = np.array((235, 170, 20))
+    a, b = (np.array(SAFE), amber) if p < 0.5 else (amber, np.array(HAZARD))
+    f = p * 2 if p < 0.5 else (p - 0.5) * 2
+    return tuple(int(v) for v in a + (b - a) * f)
+
+
+def _wheel(img, centre, radius, steer_deg, steer_pred_deg, scale):
+    """Steering wheel gauge: a ring with one spoke per driver, rotated by the wheel angle
+    (positive = left = anticlockwise on screen); beyond ±180° the spoke stops and shows the value."""
+    cx, cy = centre
+    cv2.circle(img, centre, radius + 3, SHADE, -1, cv2.LINE_AA)
+    cv2.circle(img, centre, radius, (200, 200, 200), max(1, radius // 10), cv2.LINE_AA)
+    for angle, colour in ((steer_deg, HUMAN), (steer_pred_deg, MODEL)):
+        a = math.radians(max(-180.0, min(180.0, float(angle))))
+        tip = (int(round(cx - radius * math.sin(a))), int(round(cy - radius * math.cos(a))))
+        cv2.line(img, centre, tip, colour, max(2, radius // 6), cv2.LINE_AA)
+    cv2.circle(img, centre, max(2, radius // 6), (200, 200, 200), -1, cv2.LINE_AA)
+
+
+def _speed_bars(img, x0, y_bottom, height, speed_kmh, speed_pred_kmh, scale):
+    top = max(130.0, speed_kmh, speed_pred_kmh)
+    bw = max(6, int(10 * scale))
+    for i, (v, colour) in enumerate(((speed_kmh, HUMAN), (speed_pred_kmh, MODEL))):
+        x = x0 + i * (bw + 3)
+        cv2.rectangle(img, (x, y_bottom - height), (x + bw, y_bottom), (70, 70, 70), -1)
+        h = int(round(height * max(0.0, v) / top))
+        cv2.rectangle(img, (x, y_bottom - h), (x + bw, y_bottom), colour, -1)
+
+
+def draw_overlay(frame: np.ndarray, *, steer_deg: float, steer_pred_deg: float,
+                 speed_kmh: float, speed_pred_kmh: float, p_hazard: float | None = None,
+                 caption: str | None = None, highlight: bool = False) -> np.ndarray:
+    """One frame with its gauges.
+
+    ``p_hazard``: the predictor's P(Hazardous) (verdict Hazardous when ≥ 0.5); None draws no
+    verdict. ``caption``: a line at the bottom (e.g. "t − 0.75 s"). ``highlight`` frames the
+    image in white (the selected time).
+    """
+    img = np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
+    h, w = img.shape[:2]
+    if w < MIN_WIDTH:
+        f = MIN_WIDTH / w
+        img = cv2.resize(img, (MIN_WIDTH, int(round(h * f))), interpolation=cv2.INTER_LINEAR)
+        h, w = img.shape[:2]
+    else:
+        img = img.copy()
+    s = w / 480.0  # sizes are laid out for a 480 px wide frame
+    pad = int(8 * s)
+    fs = 0.5 * s
+
+    # top: verdict badge + hazard confidence bar
+    if p_hazard is not None and p_hazard == p_hazard:
+        _panel(img, 0, 0, w, int(34 * s))
+        hazardous = p_hazard >= 0.5
+        label = "Hazardous" if hazardous else "Safe"
+        (tw, th), _ = cv2.getTextSize(label, FONT, fs * 1.1, max(1, int(2 * s)))
+        colour = HAZARD if hazardous else SAFE
+        cv2.rectangle(img, (pad - 3, pad - 3), (pad + tw + 6, pad + th + 6), colour, -1)
+        cv2.putText(img, label, (pad + 2, pad + th + 1), FONT, fs * 1.1, INK,
+                    max(1, int(2 * s)), cv2.LINE_AA)
+        bx0, bx1 = pad + tw + int(20 * s), w - pad - int(48 * s)
+        by0, by1 = pad, pad + th + 3
+        cv2.rectangle(img, (bx0, by0), (bx1, by1), (90, 90, 90), -1)
+        cv2.rectangle(img, (bx0, by0), (bx0 + int((bx1 - bx0) * p_hazard), by1),
+                      hazard_colour(p_hazard), -1)
+        mid = (bx0 + bx1) // 2
+        cv2.line(img, (mid, by0 - 2), (mid, by1 + 2), INK, 1)
+        _text(img, f"{p_hazard:.2f}", (bx1 + int(6 * s), by1), fs)
+
+    # bottom: wheel gauge, speed bars, values
+    panel_h = int(78 * s)
+    _panel(img, 0, h - panel_h, w, h)
+    radius = int(28 * s)
+    centre = (pad + radius + 2, h - panel_h // 2)
+    _wheel(img, centre, radius, steer_deg, steer_pred_deg, s)
+    tx = centre[0] + radius + int(12 * s)
+    _text(img, f"human {steer_deg:+.1f} deg", (tx, h - panel_h + int(28 * s)), fs, HUMAN_LIGHT)
+    _text(img, f"model {steer_pred_deg:+.1f} deg", (tx, h - panel_h + int(52 * s)), fs, MODEL_LIGHT)
+    bars_x = w - pad - int(130 * s)
+    _speed_bars(img, bars_x, h - int(8 * s), panel_h - int(16 * s), speed_kmh, speed_pred_kmh, s)
+    vx = bars_x + int(30 * s)
+    _text(img, f"{speed_kmh:.0f} km/h", (vx, h - panel_h + int(28 * s)), fs, HUMAN_LIGHT)
+    _text(img, f"{speed_pred_kmh:.0f} km/h", (vx, h - panel_h + int(52 * s)), fs, MODEL_LIGHT)
+    if caption:
+        (cw, _), _ = cv2.getTextSize(caption, FONT, fs, 1)
+        _text(img, caption, ((w - cw) // 2, h - panel_h - int(8 * s)), fs)
+    if highlight:
+        cv2.rectangle(img, (0, 0), (w - 1, h - 1), INK, max(2, int(4 * s)))
+    return img
+
+
+HUMAN_LIGHT = (120, 170, 255)   # the text versions of the two colours, lighter to read on dark
+MODEL_LIGHT = (110, 230, 130)
+
+
+def placeholder_frame(width: int, height: int, text: str = "no video for this frame") -> np.ndarray:
+    """A neutral grey frame for runs without video, so the gauges still show."""
+    img = np.full((height, width, 3), 96, dtype=np.uint8)
+    s = width / 480.0
+    (tw, th), _ = cv2.getTextSize(text, FONT, 0.6 * s, 1)
+    _text(img, text, ((width - tw) // 2, (height + th) // 2 - int(20 * s)), 0.6 * s)
+    return img
