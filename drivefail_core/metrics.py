@@ -1,0 +1,290 @@
+"""The paper's equations (Hecker, Dai, Van Gool, IV 2018), MAE and the peers' warning metrics.
+
+Numpy in, numpy out, vectorised: nothing here loops over frames. The exact definitions are in
+DESIGN.md ("Exact definitions"); the brute-force references are in ``tests/test_metrics.py``.
+
+Ranking a score (one sort) is the only O(N log N) step. :class:`Ranking` keeps that sort so that
+any number of flag arrays (one per failure threshold, one per horizon) can be scored against it
+in O(N) each — what the app needs on a slider move.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from .errors import DrivefailError
+
+__all__ = [
+    "failure_flags", "horizon_flags", "failure_reduction", "regular_interval_reduction",
+    "safety_gain", "mae", "warning_metrics", "Ranking", "reduction_curves",
+]
+
+
+# --- input checks -------------------------------------------------------------------------------
+
+def _vector(x, name: str, *, finite: bool = True) -> np.ndarray:
+    a = np.asarray(x)
+    if a.ndim == 0:
+        a = a.reshape(1)
+    if a.ndim != 1:
+        raise DrivefailError(f"{name}: expected a 1-d array, got shape {a.shape}")
+    if a.dtype.kind not in "biuf":
+        try:
+            a = a.astype(np.float64)
+        except (TypeError, ValueError):
+            raise DrivefailError(f"{name}: expected numbers, got dtype {a.dtype}") from None
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a) if finite else np.isnan(a)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            what = "finite numbers" if finite else "numbers (no NaN)"
+            raise DrivefailError(f"{name}: expected {what}, got {a[i]} at index {i} "
+                                 f"({int(bad.sum())} such values)")
+    return a
+
+
+def _same_length(**arrays: np.ndarray) -> int:
+    lengths = {k: len(v) for k, v in arrays.items()}
+    if len(set(lengths.values())) > 1:
+        raise DrivefailError(f"arrays differ in length: {lengths}")
+    return next(iter(lengths.values()))
+
+
+def _flags(x, name: str = "flags") -> np.ndarray:
+    a = _vector(x, name)
+    if a.dtype != bool:
+        if not np.isin(a, (0, 1)).all():
+            raise DrivefailError(f"{name}: expected booleans (0/1)")
+        a = a.astype(bool)
+    return a
+
+
+def _budgets(budgets) -> tuple[np.ndarray, bool]:
+    scalar = np.ndim(budgets) == 0
+    b = _vector(budgets, "budgets").astype(np.float64)
+    if ((b < 0) | (b > 1)).any():
+        raise DrivefailError(f"budgets: expected fractions in [0, 1], got {b[(b < 0) | (b > 1)][0]}")
+    return b, scalar
+
+
+def _out(values: np.ndarray, scalar: bool):
+    return float(values[0]) if scalar else values
+
+
+# --- Eq. 1 and Eq. 2 ----------------------------------------------------------------------------
+
+def failure_flags(steer_true, steer_pred, speed_true, speed_pred, t_a: float, t_s: float) -> np.ndarray:
+    """Per-frame failures g_t = (|A - Â| ≥ T_a) or (|S - Ŝ| ≥ T_s); degrees and km/h.
+
+    ≥ as in the paper (sgn(0) = 1). NaN or inf anywhere is an error, never a silent Safe.
+    """
+    a = _vector(steer_true, "steer_deg").astype(np.float64, copy=False)
+    ap = _vector(steer_pred, "steer_pred_deg").astype(np.float64, copy=False)
+    s = _vector(speed_true, "speed_kmh").astype(np.float64, copy=False)
+    sp = _vector(speed_pred, "speed_pred_kmh").astype(np.float64, copy=False)
+    _same_length(steer_deg=a, steer_pred_deg=ap, speed_kmh=s, speed_pred_kmh=sp)
+    for name, v in (("t_a", t_a), ("t_s", t_s)):
+        if not np.isfinite(v) or v < 0:
+            raise DrivefailError(f"{name}: expected a finite threshold ≥ 0, got {v}")
+    return (np.abs(a - ap) >= t_a) | (np.abs(s - sp) >= t_s)
+
+
+def _segment_ends(segment, n: int) -> np.ndarray:
+    """For each frame, the index of the last frame of its segment (a run of equal ids)."""
+    seg = np.asarray(segment)
+    if seg.ndim != 1 or len(seg) != n:
+        raise DrivefailError(f"segment: expected {n} ids (one per frame), got shape {seg.shape}")
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    ends = np.append(np.flatnonzero(seg[1:] != seg[:-1]), n - 1)
+    return np.repeat(ends, np.diff(ends, prepend=-1))
+
+
+def horizon_flags(flags, m: int = 8, segment=None) -> np.ndarray:
+    """g_[t,t+m] = g_t or … or g_{t+m}, the window cut at the end of its segment.
+
+    ``segment``: one id per frame (drive or chapter); each run of equal ids is its own segment,
+    so a window never reaches into the next drive. O(N): distance to the next failure.
+    """
+    g = _flags(flags)
+    if int(m) != m or m < 0:
+        raise DrivefailError(f"m: expected a whole number of samples ≥ 0, got {m}")
+    n = len(g)
+    idx = np.arange(n)
+    next_fail = np.where(g, idx, n)
+    next_fail = np.minimum.accumulate(next_fail[::-1])[::-1]
+    limit = idx + int(m)
+    if segment is not None:
+        np.minimum(limit, _segment_ends(segment, n), out=limit)
+    return next_fail <= limit
+
+
+# --- handover: failure reduction ----------------------------------------------------------------
+
+class Ranking:
+    """One score, sorted once (descending), with its tie groups.
+
+    ``reduction(flags, budgets)``, ``auroc(labels)``, ``average_precision(labels)`` cost O(N)
+    each for any labels — re-use one Ranking per score across thresholds and horizons.
+    """
+
+    def __init__(self, scores, name: str = "scores"):
+        s = _vector(scores, name, finite=False)
+        if s.dtype == bool:
+            s = s.astype(np.uint8)
+        self.n = len(s)
+        # Ascending argsort read backwards = descending; the order inside a tie group is
+        # irrelevant because everything below is evaluated at tie-group ends only.
+        self.order = np.argsort(s)[::-1]
+        desc = s[self.order]
+        # counts c_j: number of frames with score ≥ the j-th distinct score (descending)
+        self.group_ends = np.append(np.flatnonzero(desc[1:] != desc[:-1]) + 1, self.n)
+
+    def _check(self, labels, name: str) -> np.ndarray:
+        g = _flags(labels, name)
+        if len(g) != self.n:
+            raise DrivefailError(f"{name}: expected {self.n} values (one per score), got {len(g)}")
+        return g
+
+    def _cum_at_groups(self, g: np.ndarray) -> np.ndarray:
+        """Cumulative positives f_j at the tie-group ends (counts c_j = group_ends)."""
+        if self.n == 0:
+            return np.zeros(0, dtype=np.int64)
+        return np.cumsum(g[self.order], dtype=np.int64)[self.group_ends - 1]
+
+    def reduction(self, flags, budgets):
+        """Fraction of failures in the top b·N frames, expectation over random tie order."""
+        g = self._check(flags, "flags")
+        b, scalar = _budgets(budgets)
+        f = self._cum_at_groups(g)
+        total = int(f[-1]) if len(f) else 0
+        if total == 0:
+            return _out(np.full(len(b), np.nan), scalar)
+        xp = np.concatenate(([0], self.group_ends)).astype(np.float64)
+        fp = np.concatenate(([0], f)).astype(np.float64)
+        return _out(np.interp(b * self.n, xp, fp) / total, scalar)
+
+    def auroc(self, labels) -> float:
+        """P(score of a positive > score of a negative) + ½ P(tie) — the rank (Mann–Whitney) AUC."""
+        g = self._check(labels, "labels")
+        tp = self._cum_at_groups(g)
+        n_pos = int(tp[-1]) if len(tp) else 0
+        n_neg = self.n - n_pos
+        if n_pos == 0 or n_neg == 0:
+            return float("nan")
+        fp = self.group_ends - tp
+        pos = np.diff(tp, prepend=0)
+        neg = np.diff(fp, prepend=0)
+        neg_above = fp - neg  # negatives strictly above each group
+        # each positive beats the negatives below its group and half-ties the ones inside it
+        beaten = pos * (n_neg - neg_above - neg) + 0.5 * pos * neg
+        return float(beaten.sum() / (n_pos * n_neg))
+
+    def average_precision(self, labels) -> float:
+        """AP = Σ (R_j − R_{j−1}) P_j over distinct thresholds (scikit-learn's definition)."""
+        g = self._check(labels, "labels")
+        tp = self._cum_at_groups(g)
+        n_pos = int(tp[-1]) if len(tp) else 0
+        if n_pos == 0:
+            return float("nan")
+        precision = tp / self.group_ends
+        return float((np.diff(tp, prepend=0) * precision).sum() / n_pos)
+
+
+def failure_reduction(scores, flags, budgets):
+    """For each budget b in [0, 1]: the fraction of all failures (per-frame ``flags``) that fall
+    in the b·N frames with the highest ``scores``, handed to the human.
+
+    Ties and fractional b·N take the expectation over random tie order (interpolation through
+    the tie-group points (0, 0), (c_1, f_1), …, (N, F)). With no failures the result is NaN.
+    A scalar budget gives a float, an array of budgets an array.
+    """
+    return Ranking(scores).reduction(flags, budgets)
+
+
+def reduction_curves(scores: Mapping, flags, budgets) -> dict:
+    """Reduction curves of several scores for the same ``flags``, each score sorted once.
+
+    ``scores`` maps a name to an array or to a :class:`Ranking` (kept by the caller, e.g. the
+    app's per-run cache, so that a new threshold costs no sort at all).
+    """
+    g = _flags(flags)
+    out = {}
+    for name, s in scores.items():
+        ranking = s if isinstance(s, Ranking) else Ranking(s, name=str(name))
+        out[name] = ranking.reduction(g, budgets)
+    return out
+
+
+def regular_interval_reduction(flags, budgets, period: int | None = None, phase: int = 0):
+    """Handover at regular intervals, blind to the scene.
+
+    ``period=None``: the expectation over all phases, which is the budget itself (NaN without
+    failures). With ``period`` P (frames): the realised schedule in which the first ⌊b·P⌉ frames
+    of every period are manual, periods starting at frame ``phase``.
+    """
+    g = _flags(flags)
+    b, scalar = _budgets(budgets)
+    fail_at = np.flatnonzero(g)
+    if len(fail_at) == 0:
+        return _out(np.full(len(b), np.nan), scalar)
+    if period is None:
+        return _out(b.copy(), scalar)
+    if int(period) != period or period < 1:
+        raise DrivefailError(f"period: expected a whole number of frames ≥ 1, got {period}")
+    period = int(period)
+    manual = np.floor(b * period + 0.5)  # ⌊b·P⌉, halves up
+    pos_in_period = np.sort((fail_at - int(phase)) % period)
+    removed = np.searchsorted(pos_in_period, manual, side="left")
+    return _out(removed / len(fail_at), scalar)
+
+
+def safety_gain(r_model, r_base):
+    """Gain in safety over a baseline: (1 − r_base) / (1 − r_model) − 1 (the paper's Table 2).
+
+    The ratio of failures left: 60 % left by the baseline vs 13.3 % by the model is +349 %.
+    The model leaving no failures gives inf (NaN if neither leaves any).
+    """
+    scalar = np.ndim(r_model) == 0 and np.ndim(r_base) == 0
+    rm = np.asarray(r_model, dtype=np.float64)
+    rb = np.asarray(r_base, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = (1.0 - rb) / (1.0 - rm) - 1.0
+    return float(gain) if scalar else gain
+
+
+# --- driving accuracy and warning metrics ---------------------------------------------------------
+
+def mae(true, pred) -> float:
+    """Mean absolute error; NaN/inf inputs are an error (NaN for no values)."""
+    t = _vector(true, "true").astype(np.float64, copy=False)
+    p = _vector(pred, "pred").astype(np.float64, copy=False)
+    _same_length(true=t, pred=p)
+    return float(np.abs(t - p).mean()) if len(t) else float("nan")
+
+
+def warning_metrics(scores, labels, threshold: float = 0.5, *, ranking: Ranking | None = None) -> dict:
+    """A warning score against horizon labels, as the misbehaviour-prediction literature reads it.
+
+    ``precision``, ``recall``, ``f1`` of the decision ``score ≥ threshold``; ``auroc`` (rank
+    AUC, ties counted half) and ``auprc`` (average precision) over all thresholds. Undefined
+    values (no positives, no predicted positives) are NaN. Pass ``ranking`` (a :class:`Ranking`
+    of ``scores``) to skip the sort.
+    """
+    s = _vector(scores, "scores", finite=False)
+    g = _flags(labels, "labels")
+    _same_length(scores=s, labels=g)
+    rank = ranking if ranking is not None else Ranking(s)
+    warn = s >= threshold
+    tp = int(np.count_nonzero(warn & g))
+    n_warn = int(np.count_nonzero(warn))
+    n_pos = int(np.count_nonzero(g))
+    nan = float("nan")
+    return {
+        "precision": tp / n_warn if n_warn else nan,
+        "recall": tp / n_pos if n_pos else nan,
+        "f1": 2 * tp / (n_warn + n_pos) if (n_warn + n_pos) else nan,
+        "auroc": rank.auroc(g),
+        "auprc": rank.average_precision(g),
+    }

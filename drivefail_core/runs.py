@@ -1,0 +1,504 @@
+"""The run store: ``<data root>/runs/<run_id>/`` — write atomically, read + validate, list.
+
+A run folder holds ``run.json`` (what was run), ``frames.parquet`` (one row per evaluated frame)
+and ``metrics.json``, plus ``media/`` and ``models/`` as the run needs. :func:`compute_metrics`
+is the only place ``metrics.json`` is computed, so a run's metrics can always be reproduced from
+its frames with the public API (see docs/run-store.md).
+
+Writers build the whole run in a hidden temp folder beside the target and swap it into place in
+one step; a writer killed at any point leaves the previous version (or nothing) — never half a run.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import re
+import shutil
+import sys
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import DrivefailError
+from .metrics import (
+    Ranking, failure_flags, horizon_flags, mae, regular_interval_reduction, safety_gain,
+    warning_metrics,
+)
+
+RUN_JSON, FRAMES, METRICS = "run.json", "frames.parquet", "metrics.json"
+# Budgets of metrics.json: 0, 5, …, 100 % (the gain table reads 10 … 40 %).
+BUDGETS = tuple(round(0.05 * i, 2) for i in range(21))
+FRAME_COLUMNS = ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "steer_pred_deg",
+                 "speed_kmh", "speed_pred_kmh", "mc_score")
+FINITE_COLUMNS = ("t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh", "mc_score")
+TMP_PREFIX, OLD_PREFIX = ".tmp-", ".old-"
+_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+
+
+def hazard_column(t_a: float, t_s: float) -> str:
+    """Column name of the hazard head for threshold [t_a deg, t_s km/h]: ``hazard_ta5_ts2``."""
+    return f"hazard_ta{float(t_a):g}_ts{float(t_s):g}".replace(".", "p")
+
+
+# --- metrics.json ---------------------------------------------------------------------------------
+
+def _json_list(values) -> list:
+    """Floats for JSON: NaN/inf (undefined: no failures, or none left) become null."""
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, dtype=np.float64)]
+
+
+def _json_float(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
+    """``metrics.json`` of a run from its ``frames.parquet`` table and its ``run.json`` dict.
+
+    MAE (steering deg, speed km/h and m/s); for every hazard head in ``meta["hazard_heads"]``:
+    failure rate, failure reduction over ``BUDGETS`` for the learned head, MC dropout
+    (``mc_score``), regular-interval and random handover (their expectation = the budget) and the
+    oracle; safety gain of learned and MC dropout over regular interval; and the warning metrics
+    of the head at each horizon in ``meta["metrics_horizons_s"]`` (default 1, 2, 3 s), labels
+    ``horizon_flags(g, m=fps·s, segment=drive_id)``, decision at 0.5. NaN/inf → null.
+    """
+    heads = _check_heads(meta.get("hazard_heads"), RUN_JSON)
+    _check_frames(frames, heads, FRAMES)
+    fps = int(meta.get("fps", 4))
+    horizons_s = meta.get("metrics_horizons_s", [1, 2, 3])
+    budgets = np.array(BUDGETS)
+    a, ap = frames["steer_deg"].to_numpy(), frames["steer_pred_deg"].to_numpy()
+    s, sp = frames["speed_kmh"].to_numpy(), frames["speed_pred_kmh"].to_numpy()
+    segment = pd.factorize(frames["drive_id"])[0]
+    mc_rank = Ranking(frames["mc_score"].to_numpy(), name="mc_score")
+
+    thresholds = []
+    for head in heads:
+        g = failure_flags(a, ap, s, sp, head["t_a"], head["t_s"])
+        score = frames[head["column"]].to_numpy()
+        rank = Ranking(score, name=head["column"])
+        learned = rank.reduction(g, budgets)
+        mc = mc_rank.reduction(g, budgets)
+        regular = regular_interval_reduction(g, budgets)
+        oracle = Ranking(g).reduction(g, budgets)
+        warning = {}
+        for h in horizons_s:
+            labels = horizon_flags(g, m=int(round(fps * h)), segment=segment)
+            w = warning_metrics(score, labels, 0.5, ranking=rank)
+            warning[f"{h:g}"] = {k: _json_float(v) for k, v in w.items()}
+        thresholds.append({
+            "t_a": float(head["t_a"]), "t_s": float(head["t_s"]),
+            "column": head["column"], "kind": head.get("kind", "paper"),
+            "n_failures": int(g.sum()),
+            "failure_rate": _json_float(g.mean()) if len(g) else None,
+            "reduction": {
+                "learned": _json_list(learned), "mc_dropout": _json_list(mc),
+                "regular_interval": _json_list(regular), "random": _json_list(regular),
+                "oracle": _json_list(oracle),
+            },
+            "safety_gain": {
+                "learned": _json_list(safety_gain(learned, regular)),
+                "mc_dropout": _json_list(safety_gain(mc, regular)),
+            },
+            "warning": warning,
+        })
+    speed_mae_kmh = mae(s, sp)
+    return {
+        "n_frames": int(len(frames)),
+        "n_drives": int(segment.max() + 1) if len(frames) else 0,
+        "mae": {"steer_deg": _json_float(mae(a, ap)), "speed_kmh": _json_float(speed_mae_kmh),
+                "speed_ms": _json_float(speed_mae_kmh / 3.6)},
+        "budgets": list(BUDGETS),
+        "thresholds": thresholds,
+    }
+
+
+# --- validation -----------------------------------------------------------------------------------
+
+def _check_heads(heads, where) -> list[dict]:
+    if not isinstance(heads, list) or not heads:
+        raise DrivefailError(f"{where}: expected 'hazard_heads', a non-empty list of "
+                             '{"column", "t_a", "t_s"}')
+    out = []
+    for i, h in enumerate(heads):
+        if not isinstance(h, dict) or not {"column", "t_a", "t_s"} <= set(h):
+            raise DrivefailError(f"{where}: hazard_heads[{i}] must have 'column', 't_a', 't_s', got {h!r}")
+        try:
+            t_a, t_s = float(h["t_a"]), float(h["t_s"])
+        except (TypeError, ValueError):
+            raise DrivefailError(f"{where}: hazard_heads[{i}]: t_a/t_s must be numbers") from None
+        if not (math.isfinite(t_a) and math.isfinite(t_s) and t_a >= 0 and t_s >= 0):
+            raise DrivefailError(f"{where}: hazard_heads[{i}]: t_a/t_s must be finite and ≥ 0")
+        out.append({**h, "t_a": t_a, "t_s": t_s})
+    cols = [h["column"] for h in out]
+    if len(set(cols)) != len(cols):
+        raise DrivefailError(f"{where}: hazard_heads name a column twice: {cols}")
+    return out
+
+
+def _check_frames(frames: pd.DataFrame, heads: list[dict], where) -> None:
+    if not isinstance(frames, pd.DataFrame):
+        raise DrivefailError(f"{where}: expected a pandas DataFrame, got {type(frames).__name__}")
+    required = list(FRAME_COLUMNS) + [h["column"] for h in heads]
+    missing = [c for c in required if c not in frames.columns]
+    if missing:
+        raise DrivefailError(f"{where}: missing column(s) {', '.join(missing)}")
+    if frames.columns.duplicated().any():
+        raise DrivefailError(f"{where}: duplicate column(s) "
+                             f"{', '.join(frames.columns[frames.columns.duplicated()])}")
+    if frames["drive_id"].isna().any():
+        raise DrivefailError(f"{where}: column drive_id: empty at row {int(np.flatnonzero(frames['drive_id'].isna())[0])}")
+    numeric = [c for c in FRAME_COLUMNS if c != "drive_id"] + [h["column"] for h in heads]
+    for c in numeric:
+        if not pd.api.types.is_numeric_dtype(frames[c]) or pd.api.types.is_bool_dtype(frames[c]):
+            raise DrivefailError(f"{where}: column {c}: expected numbers, got {frames[c].dtype}")
+    for c in FINITE_COLUMNS:
+        v = frames[c].to_numpy(dtype=np.float64)
+        bad = ~np.isfinite(v)
+        if bad.any():
+            raise DrivefailError(f"{where}: column {c}: expected finite numbers, got {v[bad][0]} "
+                                 f"at row {int(np.flatnonzero(bad)[0])}")
+    for h in heads:
+        v = frames[h["column"]].to_numpy(dtype=np.float64)
+        bad = ~((v >= 0) & (v <= 1))
+        if bad.any():
+            raise DrivefailError(f"{where}: column {h['column']}: expected probabilities in [0, 1], "
+                                 f"got {v[bad][0]} at row {int(np.flatnonzero(bad)[0])}")
+    # Each drive is one contiguous block in time order: horizon windows rely on it.
+    seg = pd.factorize(frames["drive_id"])[0]
+    if len(seg) > 1:
+        new_block = np.flatnonzero(seg[1:] != seg[:-1]) + 1
+        starts = seg[np.concatenate(([0], new_block))]
+        if len(np.unique(starts)) != len(starts):
+            dup = pd.Series(starts).duplicated().to_numpy()
+            row = int(np.concatenate(([0], new_block))[np.flatnonzero(dup)[0]])
+            raise DrivefailError(f"{where}: drive {frames['drive_id'].iloc[row]!r} is split: its rows "
+                                 f"must be contiguous (again at row {row})")
+        t = frames["t"].to_numpy(dtype=np.float64)
+        back = (np.diff(t) <= 0) & (seg[1:] == seg[:-1])
+        if back.any():
+            row = int(np.flatnonzero(back)[0]) + 1
+            raise DrivefailError(f"{where}: column t: expected strictly increasing time within drive "
+                                 f"{frames['drive_id'].iloc[row]!r}, got {t[row]} after {t[row - 1]} at row {row}")
+
+
+def _check_run_id(run_id: str) -> str:
+    if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
+        raise DrivefailError(f"run id {run_id!r}: expected letters, digits, '.', '_' or '-' "
+                             "(starting with a letter or digit, at most 128)")
+    return run_id
+
+
+# --- writing --------------------------------------------------------------------------------------
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _dump_json(obj, path: Path) -> None:
+    path.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _fsync_tree(folder: Path) -> None:
+    if os.name != "posix":
+        return
+    for p in sorted(folder.rglob("*"), reverse=True) + [folder]:
+        fd = os.open(p, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two existing paths (Linux renameat2 RENAME_EXCHANGE); False if unsupported."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    rc = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
+    return rc == 0
+
+
+def _swap_into_place(tmp: Path, final: Path) -> None:
+    """Make ``tmp`` be ``final`` in one step; the previous ``final`` is removed afterwards."""
+    if not final.exists():
+        os.rename(tmp, final)
+        return
+    if _exchange(tmp, final):  # tmp now holds the previous version
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
+    # Portable fallback: two renames. A writer killed between them leaves the previous version
+    # as OLD_PREFIX<id>-…, which readers put back (see _recover).
+    old = final.parent / f"{OLD_PREFIX}{final.name}-{uuid.uuid4().hex[:8]}"
+    os.rename(final, old)
+    os.rename(tmp, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _recover(runs_dir: Path, run_id: str | None = None) -> None:
+    """Put back a previous version left aside by a writer killed between its two renames."""
+    if not runs_dir.is_dir():
+        return
+    for old in sorted(runs_dir.glob(f"{OLD_PREFIX}{run_id or ''}*")):
+        name = old.name[len(OLD_PREFIX):].rsplit("-", 1)[0]
+        if (run_id is None or name == run_id) and not (runs_dir / name).exists():
+            try:
+                os.rename(old, runs_dir / name)
+            except OSError:
+                pass
+
+
+def _clean_stale_temps(runs_dir: Path, run_id: str) -> None:
+    """Remove temp folders of ``run_id`` left by writers that are no longer running."""
+    for tmp in runs_dir.glob(f"{TMP_PREFIX}{run_id}-*"):
+        try:
+            pid = int(tmp.name.rsplit("-", 2)[-2])
+        except (ValueError, IndexError):
+            continue
+        if pid != os.getpid() and not _pid_alive(pid):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    if os.name != "posix":
+        return True  # cannot tell cheaply: keep it
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
+              media: dict | None = None) -> Path:
+    """Write run ``run_id`` under ``<data_root>/runs/``, replacing an existing one atomically.
+
+    ``frames``: the frames table (DESIGN.md's columns + one column per hazard head);
+    ``meta``: run.json (must have ``hazard_heads``; ``run_id``, ``created``,
+    ``drivefail_version``, ``fps`` 4, ``horizon`` 8, ``metrics_horizons_s`` [1, 2, 3] are
+    filled in when absent); ``media``: ``{relative path in the run: source file}`` to copy in
+    (e.g. ``{"media/d1.mp4": Path(...)}``). Every ``video`` named in ``frames`` must be among
+    them. Returns the run folder.
+    """
+    _check_run_id(run_id)
+    if not isinstance(meta, dict):
+        raise DrivefailError(f"{RUN_JSON}: expected a dict of run settings, got {type(meta).__name__}")
+    meta = {
+        "run_id": run_id,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "drivefail_version": _version(),
+        "source": "unknown", "splits": {}, "config": {},
+        "fps": 4, "horizon": 8, "mc_passes": None, "metrics_horizons_s": [1, 2, 3],
+        **meta,
+    }
+    meta["run_id"] = run_id
+    meta["hazard_heads"] = _check_heads(meta.get("hazard_heads"), RUN_JSON)
+    frames = frames.reset_index(drop=True)
+    metrics = compute_metrics(frames, meta)  # validates frames too
+
+    media = dict(media or {})
+    for rel, src in media.items():
+        relp = Path(rel)
+        if relp.is_absolute() or ".." in relp.parts or relp.as_posix() in (RUN_JSON, FRAMES, METRICS):
+            raise DrivefailError(f"media: {rel!r} must be a path inside the run (like media/x.mp4)")
+        if not Path(src).is_file():
+            raise DrivefailError(f"media: source file {src} for {rel!r} not found")
+    if "video" in frames.columns:
+        named = set(frames["video"].dropna().astype(str)) - {""}
+        missing = sorted(v for v in named if v not in {Path(r).as_posix() for r in media})
+        if missing:
+            raise DrivefailError(f"{FRAMES}: column video names {missing[0]!r}, which is not in the "
+                                 f"run's media ({len(missing)} missing)")
+
+    runs_dir = Path(data_root) / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    _recover(runs_dir, run_id)
+    _clean_stale_temps(runs_dir, run_id)
+    tmp = runs_dir / f"{TMP_PREFIX}{run_id}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    try:
+        for rel, src in media.items():
+            dst = tmp / rel
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+        frames.to_parquet(tmp / FRAMES, index=False)
+        _dump_json(meta, tmp / RUN_JSON)
+        _dump_json(metrics, tmp / METRICS)
+        _fsync_tree(tmp)
+        _swap_into_place(tmp, runs_dir / run_id)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return runs_dir / run_id
+
+
+# --- reading --------------------------------------------------------------------------------------
+
+def _load_json(path: Path) -> dict:
+    if not path.is_file():
+        raise DrivefailError(f"{path}: missing (not a complete run)")
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DrivefailError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(obj, dict):
+        raise DrivefailError(f"{path}: expected a JSON object, got {type(obj).__name__}")
+    return obj
+
+
+class Run:
+    """One run folder, validated on open; ``frames`` loads lazily."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not self.path.is_dir():
+            raise DrivefailError(f"{self.path}: run folder not found")
+        self.meta = _load_json(self.path / RUN_JSON)
+        self.hazard_heads = _check_heads(self.meta.get("hazard_heads"), self.path / RUN_JSON)
+        self.run_id = str(self.meta.get("run_id") or self.path.name)
+        self.metrics = _load_json(self.path / METRICS)
+        for key in ("mae", "budgets", "thresholds"):
+            if key not in self.metrics:
+                raise DrivefailError(f"{self.path / METRICS}: missing key {key!r}")
+        self._frames_schema()
+
+    def _frames_schema(self) -> None:
+        import pyarrow.parquet as pq
+
+        p = self.path / FRAMES
+        if not p.is_file():
+            raise DrivefailError(f"{p}: missing (not a complete run)")
+        try:
+            meta = pq.read_metadata(p)
+        except Exception as e:  # pyarrow raises several types for a corrupt file
+            raise DrivefailError(f"{p}: not a readable Parquet file ({e})") from None
+        names = set(meta.schema.names)
+        missing = [c for c in FRAME_COLUMNS if c not in names]
+        missing += [h["column"] for h in self.hazard_heads if h["column"] not in names]
+        if missing:
+            raise DrivefailError(f"{p}: missing column(s) {', '.join(missing)}"
+                                 + (" (named in run.json hazard_heads)" if any(
+                                     c.startswith("hazard") for c in missing) else ""))
+        self.n_frames = meta.num_rows
+
+    @cached_property
+    def frames(self) -> pd.DataFrame:
+        try:
+            return pd.read_parquet(self.path / FRAMES)
+        except Exception as e:
+            raise DrivefailError(f"{self.path / FRAMES}: cannot be read ({e})") from None
+
+    @property
+    def drive_ids(self) -> list[str]:
+        return list(pd.unique(self.frames["drive_id"]))
+
+    def read_frames(self, drive_id, video_frames, size: tuple[int, int] | None = None) -> np.ndarray:
+        """RGB uint8 frames (n, H, W, 3) of drive ``drive_id`` at the given ``video_frame``s.
+
+        ``size`` = (width, height) resizes. The video is the drive's ``video`` column (a path
+        inside the run); DrivefailError when the drive has no video.
+        """
+        from .frames import read_video_frames
+
+        f = self.frames
+        if "video" not in f.columns:
+            raise DrivefailError(f"{self.path / FRAMES}: no column video — this run has no frames")
+        videos = f.loc[f["drive_id"] == drive_id, "video"].dropna()
+        videos = videos[videos.astype(str) != ""]
+        if videos.empty:
+            raise DrivefailError(f"{self.path / FRAMES}: drive {drive_id!r} has no video")
+        video = self.path / str(videos.iloc[0])
+        return read_video_frames(video, video_frames, size=size)
+
+    def __repr__(self) -> str:
+        return f"Run({self.run_id!r}, {self.path})"
+
+
+def open_run(run_id_or_path, data_root=None) -> Run:
+    """A run by id (under ``<data_root>/runs/``, default ``data/``) or by folder path."""
+    s = str(run_id_or_path)
+    if isinstance(run_id_or_path, Path) or "/" in s or os.sep in s:
+        return Run(run_id_or_path)
+    runs_dir = Path(data_root if data_root is not None else "data") / "runs"
+    _recover(runs_dir, s)
+    if (runs_dir / s).is_dir():
+        return Run(runs_dir / s)
+    if Path(s).is_dir():
+        return Run(s)
+    known = [r.run_id for r in list_runs(runs_dir.parent)]
+    raise DrivefailError(f"run {s!r} not found under {runs_dir}"
+                         + (f" (runs: {', '.join(known)})" if known else " (no runs yet)"))
+
+
+@dataclass
+class RunInfo:
+    """A line of ``drivefail runs``: what a run is, or why it cannot be opened."""
+
+    run_id: str
+    path: Path
+    created: str | None = None
+    source: str | None = None
+    n_frames: int | None = None
+    n_drives: int | None = None
+    mae: dict | None = None
+    failure_rates: dict | None = None  # "[5°, 2 km/h]" -> rate, paper heads first
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def summary_line(self) -> str:
+        if self.error:
+            return f"{self.run_id}  BROKEN: {self.error}"
+        parts = [self.run_id, (self.created or "?")[:16].replace("T", " "), f"source={self.source}",
+                 f"{self.n_drives} drives", f"{self.n_frames:,} frames"]
+        m = self.mae or {}
+        if m.get("steer_deg") is not None and m.get("speed_ms") is not None:
+            parts.append(f"MAE {m['steer_deg']:.2f}° {m['speed_ms']:.2f} m/s")
+        if self.failure_rates:
+            parts.append("failures " + " ".join(f"{k} {v:.1%}" for k, v in
+                                                list(self.failure_rates.items())[:3]))
+        return "  ".join(parts)
+
+
+def list_runs(data_root) -> list[RunInfo]:
+    """Every run under ``<data_root>/runs/``, newest first; broken ones carry their error."""
+    runs_dir = Path(data_root) / "runs"
+    _recover(runs_dir)
+    if not runs_dir.is_dir():
+        return []
+    infos = []
+    for p in runs_dir.iterdir():
+        if p.name.startswith(".") or not p.is_dir():
+            continue
+        try:
+            run = Run(p)
+        except DrivefailError as e:
+            infos.append(RunInfo(run_id=p.name, path=p, error=str(e)))
+            continue
+        heads = sorted(run.metrics.get("thresholds", []), key=lambda h: h.get("kind") != "paper")
+        rates = {f"[{h['t_a']:g}°, {h['t_s']:g} km/h]": h["failure_rate"] for h in heads
+                 if h.get("failure_rate") is not None}
+        infos.append(RunInfo(run_id=run.run_id, path=p, created=run.meta.get("created"),
+                             source=run.meta.get("source"), n_frames=run.n_frames,
+                             n_drives=run.metrics.get("n_drives"), mae=run.metrics.get("mae"),
+                             failure_rates=rates))
+    infos.sort(key=lambda i: (i.created or "", i.run_id), reverse=True)
+    return infos

@@ -1,0 +1,205 @@
+"""Synthetic runs for tests and benchmarks: plausible frames tables without training anything.
+
+:func:`synthetic_frames` simulates drives on curvy roads near Helsinki (4 Hz): a human driver's
+steering and speed, a driving model whose errors concentrate in "hard" stretches (sharp curves,
+intersections, dense traffic), hazard heads that rise in the seconds before the model fails, and
+a weakly informative MC-dropout score. :func:`write_synthetic_run` stores one through
+:func:`drivefail_core.runs.write_run`, so it is a valid run in every respect (optionally with a
+small real video per drive). Nothing here is a result: it is test material.
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import DrivefailError
+from .metrics import failure_flags
+from .runs import hazard_column, open_run, write_run
+
+PAPER_THRESHOLDS = ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0))
+GRID_T_A = (3.0, 5.0, 7.0, 10.0, 14.0)
+GRID_T_S = (1.0, 2.0, 3.0, 5.0, 8.0)
+HELSINKI = (60.1699, 24.9384)
+FPS = 4
+WHEELBASE_M, STEER_RATIO = 2.7, 15.0
+WEATHER = ("clear", "overcast", "rain", "snow")
+
+
+def synthetic_heads(grid: bool = True) -> list[dict]:
+    """``run.json`` hazard heads: the paper's three, plus a T_a × T_s grid when ``grid``."""
+    heads = [{"column": hazard_column(a, s), "t_a": a, "t_s": s, "kind": "paper"}
+             for a, s in PAPER_THRESHOLDS]
+    if grid:
+        heads += [{"column": hazard_column(a, s), "t_a": a, "t_s": s, "kind": "grid"}
+                  for a in GRID_T_A for s in GRID_T_S if (a, s) not in PAPER_THRESHOLDS]
+    return heads
+
+
+def _smooth(x: np.ndarray, width: int) -> np.ndarray:
+    """Moving average (same length) — cheap low-pass noise."""
+    if width <= 1:
+        return x
+    c = np.cumsum(np.concatenate(([0.0], x)))
+    half = width // 2
+    lo = np.clip(np.arange(len(x)) - half, 0, len(x))
+    hi = np.clip(np.arange(len(x)) + half + 1, 0, len(x))
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def _frames_to_next(g: np.ndarray, segment_end: np.ndarray) -> np.ndarray:
+    """Frames until the next failure in the same segment (inf when none is left)."""
+    n = len(g)
+    idx = np.arange(n)
+    nxt = np.minimum.accumulate(np.where(g, idx, n)[::-1])[::-1]
+    return np.where(nxt <= segment_end, nxt - idx, np.inf)
+
+
+def _drive(rng: np.random.Generator, n: int, index: int) -> dict:
+    """One drive's human signals, GPS track and difficulty, vectorised over its frames."""
+    dt = 1.0 / FPS
+    # Curvature (1/m): gentle bends plus sharp turns at "intersections".
+    kappa = _smooth(rng.normal(0, 0.004, n), 41) * 6
+    n_turns = max(1, n // 240)
+    turns = rng.integers(0, n, n_turns)
+    turn_sign = rng.choice([-1.0, 1.0], n_turns)
+    bump = np.zeros(n)
+    np.add.at(bump, turns, turn_sign)
+    kappa += _smooth(bump, 17) * 17 * rng.uniform(0.02, 0.05)
+    intersection = np.clip(_smooth(np.abs(bump), 25) * 25, 0, 1)
+    traffic = np.clip(_smooth(rng.normal(0, 1, n), 161) * 6 + 0.3, 0, 1)
+    speed_kmh = np.clip(55 - 900 * np.abs(kappa) - 25 * traffic
+                        + _smooth(rng.normal(0, 3, n), 21) * 4, 3, 100)
+    v_ms = speed_kmh / 3.6
+    heading = rng.uniform(0, 2 * np.pi) + np.cumsum(kappa * v_ms * dt)
+    x_m = np.cumsum(v_ms * np.cos(heading) * dt)
+    y_m = np.cumsum(v_ms * np.sin(heading) * dt)
+    lat0 = HELSINKI[0] + rng.uniform(-0.03, 0.03)
+    lon0 = HELSINKI[1] + rng.uniform(-0.06, 0.06)
+    lat = lat0 + y_m / 111_320.0
+    lon = lon0 + x_m / (111_320.0 * np.cos(np.radians(lat0)))
+    steer_deg = np.degrees(np.arctan(WHEELBASE_M * kappa)) * STEER_RATIO
+    steer_deg += _smooth(rng.normal(0, 0.8, n), 5)
+    difficulty = np.clip(0.55 * np.abs(kappa) / 0.02 + 0.6 * intersection + 0.35 * traffic, 0, 1)
+    return {"steer_deg": steer_deg, "speed_kmh": speed_kmh, "lat": lat, "lon": lon,
+            "difficulty": difficulty, "traffic": traffic, "curvature": kappa,
+            "weather": WEATHER[index % len(WEATHER)]}
+
+
+def synthetic_frames(n_frames: int, n_drives: int | None = None, seed: int = 0, *,
+                     grid: bool = True, scenes: bool = True, video: bool = False) -> pd.DataFrame:
+    """A plausible ``frames.parquet`` table of ``n_frames`` rows over ``n_drives`` drives.
+
+    Columns: DESIGN.md's run-store columns, a hazard column per :func:`synthetic_heads`
+    (rising before that threshold's failures), ``mc_score``, ``scene_weather``,
+    ``scene_traffic`` and ``scene_curvature_1pm`` when ``scenes``, and ``video`` /
+    ``video_frame`` (``media/<drive_id>.mp4``) when ``video``. Same seed, same table.
+    """
+    n_frames = int(n_frames)
+    if n_drives is None:
+        n_drives = int(np.clip(n_frames // 2400, 1, 200))
+    if n_frames < 2 * n_drives or n_drives < 1:
+        raise DrivefailError(f"synthetic_frames: need at least 2 frames per drive, got "
+                             f"{n_frames} frames for {n_drives} drives")
+    rng = np.random.default_rng(seed)
+    sizes = np.full(n_drives, n_frames // n_drives)
+    sizes[: n_frames % n_drives] += 1
+    drives = [_drive(rng, int(n), i) for i, n in enumerate(sizes)]
+    cat = lambda k: np.concatenate([d[k] for d in drives])  # noqa: E731
+    drive_ids = np.repeat([f"sim-{i + 1:04d}" for i in range(n_drives)], sizes)
+    frame = np.concatenate([np.arange(n) for n in sizes])
+    steer, speed, difficulty = cat("steer_deg"), cat("speed_kmh"), cat("difficulty")
+
+    # The model: close to the human on easy road, wrong in hard stretches (errors ~ difficulty²).
+    hard = difficulty ** 2
+    steer_pred = steer + _smooth(rng.normal(0, 1, n_frames), 3) * (3.4 + 14 * hard)
+    speed_pred = np.maximum(speed + _smooth(rng.normal(0, 1, n_frames), 3) * (1.0 + 6 * hard), 0)
+
+    ends = np.cumsum(sizes) - 1
+    segment_end = np.repeat(ends, sizes)
+    df = pd.DataFrame({
+        "drive_id": drive_ids, "frame": frame, "t": frame / FPS,
+        "lat": cat("lat"), "lon": cat("lon"),
+        "steer_deg": steer, "steer_pred_deg": steer_pred,
+        "speed_kmh": speed, "speed_pred_kmh": speed_pred,
+    })
+    # MC dropout: the model's spread grows a little where it struggles — weakly informative.
+    df["mc_score"] = (0.4 * difficulty + np.abs(rng.normal(0, 0.5, n_frames))).astype(np.float32)
+    noise = _smooth(rng.normal(0, 1, n_frames), 9) * 3.0
+    for head in synthetic_heads(grid):
+        g = failure_flags(steer, steer_pred, speed, speed_pred, head["t_a"], head["t_s"])
+        ahead = _frames_to_next(g, segment_end)  # the head sees 2 s ahead: rises before failures
+        logit = -2.0 + 1.2 * np.exp(-ahead / 6.0) + 0.8 * difficulty + noise
+        df[head["column"]] = (1.0 / (1.0 + np.exp(-logit))).astype(np.float32)
+    if scenes:
+        df["scene_weather"] = np.repeat([d["weather"] for d in drives], sizes)
+        df["scene_traffic"] = cat("traffic").astype(np.float32)
+        df["scene_curvature_1pm"] = cat("curvature").astype(np.float32)
+    if video:
+        df["video"] = np.char.add(np.char.add("media/", drive_ids.astype(str)), ".mp4")
+        df["video_frame"] = frame
+    return df
+
+
+def frame_marker(video_frame: int) -> int:
+    """The grey level of the marker square in frame ``video_frame`` of a synthetic video."""
+    return 40 + (int(video_frame) * 37) % 176
+
+
+def write_synthetic_video(path, steer_deg, speed_kmh, size: tuple[int, int] = (128, 96)) -> Path:
+    """A small mp4v video, one frame per row: a road bending with the steering, and a marker
+    square (top-left, grey level :func:`frame_marker`) that tells which frame it is."""
+    import cv2
+
+    w, h = size
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(FPS), (w, h))
+    if not out.isOpened():
+        raise DrivefailError(f"{path}: OpenCV cannot write an mp4v video here")
+    try:
+        horizon = h // 2
+        for i, (a, v) in enumerate(zip(steer_deg, speed_kmh)):
+            img = np.empty((h, w, 3), np.uint8)
+            img[:horizon] = (200, 170, 120)  # sky (BGR)
+            img[horizon:] = (70, 110, 70)  # grass
+            vx = int(w / 2 - np.clip(a, -180, 180) / 180 * w / 2)  # vanishing point follows steering
+            road = np.array([[w * 0.1, h], [w * 0.9, h], [vx + 3, horizon], [vx - 3, horizon]], np.int32)
+            cv2.fillConvexPoly(img, road, (90, 90, 90))
+            cv2.line(img, (w // 2, h), (vx, horizon), (230, 230, 230), 1)
+            bar = int(np.clip(v / 100, 0, 1) * (w - 8))
+            cv2.rectangle(img, (4, h - 6), (4 + bar, h - 3), (0, 200, 255), -1)
+            m = frame_marker(i)
+            img[2:18, 2:18] = (m, m, m)
+            out.write(img)
+    finally:
+        out.release()
+    return path
+
+
+def write_synthetic_run(data_root, run_id: str = "synthetic", n_frames: int = 2000,
+                        n_drives: int | None = None, seed: int = 0, *, with_video: bool = False,
+                        grid: bool = True, scenes: bool = True, video_size=(128, 96)):
+    """Write a synthetic run through :func:`write_run` and return it opened (a ``Run``).
+
+    ``with_video``: one small real mp4v video per drive in ``media/`` (frame explorer tests).
+    """
+    frames = synthetic_frames(n_frames, n_drives, seed, grid=grid, scenes=scenes, video=with_video)
+    ids = list(pd.unique(frames["drive_id"]))
+    meta = {
+        "source": "synthetic", "splits": {"1": [], "2": [], "3": ids},
+        "config": {"generator": "drivefail_core.testing.synthetic_frames", "seed": seed,
+                   "n_frames": int(n_frames)},
+        "fps": FPS, "horizon": 8, "mc_passes": 20, "hazard_heads": synthetic_heads(grid),
+    }
+    with tempfile.TemporaryDirectory(prefix="drivefail-synth-") as tmp:
+        media = {}
+        if with_video:
+            for drive_id, rows in frames.groupby("drive_id", sort=False):
+                rel = f"media/{drive_id}.mp4"
+                media[rel] = write_synthetic_video(Path(tmp) / rel, rows["steer_deg"].to_numpy(),
+                                                   rows["speed_kmh"].to_numpy(), video_size)
+        path = write_run(data_root, run_id, frames, meta, media=media)
+    return open_run(path)
