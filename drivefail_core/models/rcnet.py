@@ -1,0 +1,134 @@
+"""RCNet, the paper's Recurrent Convolutional Network (Hecker, Dai, Van Gool 2018, §III-C, Fig. 1).
+
+Inputs for the sample at time t (eq. 1): the frames V_{t-3..t} (k = 4, current frame included),
+the past steering-wheel angles A_{t-4..t-1} and speeds S_{t-4..t-1} (k = 4 samples before t).
+
+    frame ──► CNN encoder (shared, ResNet) ──► fc(1024)-ReLU-[drop]-fc(1024)-ReLU-[drop] ─┐ ×4
+    LSTM(visual, 128 hidden, 4 layers) over the 4 frame features ───────── last output (128)
+    LSTM(steering, 16 hidden, 2 layers) over A_{t-4..t-1} ──────────────── last output (16)
+    LSTM(speed,    16 hidden, 2 layers) over S_{t-4..t-1} ──────────────── last output (16)
+    concat (160) ──► task heads
+      driving : fc(512)-ReLU-[drop]-fc(1) for steering and for speed (normalised targets, L2)
+      failure : fc(512)-ReLU-[drop]-fc(2) per paper threshold (Safe / Hazardous, cross entropy)
+                + a grid head: one logit per (T_a, T_s) on GRID_T_A × GRID_T_S (BCE), monotone
+                  by construction: a looser threshold never gets a higher hazard probability.
+
+Batches of overlapping windows share frames, so the model takes the *unique* frames of a batch
+and an index ``frame_idx`` (B, 4) into them: every frame goes through the CNN (and the visual FC)
+once per batch instead of up to four times. Dropout sits only after the CNN (the FC layers and
+the heads), so MC dropout can reuse one encoder pass: see :meth:`RCNet.visual_hidden` and
+:meth:`RCNet.head_pass`.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .resnet import build_encoder
+
+K = 4  # frames (and past signal samples) per window
+PAPER_THRESHOLDS = ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0))  # [T_a deg, T_s km/h], paper Fig. 3
+GRID_T_A = (2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 15.0, 20.0)  # deg, log-ish spacing over the sliders
+GRID_T_S = (1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0)  # km/h
+
+# ImageNet statistics: the pretrained torchvision encoders expect them
+_MEAN = (0.485, 0.456, 0.406)
+_STD = (0.229, 0.224, 0.225)
+
+
+def _mlp(d_in: int, d_hidden: int, d_out: int, dropout: float) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, d_hidden), nn.ReLU(inplace=True), nn.Dropout(dropout),
+                         nn.Linear(d_hidden, d_out))
+
+
+def monotone_grid(raw: torch.Tensor) -> torch.Tensor:
+    """(B, n_a, n_s) unconstrained → logits non-increasing along both threshold axes.
+
+    Row 0: L[0, j] = raw[0, 0] − Σ_{0<j'≤j} softplus(raw[0, j']). Row i: L[i] = cummin_j(L[i−1] −
+    softplus(raw[i])). Any strictly decreasing grid can be written this way, so the constraint
+    costs no expressiveness; it only rules out an inconsistent ordering.
+    """
+    inc = F.softplus(raw)
+    first = raw[:, 0, :1] - torch.cat([torch.zeros_like(inc[:, 0, :1]),
+                                       inc[:, 0, 1:].cumsum(-1)], dim=-1)
+    rows = [first]
+    for i in range(1, raw.shape[1]):
+        rows.append(torch.cummin(rows[-1] - inc[:, i], dim=-1).values)
+    return torch.stack(rows, dim=1)
+
+
+class RCNet(nn.Module):
+    def __init__(self, encoder: str = "small", task: str = "driving", *, fc_dim: int = 1024,
+                 dropout: float = 0.5, paper_thresholds=PAPER_THRESHOLDS, grid_t_a=GRID_T_A,
+                 grid_t_s=GRID_T_S):
+        super().__init__()
+        if task not in ("driving", "failure"):
+            raise ValueError(f"task {task!r}: expected 'driving' or 'failure'")
+        self.task = task
+        self.encoder_name = encoder
+        self.encoder = build_encoder(encoder)
+        self.encoder.fc = nn.Identity()  # the ImageNet classifier is not used
+        self.register_buffer("pixel_mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("pixel_std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+        self.visual_fc1 = nn.Linear(self.encoder.feature_dim, fc_dim)
+        self.visual_fc2 = nn.Linear(fc_dim, fc_dim)
+        self.drop = nn.Dropout(dropout)
+        self.lstm_visual = nn.LSTM(fc_dim, 128, num_layers=4, batch_first=True)
+        self.lstm_steer = nn.LSTM(1, 16, num_layers=2, batch_first=True)
+        self.lstm_speed = nn.LSTM(1, 16, num_layers=2, batch_first=True)
+        d = 128 + 16 + 16
+        if task == "driving":
+            self.steer_head = _mlp(d, 512, 1, dropout)
+            self.speed_head = _mlp(d, 512, 1, dropout)
+        else:
+            self.paper_thresholds = tuple(tuple(map(float, t)) for t in paper_thresholds)
+            self.grid_t_a = tuple(map(float, grid_t_a))
+            self.grid_t_s = tuple(map(float, grid_t_s))
+            self.paper_heads = nn.ModuleList(_mlp(d, 512, 2, dropout) for _ in paper_thresholds)
+            self.grid_head = _mlp(d, 512, len(self.grid_t_a) * len(self.grid_t_s), dropout)
+            with torch.no_grad():  # start with small steps between cells: softplus(-3) ≈ 0.05
+                self.grid_head[-1].bias.fill_(-3.0)
+                self.grid_head[-1].bias[0] = 0.0
+
+    # -- the three stages; forward() chains them ---------------------------------------------
+    def encode(self, frames: torch.Tensor) -> torch.Tensor:
+        """(U, 3, H, W) uint8 RGB → (U, D) CNN features."""
+        x = (frames.float() / 255.0 - self.pixel_mean) / self.pixel_std
+        return self.encoder.features(x)
+
+    def visual_hidden(self, feats: torch.Tensor) -> torch.Tensor:
+        """First visual FC + ReLU: deterministic (no dropout before it), so MC passes reuse it."""
+        return F.relu(self.visual_fc1(feats))
+
+    def head_pass(self, hidden: torch.Tensor, frame_idx: torch.Tensor, steer_past: torch.Tensor,
+                  speed_past: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Everything after the first visual FC, for windows ``frame_idx`` (B, 4) into the U
+        frames of ``hidden``; ``steer_past``/``speed_past`` (B, 4) normalised, oldest first."""
+        v = self.drop(F.relu(self.visual_fc2(self.drop(hidden))))  # per unique frame, once
+        v, _ = self.lstm_visual(v[frame_idx])
+        a, _ = self.lstm_steer(steer_past.unsqueeze(-1))
+        s, _ = self.lstm_speed(speed_past.unsqueeze(-1))
+        z = torch.cat([v[:, -1], a[:, -1], s[:, -1]], dim=-1)
+        if self.task == "driving":
+            return {"steer": self.steer_head(z).squeeze(-1), "speed": self.speed_head(z).squeeze(-1)}
+        raw = self.grid_head(z).view(-1, len(self.grid_t_a), len(self.grid_t_s))
+        return {"paper_logits": torch.stack([h(z) for h in self.paper_heads], dim=1),  # (B, P, 2)
+                "grid_logits": monotone_grid(raw)}  # (B, n_a, n_s)
+
+    def forward(self, frames, frame_idx, steer_past, speed_past):
+        return self.head_pass(self.visual_hidden(self.encode(frames)), frame_idx, steer_past,
+                              speed_past)
+
+    def dropout_modules(self):
+        return [m for m in self.modules() if isinstance(m, nn.Dropout)]
+
+    def trunk_state_dict(self) -> dict:
+        """Encoder, visual FC and LSTMs: what the failure predictor inherits (paper §IV-A)."""
+        return {k: v for k, v in self.state_dict().items()
+                if not k.startswith(("steer_head", "speed_head", "paper_heads", "grid_head"))}
+
+
+def hazard_probabilities(out: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Failure outputs → (paper heads P(Hazardous) (B, P), grid P(Hazardous) (B, n_a, n_s))."""
+    return out["paper_logits"].softmax(-1)[..., 1], torch.sigmoid(out["grid_logits"])
