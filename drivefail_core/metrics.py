@@ -79,15 +79,22 @@ def failure_flags(steer_true, steer_pred, speed_true, speed_pred, t_a: float, t_
 
     ≥ as in the paper (sgn(0) = 1). NaN or inf anywhere is an error, never a silent Safe.
     """
-    a = _vector(steer_true, "steer_deg").astype(np.float64, copy=False)
-    ap = _vector(steer_pred, "steer_pred_deg").astype(np.float64, copy=False)
-    s = _vector(speed_true, "speed_kmh").astype(np.float64, copy=False)
-    sp = _vector(speed_pred, "speed_pred_kmh").astype(np.float64, copy=False)
-    _same_length(steer_deg=a, steer_pred_deg=ap, speed_kmh=s, speed_pred_kmh=sp)
     for name, v in (("t_a", t_a), ("t_s", t_s)):
         if not np.isfinite(v) or v < 0:
             raise DrivefailError(f"{name}: expected a finite threshold ≥ 0, got {v}")
-    return (np.abs(a - ap) >= t_a) | (np.abs(s - sp) >= t_s)
+    cols = {"steer_deg": steer_true, "steer_pred_deg": steer_pred,
+            "speed_kmh": speed_true, "speed_pred_kmh": speed_pred}
+    arrays = {k: np.asarray(v) for k, v in cols.items()}
+    if any(a.ndim != 1 or a.dtype.kind not in "iuf" for a in arrays.values()):
+        arrays = {k: _vector(v, k).astype(np.float64) for k, v in cols.items()}
+    _same_length(**arrays)
+    a, ap, s, sp = arrays.values()
+    d_steer, d_speed = np.abs(a - ap), np.abs(s - sp)
+    # A NaN or inf in any input makes its difference non-finite: one check per pair.
+    if not (np.isfinite(d_steer).all() and np.isfinite(d_speed).all()):
+        for k, v in cols.items():
+            _vector(v, k)  # raises, naming the column and index
+    return (d_steer >= t_a) | (d_speed >= t_s)
 
 
 def _segment_ends(segment, n: int) -> np.ndarray:
@@ -111,85 +118,90 @@ def horizon_flags(flags, m: int = 8, segment=None) -> np.ndarray:
     if int(m) != m or m < 0:
         raise DrivefailError(f"m: expected a whole number of samples ≥ 0, got {m}")
     n = len(g)
-    idx = np.arange(n)
-    next_fail = np.where(g, idx, n)
+    idx = np.arange(n, dtype=np.int32 if n < 2**31 - 2 - m else np.int64)
+    next_fail = np.where(g, idx, idx.dtype.type(n))
     next_fail = np.minimum.accumulate(next_fail[::-1])[::-1]
-    limit = idx + int(m)
+    limit = idx + idx.dtype.type(m)
     if segment is not None:
-        np.minimum(limit, _segment_ends(segment, n), out=limit)
+        np.minimum(limit, _segment_ends(segment, n), out=limit, casting="unsafe")
     return next_fail <= limit
 
 
 # --- handover: failure reduction ----------------------------------------------------------------
 
 class Ranking:
-    """One score, sorted once (descending), with its tie groups.
+    """One score, sorted once, for scoring any labels against it.
 
-    ``reduction(flags, budgets)``, ``auroc(labels)``, ``average_precision(labels)`` cost O(N)
-    each for any labels — re-use one Ranking per score across thresholds and horizons.
+    Everything is read off two sorted arrays — all scores, and the scores of the positive
+    frames — with binary searches, so a new set of labels (another threshold, another horizon)
+    costs one gather and a sort of its positives only, never a sort of N with an index payload.
     """
 
     def __init__(self, scores, name: str = "scores"):
         s = _vector(scores, name, finite=False)
         if s.dtype == bool:
             s = s.astype(np.uint8)
+        self.name = name
+        self.scores = s
+        self.sorted = np.sort(s)  # ascending
         self.n = len(s)
-        # Ascending argsort read backwards = descending; the order inside a tie group is
-        # irrelevant because everything below is evaluated at tie-group ends only.
-        self.order = np.argsort(s)[::-1]
-        desc = s[self.order]
-        # counts c_j: number of frames with score ≥ the j-th distinct score (descending)
-        self.group_ends = np.append(np.flatnonzero(desc[1:] != desc[:-1]) + 1, self.n)
 
-    def _check(self, labels, name: str) -> np.ndarray:
+    def _positives(self, labels, name: str) -> np.ndarray:
+        """Sorted scores of the positive frames."""
         g = _flags(labels, name)
         if len(g) != self.n:
-            raise DrivefailError(f"{name}: expected {self.n} values (one per score), got {len(g)}")
-        return g
+            raise DrivefailError(f"{name}: expected {self.n} values (one per {self.name}), got {len(g)}")
+        return np.sort(self.scores[g])
 
-    def _cum_at_groups(self, g: np.ndarray) -> np.ndarray:
-        """Cumulative positives f_j at the tie-group ends (counts c_j = group_ends)."""
-        if self.n == 0:
-            return np.zeros(0, dtype=np.int64)
-        return np.cumsum(g[self.order], dtype=np.int64)[self.group_ends - 1]
+    def _count_ge(self, v) -> np.ndarray:
+        return self.n - np.searchsorted(self.sorted, v, side="left")
 
     def reduction(self, flags, budgets):
-        """Fraction of failures in the top b·N frames, expectation over random tie order."""
-        g = self._check(flags, "flags")
+        """Fraction of failures in the top b·N frames, expectation over random tie order.
+
+        DESIGN.md's interpolation through the tie-group points (c_j, f_j), evaluated only in
+        the tie group that holds rank b·N: the group of the ⌈b·N⌉-th highest score.
+        """
+        pos = self._positives(flags, "flags")
         b, scalar = _budgets(budgets)
-        f = self._cum_at_groups(g)
-        total = int(f[-1]) if len(f) else 0
+        total = len(pos)
         if total == 0:
             return _out(np.full(len(b), np.nan), scalar)
-        xp = np.concatenate(([0], self.group_ends)).astype(np.float64)
-        fp = np.concatenate(([0], f)).astype(np.float64)
-        return _out(np.interp(b * self.n, xp, fp) / total, scalar)
+        k = b * self.n
+        rank = np.clip(np.ceil(k).astype(np.int64) - 1, 0, self.n - 1)
+        v = self.sorted[self.n - 1 - rank]
+        c_hi = self._count_ge(v)  # frames scored ≥ v: the group's end c_j
+        c_lo = self.n - np.searchsorted(self.sorted, v, side="right")  # > v: c_{j-1}
+        f_hi = total - np.searchsorted(pos, v, side="left")
+        f_lo = total - np.searchsorted(pos, v, side="right")
+        f = f_lo + (k - c_lo) / (c_hi - c_lo) * (f_hi - f_lo)
+        return _out(f / total, scalar)
 
     def auroc(self, labels) -> float:
         """P(score of a positive > score of a negative) + ½ P(tie) — the rank (Mann–Whitney) AUC."""
-        g = self._check(labels, "labels")
-        tp = self._cum_at_groups(g)
-        n_pos = int(tp[-1]) if len(tp) else 0
-        n_neg = self.n - n_pos
+        pos = self._positives(labels, "labels")
+        n_pos, n_neg = len(pos), self.n - len(pos)
         if n_pos == 0 or n_neg == 0:
             return float("nan")
-        fp = self.group_ends - tp
-        pos = np.diff(tp, prepend=0)
-        neg = np.diff(fp, prepend=0)
-        neg_above = fp - neg  # negatives strictly above each group
-        # each positive beats the negatives below its group and half-ties the ones inside it
-        beaten = pos * (n_neg - neg_above - neg) + 0.5 * pos * neg
+        below_all = np.searchsorted(self.sorted, pos, side="left")
+        tied_all = np.searchsorted(self.sorted, pos, side="right") - below_all
+        below_pos = np.searchsorted(pos, pos, side="left")
+        tied_pos = np.searchsorted(pos, pos, side="right") - below_pos
+        beaten = (below_all - below_pos) + 0.5 * (tied_all - tied_pos)
         return float(beaten.sum() / (n_pos * n_neg))
 
     def average_precision(self, labels) -> float:
         """AP = Σ (R_j − R_{j−1}) P_j over distinct thresholds (scikit-learn's definition)."""
-        g = self._check(labels, "labels")
-        tp = self._cum_at_groups(g)
-        n_pos = int(tp[-1]) if len(tp) else 0
+        pos = self._positives(labels, "labels")
+        n_pos = len(pos)
         if n_pos == 0:
             return float("nan")
-        precision = tp / self.group_ends
-        return float((np.diff(tp, prepend=0) * precision).sum() / n_pos)
+        starts = np.flatnonzero(np.concatenate(([True], pos[1:] != pos[:-1])))
+        values = pos[starts]  # distinct scores of positives; other thresholds add no recall
+        new_tp = np.diff(np.append(starts, n_pos))
+        tp = n_pos - starts  # positives scored ≥ value
+        precision = tp / self._count_ge(values)
+        return float((new_tp * precision).sum() / n_pos)
 
 
 def failure_reduction(scores, flags, budgets):
