@@ -19,10 +19,11 @@ def _data_root(args) -> Path:
 # --- core (issue: core) -------------------------------------------------------------------------
 
 def cmd_validate(args) -> int:
-    from .sources import load_drive, summarize_drive
+    from .sources import load_drives, summarize_drive
 
-    drive = load_drive(args.path, format=args.format)
-    print(summarize_drive(drive))
+    # one line per drive: a Drive360 CSV holds one drive per chapter, other paths one drive
+    for drive in load_drives(args.path, format=args.format):
+        print(summarize_drive(drive))
     return 0
 
 
@@ -83,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where runs/ and the demo data live (default: $DRIVEFAIL_DATA_ROOT or data/)")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("validate", help="load a drive and print a one-line summary")
+    s = sub.add_parser("validate", help="load a drive and print a one-line summary "
+                       "(one per chapter for a Drive360 CSV)")
     s.add_argument("path")
     s.add_argument("--format", default="auto",
                    choices=["auto", "native", "drive360", "comma2k19", "udacity"])

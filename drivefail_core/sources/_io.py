@@ -1,6 +1,7 @@
 """Small readers shared by the loaders: tables and JSON with errors that name the file."""
 from __future__ import annotations
 
+import csv
 import json
 import os
 from pathlib import Path
@@ -23,6 +24,12 @@ def read_csv(path: Path, **kw) -> pd.DataFrame:
     except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
         raise DrivefailError(f"{path}: not a readable CSV table ({_first_line(e)})") from None
     first = 1 if kw.get("header", "infer") is None else 2
+    if first == 2:  # pandas renames a repeated name to "name.1": catch it in the raw header
+        names = _raw_header(path)
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise DrivefailError(f"{path}: duplicate column(s) {', '.join(map(repr, dup))} in "
+                                 "the header; each column must appear once")
     df.index = np.arange(first, first + len(df))
     return df
 
@@ -57,6 +64,14 @@ def header_fields(path: Path) -> list[str]:
     except UnicodeDecodeError:
         return []
     return [p.strip().strip('"') for p in text.strip().split(",")]
+
+
+def _raw_header(path: Path) -> list[str]:
+    try:
+        with open(path, newline="", encoding="utf-8-sig", errors="replace") as f:
+            return [c.strip() for c in next(csv.reader(f), [])]
+    except (OSError, csv.Error):
+        return []
 
 
 def _first_line(e: Exception) -> str:
