@@ -122,8 +122,9 @@ def horizon_flags(flags, m: int = 8, segment=None) -> np.ndarray:
     next_fail = np.where(g, idx, idx.dtype.type(n))
     next_fail = np.minimum.accumulate(next_fail[::-1])[::-1]
     limit = idx + idx.dtype.type(m)
-    if segment is not None:
-        np.minimum(limit, _segment_ends(segment, n), out=limit, casting="unsafe")
+    # "no failure ahead" is encoded as n: the window must stop at the last frame to miss it
+    ends = _segment_ends(segment, n) if segment is not None else n - 1
+    np.minimum(limit, ends, out=limit, casting="unsafe")
     return next_fail <= limit
 
 

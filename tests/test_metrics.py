@@ -1,0 +1,356 @@
+"""The paper's metrics against brute-force Python versions (loops, enumerated tie orders)."""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivefail_core import (
+    DrivefailError, failure_flags, failure_reduction, horizon_flags, mae,
+    regular_interval_reduction, safety_gain, warning_metrics,
+)
+from drivefail_core.metrics import Ranking, reduction_curves
+
+settings.register_profile("drivefail", max_examples=150, deadline=None)
+settings.load_profile("drivefail")
+
+
+# --- brute-force references -----------------------------------------------------------------------
+
+def brute_flags(a, ap, s, sp, t_a, t_s):
+    return [abs(x - y) >= t_a or abs(u - v) >= t_s for x, y, u, v in zip(a, ap, s, sp)]
+
+
+def brute_horizon(flags, m, segment=None):
+    n = len(flags)
+    seg = list(segment) if segment is not None else [0] * n
+    out = []
+    for t in range(n):
+        hit = False
+        for u in range(t, min(t + m, n - 1) + 1):
+            if seg[u] != seg[t] or any(seg[w] != seg[t] for w in range(t, u)):
+                break
+            hit = hit or bool(flags[u])
+        out.append(hit)
+    return out
+
+
+def brute_reduction_enumerated(scores, flags, b):
+    """Expectation over every tie order: average over all orderings sorted by score descending."""
+    n = len(scores)
+    total = sum(flags)
+    if total == 0:
+        return math.nan
+    k = b * n
+    whole, frac = int(math.floor(k)), k - math.floor(k)
+    values = []
+    for perm in itertools.permutations(range(n)):
+        if any(scores[perm[i]] < scores[perm[i + 1]] for i in range(n - 1)):
+            continue  # not a descending order
+        removed = sum(flags[i] for i in perm[:whole])
+        if whole < n:
+            removed += frac * flags[perm[whole]]
+        values.append(removed / total)
+    return sum(values) / len(values)
+
+
+def brute_reduction_groups(scores, flags, b):
+    """The same expectation by walking tie groups from the top, in plain Python."""
+    n, total = len(scores), sum(flags)
+    if total == 0:
+        return math.nan
+    k = b * n
+    removed, taken = 0.0, 0
+    for value in sorted(set(scores), reverse=True):
+        members = [i for i in range(n) if scores[i] == value]
+        fails = sum(flags[i] for i in members)
+        if taken + len(members) <= k:
+            removed += fails
+            taken += len(members)
+        else:
+            removed += (k - taken) * fails / len(members)
+            break
+    return removed / total
+
+
+def brute_regular(flags, b, period, phase):
+    fails = [i for i, f in enumerate(flags) if f]
+    if not fails:
+        return math.nan
+    manual = math.floor(b * period + 0.5)
+    return sum(1 for i in fails if (i - phase) % period < manual) / len(fails)
+
+
+def brute_auroc(scores, labels):
+    pos = [s for s, y in zip(scores, labels) if y]
+    neg = [s for s, y in zip(scores, labels) if not y]
+    if not pos or not neg:
+        return math.nan
+    wins = sum(1.0 if p > q else 0.5 if p == q else 0.0 for p in pos for q in neg)
+    return wins / (len(pos) * len(neg))
+
+
+def brute_average_precision(scores, labels):
+    """scikit-learn's average_precision_score: Σ (R_n − R_{n−1}) P_n over distinct thresholds."""
+    n_pos = sum(labels)
+    if n_pos == 0:
+        return math.nan
+    ap, prev_recall = 0.0, 0.0
+    for thr in sorted(set(scores), reverse=True):
+        sel = [y for s, y in zip(scores, labels) if s >= thr]
+        recall = sum(sel) / n_pos
+        ap += (recall - prev_recall) * (sum(sel) / len(sel))
+        prev_recall = recall
+    return ap
+
+
+def close(x, y, tol=1e-9):
+    return (math.isnan(x) and math.isnan(y)) or abs(x - y) <= tol
+
+
+# --- strategies -------------------------------------------------------------------------------------
+
+tied_scores = st.lists(st.sampled_from([0.0, 0.25, 0.5, 0.75, 1.0]), min_size=1, max_size=40)
+budget = st.floats(0.0, 1.0)
+
+
+@st.composite
+def scores_and_flags(draw, max_size=40, tied=True):
+    n = draw(st.integers(1, max_size))
+    if tied:
+        scores = draw(st.lists(st.sampled_from([0.0, 0.3, 0.6, 1.0]), min_size=n, max_size=n))
+    else:
+        scores = draw(st.lists(st.floats(-1e6, 1e6), min_size=n, max_size=n))
+    flags = draw(st.lists(st.booleans(), min_size=n, max_size=n))
+    return scores, flags
+
+
+# --- failure_flags --------------------------------------------------------------------------------
+
+@given(st.lists(st.tuples(*[st.floats(-720, 720)] * 2, *[st.floats(0, 400)] * 2), min_size=1, max_size=50),
+       st.floats(0, 30), st.floats(0, 30))
+def test_failure_flags_matches_loop(rows, t_a, t_s):
+    a, ap, s, sp = map(list, zip(*rows))
+    assert failure_flags(a, ap, s, sp, t_a, t_s).tolist() == brute_flags(a, ap, s, sp, t_a, t_s)
+
+
+def test_failure_flags_uses_greater_or_equal():
+    # exactly at the threshold is a failure (the paper's sgn(0) = 1)
+    g = failure_flags([0.0, 0.0, 0.0], [5.0, 4.999, 0.0], [10.0, 10.0, 10.0], [10.0, 10.0, 12.0], 5.0, 2.0)
+    assert g.tolist() == [True, False, True]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("column", range(4))
+def test_failure_flags_rejects_non_finite(bad, column):
+    cols = [np.zeros(5) for _ in range(4)]
+    cols[column][3] = bad
+    names = ["steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"]
+    with pytest.raises(DrivefailError, match=rf"{names[column]}.*index 3"):
+        failure_flags(*cols, 5.0, 2.0)
+
+
+def test_failure_flags_rejects_bad_shapes_and_thresholds():
+    with pytest.raises(DrivefailError, match="length"):
+        failure_flags([1, 2], [1], [1, 2], [1, 2], 5, 2)
+    with pytest.raises(DrivefailError, match="t_a"):
+        failure_flags([1], [1], [1], [1], np.nan, 2)
+    with pytest.raises(DrivefailError, match="numbers"):
+        failure_flags(["a"], [1], [1], [1], 5, 2)
+
+
+# --- horizon_flags -----------------------------------------------------------------------------------
+
+@given(st.lists(st.tuples(st.booleans(), st.integers(0, 2)), min_size=0, max_size=60), st.integers(0, 10))
+def test_horizon_matches_loop(rows, m):
+    flags = [f for f, _ in rows]
+    segment = [s for _, s in rows]
+    assert horizon_flags(flags, m=m, segment=segment).tolist() == brute_horizon(flags, m, segment)
+    assert horizon_flags(flags, m=m).tolist() == brute_horizon(flags, m)
+
+
+def test_horizon_hand_example():
+    g = [0, 0, 0, 1, 0, 0, 0, 0, 1]
+    assert horizon_flags(g, m=2).astype(int).tolist() == [0, 1, 1, 1, 0, 0, 1, 1, 1]
+    # the window never reaches into the next drive
+    seg = ["a", "a", "a", "b", "b", "b", "b", "b", "b"]
+    assert horizon_flags(g, m=2, segment=seg).astype(int).tolist() == [0, 0, 0, 1, 0, 0, 1, 1, 1]
+    assert horizon_flags(g, m=0).tolist() == [bool(x) for x in g]
+
+
+def test_horizon_rejects_bad_input():
+    with pytest.raises(DrivefailError, match="m"):
+        horizon_flags([0, 1], m=-1)
+    with pytest.raises(DrivefailError, match="segment"):
+        horizon_flags([0, 1], m=2, segment=[0])
+    with pytest.raises(DrivefailError, match="booleans"):
+        horizon_flags([0, 2])
+
+
+# --- failure_reduction -------------------------------------------------------------------------------
+
+@given(st.integers(1, 6).flatmap(lambda n: st.tuples(
+    st.lists(st.sampled_from([0.0, 0.5, 1.0]), min_size=n, max_size=n),
+    st.lists(st.booleans(), min_size=n, max_size=n))), budget)
+@settings(max_examples=80)
+def test_reduction_is_expectation_over_tie_orders(sf, b):
+    scores, flags = sf
+    assert close(failure_reduction(scores, flags, b), brute_reduction_enumerated(scores, flags, b))
+
+
+@given(scores_and_flags(tied=True), st.lists(budget, min_size=1, max_size=5))
+def test_reduction_matches_group_walk_tied(sf, budgets):
+    scores, flags = sf
+    got = failure_reduction(scores, flags, budgets)
+    assert isinstance(got, np.ndarray) and got.shape == (len(budgets),)
+    for b, r in zip(budgets, got):
+        assert close(r, brute_reduction_groups(scores, flags, b))
+
+
+@given(scores_and_flags(tied=False), budget)
+def test_reduction_matches_group_walk_distinct(sf, b):
+    scores, flags = sf
+    assert close(failure_reduction(scores, flags, b), brute_reduction_groups(scores, flags, b))
+
+
+@given(scores_and_flags(), st.lists(budget, min_size=2, max_size=8))
+def test_reduction_is_monotone_bounded_and_below_oracle(sf, budgets):
+    scores, flags = sf
+    b = np.sort(budgets)
+    r = failure_reduction(scores, flags, b)
+    if not any(flags):
+        assert np.isnan(r).all()
+        return
+    assert (np.diff(r) >= -1e-12).all()
+    assert failure_reduction(scores, flags, 0.0) == 0.0
+    assert failure_reduction(scores, flags, 1.0) == pytest.approx(1.0)
+    assert (failure_reduction(flags, flags, b) >= r - 1e-12).all()
+
+
+def test_reduction_hand_examples():
+    scores = [0.9, 0.5, 0.5, 0.1]
+    flags = [1, 0, 1, 0]
+    # top 1 = the 0.9 failure; top 2 takes half of the {0.5, 0.5} tie group (one failure in it)
+    assert failure_reduction(scores, flags, [0, 0.25, 0.5, 0.75, 1]).tolist() == [0, 0.5, 0.75, 1, 1]
+    assert failure_reduction(scores, flags, 0.375) == pytest.approx(0.625)  # 1.5 frames
+    assert np.isnan(failure_reduction(scores, [0, 0, 0, 0], 0.5))
+    # a constant score is random handover: reduction = budget
+    assert failure_reduction(np.zeros(10), [1] * 3 + [0] * 7, 0.3) == pytest.approx(0.3)
+    # the oracle: min(b·N, F) / F
+    g = np.array([1, 1, 0, 0, 0, 0, 0, 0, 0, 0], bool)
+    assert failure_reduction(g, g, [0.1, 0.2, 0.5]).tolist() == [0.5, 1.0, 1.0]
+
+
+def test_reduction_rejects_bad_input():
+    with pytest.raises(DrivefailError, match="budgets"):
+        failure_reduction([1, 2], [1, 0], 1.5)
+    with pytest.raises(DrivefailError, match="scores.*NaN"):
+        failure_reduction([np.nan, 1.0], [1, 0], 0.5)
+    with pytest.raises(DrivefailError, match="flags"):
+        failure_reduction([0.1, 0.2], [1, 0, 1], 0.5)
+
+
+@given(scores_and_flags(), scores_and_flags())
+def test_ranking_reused_across_flags_and_curves(sf1, sf2):
+    scores, flags = sf1
+    other_flags = (sf2[1] * len(scores))[: len(scores)]
+    budgets = np.linspace(0, 1, 11)
+    ranking = Ranking(scores)
+    for g in (flags, other_flags):
+        expect = failure_reduction(scores, g, budgets)
+        np.testing.assert_array_equal(ranking.reduction(g, budgets), expect)
+        curves = reduction_curves({"a": scores, "b": ranking, "c": np.asarray(scores)[::-1].copy()}, g, budgets)
+        np.testing.assert_array_equal(curves["a"], expect)
+        np.testing.assert_array_equal(curves["b"], expect)
+        np.testing.assert_array_equal(curves["c"], failure_reduction(np.asarray(scores)[::-1], g, budgets))
+
+
+# --- regular_interval_reduction --------------------------------------------------------------------
+
+@given(st.lists(st.booleans(), min_size=1, max_size=60), budget, st.integers(1, 12), st.integers(-20, 20))
+def test_regular_interval_realised_matches_loop(flags, b, period, phase):
+    got = regular_interval_reduction(flags, b, period=period, phase=phase)
+    assert close(got, brute_regular(flags, b, period, phase))
+
+
+@given(st.lists(st.booleans(), min_size=1, max_size=40), st.integers(1, 10), st.integers(0, 10))
+def test_regular_interval_expectation_over_phases_is_the_budget(flags, period, manual):
+    manual = min(manual, period)
+    b = manual / period
+    flags = flags * period  # a whole number of periods, so every phase is equally represented
+    if not any(flags):
+        assert np.isnan(regular_interval_reduction(flags, b))
+        return
+    by_phase = [regular_interval_reduction(flags, b, period=period, phase=p) for p in range(period)]
+    assert np.mean(by_phase) == pytest.approx(b)
+    assert regular_interval_reduction(flags, b) == pytest.approx(b)
+
+
+def test_regular_interval_array_budgets_and_errors():
+    r = regular_interval_reduction(np.ones(10, bool), [0, 0.3, 0.5], period=4, phase=1)
+    assert r.tolist() == [0.0, 0.3, 0.5]  # manual frames 1,5,9 then 1,2,5,6,9
+    with pytest.raises(DrivefailError, match="period"):
+        regular_interval_reduction([1, 0], 0.5, period=0)
+
+
+# --- safety_gain, MAE --------------------------------------------------------------------------------
+
+def test_safety_gain_reads_table_2():
+    # 40 % budget, loosest threshold: regular interval leaves 60 % of the failures, the learned
+    # predictor 13.3 % — the paper's +349.9 %, impossible as a ratio of reductions.
+    gain = safety_gain(1 - 0.1334, 0.40)
+    assert gain == pytest.approx(3.499, abs=0.005)
+    assert f"{gain:+.0%}" == "+350%"
+    assert safety_gain(0.4, 0.4) == 0.0
+    assert safety_gain(0.0, 0.5) == pytest.approx(-0.5)  # worse than the baseline
+    np.testing.assert_allclose(safety_gain(np.array([0.5, 0.8]), np.array([0.2, 0.2])), [0.6, 3.0])
+    assert safety_gain(1.0, 0.5) == math.inf and math.isnan(safety_gain(1.0, 1.0))
+
+
+@given(st.lists(st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)), min_size=1, max_size=30))
+def test_mae_matches_loop(rows):
+    t, p = zip(*rows)
+    assert mae(t, p) == pytest.approx(sum(abs(x - y) for x, y in rows) / len(rows), rel=1e-12, abs=1e-12)
+
+
+def test_mae_rejects_non_finite():
+    with pytest.raises(DrivefailError, match="pred"):
+        mae([1, 2], [1, np.inf])
+
+
+# --- warning metrics ------------------------------------------------------------------------------------
+
+@given(scores_and_flags(), st.sampled_from([0.0, 0.3, 0.5, 0.9]))
+def test_warning_metrics_match_loops(sf, threshold):
+    scores, labels = sf
+    w = warning_metrics(scores, labels, threshold)
+    tp = sum(1 for s, y in zip(scores, labels) if s >= threshold and y)
+    n_warn = sum(1 for s in scores if s >= threshold)
+    n_pos = sum(labels)
+    assert close(w["precision"], tp / n_warn if n_warn else math.nan)
+    assert close(w["recall"], tp / n_pos if n_pos else math.nan)
+    assert close(w["f1"], 2 * tp / (n_warn + n_pos) if n_warn + n_pos else math.nan)
+    assert close(w["auroc"], brute_auroc(scores, labels))
+    assert close(w["auprc"], brute_average_precision(scores, labels))
+
+
+@given(scores_and_flags(tied=False))
+def test_warning_metrics_distinct_scores(sf):
+    scores, labels = sf
+    w = warning_metrics(scores, labels)
+    assert close(w["auroc"], brute_auroc(scores, labels))
+    assert close(w["auprc"], brute_average_precision(scores, labels))
+
+
+def test_warning_metrics_hand_example():
+    # scikit-learn gives roc_auc 0.875 and average_precision 0.8333 for this
+    w = warning_metrics([0.9, 0.5, 0.5, 0.1], [1, 0, 1, 0])
+    assert w == pytest.approx({"precision": 2 / 3, "recall": 1.0, "f1": 0.8,
+                               "auroc": 0.875, "auprc": 5 / 6})
+    perfect = warning_metrics([0.1, 0.2, 0.8, 0.9], [0, 0, 1, 1])
+    assert perfect["auroc"] == 1.0 and perfect["auprc"] == 1.0
+    assert math.isnan(warning_metrics([0.1, 0.2], [0, 0])["auroc"])
