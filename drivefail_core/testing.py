@@ -17,9 +17,9 @@ import pandas as pd
 
 from .errors import DrivefailError
 from .metrics import failure_flags
+from .paper import PAPER_THRESHOLDS
 from .runs import hazard_column, open_run, write_run
 
-PAPER_THRESHOLDS = ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0))
 GRID_T_A = (3.0, 5.0, 7.0, 10.0, 14.0)
 GRID_T_S = (1.0, 2.0, 3.0, 5.0, 8.0)
 HELSINKI = (60.1699, 24.9384)
