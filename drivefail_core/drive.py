@@ -240,8 +240,10 @@ def _check_gaps(t: np.ndarray, x: np.ndarray, col: str, where: str, row, row_lab
     bad = np.flatnonzero((ends > starts) & (lens > MAX_GAP_S + 1e-9))
     if bad.size:
         b = bad[0]
-        raise DrivefailError(f"{where}: column {col!r} is empty from t = {t[starts[b]]:g} s "
-                             f"({row_label} {row(starts[b])}) for {lens[b]:.2f} s; "
+        first, last = row(starts[b]), row(ends[b] - 1)
+        rows = f"{row_label} {first}" if first == last else f"{row_label}s {first}-{last}"
+        raise DrivefailError(f"{where}: column {col!r} is empty at {rows}: no value for "
+                             f"{lens[b]:.2f} s (t = {t_from[b]:g} s to {t_to[b]:g} s); "
                              f"gaps up to {MAX_GAP_S:g} s can be filled")
 
 

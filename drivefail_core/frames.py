@@ -1,9 +1,14 @@
 """Reading frames: from a video (OpenCV) or from one image file per row. RGB uint8 out."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-import cv2
+# FFmpeg's own log lines ("moov atom not found") would break the one-line error contract; the
+# errors raised here say what is wrong. Set OPENCV_FFMPEG_LOGLEVEL yourself to see them.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
+import cv2  # noqa: E402
 import numpy as np
 
 from .errors import DrivefailError

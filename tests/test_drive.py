@@ -169,13 +169,13 @@ def test_time_jump_longer_than_a_second():
 def test_long_nan_gap_names_column_and_time():
     df = table()
     df.loc[10:25, "steer_deg"] = np.nan  # 0.9 .. 2.6 s: 1.7 s without a value
-    rejects(df, "'steer_deg'", "t = 1 s", "1.70 s", "row 10")
+    rejects(df, "'steer_deg'", "rows 10-25", "1.70 s", "t = 0.9 s to 2.6 s")
 
 
 def test_long_nan_gap_at_the_end():
     df = table()
     df.loc[25:, "speed_kmh"] = np.nan
-    rejects(df, "'speed_kmh'", "t = 2.5 s")
+    rejects(df, "'speed_kmh'", "rows 25-40", "t = 2.4 s to 4 s")
 
 
 def test_column_all_nan():
