@@ -11,6 +11,7 @@ the expected value over random tie order), so the app shows what ``metrics.json`
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -18,10 +19,12 @@ import numpy as np
 import pandas as pd
 
 from .errors import DrivefailError
+from .metrics import safety_gain
+from .paper import PAPER_GAIN_BUDGETS as GAIN_BUDGETS, PAPER_THRESHOLDS
+from .roads import road_paths
+from .runs import hazard_column
 
 FPS = 4
-PAPER_THRESHOLDS: tuple[tuple[float, float], ...] = ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0))
-GAIN_BUDGETS: tuple[float, ...] = (0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40)
 CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
 METHODS = ("learned", "mc_dropout", "regular_interval", "random", "oracle")
 METHOD_LABELS = {
@@ -35,11 +38,6 @@ REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_
 SAFE_RGB = (30, 160, 70)
 HAZARD_RGB = (220, 35, 35)
 HUMAN_RGB = (40, 110, 230)
-
-
-def hazard_column(t_a: float, t_s: float) -> str:
-    """Column name of the hazard head trained for [t_a deg, t_s km/h] (architecture.md)."""
-    return f"hazard_ta{float(t_a):g}_ts{float(t_s):g}".replace(".", "p")
 
 
 @dataclass(frozen=True)
@@ -122,14 +120,6 @@ def _interp_reduction(ends: np.ndarray, sorted_flags: np.ndarray,
     return np.interp(np.asarray(budgets, dtype=np.float64) * n, xs, ys) / total
 
 
-def safety_gain(r_model, r_base):
-    """(1 − r_base) / (1 − r_model) − 1 (DESIGN.md; the paper's Table 2)."""
-    r_model = np.asarray(r_model, dtype=np.float64)
-    r_base = np.asarray(r_base, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (1.0 - r_base) / (1.0 - r_model) - 1.0
-
-
 class RunAnalysis:
     """Per-run precomputation behind every interactive view.
 
@@ -178,6 +168,8 @@ class RunAnalysis:
         self._flags: OrderedDict = OrderedDict()
         self._cell_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._cell_size: dict = {}
+        self._roads = None
+        self._lock = threading.Lock()  # one analysis is shared by every app session of the run
         self._xy = None
 
     # -- selection ------------------------------------------------------------------------------
@@ -206,14 +198,17 @@ class RunAnalysis:
     def flags(self, t_a: float, t_s: float) -> np.ndarray:
         """g_t = (|A − Â| ≥ T_a) OR (|S − Ŝ| ≥ T_s) per frame (≥, as DESIGN.md says)."""
         key = (float(t_a), float(t_s))
-        if key in self._flags:
-            self._flags.move_to_end(key)
-            return self._flags[key]
+        with self._lock:
+            g = self._flags.get(key)
+            if g is not None:
+                self._flags.move_to_end(key)
+                return g
         g = (self.steer_err_deg >= key[0]) | (self.speed_err_kmh >= key[1])
         g.flags.writeable = False
-        self._flags[key] = g
-        if len(self._flags) > 8:
-            self._flags.popitem(last=False)
+        with self._lock:
+            self._flags[key] = g
+            while len(self._flags) > 8:
+                self._flags.popitem(last=False)
         return g
 
     def failure_rate(self, t_a: float, t_s: float, mask=None) -> float:
@@ -324,6 +319,27 @@ class RunAnalysis:
                 "speed_ms": speed_kmh / 3.6}
 
     # -- maps -----------------------------------------------------------------------------------
+    def road_paths(self) -> list[np.ndarray]:
+        """Road outlines from all the run's GPS traces (cached; the same for every threshold)."""
+        if self._roads is None:
+            if not self.has_gps:
+                self._roads = []
+            else:
+                self._roads = road_paths(self.frames["lat"].to_numpy(), self.frames["lon"].to_numpy(),
+                                         self.drive_codes)
+        return self._roads
+
+    def view_centre(self, mask=None) -> tuple[float, float, float]:
+        """(lat, lon, zoom) that frames the selected frames' GPS."""
+        _, _, ok, lat, lon = self._project()
+        sel = ok if mask is None else ok & mask
+        if not sel.any():
+            return 0.0, 0.0, 1.0
+        la, lo = lat[sel], lon[sel]
+        span_deg = max(float(np.ptp(la)), float(np.ptp(lo)) * math.cos(math.radians(float(la.mean()))), 1e-4)
+        zoom = float(np.clip(math.log2(360.0 / span_deg) - 1.2, 1, 18))
+        return float((la.min() + la.max()) / 2), float((lo.min() + lo.max()) / 2), zoom
+
     def _project(self):
         """Equirectangular metres around the run's mean position (enough for city-sized runs)."""
         if self._xy is None:

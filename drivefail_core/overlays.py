@@ -17,6 +17,7 @@ SAFE = (30, 160, 70)
 INK = (245, 245, 245)
 SHADE = (20, 20, 20)
 MIN_WIDTH = 320           # frames are upscaled to this so the text stays readable
+MAX_WIDTH = 640           # and large camera frames downscaled (the strip shows several)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
@@ -76,9 +77,10 @@ def draw_overlay(frame: np.ndarray, *, steer_deg: float, steer_pred_deg: float,
     """
     img = np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
     h, w = img.shape[:2]
-    if w < MIN_WIDTH:
-        f = MIN_WIDTH / w
-        img = cv2.resize(img, (MIN_WIDTH, int(round(h * f))), interpolation=cv2.INTER_LINEAR)
+    if w < MIN_WIDTH or w > MAX_WIDTH:
+        target = MIN_WIDTH if w < MIN_WIDTH else MAX_WIDTH
+        img = cv2.resize(img, (target, int(round(h * target / w))),
+                         interpolation=cv2.INTER_LINEAR if w < target else cv2.INTER_AREA)
         h, w = img.shape[:2]
     else:
         img = img.copy()

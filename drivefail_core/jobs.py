@@ -1,0 +1,105 @@
+"""Building the demo in the background, for the app's "Build the demo" page.
+
+The build (``pipeline.build_demo``) runs in a child process, so a long CPU-bound job never
+holds the server's interpreter: every other session stays responsive. Progress comes back as
+lines ``@@progress <json>`` on the child's stdout; everything else it prints is kept as the log.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+MARK = "@@progress "
+
+
+class DemoBuild:
+    """One background ``build_demo`` for one data root (start once, poll ``snapshot()``)."""
+
+    def __init__(self, data_root, force: bool = False):
+        self.data_root = Path(data_root)
+        self.force = force
+        self._lock = threading.Lock()
+        self._proc: subprocess.Popen | None = None
+        self.stage = "waiting"
+        self.fraction = 0.0
+        self.log: deque[str] = deque(maxlen=40)
+        self.started: float | None = None
+        self.finished: float | None = None
+        self.returncode: int | None = None
+
+    @property
+    def running(self) -> bool:
+        return self._proc is not None and self.returncode is None
+
+    def start(self) -> None:
+        with self._lock:
+            if self.running:
+                return
+            self.stage, self.fraction, self.returncode, self.finished = "starting", 0.0, None, None
+            self.log.clear()
+            self.started = time.time()
+            env = dict(os.environ, PYTHONUNBUFFERED="1")
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "drivefail_core.jobs", str(self.data_root)]
+                + (["--force"] if self.force else []),
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        proc = self._proc
+        for line in proc.stdout:
+            line = line.rstrip("\n")
+            if line.startswith(MARK):
+                try:
+                    msg = json.loads(line[len(MARK):])
+                    with self._lock:
+                        self.stage = str(msg.get("stage", self.stage))
+                        self.fraction = float(min(max(msg.get("fraction", 0.0), 0.0), 1.0))
+                except (ValueError, TypeError):
+                    pass
+            elif line.strip():
+                with self._lock:
+                    self.log.append(line)
+        rc = proc.wait()
+        with self._lock:
+            self.returncode = rc
+            self.finished = time.time()
+            if rc == 0:
+                self.stage, self.fraction = "done", 1.0
+
+    def cancel(self) -> None:
+        with self._lock:
+            if self.running:
+                self._proc.terminate()
+
+    def snapshot(self) -> dict:
+        with self._lock:
+            return {"running": self.running, "stage": self.stage, "fraction": self.fraction,
+                    "returncode": self.returncode, "log": list(self.log),
+                    "elapsed_s": (self.finished or time.time()) - self.started
+                    if self.started else 0.0}
+
+
+def _main(argv: list[str]) -> int:
+    from .errors import DrivefailError
+    from .pipeline import build_demo
+
+    def progress(stage, fraction):
+        print(MARK + json.dumps({"stage": str(stage), "fraction": float(fraction)}), flush=True)
+
+    try:
+        build_demo(argv[0], force="--force" in argv[1:], progress=progress)
+    except DrivefailError as e:
+        print(f"drivefail: error: {e}", flush=True)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - the child process
+    sys.exit(_main(sys.argv[1:]))

@@ -1,0 +1,158 @@
+"""Failure map: where the driving model fails (the paper's Fig. 3), without and with failure
+prediction at a manual-driving budget. Offline by default: the roads are the run's own GPS traces."""
+import numpy as np
+import pandas as pd
+import pydeck as pdk
+import streamlit as st
+
+from drivefail_core.analysis import HAZARD_RGB, HUMAN_RGB, SAFE_RGB
+from pages import _ui
+
+ctx = _ui.context()
+ana = ctx.ana
+
+st.title("Failure map")
+if not ana.has_gps:
+    st.info("This run has no GPS (lat/lon), so there is nothing to draw on a map. "
+            "The frame explorer and the budget page work without it.")
+    st.stop()
+
+c1, c2, c3, c4 = st.columns([1.1, 1.4, 2.2, 1.3])
+with c1:
+    _ui.bound(st.radio, "Map engine", "engine", options=["pydeck", "folium"], horizontal=True,
+              help="pydeck: WebGL, fast for very large runs. folium: Leaflet, canvas-drawn.")
+with c2:
+    _ui.bound(st.radio, "Layout", "layout", options=["side", "toggle"], horizontal=True,
+              format_func={"side": "Side by side", "toggle": "One map, toggle"}.get)
+with c3:
+    _ui.bound(st.slider, "Manual driving (% of frames handed to the human)", "budget_pct",
+              min_value=0, max_value=100, step=1, format="%d %%")
+with c4:
+    show_human = st.toggle("Mark human-driven frames", value=False,
+                           help="Draw the frames handed over to the human in blue instead of "
+                                "green (the paper counts them as Safe).")
+    basemap = st.toggle("Basemap (needs internet)", value=False)
+
+budget = st.session_state["budget_pct"] / 100
+choice = ana.hazard_choice(ctx.t_a, ctx.t_s)
+engine, layout = st.session_state["engine"], st.session_state["layout"]
+max_points = {"pydeck": 15_000, "folium": 2_500}[engine] * (2 if layout == "toggle" else 1)
+lat0, lon0, zoom = ana.view_centre(ctx.mask)
+left_title = f"(a) Driving model at {ctx.threshold_label}"
+right_title = f"(b) With failure prediction at {budget:.0%} manual driving"
+
+
+@st.cache_data(max_entries=4, show_spinner=False)
+def roads_frame(run_key: str, _ana) -> pd.DataFrame:
+    return pd.DataFrame({"path": [p.tolist() for p in _ana.road_paths()]})
+
+
+def open_in_explorer(row: int) -> None:
+    """A picked frame opens in the frame explorer (state → URL there)."""
+    st.session_state["fx_drive"] = str(ana.frames["drive_id"].iat[row])
+    st.session_state["fx_t"] = float(ana.t_s[row])
+    st.switch_page(st.session_state["_pages"]["explorer"])
+
+
+def pydeck_map(layer, key: str) -> None:
+    roads = pdk.Layer("PathLayer", data=roads_frame(str(ctx.run.path), ana), get_path="path",
+                      get_color=[140, 140, 140, 160], get_width=2, width_units="pixels",
+                      width_min_pixels=1)
+    points = pdk.Layer("ScatterplotLayer", id="frames", data=layer.points,
+                       get_position=["lon", "lat"], get_fill_color=["r", "g", "b"],
+                       get_radius="radius_m", radius_min_pixels=2.5, radius_max_pixels=14,
+                       pickable=True, opacity=0.85, auto_highlight=True)
+    deck = pdk.Deck(layers=[roads, points],
+                    initial_view_state=pdk.ViewState(latitude=lat0, longitude=lon0, zoom=zoom),
+                    map_provider="carto" if basemap else None,
+                    map_style="light" if basemap else None,
+                    tooltip={"html": "{tip}", "style": {"fontSize": "12px"}})
+    event = st.pydeck_chart(deck, on_select="rerun", selection_mode="single-object", key=key,
+                            height=560)
+    picked = (event.selection.get("objects") or {}).get("frames") if event else None
+    if picked:
+        row = int(picked[0]["row"])
+        if st.session_state.get(f"_picked_{key}") != row:  # a new pick, not the remembered one
+            st.session_state[f"_picked_{key}"] = row
+            open_in_explorer(row)
+
+
+def folium_map(layer, key: str) -> None:
+    import folium
+    from streamlit_folium import st_folium
+
+    m = folium.Map(location=[lat0, lon0], zoom_start=int(round(zoom)), prefer_canvas=True,
+                   tiles="CartoDB positron" if basemap else None, control_scale=True)
+    if not basemap:  # a plain light background so the roads read without tiles
+        m.get_root().header.add_child(folium.Element(
+            "<style>.leaflet-container{background:#f4f4f2}</style>"))
+    paths = [p[:, ::-1].tolist() for p in ana.road_paths()]
+    if paths:
+        folium.PolyLine(paths, color="#8c8c8c", weight=2, opacity=0.7).add_to(m)
+    pts = layer.points
+    colours = ["#%02x%02x%02x" % rgb for rgb in zip(pts["r"], pts["g"], pts["b"])]
+    features = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [lo, la]},
+         "properties": {"c": c, "tip": t}}
+        for lo, la, c, t in zip(pts["lon"].tolist(), pts["lat"].tolist(), colours,
+                                pts["tip"].tolist())]}
+    folium.GeoJson(
+        features, marker=folium.CircleMarker(radius=4, fill=True, fill_opacity=0.85, weight=0),
+        style_function=lambda f: {"fillColor": f["properties"]["c"], "color": f["properties"]["c"]},
+        tooltip=folium.GeoJsonTooltip(fields=["tip"], labels=False),
+    ).add_to(m)
+    out = st_folium(m, key=key, height=560, use_container_width=True,
+                    returned_objects=["last_object_clicked"])
+    click = (out or {}).get("last_object_clicked")
+    if click and st.session_state.get(f"_picked_{key}") != click:
+        st.session_state[f"_picked_{key}"] = click
+        d = (pts["lat"].to_numpy() - click["lat"]) ** 2 + (pts["lon"].to_numpy() - click["lng"]) ** 2
+        open_in_explorer(int(pts["row"].iat[int(np.argmin(d))]))
+
+
+def draw(layer, key: str) -> None:
+    (pydeck_map if engine == "pydeck" else folium_map)(layer, f"{engine}_{key}")
+    st.caption(layer.note())
+
+
+def model_layer():
+    return ana.map_layer(ctx.t_a, ctx.t_s, mask=ctx.mask, max_points=max_points)
+
+
+def predicted_layer():
+    return ana.map_layer(ctx.t_a, ctx.t_s, budget=budget, mask=ctx.mask, max_points=max_points,
+                         show_handover=show_human)
+
+
+items = [("Safe", SAFE_RGB), ("Hazardous", HAZARD_RGB)]
+if show_human:
+    items.append(("Human-driven (handed over)", HUMAN_RGB))
+_ui.legend(*items)
+if choice.column is None:
+    st.warning("This run has no failure predictor, so (b) cannot be drawn.")
+elif not choice.exact:
+    st.caption(f"ℹ️ {choice.describe()}.")
+
+if layout == "side":
+    a, b = st.columns(2)
+    with a:
+        st.markdown(f"**{left_title}**")
+        draw(model_layer(), "a")
+    with b:
+        st.markdown(f"**{right_title}**")
+        if choice.column is not None:
+            draw(predicted_layer(), "b")
+else:
+    which = st.segmented_control("Show", [left_title, right_title], default=left_title,
+                                 key="map_which") or left_title
+    if which == left_title or choice.column is None:
+        draw(model_layer(), "a")
+    else:
+        draw(predicted_layer(), "b")
+
+cur = ana.reduction_curves(ctx.t_a, ctx.t_s, [budget], ctx.mask).iloc[0]
+if "learned" in cur and cur["learned"] == cur["learned"]:
+    st.markdown(f"At **{budget:.0%}** manual driving the failure predictor removes "
+                f"**{cur['learned']:.0%}** of the hazardous frames "
+                f"(regular intervals: {cur['regular_interval']:.0%}). "
+                "Click a point to open that frame in the frame explorer.")

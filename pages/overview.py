@@ -1,0 +1,88 @@
+"""Overview: the run at a glance — size, driving accuracy next to the paper, failure rates, origin."""
+import json
+
+import pandas as pd
+import streamlit as st
+
+from drivefail_core import paper
+from drivefail_core.analysis import PAPER_THRESHOLDS
+from pages import _ui
+
+ctx = _ui.context()
+run, ana = ctx.run, ctx.ana
+meta = run.meta
+
+st.title(f"Run {run.run_id}")
+st.caption(f"Source: **{meta.get('source', '?')}** · created {str(meta.get('created', '?'))[:19]} · "
+           f"drivefail {meta.get('drivefail_version', '?')}"
+           + (f" · showing {len(ctx.drives)} of {len(ana.drive_ids)} drives" if ctx.drives else ""))
+
+s = ana.summary(ctx.mask)
+c = st.columns(4)
+c[0].metric("Drives", f"{s['drives']:,}")
+c[1].metric("Hours", f"{s['hours']:,.2f}")
+c[2].metric("Kilometres", f"{s['km']:,.1f}")
+c[3].metric("Frames (4 Hz)", f"{s['frames']:,}")
+
+left, right = st.columns(2, gap="large")
+with left:
+    st.subheader("Driving accuracy (MAE)")
+    m = ana.mae(ctx.mask)
+    rows = [
+        {"": "Steering-wheel angle (°)", "This run": m["steer_deg"],
+         "Paper, our model": paper.PAPER_MAE["steer_deg"],
+         "Paper, CNN+LSTM": paper.PAPER_MAE_BASELINES["CNN+LSTM"]["steer_deg"]},
+        {"": "Speed (m/s)", "This run": m["speed_ms"], "Paper, our model": paper.PAPER_MAE["speed_ms"],
+         "Paper, CNN+LSTM": paper.PAPER_MAE_BASELINES["CNN+LSTM"]["speed_ms"]},
+        {"": "Speed (km/h)", "This run": m["speed_kmh"],
+         "Paper, our model": paper.PAPER_MAE["speed_ms"] * 3.6, "Paper, CNN+LSTM": None},
+    ]
+    st.dataframe(pd.DataFrame(rows).set_index(""), width="stretch",
+                 column_config={k: st.column_config.NumberColumn(format="%.2f") for k in
+                                ("This run", "Paper, our model", "Paper, CNN+LSTM")})
+    st.caption("Paper: Table 1 of Hecker, Dai, Van Gool (IV 2018), on their Swiss dataset; "
+               "this run is evaluated on its own Dataset 3.")
+
+with right:
+    st.subheader("Failure rate per threshold")
+    thresholds = list(PAPER_THRESHOLDS)
+    if (ctx.t_a, ctx.t_s) not in thresholds:
+        thresholds.append((ctx.t_a, ctx.t_s))
+    rate_rows = []
+    for t_a, t_s in thresholds:
+        g = ana.flags(t_a, t_s)
+        if ctx.mask is not None:
+            g = g[ctx.mask]
+        choice = ana.hazard_choice(t_a, t_s)
+        rate_rows.append({
+            "Threshold [T_a, T_s]": f"[{t_a:g}°, {t_s:g} km/h]"
+                                    + ("  ← current" if (t_a, t_s) == (ctx.t_a, ctx.t_s) else ""),
+            "Hazardous frames": int(g.sum()),
+            "Failure rate": float(g.mean()) if len(g) else float("nan"),
+            "Failure predictor": ("trained for it" if choice.exact else
+                                  "none" if choice.column is None else
+                                  f"nearest: [{choice.t_a:g}°, {choice.t_s:g} km/h]"),
+        })
+    st.dataframe(pd.DataFrame(rate_rows).set_index("Threshold [T_a, T_s]"), width="stretch",
+                 column_config={"Failure rate": st.column_config.ProgressColumn(
+                     format="percent", min_value=0.0, max_value=1.0)})
+    st.caption("A frame is Hazardous when |steering error| ≥ T_a or |speed error| ≥ T_s "
+               "(the paper's Eq. 1).")
+
+st.subheader("What made this run")
+cfg = meta.get("config") or {}
+splits = meta.get("splits") or {}
+facts = {
+    "Data": meta.get("source", "?"),
+    "Splits (drives)": " · ".join(f"Dataset {k}: {len(v)}" for k, v in sorted(splits.items())) or "?",
+    "Model": cfg.get("model") or cfg.get("preset") or cfg.get("generator") or "?",
+    "Frame rate / horizon": f"{meta.get('fps', 4)} Hz · m = {meta.get('horizon', 8)} frames",
+    "MC-dropout passes": meta.get("mc_passes", "?"),
+    "Hazard heads": ", ".join(f"[{h['t_a']:g}°, {h['t_s']:g}]" for h in run.hazard_heads
+                              if h.get("kind", "paper") == "paper")
+                    + (f" + {sum(h.get('kind') == 'grid' for h in run.hazard_heads)} grid heads"
+                       if any(h.get("kind") == "grid" for h in run.hazard_heads) else ""),
+}
+st.table(pd.DataFrame({"": list(facts), "value": [str(v) for v in facts.values()]}).set_index(""))
+with st.expander("run.json config"):
+    st.code(json.dumps(cfg, indent=2, default=str), language="json")
