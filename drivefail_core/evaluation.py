@@ -75,7 +75,7 @@ def _slim(state: dict) -> dict:
 
 def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, run_id: str,
              source: str, mc_passes: int = DEFAULT_MC_PASSES, device: str | None = None,
-             progress: Callable[[str, float], None] | None = None) -> Path:
+             config_extra: dict | None = None, progress: Callable[[str, float], None] | None = None) -> Path:
     """Evaluate ``<models_dir>/driving.pt`` and ``failure.pt`` on Dataset 3; write run ``run_id``
     under ``<data_root>/runs/`` and return its folder."""
     from .runs import write_run
@@ -139,7 +139,7 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
         meta = {"source": source, "splits": {k: list(v) for k, v in splits.items()},
                 "config": {"preset": cfg["name"], "driving": cfg, "failure": failure["config"],
                            "k": FIRST_T, "evaluated_from_row": FIRST_T, "device": str(device),
-                           "dataset2_labels": failure.get("labels", {})},
+                           "dataset2_labels": failure.get("labels", {}), **(config_extra or {})},
                 "fps": FPS, "horizon": HORIZON, "mc_passes": int(mc_passes),
                 "hazard_heads": heads, "history": history,
                 "grid": {"t_a": list(failure["grid_t_a"]), "t_s": list(failure["grid_t_s"])}}

@@ -320,6 +320,15 @@ def setup_distributed() -> Dist:
                 torch.device(f"cuda:{local}" if cuda else "cpu"))
 
 
+def _sum_over_ranks(values: list[float], d: Dist) -> list[float]:
+    if d.world == 1:
+        return values
+    import torch.distributed as dist
+    t = torch.tensor(values, dtype=torch.float64, device=d.device)
+    dist.all_reduce(t)
+    return t.tolist()
+
+
 def _barrier(d: Dist):
     if d.world > 1:
         import torch.distributed as dist
@@ -454,10 +463,13 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
             if on_step is not None:
                 on_step(global_step)
         bar.close()
-        history.append({"epoch": epoch + 1, "loss": acc["loss"] / max(acc["n"], 1),
-                        **{k: v / max(acc["n"], 1) for k, v in acc["parts"].items()},
-                        "samples": acc["n"] * dist.world, "seconds": round(acc["seconds"], 3),
-                        "samples_per_s": acc["n"] * dist.world / max(acc["seconds"], 1e-9),
+        names = sorted(acc["parts"])
+        loss_sum, n_all, *parts = _sum_over_ranks(
+            [acc["loss"], acc["n"]] + [acc["parts"][k] for k in names], dist)
+        history.append({"epoch": epoch + 1, "loss": loss_sum / max(n_all, 1),
+                        **{k: v / max(n_all, 1) for k, v in zip(names, parts)},
+                        "samples": int(n_all), "seconds": round(acc["seconds"], 3),
+                        "samples_per_s": n_all / max(acc["seconds"], 1e-9),
                         "steps": global_step, "lr": preset.lr})
         acc = {"loss": 0.0, "n": 0, "parts": {}, "seconds": 0.0}
         checkpoint(epoch + 1, 0, complete=epoch + 1 == epochs)

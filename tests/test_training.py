@@ -61,3 +61,113 @@ def tiny(tmp_path_factory) -> Path:
 
 def tiny_preset():
     return get_preset("cpu", **TINY)
+
+
+def _train(tiny: Path, out: Path, **kw) -> dict:
+    drives, splits = load_dataset(tiny)
+    training.train_driving(drives, splits, out, preset=tiny_preset(), seed=0, **kw)
+    return training.load_checkpoint(out / "driving.pt")
+
+
+def test_batches_share_frames_and_match_the_naive_layout(tiny):
+    drives, splits = load_dataset(tiny)
+    d = drives[splits["1"][0]]
+    frames = training.drive_frames(d, 20, None)
+    data = Windows([d], [frames], training.Norm.fit([d]))
+    runs = [(0, 4, 8), (0, 30, 5)]
+    shared = data.batch(runs, 16, train=False)
+    naive = data.batch(runs, 16, train=False, naive=True)
+    assert len(shared["frames"]) == (8 + 3) + (5 + 3)  # B + 3 per run, not 4·B
+    assert len(naive["frames"]) == 4 * 13
+    # window j of run (0, 30, 5) sees frames 30+j-3 … 30+j: same pixels both ways
+    torch.testing.assert_close(shared["frames"][shared["idx"]], naive["frames"][naive["idx"]])
+    sig = d.signals
+    want = (sig["steer_deg"].to_numpy()[30:35] - data.norm.steer_mean) / data.norm.steer_std
+    np.testing.assert_allclose(shared["steer"][8:].numpy(), want, rtol=1e-5)
+    past = (sig["speed_kmh"].to_numpy()[26:30] - data.norm.speed_mean) / data.norm.speed_std
+    np.testing.assert_allclose(shared["speed_past"][8].numpy(), past, rtol=1e-5)
+
+
+def test_epoch_batches_cover_every_window_once(tiny):
+    drives, _ = load_dataset(tiny)
+    ds = list(drives.values())
+    data = Windows(ds, [np.zeros((len(d), 3, 4, 4), np.uint8) for d in ds], training.Norm.fit(ds))
+    batches = data.epoch_batches(8, 4, seed=1, epoch=3)
+    seen = sorted((di, t) for b in batches for di, t0, n in b for t in range(t0, t0 + n))
+    assert seen == sorted((di, t) for di, d in enumerate(ds) for t in range(K, len(d)))
+    assert batches == data.epoch_batches(8, 4, seed=1, epoch=3)
+    assert batches != data.epoch_batches(8, 4, seed=1, epoch=4)
+
+
+def test_killed_and_resumed_training_ends_with_the_same_weights(tiny, tmp_path):
+    whole = _train(tiny, tmp_path / "whole")
+
+    class Killed(Exception):
+        pass
+
+    def kill(step):
+        if step == 5:  # after the step-3 checkpoint, mid-epoch
+            raise Killed
+
+    with pytest.raises(Killed):
+        _train(tiny, tmp_path / "killed", on_step=kill)
+    partial = training.load_checkpoint(tmp_path / "killed" / "driving.pt")
+    assert not partial["complete"] and partial["global_step"] == 3
+    resumed = _train(tiny, tmp_path / "killed", resume=True)
+    assert resumed["complete"] and resumed["global_step"] == whole["global_step"]
+    for k, v in whole["model"].items():
+        assert torch.equal(v, resumed["model"][k]), k
+    assert resumed["history"] == whole["history"] or all(
+        a["loss"] == b["loss"] for a, b in zip(resumed["history"], whole["history"]))
+    # and a fresh run with the same seed is the same run
+    again = _train(tiny, tmp_path / "again")
+    assert all(torch.equal(v, again["model"][k]) for k, v in whole["model"].items())
+    hist = json.loads((tmp_path / "whole" / "history.json").read_text())["driving"]["epochs"]
+    assert [h["epoch"] for h in hist] == [1, 2] and all(h["samples_per_s"] > 0 for h in hist)
+
+
+def test_checkpoints_are_loaded_safely_and_checked(tmp_path):
+    p = tmp_path / "x.pt"
+    torch.save({"version": 99}, p)
+    with pytest.raises(DrivefailError, match="x.pt"):
+        training.load_checkpoint(p)
+    with pytest.raises(DrivefailError, match="not found"):
+        training.load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_empty_split_is_a_clear_error(tiny, tmp_path):
+    drives, splits = load_dataset(tiny)
+    with pytest.raises(DrivefailError, match="Dataset 1 is empty"):
+        training.train_driving(drives, {**splits, "1": []}, tmp_path, preset=tiny_preset())
+
+
+DDP_SCRIPT = """
+import sys, torch, torch.distributed as dist
+from drivefail_core import training
+from drivefail_core.sources import load_dataset
+drives, splits = load_dataset(sys.argv[1])
+preset = training.get_preset("cpu", resize=20, crop=16, batch_size=4, run_length=2, epochs=1,
+                             checkpoint_steps=0, threads=1)
+training.train_driving(drives, splits, sys.argv[2], preset=preset, seed=0)
+model = training.load_checkpoint(sys.argv[2] + "/driving.pt")
+torch.save(training.model_from_checkpoint(model).state_dict(), f"{sys.argv[2]}/rank{dist.get_rank()}.pt")
+"""
+
+
+def test_ddp_two_cpu_processes_over_gloo(tiny, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(DDP_SCRIPT)
+    out = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                        "--nproc_per_node", "2", str(script), str(tiny), str(out)],
+                       capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
+    assert r.returncode == 0, r.stderr[-3000:]
+    state = training.load_checkpoint(out / "driving.pt")
+    assert state["complete"]
+    r0, r1 = torch.load(out / "rank0.pt", weights_only=True), torch.load(out / "rank1.pt", weights_only=True)
+    assert all(torch.equal(v, r1[k]) for k, v in r0.items())
+    # each rank took half of the batches: the history counts both ranks' samples
+    drives, splits = load_dataset(tiny)
+    n_windows = sum(len(drives[i]) - K for i in splits["1"])
+    assert 0.5 * n_windows <= state["history"][0]["samples"] <= n_windows

@@ -1,0 +1,170 @@
+"""The demo, end to end and offline: generate the embedded dataset, train the driving model and
+the failure predictor (``cpu`` preset), evaluate on Dataset 3, write the run ``demo``.
+
+Idempotent: each step is skipped when its output exists, is complete and was made from the
+current input (a stamp chain: dataset → models → run); ``force=True`` rebuilds everything.
+The app calls :func:`build_demo` with a ``progress(stage, fraction)`` callback.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Callable
+
+from .errors import DrivefailError
+
+RUN_ID = "demo"
+DEMO_DATASET = {"drives": 6, "minutes": 10.0, "seed": 0}  # ≈ 14,400 frames at 4 Hz
+DEMO_PRESET = "cpu"
+DEMO_MC_PASSES = 10
+STAMP = ".drivefail-demo.json"
+# share of the total time each stage takes on a laptop CPU: drives the overall progress bar
+STAGES = (("generate", 0.25), ("driving", 0.3), ("failure", 0.3), ("evaluate", 0.15))
+
+Progress = Callable[[str, float], None]
+
+
+def _stamp_of(obj) -> str:
+    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _read_stamp(folder: Path) -> dict | None:
+    try:
+        return json.loads((folder / STAMP).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _write_stamp(folder: Path, obj: dict) -> None:
+    tmp = folder / f".{STAMP}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, folder / STAMP)
+
+
+class _Stages:
+    """Maps each stage's own 0–1 progress onto the overall fraction and prints stage lines."""
+
+    def __init__(self, progress: Progress | None, verbose: bool):
+        self.progress, self.verbose = progress, verbose
+        self.start = {}
+        acc = 0.0
+        for name, w in STAGES:
+            self.start[name] = (acc, w)
+            acc += w
+        self.t0 = time.perf_counter()
+
+    def __call__(self, stage: str, label: str, f: float) -> None:
+        a, w = self.start[stage]
+        if self.progress is not None:
+            self.progress(label, min(1.0, a + w * max(0.0, min(1.0, f))))
+
+    def say(self, msg: str) -> None:
+        if self.verbose:
+            print(f"[demo {time.perf_counter() - self.t0:6.1f} s] {msg}", flush=True)
+
+
+def _dataset(root: Path, force: bool, st: _Stages) -> dict:
+    """The demo dataset in ``root``; regenerated when missing, invalid or ``force``."""
+    from .sources import load_dataset
+
+    want = {"generator": DEMO_DATASET}
+    have = _read_stamp(root)
+    if not force and have is not None and have.get("generator") == DEMO_DATASET:
+        try:
+            drives, splits = load_dataset(root)
+            st.say(f"dataset: {root} exists ({len(drives)} drives), skipped")
+            st("generate", "dataset ready", 1.0)
+            return {**have, "drives": drives, "splits": splits}
+        except DrivefailError as e:
+            st.say(f"dataset: {root} is not valid ({e}); generating it again")
+    from .world.generate import generate_dataset
+
+    st.say(f"dataset: generating {DEMO_DATASET['drives']} drives × {DEMO_DATASET['minutes']:g} min "
+           f"into {root}")
+    st("generate", "generating the demo drives", 0.0)
+    tmp = root.with_name(f".{root.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        generate_dataset(tmp, drives=DEMO_DATASET["drives"], minutes=DEMO_DATASET["minutes"],
+                         seed=DEMO_DATASET["seed"], osm=None, workers=None)
+        splits = json.loads((tmp / "splits.json").read_text())
+        stamp = {**want, "stamp": _stamp_of([want, splits, time.time()])}
+        _write_stamp(tmp, stamp)
+        if root.exists():
+            shutil.rmtree(root)
+        os.replace(tmp, root)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    drives, splits = load_dataset(root)
+    st("generate", "dataset ready", 1.0)
+    return {**stamp, "drives": drives, "splits": splits}
+
+
+def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
+    from .training import load_checkpoint, train_driving, train_failure
+
+    want = {"dataset": ds["stamp"], "preset": DEMO_PRESET, "seed": seed}
+    have = _read_stamp(folder) or {}
+    if force or {k: have.get(k) for k in want} != want:
+        shutil.rmtree(folder, ignore_errors=True)  # stale: made from another dataset/preset
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_stamp(folder, {**want, "complete": False})
+
+    def done(name):
+        try:
+            return bool(load_checkpoint(folder / name).get("complete"))
+        except DrivefailError:
+            return False
+
+    for stage, name, fn in (("driving", "driving.pt", train_driving),
+                            ("failure", "failure.pt", train_failure)):
+        label = "training the driving model (Dataset 1)" if stage == "driving" else \
+            "training the failure predictor (Dataset 2)"
+        if done(name):
+            st.say(f"{stage}: {folder / name} is complete, skipped")
+        else:
+            st.say(label)
+            fn(ds["drives"], ds["splits"], folder, preset=DEMO_PRESET, seed=seed, resume=True,
+               progress=lambda f, s=stage, lab=label: st(s, lab, f))
+        st(stage, label, 1.0)
+    stamp = _stamp_of([want, (folder / "history.json").read_text()])
+    _write_stamp(folder, {**want, "complete": True, "stamp": stamp})
+    return stamp
+
+
+def build_demo(data_root="data", force: bool = False, progress: Progress | None = None, *,
+               seed: int = 0, verbose: bool = True) -> Path:
+    """Generate ``<data_root>/demo-dataset/``, train into ``<data_root>/demo-models/``, evaluate
+    into run ``demo`` (``<data_root>/runs/demo/``); return the run folder.
+
+    ``progress(stage_label, fraction)`` is called with the overall fraction done (0–1).
+    Steps whose outputs are complete and current are skipped; ``force`` rebuilds all of them.
+    """
+    from .evaluation import evaluate
+    from .runs import open_run
+
+    data_root = Path(data_root)
+    st = _Stages(progress, verbose)
+    ds = _dataset(data_root / "demo-dataset", force, st)
+    models_stamp = _models(data_root / "demo-models", ds, force, seed, st)
+    if not force:
+        try:
+            run = open_run(RUN_ID, data_root=data_root)
+            if run.meta.get("config", {}).get("demo_stamp") == models_stamp:
+                st.say(f"run: {run.path} is current, skipped")
+                st("evaluate", "run ready", 1.0)
+                return Path(run.path)
+        except DrivefailError:
+            pass
+    st.say(f"evaluating on Dataset 3 ({DEMO_MC_PASSES} MC-dropout passes)")
+    path = evaluate(ds["drives"], ds["splits"], data_root / "demo-models", data_root,
+                    run_id=RUN_ID, source="demo", mc_passes=DEMO_MC_PASSES,
+                    config_extra={"demo_stamp": models_stamp, "demo_dataset": DEMO_DATASET},
+                    progress=lambda lab, f: st("evaluate", f"evaluating: {lab}", f))
+    st.say(f"run written: {path}  (see it: `drivefail report demo`, `streamlit run app.py`)")
+    return path
