@@ -67,6 +67,13 @@ class _Stages:
             print(f"[demo {time.perf_counter() - self.t0:6.1f} s] {msg}", flush=True)
 
 
+def _generate(folder: Path) -> None:
+    from .world.generate import generate_dataset
+
+    generate_dataset(folder, drives=DEMO_DATASET["drives"], minutes=DEMO_DATASET["minutes"],
+                     seed=DEMO_DATASET["seed"], osm=None, workers=None)
+
+
 def _dataset(root: Path, force: bool, st: _Stages) -> dict:
     """The demo dataset in ``root``; regenerated when missing, invalid or ``force``."""
     from .sources import load_dataset
@@ -81,16 +88,13 @@ def _dataset(root: Path, force: bool, st: _Stages) -> dict:
             return {**have, "drives": drives, "splits": splits}
         except DrivefailError as e:
             st.say(f"dataset: {root} is not valid ({e}); generating it again")
-    from .world.generate import generate_dataset
-
     st.say(f"dataset: generating {DEMO_DATASET['drives']} drives × {DEMO_DATASET['minutes']:g} min "
            f"into {root}")
     st("generate", "generating the demo drives", 0.0)
     tmp = root.with_name(f".{root.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     try:
-        generate_dataset(tmp, drives=DEMO_DATASET["drives"], minutes=DEMO_DATASET["minutes"],
-                         seed=DEMO_DATASET["seed"], osm=None, workers=None)
+        _generate(tmp)
         splits = json.loads((tmp / "splits.json").read_text())
         stamp = {**want, "stamp": _stamp_of([want, splits, time.time()])}
         _write_stamp(tmp, stamp)
@@ -108,7 +112,7 @@ def _dataset(root: Path, force: bool, st: _Stages) -> dict:
 def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
     from .training import load_checkpoint, train_driving, train_failure
 
-    want = {"dataset": ds["stamp"], "preset": DEMO_PRESET, "seed": seed}
+    want = {"dataset": ds["stamp"], "preset": str(DEMO_PRESET), "seed": seed}
     have = _read_stamp(folder) or {}
     if force or {k: have.get(k) for k in want} != want:
         shutil.rmtree(folder, ignore_errors=True)  # stale: made from another dataset/preset

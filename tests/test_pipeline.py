@@ -1,0 +1,112 @@
+"""End to end on tiny drives: train → evaluate → run; the demo's idempotence; the CLI."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drivefail_core import cli, pipeline, training
+from drivefail_core.evaluation import evaluate
+from drivefail_core.runs import compute_metrics, hazard_column, open_run
+from drivefail_core.sources import load_dataset
+
+from test_training import make_tiny_dataset, tiny_preset
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("e2e")
+    ds = make_tiny_dataset(root / "ds", n_drives=3, n=48)
+    drives, splits = load_dataset(ds)
+    training.train_driving(drives, splits, root / "models", preset=tiny_preset())
+    training.train_failure(drives, splits, root / "models", preset=tiny_preset())
+    return root, ds, drives, splits
+
+
+def test_evaluation_writes_a_complete_run(trained):
+    root, ds, drives, splits = trained
+    path = evaluate(drives, splits, root / "models", root / "data", run_id="tiny", source=str(ds),
+                    mc_passes=3)
+    run = open_run("tiny", data_root=root / "data")
+    f = run.frames
+    d3 = drives[splits["3"][0]]
+    assert len(f) == len(d3) - 4 and (f["frame"].to_numpy() == np.arange(4, len(d3))).all()
+    for c in ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "steer_pred_deg", "speed_kmh",
+              "speed_pred_kmh", "mc_score", "video", "video_frame", "scene_road"):
+        assert c in f.columns, c
+    np.testing.assert_allclose(f["steer_deg"], d3.signals["steer_deg"].iloc[4:])
+    assert (f["mc_score"] > 0).all()
+    meta = run.meta
+    assert meta["mc_passes"] == 3 and meta["config"]["preset"] == "cpu"
+    assert "driving" in meta["history"] and "failure" in meta["history"]
+    kinds = {h["kind"] for h in meta["hazard_heads"]}
+    assert kinds == {"paper", "grid"}
+    paper = [h["column"] for h in meta["hazard_heads"] if h["kind"] == "paper"]
+    assert paper == [hazard_column(5, 2), hazard_column(7, 3), hazard_column(10, 5)]
+    # one column per grid cell (cells on a paper threshold use the paper head's column)
+    grid = meta["grid"]
+    assert len(meta["hazard_heads"]) == len(grid["t_a"]) * len(grid["t_s"])
+    # the grid is monotone: a looser threshold never has a higher hazard probability
+    ta, ts = grid["t_a"], grid["t_s"]
+    grid_heads = {(h["t_a"], h["t_s"]): h["column"] for h in meta["hazard_heads"] if h["kind"] == "grid"}
+    for i in range(1, len(ta)):
+        for j in range(len(ts)):
+            a, b = grid_heads.get((ta[i - 1], ts[j])), grid_heads.get((ta[i], ts[j]))
+            if a and b:
+                assert (f[b] <= f[a] + 1e-9).all()
+    # metrics.json reproduces exactly from frames.parquet with the public API
+    stored = json.loads((path / "metrics.json").read_text())
+    assert json.loads(json.dumps(compute_metrics(f, meta))) == stored
+    # the frame images are reachable through the run
+    img = run.read_frames(d3.drive_id, f["video_frame"].to_numpy()[:3])
+    assert img.shape[0] == 3 and img.dtype == np.uint8
+    assert (path / "models" / "driving.pt").is_file()
+
+
+def test_build_demo_is_idempotent_and_force_rebuilds(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_generate(folder):
+        calls.append(folder)
+        make_tiny_dataset(Path(folder), n_drives=3, n=40)
+
+    monkeypatch.setattr(pipeline, "_generate", fake_generate)
+    monkeypatch.setattr(pipeline, "DEMO_PRESET", tiny_preset())
+    monkeypatch.setattr(pipeline, "DEMO_MC_PASSES", 2)
+    seen = []
+    path = pipeline.build_demo(tmp_path, progress=lambda stage, f: seen.append((stage, f)),
+                               verbose=False)
+    assert path == tmp_path / "runs" / "demo" and len(calls) == 1
+    fractions = [f for _, f in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    created = open_run("demo", data_root=tmp_path).meta["created"]
+    mtime = (path / "run.json").stat().st_mtime_ns
+    pipeline.build_demo(tmp_path, verbose=False)  # everything current: nothing redone
+    assert len(calls) == 1 and (path / "run.json").stat().st_mtime_ns == mtime
+    # a lost run is re-evaluated without retraining
+    import shutil
+    shutil.rmtree(path)
+    ckpt_mtime = (tmp_path / "demo-models" / "failure.pt").stat().st_mtime_ns
+    pipeline.build_demo(tmp_path, verbose=False)
+    assert open_run("demo", data_root=tmp_path).meta["source"] == "demo"
+    assert (tmp_path / "demo-models" / "failure.pt").stat().st_mtime_ns == ckpt_mtime
+    pipeline.build_demo(tmp_path, force=True, verbose=False)
+    assert len(calls) == 2
+    assert open_run("demo", data_root=tmp_path).meta["created"] >= created
+
+
+def test_cli_train_and_evaluate(tmp_path, capsys):
+    ds = make_tiny_dataset(tmp_path / "ds", n_drives=3, n=40)
+    assert cli.main(["train", str(ds), "--out", str(tmp_path / "m"), "--epochs", "1"]) == 0
+    assert "driving: 1 epochs" in capsys.readouterr().out
+    assert cli.main(["--data-root", str(tmp_path / "data"), "evaluate", str(ds), "--models",
+                     str(tmp_path / "m"), "--run-id", "cli", "--mc-passes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "MAE steering" in out and "[5°, 2 km/h]" in out
+    assert open_run("cli", data_root=tmp_path / "data").meta["mc_passes"] == 2
+    # a user error is one line, exit 1
+    assert cli.main(["evaluate", str(ds), "--models", str(tmp_path / "nothing")]) == 1
+    assert "checkpoint not found" in capsys.readouterr().err
