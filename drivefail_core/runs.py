@@ -468,7 +468,8 @@ class RunInfo:
         if self.error:
             return f"{self.run_id}  BROKEN: {self.error}"
         parts = [self.run_id, (self.created or "?")[:16].replace("T", " "), f"source={self.source}",
-                 f"{self.n_drives} drives", f"{self.n_frames:,} frames"]
+                 f"{self.n_drives} drive{'' if self.n_drives == 1 else 's'}",
+                 f"{self.n_frames:,} frame{'' if self.n_frames == 1 else 's'}"]
         m = self.mae or {}
         if m.get("steer_deg") is not None and m.get("speed_ms") is not None:
             parts.append(f"MAE {m['steer_deg']:.2f}° {m['speed_ms']:.2f} m/s")

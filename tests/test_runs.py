@@ -1,0 +1,347 @@
+"""The run store: write atomically (also when killed), read + validate, list; synthetic runs."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drivefail_core import (
+    DrivefailError, compute_metrics, failure_flags, failure_reduction, horizon_flags, list_runs,
+    open_run, warning_metrics, write_run,
+)
+from drivefail_core.runs import BUDGETS, hazard_column
+from drivefail_core.testing import frame_marker, synthetic_frames, synthetic_heads, write_synthetic_run
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def small():
+    """A small synthetic table (3 drives) and its run.json settings."""
+    frames = synthetic_frames(600, n_drives=3, seed=1, grid=False)
+    meta = {"source": "test", "mc_passes": 5, "hazard_heads": synthetic_heads(grid=False)}
+    return frames, meta
+
+
+def test_hazard_column_names():
+    assert hazard_column(5, 2) == "hazard_ta5_ts2"
+    assert hazard_column(10.0, 5.0) == "hazard_ta10_ts5"
+    assert hazard_column(2.5, 1.5) == "hazard_ta2p5_ts1p5"
+
+
+# --- synthetic runs are valid runs ------------------------------------------------------------
+
+def test_synthetic_frames_are_plausible_and_deterministic():
+    df = synthetic_frames(4000, n_drives=2, seed=3)
+    assert df.equals(synthetic_frames(4000, n_drives=2, seed=3))
+    assert not df.equals(synthetic_frames(4000, n_drives=2, seed=4))
+    assert df["drive_id"].nunique() == 2 and len(df) == 4000
+    assert df["lat"].between(59.9, 60.4).all() and df["lon"].between(24.5, 25.4).all()
+    assert (df.groupby("drive_id")["t"].diff().dropna() == 0.25).all()
+    heads = synthetic_heads()
+    assert {h["kind"] for h in heads} == {"paper", "grid"} and len(heads) == 25
+    assert all(h["column"] in df for h in heads)
+    assert {"scene_weather", "scene_traffic", "scene_curvature_1pm"} <= set(df.columns)
+    m = compute_metrics(df, {"hazard_heads": heads})
+    by = {(t["t_a"], t["t_s"]): t for t in m["thresholds"]}
+    tight, loose = by[(5.0, 2.0)], by[(10.0, 5.0)]
+    assert 0.02 < loose["failure_rate"] < tight["failure_rate"] < 0.5
+    i25 = BUDGETS.index(0.25)
+    for th in (tight, loose):
+        r = th["reduction"]
+        # the heads rise before failures: better than MC dropout, which beats random, below oracle
+        assert r["oracle"][i25] > r["learned"][i25] > r["mc_dropout"][i25] > r["random"][i25]
+        assert th["warning"]["2"]["auroc"] > 0.6
+
+
+def test_write_synthetic_run_with_video(tmp_path):
+    run = write_synthetic_run(tmp_path, "vid", n_frames=120, n_drives=2, with_video=True,
+                              video_size=(64, 48))
+    assert (run.path / "media" / "sim-0001.mp4").is_file()
+    assert set(run.frames["video"]) == {"media/sim-0001.mp4", "media/sim-0002.mp4"}
+    frames = run.read_frames("sim-0002", [0, 7, 30])
+    assert frames.shape == (3, 48, 64, 3) and frames.dtype == np.uint8
+    marker = frames[:, 4:14, 4:14].mean(axis=(1, 2, 3))
+    np.testing.assert_allclose(marker, [frame_marker(i) for i in (0, 7, 30)], atol=6)
+    assert run.read_frames("sim-0001", [1], size=(32, 24)).shape == (1, 24, 32, 3)
+    with pytest.raises(DrivefailError, match="no-such-drive"):
+        run.read_frames("no-such-drive", [0])
+
+
+# --- write / open / reproduce -------------------------------------------------------------------
+
+def test_write_then_open(tmp_path, small):
+    frames, meta = small
+    path = write_run(tmp_path, "r1", frames, meta)
+    assert path == tmp_path / "runs" / "r1"
+    assert sorted(p.name for p in path.iterdir()) == ["frames.parquet", "metrics.json", "run.json"]
+    run = open_run("r1", data_root=tmp_path)
+    assert run.run_id == "r1" and run.path == path
+    for key in ("created", "drivefail_version", "splits", "config"):
+        assert key in run.meta
+    assert run.meta["fps"] == 4 and run.meta["horizon"] == 8 and run.meta["mc_passes"] == 5
+    assert [h["column"] for h in run.hazard_heads] == [h["column"] for h in meta["hazard_heads"]]
+    pd.testing.assert_frame_equal(run.frames, frames)
+    assert open_run(path).run_id == "r1"  # by folder
+
+
+def test_metrics_json_layout_and_reproducible(tmp_path, small):
+    frames, meta = small
+    run = open_run(write_run(tmp_path, "r1", frames, meta))
+    m = run.metrics
+    assert m["budgets"] == [round(0.05 * i, 2) for i in range(21)]
+    assert m["n_frames"] == 600 and m["n_drives"] == 3
+    assert m["mae"]["speed_ms"] == pytest.approx(m["mae"]["speed_kmh"] / 3.6)
+    assert compute_metrics(run.frames, run.meta) == m  # one function, the file can't disagree
+    assert len(m["thresholds"]) == 3
+    for th, head in zip(m["thresholds"], run.hazard_heads):
+        assert (th["t_a"], th["t_s"], th["column"]) == (head["t_a"], head["t_s"], head["column"])
+        for curve in list(th["reduction"].values()) + list(th["safety_gain"].values()):
+            assert len(curve) == len(m["budgets"])
+        assert th["reduction"]["random"] == m["budgets"] == th["reduction"]["regular_interval"]
+        g = failure_flags(frames["steer_deg"], frames["steer_pred_deg"], frames["speed_kmh"],
+                          frames["speed_pred_kmh"], head["t_a"], head["t_s"])
+        assert th["n_failures"] == g.sum() and th["failure_rate"] == pytest.approx(g.mean())
+        np.testing.assert_allclose(th["reduction"]["oracle"], failure_reduction(g, g, BUDGETS))
+        # warning labels are cut at each drive's end
+        labels = horizon_flags(g, m=12, segment=frames["drive_id"])
+        w = warning_metrics(frames[head["column"]], labels)
+        assert th["warning"]["3"] == pytest.approx(w)
+        assert set(th["warning"]) == {"1", "2", "3"}
+
+
+def test_metrics_null_where_undefined(small):
+    frames, meta = small
+    perfect = frames.assign(steer_pred_deg=frames["steer_deg"], speed_pred_kmh=frames["speed_kmh"])
+    m = compute_metrics(perfect, meta)
+    json.dumps(m, allow_nan=False)  # strict JSON
+    th = m["thresholds"][0]
+    assert th["n_failures"] == 0 and th["failure_rate"] == 0.0
+    assert all(v is None for v in th["reduction"]["learned"])
+    assert th["warning"]["2"]["auroc"] is None and th["warning"]["2"]["recall"] is None
+
+
+def test_rewrite_replaces_and_leaves_nothing_behind(tmp_path, small):
+    frames, meta = small
+    write_run(tmp_path, "r1", frames, meta)
+    write_run(tmp_path, "r1", frames.iloc[:400], {**meta, "source": "second"})
+    run = open_run("r1", data_root=tmp_path)
+    assert run.meta["source"] == "second" and len(run.frames) == 400
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == ["r1"]
+
+
+def test_rewrite_fallback_without_atomic_swap(tmp_path, small, monkeypatch):
+    from drivefail_core import runs
+
+    frames, meta = small
+    write_run(tmp_path, "r1", frames, meta)
+    monkeypatch.setattr(runs, "_exchange", lambda a, b: False)
+    write_run(tmp_path, "r1", frames.iloc[:300], {**meta, "source": "second"})
+    assert open_run("r1", data_root=tmp_path).meta["source"] == "second"
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == ["r1"]
+
+
+def test_media_is_copied_and_checked(tmp_path, small):
+    frames, meta = small
+    video = tmp_path / "src.mp4"
+    video.write_bytes(b"not really a video")
+    with_video = frames.assign(video="media/all.mp4", video_frame=frames["frame"])
+    run = open_run(write_run(tmp_path, "m", with_video, meta, media={"media/all.mp4": video}))
+    assert (run.path / "media" / "all.mp4").read_bytes() == b"not really a video"
+    with pytest.raises(DrivefailError, match="media/all.mp4.*not in the run's media"):
+        write_run(tmp_path, "m2", with_video, meta)
+    with pytest.raises(DrivefailError, match="not found"):
+        write_run(tmp_path, "m2", with_video, meta, media={"media/all.mp4": tmp_path / "nope.mp4"})
+    with pytest.raises(DrivefailError, match="inside the run"):
+        write_run(tmp_path, "m2", frames, meta, media={"../escape.mp4": video})
+
+
+# --- validation on write ------------------------------------------------------------------------
+
+def _broken(frames, kind):
+    f = frames.copy()
+    if kind == "missing":
+        return f.drop(columns="speed_pred_kmh"), "missing column.*speed_pred_kmh"
+    if kind == "head":
+        return f.drop(columns="hazard_ta7_ts3"), "missing column.*hazard_ta7_ts3"
+    if kind == "nan":
+        f.loc[17, "steer_deg"] = np.nan
+        return f, "column steer_deg.*finite.*row 17"
+    if kind == "inf":
+        f.loc[5, "mc_score"] = np.inf
+        return f, "column mc_score.*finite.*row 5"
+    if kind == "prob":
+        f.loc[9, "hazard_ta5_ts2"] = 1.5
+        return f, "hazard_ta5_ts2.*probabilities.*row 9"
+    if kind == "text":
+        f["t"] = f["t"].astype(str)
+        return f, "column t: expected numbers"
+    if kind == "split":
+        return pd.concat([f.iloc[:100], f.iloc[300:], f.iloc[100:300]], ignore_index=True), "split"
+    if kind == "time":
+        f.loc[50, "t"] = f.loc[49, "t"]
+        return f, "strictly increasing.*row 50"
+    raise AssertionError(kind)
+
+
+@pytest.mark.parametrize("kind", ["missing", "head", "nan", "inf", "prob", "text", "split", "time"])
+def test_write_rejects_bad_frames(tmp_path, small, kind):
+    frames, meta = small
+    bad, message = _broken(frames, kind)
+    with pytest.raises(DrivefailError, match=message):
+        write_run(tmp_path, "bad", bad, meta)
+    assert not (tmp_path / "runs" / "bad").exists()
+
+
+@pytest.mark.parametrize("run_id", ["", ".hidden", "a/b", "x" * 200, "sp ace"])
+def test_write_rejects_bad_run_ids(tmp_path, small, run_id):
+    with pytest.raises(DrivefailError, match="run id"):
+        write_run(tmp_path, run_id, *small)
+
+
+def test_write_rejects_bad_heads(tmp_path, small):
+    frames, _ = small
+    with pytest.raises(DrivefailError, match="hazard_heads"):
+        write_run(tmp_path, "x", frames, {})
+    with pytest.raises(DrivefailError, match=r"hazard_heads\[0\]"):
+        write_run(tmp_path, "x", frames, {"hazard_heads": [{"column": "hazard_ta5_ts2", "t_a": 5}]})
+
+
+# --- validation on read ---------------------------------------------------------------------------
+
+@pytest.fixture
+def stored(tmp_path, small):
+    return write_run(tmp_path, "r1", *small)
+
+
+def test_open_missing_and_bad_files(tmp_path, stored):
+    (stored / "metrics.json").write_text("{not json")
+    with pytest.raises(DrivefailError, match=r"metrics\.json.*not valid JSON"):
+        open_run("r1", data_root=tmp_path)
+    (stored / "metrics.json").unlink()
+    with pytest.raises(DrivefailError, match=r"metrics\.json.*missing"):
+        open_run("r1", data_root=tmp_path)
+    (stored / "run.json").write_text("[1, 2]")
+    with pytest.raises(DrivefailError, match=r"run\.json.*JSON object"):
+        open_run("r1", data_root=tmp_path)
+    with pytest.raises(DrivefailError, match="'nope' not found.*runs: r1"):
+        open_run("nope", data_root=tmp_path)
+    with pytest.raises(DrivefailError, match="not found"):
+        open_run(tmp_path / "no" / "such")
+
+
+def test_open_rejects_missing_columns(tmp_path, stored):
+    frames = pd.read_parquet(stored / "frames.parquet")
+    frames.drop(columns="hazard_ta10_ts5").to_parquet(stored / "frames.parquet")
+    with pytest.raises(DrivefailError, match=r"frames\.parquet.*hazard_ta10_ts5.*hazard_heads"):
+        open_run("r1", data_root=tmp_path)
+    frames.drop(columns="lat").to_parquet(stored / "frames.parquet")
+    with pytest.raises(DrivefailError, match=r"frames\.parquet.*missing column.*lat"):
+        open_run("r1", data_root=tmp_path)
+    (stored / "frames.parquet").write_bytes(b"garbage")
+    with pytest.raises(DrivefailError, match=r"frames\.parquet.*Parquet"):
+        open_run("r1", data_root=tmp_path)
+
+
+def test_open_rejects_run_json_without_heads(tmp_path, stored):
+    meta = json.loads((stored / "run.json").read_text())
+    del meta["hazard_heads"]
+    (stored / "run.json").write_text(json.dumps(meta))
+    with pytest.raises(DrivefailError, match=r"run\.json.*hazard_heads"):
+        open_run("r1", data_root=tmp_path)
+
+
+# --- listing ------------------------------------------------------------------------------------------
+
+def test_list_runs_skips_temps_and_reports_broken(tmp_path, small):
+    assert list_runs(tmp_path) == []
+    write_run(tmp_path, "a", *small)
+    write_run(tmp_path, "b", small[0].iloc[:300], small[1])
+    (tmp_path / "runs" / ".tmp-c-123-abc").mkdir()
+    (tmp_path / "runs" / "broken").mkdir()
+    (tmp_path / "runs" / "broken" / "run.json").write_text("{")
+    infos = list_runs(tmp_path)
+    assert [i.run_id for i in infos if i.ok] == ["b", "a"]  # newest first
+    assert {i.run_id for i in infos} == {"a", "b", "broken"}
+    broken = next(i for i in infos if i.run_id == "broken")
+    assert "not valid JSON" in broken.error and broken.summary_line().startswith("broken  BROKEN:")
+    line = next(i for i in infos if i.run_id == "b").summary_line()
+    assert "300 frames" in line and "2 drives" in line and "source=test" in line
+    assert "MAE" in line and "[5°, 2 km/h]" in line
+
+
+# --- killed writers ----------------------------------------------------------------------------------
+
+WRITER = textwrap.dedent("""
+    import sys, time
+    from pathlib import Path
+    from drivefail_core import runs
+    from drivefail_core.testing import synthetic_frames, synthetic_heads
+
+    root, stage, ready = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
+
+    def hang(*args, **kwargs):
+        ready.write_text("ready")
+        time.sleep(120)
+
+    if stage == "files":          # killed while the new version is being written
+        real = runs._dump_json
+        def dump(obj, path):
+            real(obj, path)
+            if path.name == "run.json":
+                hang()
+        runs._dump_json = dump
+    else:                         # killed between the two renames of the portable swap
+        runs._exchange = lambda a, b: False
+        real_rename = runs.os.rename
+        def rename(src, dst):
+            real_rename(src, dst)
+            if Path(dst).name.startswith(runs.OLD_PREFIX):
+                hang()
+        runs.os.rename = rename
+    frames = synthetic_frames(800, n_drives=2, seed=9, grid=False)
+    runs.write_run(root, "r1", frames, {"source": "second", "hazard_heads": synthetic_heads(False)})
+""")
+
+
+@pytest.mark.parametrize("stage", ["files", "renames"])
+def test_killed_writer_leaves_previous_version(tmp_path, small, stage):
+    frames, meta = small
+    write_run(tmp_path, "r1", frames, meta)
+    before = open_run("r1", data_root=tmp_path).metrics
+    ready = tmp_path / "ready"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(tmp_path), stage, str(ready)],
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while not ready.exists():
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline, "writer never reached the kill point"
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stderr.close()
+    leftovers = {p.name.split("-")[0] for p in (tmp_path / "runs").iterdir() if p.name != "r1"}
+    assert leftovers == ({".tmp"} if stage == "files" else {".tmp", ".old"})
+    assert (tmp_path / "runs" / "r1").exists() == (stage == "files")
+    # readers see the previous version, whole
+    run = open_run("r1", data_root=tmp_path)
+    assert run.meta["source"] == "test" and run.metrics == before
+    pd.testing.assert_frame_equal(run.frames, frames)
+    assert [i.run_id for i in list_runs(tmp_path)] == ["r1"]
+    # the next writer cleans up after the dead one
+    write_run(tmp_path, "r1", frames.iloc[:200], meta)
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == ["r1"]
+    assert len(open_run("r1", data_root=tmp_path).frames) == 200
