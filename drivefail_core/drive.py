@@ -83,8 +83,9 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
 
     Resampling: ``t`` = 0, 0.25, … over the drive's span; linear interpolation for continuous
     columns (float ``scene_*`` included), nearest sample for ``frame``, ``image`` and integer,
-    boolean or text ``scene_*``. NaN gaps up to 1 s are filled (linearly; at the ends with the
-    nearest value), longer gaps are rejected, as are time jumps longer than 1 s.
+    boolean or text ``scene_*``. NaN gaps up to 1 s in the signals are filled (linearly; at the
+    ends with the nearest value), longer gaps are rejected, as are time jumps longer than 1 s;
+    ``lat``/``lon`` may be NaN throughout (no GPS), ``scene_*`` may be NaN anywhere (unknown).
     """
     where = str(file)
     if not isinstance(df, pd.DataFrame):
@@ -117,6 +118,10 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
             cols[c] = df[c].to_numpy()
     if "image" in df.columns:
         cols["image"] = df["image"].to_numpy(dtype=object)
+        bad = np.flatnonzero(pd.isna(cols["image"]))
+        if bad.size:
+            raise DrivefailError(f"{where}: column 'image' is empty at {row_label} "
+                                 f"{row(bad[0])}; expected an image path per row")
 
     t = cols["t"]
     bad = np.flatnonzero(np.isnan(t))
@@ -147,9 +152,8 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
             raise DrivefailError(f"{where}: column {c!r} is {x[bad[0]]:g} at {row_label} "
                                  f"{row(bad[0])}; expected {lo:g} to {hi:g}")
 
+    # scene_* columns may be NaN ("not known here"), so only the signals must be gap-free
     continuous = [c for c in ("steer_deg", "speed_kmh", "lat", "lon") if c in cols]
-    continuous += [c for c in cols if str(c).startswith("scene_")
-                   and cols[c].dtype.kind == "f"]
     for c in continuous:
         x = cols[c]
         if c in ("lat", "lon") and np.isnan(x).all():
@@ -188,7 +192,10 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
         if not str(c).startswith("scene_"):
             continue
         x = cols[c]
-        out[c] = _linear(grid, rel, x) if x.dtype.kind == "f" else x[nearest]
+        if x.dtype.kind == "f":  # linear, but unknown stays unknown where the nearest sample is
+            out[c] = np.where(np.isnan(x[nearest]), np.nan, _linear(grid, rel, x))
+        else:
+            out[c] = x[nearest]
 
     signals = pd.DataFrame(out)
     m = dict(meta or {})
@@ -206,6 +213,9 @@ def _numeric(s: pd.Series, col: str, where: str, row, row_label: str) -> np.ndar
     """The column as float64; text names the column and the first bad row, inf is rejected."""
     if s.dtype == bool or s.dtype.kind == "b":
         raise DrivefailError(f"{where}: column {col!r} holds true/false values; expected numbers")
+    if s.dtype.kind in "mM":
+        raise DrivefailError(f"{where}: column {col!r} holds dates/durations; expected numbers "
+                             "(for 't': seconds)")
     if s.dtype.kind in "iuf":
         x = s.to_numpy(dtype=np.float64, na_value=np.nan)
     else:

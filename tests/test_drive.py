@@ -233,3 +233,24 @@ def test_bad_frame_index():
 def test_not_a_dataframe():
     with pytest.raises(DrivefailError, match="table"):
         make([1, 2, 3])
+
+
+def test_scene_columns_may_be_unknown():
+    x = np.linspace(0, 1, 41)
+    x[10:30] = np.nan  # 2 s unknown: allowed for scene attributes, stays unknown
+    s = make(table(scene_gap_m=x)).signals
+    assert s["scene_gap_m"].isna().sum() > 0 and s["scene_gap_m"].notna().sum() > 0
+    assert np.isnan(s["scene_gap_m"].iloc[8])  # t = 2 s: nearest sample unknown
+    assert s["scene_gap_m"].iloc[0] == 0.0
+
+
+def test_dates_as_time_rejected():
+    df = table()
+    df["t"] = pd.date_range("2020-01-01", periods=len(df), freq="100ms")
+    rejects(df, "'t'", "dates", "seconds")
+
+
+def test_missing_image_path():
+    df = table(image=[f"/x/{i}.jpg" for i in range(41)])
+    df.loc[6, "image"] = None
+    rejects(df, "'image'", "row 6")

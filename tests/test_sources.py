@@ -347,6 +347,15 @@ def test_drive360_multi_chapter_needs_a_choice(tmp_path):
     raises(lambda: load_drive(csv, chapter=5), "no chapter 5")
 
 
+def test_drive360_paths_with_leading_slash_and_data_root(tmp_path):
+    csv = drive360_csv(tmp_path / "imgs", chapters=(4,))
+    df = pd.read_csv(csv)
+    df["cameraFront"] = "/" + df["cameraFront"]  # the starter kit joins data_dir + path
+    df.to_csv(tmp_path / "elsewhere.csv", index=False)
+    d = load_drive(tmp_path / "elsewhere.csv", data_root=tmp_path / "imgs")
+    assert decode(d.read_frames([4])) == [40]
+
+
 def test_drive360_some_images_missing(tmp_path):
     csv = drive360_csv(tmp_path, chapters=(2,))
     os.remove(tmp_path / "Sample1/2/cameraFront/img00011.jpg")
@@ -600,6 +609,15 @@ def test_load_dataset(tmp_path):
 ])
 def test_load_dataset_bad_splits(tmp_path, splits, needle):
     raises(lambda: load_dataset(dataset(tmp_path, splits)), needle)
+
+
+def test_load_dataset_skips_other_folders_unless_named(tmp_path):
+    folder = dataset(tmp_path, {"1": ["a"], "2": ["b"], "3": ["c", "d"]})
+    (folder / "models").mkdir()
+    drives, _ = load_dataset(folder)
+    assert sorted(drives) == ["a", "b", "c", "d"]
+    os.rename(folder / "d" / "signals.parquet", folder / "d" / "sig.parquet")
+    raises(lambda: load_dataset(folder), str(folder / "d"), "unknown drive format")
 
 
 def test_load_dataset_duplicate_ids(tmp_path):

@@ -74,6 +74,9 @@ def load_drives(path, format: str = "auto", **options) -> list[Drive]:
 def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[str]]]:
     """A dataset folder: one drive per sub-folder (any format) and ``splits.json``.
 
+    Sub-folders in no known format are skipped unless ``splits.json`` names them (then their
+    error is raised). Drive ids must be unique; the splits must be disjoint and name loaded ids.
+
     Returns ``({drive_id: Drive}, {"1": [ids], "2": [ids], "3": [ids]})``.
     """
     folder = Path(folder)
@@ -85,7 +88,13 @@ def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[st
                              '{"1": [drive ids], "2": [...], "3": [...]}')
     raw = read_json(split_file)
     drives: dict[str, Drive] = {}
+    unknown: dict[str, DrivefailError] = {}  # sub-folders that are no drive (yet): see below
     for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        try:
+            detect_format(sub)
+        except DrivefailError as e:
+            unknown[sub.name] = e
+            continue
         for d in load_drives(sub, **options):
             if d.drive_id in drives:
                 raise DrivefailError(f"{sub}: drive id {d.drive_id!r} is also used by "
@@ -93,10 +102,10 @@ def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[st
             drives[d.drive_id] = d
     if not drives:
         raise DrivefailError(f"{folder}: no drive folders in this dataset")
-    return drives, _check_splits(raw, split_file, drives)
+    return drives, _check_splits(raw, split_file, drives, unknown)
 
 
-def _check_splits(raw: dict, where: Path, drives: dict) -> dict[str, list[str]]:
+def _check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[str, list[str]]:
     keys = sorted(map(str, raw))
     if keys != ["1", "2", "3"]:
         raise DrivefailError(f"{where}: keys are {keys}; expected exactly \"1\", \"2\", \"3\" "
@@ -111,6 +120,8 @@ def _check_splits(raw: dict, where: Path, drives: dict) -> dict[str, list[str]]:
             if i in seen:
                 raise DrivefailError(f"{where}: drive {i!r} is in split {seen[i]!r} and {k!r}; "
                                      "the splits must be disjoint")
+            if i not in drives and i in unknown:
+                raise unknown[i]  # a folder of that name exists: say what is wrong with it
             if i not in drives:
                 raise DrivefailError(f"{where}: split {k!r} names drive {i!r}, which is not in "
                                      f"{where.parent} (found: {', '.join(sorted(drives))})")

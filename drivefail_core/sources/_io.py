@@ -99,9 +99,8 @@ def resolve_images(rel: pd.Series, root: Path, where, row_label: str = "line",
     paths = np.empty(len(rel), dtype=object)
     listing: dict[str, set] = {}
     for g in guesses:
-        full = pd.Series([str(root / p) if not Path(p).is_absolute() else p for p in g],
-                         dtype=object)
-        full = full.map(os.path.normpath)
+        base = str(root)
+        full = pd.Series([os.path.normpath(os.path.join(base, p)) for p in g], dtype=object)
         dirs = full.map(os.path.dirname)
         for d in dirs.unique():
             if d not in listing:

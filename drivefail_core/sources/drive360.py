@@ -135,7 +135,9 @@ def _chapter(csv: Path, part: pd.DataFrame, chapter, speed_unit, camera, data_ro
                                         or "none"))
         else:
             root = Path(data_root) if data_root is not None else csv.parent
-            paths, note = resolve_images(part[camera], root, csv)
+            # the starter kit joins data_dir + path, so a path may start with "/"
+            paths, note = resolve_images(part[camera], root, csv,
+                                         candidates=part[camera].astype(str).str.lstrip("/\\"))
             if paths is not None:
                 out["image"] = paths
             else:
