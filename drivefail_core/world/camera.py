@@ -1,0 +1,361 @@
+"""The front camera: a pinhole at 1.4 m looking along the driven line, drawn with OpenCV.
+
+Ground layers (sidewalks, roads, markings, zebra crossings) are flat polygons from the network,
+culled by distance, clipped at the near plane and filled in one ``cv2.fillPoly`` call per layer.
+Everything standing up — building walls (extruded OSM footprints, split into short pieces),
+vehicles, pedestrians, traffic lights — is a set of vertical quads, projected together with numpy
+and painted far to near. Light and weather act on the whole frame afterwards: dusk tints, night
+darkens outside the headlight cone and lights up lamps, rain streaks and washes out contrast, a
+low sun blooms and blinds. All of it is deterministic for a frame index.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .network import RoadNetwork
+
+W, H = 480, 270
+F_PX = 330.0                # focal length: 72° horizontal field of view, like a dashcam
+CX, CY = W / 2, 112.0       # horizon a little above the middle: more road in view
+CAM_H_M = 1.4
+NEAR_M, FAR_M = 0.8, 130.0
+WALL_FAR_M = 95.0
+_SHIFT = 2                   # sub-pixel vertex precision for cv2 fills
+_S = float(1 << _SHIFT)
+
+# BGR day colours; dusk and night derive from them
+GROUND = (96, 128, 118)
+LAYERS = (("sidewalk", (160, 164, 166)), ("road", (82, 82, 84)),
+          ("marking", (232, 234, 234)), ("zebra", (228, 230, 230)))
+CAR_COLORS = np.array([[40, 40, 170], [170, 120, 40], [200, 200, 200], [40, 40, 40],
+                       [60, 140, 60], [40, 150, 210]], dtype=float)
+SHIRT_COLORS = np.array([[40, 40, 200], [200, 90, 30], [30, 160, 200], [160, 60, 160],
+                         [50, 160, 50], [220, 220, 220]], dtype=float)
+TINT = {"day": np.array([1.0, 1.0, 1.0]), "dusk": np.array([0.55, 0.66, 0.86]),
+        "night": np.array([0.95, 0.95, 0.95])}
+SKY = {"day": ((225, 180, 120), (240, 222, 205)), "dusk": ((120, 70, 60), (80, 150, 245)),
+       "night": ((22, 12, 8), (45, 32, 26))}
+HAZE = {"day": np.array([232, 218, 205.0]), "dusk": np.array([90, 140, 210.0]),
+        "night": np.array([30, 25, 22.0])}
+
+
+def _gradient(top, bottom, rows: int) -> np.ndarray:
+    w = np.linspace(0, 1, rows)[:, None]
+    return (np.asarray(top, float) * (1 - w) + np.asarray(bottom, float) * w)
+
+
+class Camera:
+    """Renders BGR uint8 frames (H, W, 3) of a :class:`RoadNetwork` for a pose and objects."""
+
+    def __init__(self, net: RoadNetwork, seed: int = 0):
+        # flat layers grouped by vertex count, each group sorted by layer for one fill per layer
+        names = [name for name, _ in LAYERS]
+        by_k: dict = {}
+        for name, (polys, centre, radius) in net.ground.items():
+            layer = names.index(name.replace("_joint", ""))
+            by_k.setdefault(polys.shape[1], []).append((layer, polys, centre, radius))
+        self.groups = []
+        for k, parts in sorted(by_k.items()):
+            parts.sort(key=lambda p: p[0])
+            self.groups.append((np.concatenate([p[1] for p in parts]),
+                                np.concatenate([p[2] for p in parts]),
+                                np.concatenate([p[3] for p in parts]),
+                                np.concatenate([np.full(len(p[1]), p[0]) for p in parts])))
+        walls = net.wall_ab
+        # split walls into pieces of at most 8 m so far-to-near painting orders them right
+        pieces, hts, cols = [], [], []
+        length = np.linalg.norm(walls[:, 1] - walls[:, 0], axis=1)
+        n_piece = np.maximum(1, np.ceil(length / 8.0)).astype(int)
+        for k in np.unique(n_piece):
+            sel = n_piece == k
+            a, b = walls[sel, 0], walls[sel, 1]
+            for j in range(k):
+                pieces.append(np.stack([a + (b - a) * (j / k), a + (b - a) * ((j + 1) / k)], 1))
+                hts.append(net.wall_height_m[sel])
+                cols.append(net.wall_color[sel])
+        self.wall_ab = np.concatenate(pieces) if pieces else np.zeros((0, 2, 2))
+        self.wall_h = np.concatenate(hts) if hts else np.zeros(0)
+        self.wall_col = np.concatenate(cols) if cols else np.zeros((0, 3))
+        self.wall_mid = self.wall_ab.mean(axis=1)
+        self.bg = {}
+        for light, (top, horizon) in SKY.items():
+            bg = np.empty((H, W, 3), np.float64)
+            hz = int(CY)
+            bg[:hz] = _gradient(top, horizon, hz)[:, None, :]
+            ground = np.asarray(GROUND, float) * TINT[light]
+            bg[hz:] = _gradient(HAZE[light] * 0.5 + ground * 0.5, ground * 0.92, H - hz)[:, None, :]
+            self.bg[light] = np.clip(bg, 0, 255).astype(np.uint8)
+        u = np.arange(W)[None, :] - CX
+        v = np.arange(H)[:, None] - CY
+        # night: street lighting is dim; the headlight cone lights the road ahead
+        below = np.clip(v / (H - CY), 0, 1)
+        cone = np.exp(-(u / (60 + 300 * below)) ** 2) * np.clip(below * 3.0, 0, 1) ** 0.7
+        mask = 0.2 + 0.95 * cone * (0.45 + 0.55 * below)
+        self.night_mask = (np.clip(mask, 0, 1)[..., None].repeat(3, 2) * 255).astype(np.uint8)
+        rng = np.random.default_rng(seed + 7919)
+        import cv2
+
+        self.rain_layers = []
+        for _ in range(6):
+            layer = np.zeros((H, W), np.uint8)
+            n = 260
+            x0 = rng.uniform(-40, W, n)
+            y0 = rng.uniform(-30, H, n)
+            ln = rng.uniform(8, 26, n)
+            for x, y, l, c in zip(x0, y0, ln, rng.uniform(40, 110, n)):
+                cv2.line(layer, (int(x), int(y)), (int(x + 0.28 * l), int(y + l)), int(c), 1)
+            self.rain_layers.append(cv2.cvtColor(cv2.GaussianBlur(layer, (3, 3), 0), cv2.COLOR_GRAY2BGR))
+        yy, xx = np.mgrid[0:2 * H, 0:2 * W]
+        r = np.hypot(xx - W, yy - H)
+        bloom = 255 * (np.exp(-(r / 28.0) ** 2) + 0.55 * np.exp(-(r / 150.0) ** 2))
+        self.bloom = np.clip(bloom, 0, 255)[..., None] * np.array([0.85, 0.97, 1.0])
+        self._bloom_levels = {}
+        self.haze_img = {k: np.full((H, W, 3), v, np.uint8) for k, v in HAZE.items()}
+        self.rain_gray = np.full((H, W, 3), 150, np.uint8)
+
+    # --- geometry -------------------------------------------------------------------------------
+
+    @staticmethod
+    def _to_cam(xy: np.ndarray, pose) -> tuple[np.ndarray, np.ndarray]:
+        """World xy (..., 2) -> camera (right, forward) in metres."""
+        x, y, h = pose
+        c, s = np.cos(h), np.sin(h)
+        dx, dy = xy[..., 0] - x, xy[..., 1] - y
+        return dx * s - dy * c, dx * c + dy * s
+
+    def _ground_layers(self, img, pose, tint):
+        """All flat layers: one cull and one projection per vertex count, one fill per layer."""
+        import cv2
+
+        x, y, h = pose
+        c, s = np.cos(h), np.sin(h)
+        fills = []
+        for polys, centre, radius, layer in self.groups:
+            dx, dy = centre[:, 0] - x, centre[:, 1] - y
+            sel = np.flatnonzero(((dx * c + dy * s) > -radius)
+                                 & (dx * dx + dy * dy < (FAR_M + radius) ** 2))
+            if len(sel) == 0:
+                continue
+            xr, zf = self._to_cam(polys[sel], pose)
+            keep = (zf >= NEAR_M).any(axis=1)
+            if not keep.any():
+                continue
+            uv = _clip_project(xr[keep], zf[keep])
+            lay = layer[sel[keep]]
+            cuts = np.searchsorted(lay, np.arange(len(LAYERS) + 1))
+            for k in range(len(LAYERS)):
+                if cuts[k + 1] > cuts[k]:
+                    fills.append((k, uv[cuts[k]:cuts[k + 1]]))
+        for k, uv in sorted(fills, key=lambda f: f[0]):  # stable: quads before discs per layer
+            color = tuple(float(q) for q in np.asarray(LAYERS[k][1]) * tint)
+            cv2.fillPoly(img, list(uv), color, lineType=cv2.LINE_8, shift=_SHIFT)
+
+    def _quads(self, ab, z0, z1, col, pose, lit_dir=True):
+        """Vertical quads with base segments ab (n, 2, 2) between heights z0..z1 (n,).
+
+        Returns (depth, polygon int32 (4, 2), colour) for the visible, front-facing ones.
+        """
+        xr, zf = self._to_cam(ab, pose)           # (n, 2)
+        # back faces: outward normal is to the right of a->b in the world, i.e. facing the camera
+        # when the camera lies to the right of the segment
+        cross = (xr[:, 1] - xr[:, 0]) * (-zf[:, 0]) - (zf[:, 1] - zf[:, 0]) * (-xr[:, 0])
+        keep = (cross < 0) & ((zf[:, 0] > NEAR_M) | (zf[:, 1] > NEAR_M))
+        if not keep.any():
+            return None
+        xr, zf, z0, z1, col = xr[keep], zf[keep], z0[keep], z1[keep], col[keep]
+        # clip the base segment at the near plane (vertical walls stay vertical)
+        for a, b in ((0, 1), (1, 0)):
+            behind = zf[:, a] < NEAR_M
+            if behind.any():
+                t = (NEAR_M - zf[behind, a]) / (zf[behind, b] - zf[behind, a])
+                xr[behind, a] = xr[behind, a] + t * (xr[behind, b] - xr[behind, a])
+                zf[behind, a] = NEAR_M
+        u = CX + F_PX * xr / zf
+        v_bot = CY + F_PX * (CAM_H_M - z0[:, None]) / zf
+        v_top = CY + F_PX * (CAM_H_M - z1[:, None]) / zf
+        poly = np.stack([np.stack([u[:, 0], v_bot[:, 0]], 1), np.stack([u[:, 1], v_bot[:, 1]], 1),
+                         np.stack([u[:, 1], v_top[:, 1]], 1), np.stack([u[:, 0], v_top[:, 0]], 1)], 1)
+        depth = np.hypot(xr.mean(1), zf.mean(1))
+        onscreen = (poly[..., 0].max(1) > 0) & (poly[..., 0].min(1) < W) & (v_top.min(1) < H)
+        return depth[onscreen], np.round(poly[onscreen] * _S).astype(np.int32), col[onscreen]
+
+    def render(self, pose, objects=(), light="day", rain=False, glare=0.0, sun_rel_rad=0.0,
+               frame_index=0) -> np.ndarray:
+        import cv2
+
+        tint = TINT[light]
+        img = self.bg[light].copy()
+        self._ground_layers(img, pose, tint)
+
+        depth, polys, cols, lamps, shadows = [], [], [], [], []
+        x, y, h = pose
+        d2 = (self.wall_mid[:, 0] - x) ** 2 + (self.wall_mid[:, 1] - y) ** 2
+        fwd = (self.wall_mid[:, 0] - x) * np.cos(h) + (self.wall_mid[:, 1] - y) * np.sin(h)
+        near = (d2 < WALL_FAR_M ** 2) & (fwd > -8)
+        if near.any():
+            n = int(near.sum())
+            got = self._quads(self.wall_ab[near], np.zeros(n), self.wall_h[near],
+                              self.wall_col[near], pose)
+            if got is not None:
+                depth.append(got[0]), polys.append(got[1]), cols.append(got[2])
+        if objects:
+            ab, z0, z1, col = _object_quads(objects, lamps, shadows)
+            got = self._quads(ab, z0, z1, col, pose)
+            if got is not None:
+                depth.append(got[0]), polys.append(got[1]), cols.append(got[2])
+        if shadows:
+            self._shadows(img, shadows, pose, tint)
+        if depth:
+            depth = np.concatenate(depth)
+            polys = np.concatenate(polys)
+            cols = np.concatenate(cols) * tint
+            a = np.clip(depth / FAR_M, 0, 1)[:, None] ** 1.3 * 0.75  # aerial perspective
+            cols = cols * (1 - a) + HAZE[light] * a
+            for i in np.argsort(-depth):
+                cv2.fillConvexPoly(img, polys[i], tuple(float(q) for q in cols[i]),
+                                   lineType=cv2.LINE_8, shift=_SHIFT)
+
+        if light == "night":
+            cv2.multiply(img, self.night_mask, dst=img, scale=1 / 255.0)
+        if rain:
+            cv2.addWeighted(img, 0.68, self.rain_gray, 0.32, 0, dst=img)
+            img = cv2.blur(img, (3, 3))
+        self._lamps(img, lamps, pose, light)
+        if rain:
+            cv2.add(img, self.rain_layers[frame_index % len(self.rain_layers)], dst=img)
+        if glare > 0.02 and abs(sun_rel_rad) < 1.3:
+            self._glare(img, glare, sun_rel_rad)
+        return img
+
+    def _shadows(self, img, shadows, pose, tint):
+        import cv2
+
+        pts = np.asarray(shadows)  # (n, 4, 2) world
+        xr, zf = self._to_cam(pts, pose)
+        ok = (zf > NEAR_M).all(axis=1)
+        if not ok.any():
+            return
+        uv = np.stack([CX + F_PX * xr[ok] / zf[ok], CY + F_PX * CAM_H_M / zf[ok]], -1)
+        cv2.fillPoly(img, list(np.round(uv * _S).astype(np.int32)), tuple(float(q) for q in 38 * tint),
+                     lineType=cv2.LINE_8, shift=_SHIFT)
+
+    def _lamps(self, img, lamps, pose, light):
+        """Emissive points: tail/brake lights, headlights, traffic-light lamps."""
+        import cv2
+
+        if not lamps:
+            return
+        arr = np.asarray([lp[:3] for lp in lamps], float)
+        xr, zf = self._to_cam(arr[:, :2], pose)
+        ok = zf > 1.5
+        night = light == "night"
+        for i in np.flatnonzero(ok):
+            z = zf[i]
+            u = CX + F_PX * xr[i] / z
+            v = CY + F_PX * (CAM_H_M - arr[i, 2]) / z
+            if not (-20 < u < W + 20 and -20 < v < H + 20):
+                continue
+            color, size_m, glow = lamps[i][3], lamps[i][4], lamps[i][5]
+            r = min(7.0, max(1.0, F_PX * size_m / z))
+            if glow or night:
+                g = r * (2.4 if night else 1.8)
+                cv2.circle(img, (int(u * 4), int(v * 4)), int(g * 4),
+                           tuple(0.45 * c for c in color), -1, cv2.LINE_AA, _SHIFT)
+            cv2.circle(img, (int(u * 4), int(v * 4)), int(r * 4), color, -1, cv2.LINE_AA, _SHIFT)
+
+    def _glare(self, img, glare, rel):
+        import cv2
+
+        level = int(round(glare * 8))
+        if level == 0:
+            return
+        if level not in self._bloom_levels:
+            self._bloom_levels[level] = np.clip(self.bloom * (level / 8), 0, 255).astype(np.uint8)
+        bloom = self._bloom_levels[level]
+        su = int(CX + F_PX * np.tan(np.clip(rel, -1.25, 1.25)))
+        sv = int(CY - 22)
+        x0, y0 = W - su, H - sv
+        x0 = int(np.clip(x0, 0, W))
+        y0 = int(np.clip(y0, 0, H))
+        cv2.addWeighted(img, 1 - 0.3 * glare, self.haze_img["day"], 0.3 * glare, 0, dst=img)
+        cv2.add(img, bloom[y0:y0 + H, x0:x0 + W], dst=img)
+
+
+def _clip_project(xr: np.ndarray, zf: np.ndarray) -> np.ndarray:
+    """Clip ground polygons (P, K) at the near plane and project them: int32 (P, 2K, 2).
+
+    Vectorised Sutherland–Hodgman against one plane: each vertex contributes itself when in
+    front and the crossing point when its edge crosses the plane; unused slots repeat the
+    previous point (a repeated vertex does not change a fill).
+    """
+    K = xr.shape[1]
+    xn, zn = np.roll(xr, -1, axis=1), np.roll(zf, -1, axis=1)
+    a_in, b_in = zf >= NEAR_M, zn >= NEAR_M
+    t = np.where(a_in != b_in, (NEAR_M - zf) / np.where(zn == zf, 1.0, zn - zf), 0.0)
+    cand_x = np.stack([xr, xr + t * (xn - xr)], axis=2).reshape(-1, 2 * K)
+    cand_z = np.stack([zf, np.full_like(zf, NEAR_M)], axis=2).reshape(-1, 2 * K)
+    valid = np.stack([a_in, a_in != b_in], axis=2).reshape(-1, 2 * K)
+    idx = np.where(valid, np.arange(2 * K)[None, :], -1)
+    idx = np.maximum.accumulate(idx, axis=1)
+    first = valid.argmax(axis=1)
+    idx = np.where(idx < 0, first[:, None], idx)
+    rows = np.arange(len(xr))[:, None]
+    px, pz = cand_x[rows, idx], cand_z[rows, idx]
+    uv = np.stack([CX + F_PX * px / pz, CY + F_PX * CAM_H_M / pz], axis=-1)
+    return np.round(np.clip(uv, -3e4, 3e4) * _S).astype(np.int32)
+
+
+def _box(cx, cy, h, length, width):
+    """Base segments (4, 2, 2) of a box footprint, counter-clockwise (outward to the right)."""
+    c, s = np.cos(h), np.sin(h)
+    f, l = np.array([c, s]) * length / 2, np.array([-s, c]) * width / 2
+    p = np.array([cx, cy])
+    a, b, c2, d = p - f - l, p + f - l, p + f + l, p - f + l
+    return np.array([[a, b], [b, c2], [c2, d], [d, a]])
+
+
+def _object_quads(objects, lamps: list, shadows: list):
+    """Vertical quads of vehicles, pedestrians and traffic lights; fills ``lamps``/``shadows``."""
+    ab, z0, z1, col = [], [], [], []
+
+    def box(cx, cy, h, length, width, lo, hi, color, shade=(0.62, 0.85, 0.55, 1.0)):
+        segs = _box(cx, cy, h, length, width)  # sides: right, front, left, rear
+        ab.append(segs)
+        z0.append(np.full(4, lo))
+        z1.append(np.full(4, hi))
+        col.append(np.asarray(color, float)[None] * np.asarray(shade)[:, None])
+
+    for kind, x, y, h, flag, ci in objects:
+        c, s = np.cos(h), np.sin(h)
+        fwd, left = np.array([c, s]), np.array([-s, c])
+        p = np.array([x, y])
+        if kind in ("car", "oncoming"):
+            body = CAR_COLORS[ci]
+            box(x, y, h, 4.5, 1.8, 0.25, 0.95, body, shade=(0.7, 0.9, 0.7, 0.8))
+            cab = p - 0.35 * fwd
+            box(cab[0], cab[1], h, 2.4, 1.62, 0.95, 1.45, body * 0.35 + 20)
+            sh = _box(x, y, h, 4.8, 2.0)[:, 0]
+            shadows.append(sh)
+            if kind == "car":  # rear lamps; brighter and glowing when braking
+                for side in (-0.7, 0.7):
+                    q = p - 2.26 * fwd + side * left
+                    lamps.append((q[0], q[1], 0.8, (40, 40, 255) if flag else (30, 30, 150),
+                                  0.11 if flag else 0.08, bool(flag)))
+            else:
+                for side in (-0.65, 0.65):
+                    q = p + 2.26 * fwd + side * left
+                    lamps.append((q[0], q[1], 0.7, (200, 240, 250), 0.09, False))
+        elif kind == "ped":
+            # y is across the street; walking across it, so the body faces sideways
+            box(x, y, h, 0.32, 0.3, 0.0, 0.85, (60, 50, 45))
+            box(x, y, h, 0.38, 0.46, 0.85, 1.5, SHIRT_COLORS[ci])
+            box(x, y, h, 0.22, 0.22, 1.5, 1.76, (120, 150, 190))
+        elif kind == "signal":
+            box(x, y, h, 0.14, 0.14, 0.0, 3.2, (70, 70, 70))
+            front = p - 0.12 * fwd
+            box(front[0], front[1], h, 0.12, 0.36, 2.2, 3.15, (25, 25, 25))
+            q = p - 0.2 * fwd
+            z = {"red": 2.95, "amber": 2.68, "green": 2.4}[flag]
+            color = {"red": (40, 40, 255), "amber": (30, 190, 255), "green": (130, 255, 60)}[flag]
+            lamps.append((q[0], q[1], z, color, 0.1, True))
+    return (np.concatenate(ab), np.concatenate(z0), np.concatenate(z1), np.concatenate(col))

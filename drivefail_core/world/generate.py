@@ -1,0 +1,189 @@
+"""Write a dataset of simulated drives: native drive folders + ``splits.json``.
+
+Each drive is simulated (``driver``), rendered (``camera``) and encoded as ``video.mp4`` (mp4v,
+480×270, 4 fps: frame i is signals row i) in one worker process; drives run in parallel on the
+available cores. A drive folder appears only when complete (temp folder + rename), and the
+dataset folder only when every drive is in it.
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DrivefailError
+from .driver import FPS, LEAD_NONE_M, STEER_RATIO, WHEELBASE_M, simulate
+
+SOURCE = "drivefail-world"
+GENERATOR_VERSION = 1
+ATTRIBUTION = "Map data © OpenStreetMap contributors, ODbL (openstreetmap.org/copyright)"
+
+_W: dict = {}  # per-process world: network, graph, route nodes, camera, progress counter
+
+
+def _init_worker(osm, counter) -> None:
+    import cv2
+    import networkx as nx
+
+    from .camera import Camera
+    from .network import load_network
+
+    cv2.setNumThreads(1)  # one drive per core; OpenCV's own threads would only contend
+    net = load_network(osm)
+    graph = net.graph()
+    nodes = sorted(max(nx.strongly_connected_components(graph), key=len))
+    _W.update(net=net, graph=graph, nodes=nodes, camera=Camera(net), counter=counter)
+
+
+def _tick(n: int) -> None:
+    c = _W.get("counter")
+    if c is not None:
+        with c.get_lock():
+            c.value += n
+
+
+def drive_rng(seed: int, index: int) -> np.random.Generator:
+    return np.random.default_rng([int(seed), int(index), 0xD21FE])
+
+
+def _write_drive(task: tuple) -> dict:
+    import cv2
+    import pandas as pd
+
+    folder, drive_id, seed, index, minutes = task
+    net, camera = _W["net"], _W["camera"]
+    rng = drive_rng(seed, index)
+    path, fr = simulate(net, _W["graph"], _W["nodes"], minutes, rng)
+    folder = Path(folder)
+    tmp = folder.parent / f".{folder.name}.partial"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    from .camera import H, W
+
+    video = tmp / "video.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (W, H))
+    if not writer.isOpened():
+        raise DrivefailError(f"{video}: OpenCV cannot write mp4v video here")
+    n = len(fr.pose)
+    done = 0
+    for i in range(n):
+        writer.write(camera.render(fr.pose[i], fr.objects[i], light=fr.light[i],
+                                   rain=bool(fr.rain[i]), glare=float(fr.glare[i]),
+                                   sun_rel_rad=float(fr.sun_rel_rad[i]), frame_index=i))
+        if i - done >= 47:
+            _tick(i - done)
+            done = i
+    writer.release()
+    _tick(n - done)
+
+    table = pd.DataFrame(fr.table)
+    table.to_parquet(tmp / "signals.parquet", index=False)
+    light = table["scene_light"].value_counts(normalize=True).round(4).to_dict()
+    weather = table["scene_weather"].value_counts(normalize=True).round(4).to_dict()
+    meta = {
+        "drive_id": drive_id,
+        "fps": FPS,
+        "source": SOURCE,
+        "seed": int(seed),
+        "drive_index": int(index),
+        "osm": Path(net.osm).name,
+        "attribution": ATTRIBUTION,
+        "frames": int(n),
+        "duration_s": float(n / FPS),
+        "route_km": round(float(path.length_m) / 1000, 3),
+        "conditions": {"light": light, "weather": weather},
+        "camera": {"width": W, "height": H, "focal_px": 330.0, "height_m": 1.4},
+        "vehicle": {"wheelbase_m": WHEELBASE_M, "steer_ratio": STEER_RATIO},
+        "scene_lead_dist_m_none": LEAD_NONE_M,
+        "generator_version": GENERATOR_VERSION,
+    }
+    (tmp / "drive.json").write_text(json.dumps(meta, indent=2))
+    if folder.exists():
+        shutil.rmtree(folder)
+    os.replace(tmp, folder)
+    return meta
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int = 0,
+                     osm=None, workers: int | None = None, overwrite: bool = False,
+                     progress: bool = True) -> Path:
+    """Simulate ``drives`` drives of ``minutes`` each on the OSM extract ``osm`` into ``out``.
+
+    ``drives`` must be a positive multiple of 3 (three equal splits). Deterministic for a seed
+    whatever the number of ``workers`` (default: all available cores). Returns the folder.
+    """
+    from tqdm import tqdm
+
+    from .network import load_network
+
+    if not isinstance(drives, (int, np.integer)) or drives < 3 or drives % 3:
+        raise DrivefailError(f"--drives {drives}: expected a positive multiple of 3 "
+                             "(the drives are split into three equal datasets)")
+    if not (0.05 <= float(minutes) <= 600):
+        raise DrivefailError(f"--minutes {minutes}: expected between 0.05 and 600 minutes per drive")
+    out = Path(out)
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise DrivefailError(f"{out}: folder exists and is not empty (choose a new folder, "
+                             "or pass overwrite=True)")
+    net = load_network(osm)  # parses (or reads the cache) once, before any worker starts
+    stem = Path(net.osm).name.split(".")[0].lower().replace(" ", "_") or "osm"
+    ids = [f"{stem}-s{seed}-{i:03d}" for i in range(drives)]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    tasks = [(str(tmp / d), d, seed, i, float(minutes)) for i, d in enumerate(ids)]
+    total = drives * max(8, int(round(minutes * 60 * FPS)))
+    workers = max(1, min(int(workers or _cores()), drives))
+    t0 = time.perf_counter()
+    try:
+        with tqdm(total=total, unit="frame", desc="generate", disable=not progress,
+                  smoothing=0.1) as bar:
+            if workers == 1:
+                _init_worker(net.osm, None)
+                for task in tasks:
+                    _write_drive(task)
+                    bar.update(total // drives)
+            else:
+                ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+                counter = ctx.Value("l", 0)
+                with ctx.Pool(workers, initializer=_init_worker, initargs=(net.osm, counter)) as pool:
+                    pending = pool.map_async(_write_drive, tasks, chunksize=1)
+                    while not pending.ready():
+                        pending.wait(0.25)
+                        bar.update(counter.value - bar.n)
+                    pending.get()  # re-raises a worker's error here
+                    bar.update(counter.value - bar.n)
+        rng = np.random.default_rng([int(seed), 0x5B11])
+        order = [ids[i] for i in rng.permutation(drives)]
+        k = drives // 3
+        splits = {str(j + 1): sorted(order[j * k:(j + 1) * k]) for j in range(3)}
+        (tmp / "splits.json").write_text(json.dumps(splits, indent=2))
+        (tmp / "dataset.json").write_text(json.dumps({
+            "source": SOURCE, "seed": int(seed), "drives": int(drives), "minutes": float(minutes),
+            "osm": Path(net.osm).name, "attribution": ATTRIBUTION, "fps": FPS,
+            "generator_version": GENERATOR_VERSION,
+            "generate_s": round(time.perf_counter() - t0, 2), "workers": workers}, indent=2))
+        if out.exists():
+            old = out.parent / f".{out.name}.old-{os.getpid()}"
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
