@@ -34,13 +34,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1_000_000)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--dtype", action="append", choices=["float32", "float64"],
+                    help="score dtype(s) to time (default: both; runs store heads as float32)")
     args = ap.parse_args()
 
     df = synthetic_frames(args.frames, seed=0, grid=False, scenes=False)
     a, ap_, s, sp = (df[c].to_numpy() for c in ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"))
     segment = df["drive_id"].factorize()[0]
-    scores = {c: df[c].to_numpy() for c in HEADS}
     budgets = np.linspace(0, 1, 101)
+    for dtype in args.dtype or ["float32", "float64"]:
+        scores = {c: df[c].to_numpy().astype(dtype) for c in HEADS}
+        time_one(a, ap_, s, sp, segment, scores, budgets, args)
+
+
+def time_one(a, ap_, s, sp, segment, scores, budgets, args) -> None:
 
     def measured():
         g = failure_flags(a, ap_, s, sp, 5.0, 2.0)
@@ -58,11 +65,11 @@ def main() -> None:
         t_m.append(median_time(measured, 1))
         t_b.append(median_time(baseline, 1))
     m, b = float(np.median(t_m)), float(np.median(t_b))
-    print(f"frames: {args.frames:,}  drives: {segment.max() + 1}  score dtype: {scores[HEADS[0]].dtype}  "
-          f"repeats: {args.repeats}")
+    print(f"frames: {args.frames:,}  drives: {segment.max() + 1}  score dtype: "
+          f"{scores[HEADS[0]].dtype}  repeats: {args.repeats}")
     print(f"metrics (flags + 2 s horizon + 3 reduction curves): {m * 1000:.1f} ms (median)")
     print(f"baseline (3 argsort + elementwise passes):          {b * 1000:.1f} ms (median)")
-    print(f"ratio: {m / b:.2f}  (goal ≤ 1.5)")
+    print(f"ratio: {m / b:.2f}  (goal ≤ 1.5)\n")
 
 
 if __name__ == "__main__":

@@ -180,29 +180,39 @@ class Ranking:
 
     def auroc(self, labels) -> float:
         """P(score of a positive > score of a negative) + ½ P(tie) — the rank (Mann–Whitney) AUC."""
-        pos = self._positives(labels, "labels")
-        n_pos, n_neg = len(pos), self.n - len(pos)
-        if n_pos == 0 or n_neg == 0:
-            return float("nan")
-        below_all = np.searchsorted(self.sorted, pos, side="left")
-        tied_all = np.searchsorted(self.sorted, pos, side="right") - below_all
-        below_pos = np.searchsorted(pos, pos, side="left")
-        tied_pos = np.searchsorted(pos, pos, side="right") - below_pos
-        beaten = (below_all - below_pos) + 0.5 * (tied_all - tied_pos)
-        return float(beaten.sum() / (n_pos * n_neg))
+        return self.rank_metrics(labels)[0]
 
     def average_precision(self, labels) -> float:
         """AP = Σ (R_j − R_{j−1}) P_j over distinct thresholds (scikit-learn's definition)."""
+        return self.rank_metrics(labels)[1]
+
+    def rank_metrics(self, labels) -> tuple[float, float]:
+        """(AUROC, average precision) of the score against ``labels``, from one pass.
+
+        Both only need, for each distinct score of a positive, how many frames and how many
+        positives score below it and tie with it: two binary searches per distinct value.
+        """
         pos = self._positives(labels, "labels")
-        n_pos = len(pos)
+        n_pos, n_neg = len(pos), self.n - len(pos)
         if n_pos == 0:
-            return float("nan")
+            return float("nan"), float("nan")
         starts = np.flatnonzero(np.concatenate(([True], pos[1:] != pos[:-1])))
-        values = pos[starts]  # distinct scores of positives; other thresholds add no recall
-        new_tp = np.diff(np.append(starts, n_pos))
-        tp = n_pos - starts  # positives scored ≥ value
-        precision = tp / self._count_ge(values)
-        return float((new_tp * precision).sum() / n_pos)
+        values = pos[starts]  # distinct scores of positives, ascending
+        count = np.diff(np.append(starts, n_pos))  # positives at each value
+        below = np.searchsorted(self.sorted, values, side="left")  # frames scored < value
+        tied = np.searchsorted(self.sorted, values, side="right") - below
+        if n_neg:
+            # each positive beats the negatives below it and half-ties the ones level with it;
+            # `starts` positives are below each value
+            beaten = count * ((below - starts) + 0.5 * (tied - count))
+            auroc = float(beaten.sum() / (n_pos * n_neg))
+        else:
+            auroc = float("nan")
+        # thresholds at the positives' distinct scores (others add no recall): precision there
+        # = positives ≥ value / frames ≥ value
+        precision = (n_pos - starts) / (self.n - below)
+        ap = float((count * precision).sum() / n_pos)
+        return auroc, ap
 
 
 def failure_reduction(scores, flags, budgets):
@@ -294,10 +304,11 @@ def warning_metrics(scores, labels, threshold: float = 0.5, *, ranking: Ranking 
     n_warn = int(np.count_nonzero(warn))
     n_pos = int(np.count_nonzero(g))
     nan = float("nan")
+    auroc, auprc = rank.rank_metrics(g)
     return {
         "precision": tp / n_warn if n_warn else nan,
         "recall": tp / n_pos if n_pos else nan,
         "f1": 2 * tp / (n_warn + n_pos) if (n_warn + n_pos) else nan,
-        "auroc": rank.auroc(g),
-        "auprc": rank.average_precision(g),
+        "auroc": auroc,
+        "auprc": auprc,
     }

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import DrivefailError
+from .paper import PAPER_THRESHOLDS
 from .metrics import (
     Ranking, failure_flags, horizon_flags, mae, regular_interval_reduction, safety_gain,
     warning_metrics,
@@ -95,7 +96,7 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
             warning[f"{h:g}"] = {k: _json_float(v) for k, v in w.items()}
         thresholds.append({
             "t_a": float(head["t_a"]), "t_s": float(head["t_s"]),
-            "column": head["column"], "kind": head.get("kind", "paper"),
+            "column": head["column"], "kind": head["kind"],
             "n_failures": int(g.sum()),
             "failure_rate": _json_float(g.mean()) if len(g) else None,
             "reduction": {
@@ -136,7 +137,8 @@ def _check_heads(heads, where) -> list[dict]:
             raise DrivefailError(f"{where}: hazard_heads[{i}]: t_a/t_s must be numbers") from None
         if not (math.isfinite(t_a) and math.isfinite(t_s) and t_a >= 0 and t_s >= 0):
             raise DrivefailError(f"{where}: hazard_heads[{i}]: t_a/t_s must be finite and ≥ 0")
-        out.append({**h, "t_a": t_a, "t_s": t_s})
+        kind = h.get("kind") or ("paper" if (t_a, t_s) in PAPER_THRESHOLDS else "grid")
+        out.append({**h, "t_a": t_a, "t_s": t_s, "kind": kind})
     cols = [h["column"] for h in out]
     if len(set(cols)) != len(cols):
         raise DrivefailError(f"{where}: hazard_heads name a column twice: {cols}")
@@ -171,6 +173,17 @@ def _check_frames(frames: pd.DataFrame, heads: list[dict], where) -> None:
         if bad.any():
             raise DrivefailError(f"{where}: column {h['column']}: expected probabilities in [0, 1], "
                                  f"got {v[bad][0]} at row {int(np.flatnonzero(bad)[0])}")
+    if "video" in frames.columns:
+        has_video = frames["video"].notna().to_numpy() & (frames["video"].astype(str) != "").to_numpy()
+        if has_video.any():
+            if "video_frame" not in frames.columns:
+                raise DrivefailError(f"{where}: column video is set but column video_frame is missing")
+            vf = pd.to_numeric(frames["video_frame"], errors="coerce").to_numpy(dtype=np.float64)
+            bad = has_video & ~((vf >= 0) & (np.floor(vf) == vf))
+            if bad.any():
+                row = int(np.flatnonzero(bad)[0])
+                raise DrivefailError(f"{where}: column video_frame: expected a frame index ≥ 0 where "
+                                     f"video is set, got {frames['video_frame'].iloc[row]!r} at row {row}")
     # Each drive is one contiguous block in time order: horizon windows rely on it.
     seg = pd.factorize(frames["drive_id"])[0]
     if len(seg) > 1:

@@ -190,10 +190,15 @@ def _broken(frames, kind):
     if kind == "time":
         f.loc[50, "t"] = f.loc[49, "t"]
         return f, "strictly increasing.*row 50"
+    if kind == "video_frame":
+        f["video"] = "media/x.mp4"
+        f["video_frame"] = -1
+        return f, "video_frame.*row 0"
     raise AssertionError(kind)
 
 
-@pytest.mark.parametrize("kind", ["missing", "head", "nan", "inf", "prob", "text", "split", "time"])
+@pytest.mark.parametrize("kind", ["missing", "head", "nan", "inf", "prob", "text", "split", "time",
+                                  "video_frame"])
 def test_write_rejects_bad_frames(tmp_path, small, kind):
     frames, meta = small
     bad, message = _broken(frames, kind)
@@ -214,6 +219,13 @@ def test_write_rejects_bad_heads(tmp_path, small):
         write_run(tmp_path, "x", frames, {})
     with pytest.raises(DrivefailError, match=r"hazard_heads\[0\]"):
         write_run(tmp_path, "x", frames, {"hazard_heads": [{"column": "hazard_ta5_ts2", "t_a": 5}]})
+    with pytest.raises(DrivefailError, match="twice"):
+        write_run(tmp_path, "x", frames, {"hazard_heads": [{"column": "hazard_ta5_ts2", "t_a": 5, "t_s": 2}] * 2})
+    # a head without kind: "paper" for the paper's thresholds, "grid" otherwise
+    heads = [{"column": "hazard_ta5_ts2", "t_a": 5, "t_s": 2}, {"column": "hazard_ta7_ts3", "t_a": 6, "t_s": 3}]
+    run = open_run(write_run(tmp_path, "x", frames, {"hazard_heads": heads}))
+    assert [h["kind"] for h in run.hazard_heads] == ["paper", "grid"]
+    assert [t["kind"] for t in run.metrics["thresholds"]] == ["paper", "grid"]
 
 
 # --- validation on read ---------------------------------------------------------------------------
