@@ -155,6 +155,8 @@ def _check_frames(frames: pd.DataFrame, heads: list[dict], where) -> None:
     if frames.columns.duplicated().any():
         raise DrivefailError(f"{where}: duplicate column(s) "
                              f"{', '.join(frames.columns[frames.columns.duplicated()])}")
+    if len(frames) == 0:
+        raise DrivefailError(f"{where}: no rows (expected one row per evaluated frame)")
     if frames["drive_id"].isna().any():
         raise DrivefailError(f"{where}: column drive_id: empty at row {int(np.flatnonzero(frames['drive_id'].isna())[0])}")
     numeric = [c for c in FRAME_COLUMNS if c != "drive_id"] + [h["column"] for h in heads]
@@ -184,6 +186,10 @@ def _check_frames(frames: pd.DataFrame, heads: list[dict], where) -> None:
                 row = int(np.flatnonzero(bad)[0])
                 raise DrivefailError(f"{where}: column video_frame: expected a frame index ≥ 0 where "
                                      f"video is set, got {frames['video_frame'].iloc[row]!r} at row {row}")
+            per_drive = frames.loc[has_video].groupby("drive_id", sort=False)["video"].nunique()
+            if (per_drive > 1).any():
+                raise DrivefailError(f"{where}: column video: drive {per_drive.index[per_drive > 1][0]!r} "
+                                     "names more than one video (expected one video per drive)")
     # Each drive is one contiguous block in time order: horizon windows rely on it.
     seg = pd.factorize(frames["drive_id"])[0]
     if len(seg) > 1:

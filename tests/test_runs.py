@@ -194,11 +194,17 @@ def _broken(frames, kind):
         f["video"] = "media/x.mp4"
         f["video_frame"] = -1
         return f, "video_frame.*row 0"
+    if kind == "two_videos":
+        f["video"] = np.where(np.arange(len(f)) % 2, "media/a.mp4", "media/b.mp4")
+        f["video_frame"] = f["frame"]
+        return f, "more than one video"
+    if kind == "empty":
+        return f.iloc[:0], "no rows"
     raise AssertionError(kind)
 
 
 @pytest.mark.parametrize("kind", ["missing", "head", "nan", "inf", "prob", "text", "split", "time",
-                                  "video_frame"])
+                                  "video_frame", "two_videos", "empty"])
 def test_write_rejects_bad_frames(tmp_path, small, kind):
     frames, meta = small
     bad, message = _broken(frames, kind)
