@@ -75,6 +75,8 @@ def read_video_frames(path, indices, size: tuple[int, int] | None = None) -> np.
         frames = (_read_sequential if sequential else _read_seeking)(cap, path, wanted, size)
     finally:
         cap.release()
+    if len(wanted) == len(idx) and (idx == wanted).all():
+        return frames  # already sorted and distinct: skip a copy of every frame
     return frames[inverse]
 
 
