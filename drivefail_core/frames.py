@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 # FFmpeg's own log lines ("moov atom not found") would break the one-line error contract; the
@@ -135,25 +136,34 @@ def read_image_files(paths, size: tuple[int, int] | None = None) -> np.ndarray:
         w, h = size if size else (0, 0)
         return np.zeros((0, h, w, 3), np.uint8)
     uniq, inverse = np.unique(paths.astype(str), return_inverse=True)
-    out = None
-    for k, p in enumerate(uniq):
+
+    def one(p: str) -> np.ndarray:
         img = cv2.imread(p, cv2.IMREAD_COLOR)
         if img is None:
             raise DrivefailError(f"{p}: image not found or not readable")
-        img = _prepare(img, size)
-        if out is None:
-            out = np.empty((len(uniq),) + img.shape, np.uint8)
-        elif img.shape != out.shape[1:]:
+        return _prepare(img, size)
+
+    if len(uniq) > 8:  # JPEG decoding releases the GIL: a few threads cut the wall time
+        with ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 1)) as pool:
+            imgs = list(pool.map(one, uniq))
+    else:
+        imgs = [one(p) for p in uniq]
+    shape = imgs[0].shape
+    for p, img in zip(uniq, imgs):
+        if img.shape != shape:
             raise DrivefailError(f"{p}: image is {img.shape[1]}x{img.shape[0]}, the others "
-                                 f"{out.shape[2]}x{out.shape[1]}; pass size=(w, h) to resize")
-        out[k] = img
-    return out[inverse]
+                                 f"{shape[1]}x{shape[0]}; pass size=(w, h) to resize")
+    return np.stack(imgs)[inverse]
 
 
 def read_frames_for_drive(drive, rows=None, size: tuple[int, int] | None = None) -> np.ndarray:
     """RGB uint8 frames (n, H, W, 3) for signal rows of ``drive`` (all rows when None)."""
     sig = drive.signals
-    rows = np.arange(len(sig)) if rows is None else np.asarray(rows, dtype=np.int64).ravel()
+    if rows is None:
+        rows = np.arange(len(sig))
+    else:
+        rows = np.asarray(rows).ravel()
+        rows = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(np.int64)
     if rows.size and (rows.min() < -len(sig) or rows.max() >= len(sig)):
         raise DrivefailError(f"drive {drive.drive_id}: rows must be within 0..{len(sig) - 1}")
     if drive.video_path is not None:

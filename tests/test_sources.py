@@ -624,3 +624,18 @@ def test_load_dataset_duplicate_ids(tmp_path):
     folder = dataset(tmp_path, {"1": ["a"], "2": ["b"], "3": ["c"]})
     (folder / "d" / "drive.json").write_text(json.dumps({"drive_id": "a"}))
     raises(lambda: load_dataset(folder), "'a'", "unique")
+
+
+def test_options_that_do_not_apply(tmp_path):
+    folder = native_folder(tmp_path)
+    raises(lambda: load_drive(folder, chapter=3), "chapter", "native", "drive_id")
+
+
+def test_read_frames_rows_as_mask_and_images_in_threads(tmp_path):
+    folder = udacity_sim(tmp_path, n=40)
+    d = load_drive(folder)
+    mask = np.zeros(len(d), bool)
+    mask[[2, 3]] = True
+    assert decode(d.read_frames(mask)) == decode(d.read_frames([2, 3]))
+    # all 16 rows, images read in threads: row k is image 2.5 k (ties take the earlier sample)
+    assert decode(d.read_frames()) == [int(np.floor(2.5 * k)) for k in range(len(d))]

@@ -7,6 +7,7 @@ drive per chapter); ``load_dataset(folder) -> (drives, splits)`` for a folder of
 """
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 from ..drive import Drive
@@ -57,18 +58,29 @@ def _module(path, format: str):
     return FORMATS[format]
 
 
+def _call(mod, fn_name: str, path, options: dict):
+    fn = getattr(mod, fn_name)
+    known = [p for p in inspect.signature(fn).parameters if p != "path"]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        name = mod.__name__.rsplit(".", 1)[-1]
+        raise DrivefailError(f"{path}: option(s) {', '.join(unknown)} do not apply to {name} "
+                             f"drives; {name} takes: {', '.join(known) or 'no options'}")
+    return fn(Path(path), **options)
+
+
 def load_drive(path, format: str = "auto", **options) -> Drive:
     """One drive at 4 Hz. ``options`` go to the format's loader (docs/formats.md), e.g.
     ``chapter=3`` for Drive360, ``speed_unit="kmh"``, ``camera="cameraFront"``."""
-    return _module(path, format).load(Path(path), **options)
+    return _call(_module(path, format), "load", path, options)
 
 
 def load_drives(path, format: str = "auto", **options) -> list[Drive]:
     """Every drive in ``path``: all chapters of a Drive360 CSV, else ``[load_drive(path)]``."""
     mod = _module(path, format)
     if hasattr(mod, "load_all"):
-        return mod.load_all(Path(path), **options)
-    return [mod.load(Path(path), **options)]
+        return _call(mod, "load_all", path, options)
+    return [_call(mod, "load", path, options)]
 
 
 def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[str]]]:
