@@ -6,7 +6,10 @@ scores plus the elementwise passes any sort-based curve needs — the flag expre
 inline and, per curve, the failures gathered in sort order and summed (``np.cumsum(g[order])``).
 Prints the median of several repeats and the ratio (goal: ≤ 1.5). Run with ``nice``.
 
-    python bench/bench_metrics.py [--frames 1000000] [--repeats 7]
+    python bench/bench_metrics.py [--frames 1000000] [--repeats 7] [--run-store]
+
+``--run-store`` also times writing and opening a synthetic run of that size (25 hazard heads:
+``compute_metrics`` is most of the write).
 """
 from __future__ import annotations
 
@@ -36,6 +39,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--dtype", action="append", choices=["float32", "float64"],
                     help="score dtype(s) to time (default: both; runs store heads as float32)")
+    ap.add_argument("--run-store", action="store_true",
+                    help="also time write_run / open_run / Run.frames on a synthetic run")
     args = ap.parse_args()
 
     df = synthetic_frames(args.frames, seed=0, grid=False, scenes=False)
@@ -45,6 +50,31 @@ def main() -> None:
     for dtype in args.dtype or ["float32", "float64"]:
         scores = {c: df[c].to_numpy().astype(dtype) for c in HEADS}
         time_one(a, ap_, s, sp, segment, scores, budgets, args)
+    if args.run_store:
+        time_run_store(args.frames)
+
+
+def time_run_store(n_frames: int) -> None:
+    import tempfile
+
+    from drivefail_core.runs import compute_metrics, open_run, write_run
+    from drivefail_core.testing import synthetic_heads
+
+    df = synthetic_frames(n_frames, seed=0)
+    meta = {"source": "bench", "hazard_heads": synthetic_heads()}
+    t0 = time.perf_counter()
+    compute_metrics(df, meta)
+    t1 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as root:
+        write_run(root, "bench", df, meta)
+        t2 = time.perf_counter()
+        run = open_run("bench", data_root=root)
+        t3 = time.perf_counter()
+        run.frames
+        t4 = time.perf_counter()
+    print(f"run store, {n_frames:,} frames, {len(meta['hazard_heads'])} hazard heads:")
+    print(f"  compute_metrics {t1 - t0:.2f} s   write_run {t2 - t1:.2f} s   "
+          f"open_run {(t3 - t2) * 1000:.1f} ms   Run.frames {t4 - t3:.2f} s")
 
 
 def time_one(a, ap_, s, sp, segment, scores, budgets, args) -> None:
