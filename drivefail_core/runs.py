@@ -228,10 +228,14 @@ def _dump_json(obj, path: Path) -> None:
 
 
 def _fsync_tree(folder: Path) -> None:
-    if os.name != "posix":
-        return
+    """Data on disk before the swap, so that a crash cannot expose a run of empty files."""
     for p in sorted(folder.rglob("*"), reverse=True) + [folder]:
-        fd = os.open(p, os.O_RDONLY)
+        _fsync_dir(p)
+
+
+def _fsync_dir(folder: Path) -> None:
+    if os.name == "posix":  # files and folders alike
+        fd = os.open(folder, os.O_RDONLY)
         try:
             os.fsync(fd)
         finally:
@@ -361,6 +365,7 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
         _dump_json(metrics, tmp / METRICS)
         _fsync_tree(tmp)
         _swap_into_place(tmp, runs_dir / run_id)
+        _fsync_dir(runs_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

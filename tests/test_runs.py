@@ -150,6 +150,21 @@ def test_rewrite_fallback_without_atomic_swap(tmp_path, small, monkeypatch):
     assert [p.name for p in (tmp_path / "runs").iterdir()] == ["r1"]
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="renameat2 is Linux's")
+def test_linux_replaces_in_one_step(tmp_path, small, monkeypatch):
+    from drivefail_core import runs
+
+    frames, meta = small
+    write_run(tmp_path, "r1", frames, meta)
+
+    def no_rename(*args):
+        raise AssertionError("a replace must not need os.rename on Linux")
+
+    monkeypatch.setattr(runs.os, "rename", no_rename)
+    write_run(tmp_path, "r1", frames.iloc[:250], meta)
+    assert len(open_run("r1", data_root=tmp_path).frames) == 250
+
+
 def test_media_is_copied_and_checked(tmp_path, small):
     frames, meta = small
     video = tmp_path / "src.mp4"
