@@ -128,10 +128,10 @@ def explorer():
         _ui.bound(st.slider, "Time in drive (s)", "fx_t", min_value=float(t[0]),
                   max_value=float(t[-1]), step=1.0 / FPS, format="%.2f s")
     b = st.columns([1, 1, 1, 1, 6])
-    b[0].button("⏮ −1 s", on_click=step, args=(-FPS,), width="stretch")
-    b[1].button("◀ −0.25 s", on_click=step, args=(-1,), width="stretch")
-    b[2].button("▶ +0.25 s", on_click=step, args=(1,), width="stretch")
-    b[3].button("⏭ +1 s", on_click=step, args=(FPS,), width="stretch")
+    b[0].button("−1 s", icon=":material/fast_rewind:", on_click=step, args=(-FPS,), width="stretch")
+    b[1].button("−¼ s", icon=":material/chevron_left:", on_click=step, args=(-1,), width="stretch")
+    b[2].button("+¼ s", icon=":material/chevron_right:", on_click=step, args=(1,), width="stretch")
+    b[3].button("+1 s", icon=":material/fast_forward:", on_click=step, args=(FPS,), width="stretch")
     r = rows[i]
     g = bool(ana.flags(ctx.t_a, ctx.t_s)[r])
     score = ana.hazard_score(ctx.t_a, ctx.t_s)
@@ -144,7 +144,7 @@ def explorer():
     images = strip_images(drive_id, rows, i)
     st.markdown("**What the model saw** (t − 0.75 s … t) **and what came next** (t + 1 s, t + 2 s)"
                 + ("" if has_video else " — this run has no video, gauges only"))
-    cols = st.columns(len(images))
+    cols = st.columns(3) + st.columns(3)  # two rows of three: big enough to read the gauges
     for col, (img, _) in zip(cols, images):
         col.image(img, width="stretch")
     st.plotly_chart(series_figure(rows, float(t[i])), width="stretch",
