@@ -89,7 +89,7 @@ def format_report(run) -> str:
     header = f"  {'Manual driving':<16}" + "".join(
         f"{f'[{a:.1f}°, {s:g} km/h]':^{col}}" for a, s in PAPER_THRESHOLDS)
     sub = f"  {'':<16}" + "".join(f"{'ours':>10}{'paper':>10}  " for _ in PAPER_THRESHOLDS)
-    lines += [header, sub]
+    lines += [header.rstrip(), sub.rstrip()]
     ours = {th: run_gain(m, *th) for th in PAPER_THRESHOLDS}
     for i, b in enumerate(PAPER_GAIN_BUDGETS):
         row = f"  {b:<16.1%}"
