@@ -66,6 +66,27 @@ def header_fields(path: Path) -> list[str]:
     return [p.strip().strip('"') for p in text.strip().split(",")]
 
 
+_LISTINGS: dict[str, tuple[int, frozenset]] = {}
+
+
+def _listdir(d: str) -> frozenset:
+    """Names in folder ``d`` (empty if it is not one), cached until the folder changes."""
+    try:
+        mtime = os.stat(d).st_mtime_ns
+    except OSError:
+        return frozenset()
+    hit = _LISTINGS.get(d)
+    if hit is None or hit[0] != mtime:
+        if len(_LISTINGS) > 4096:
+            _LISTINGS.clear()
+        try:
+            hit = (mtime, frozenset(os.listdir(d)))
+        except OSError:
+            hit = (mtime, frozenset())
+        _LISTINGS[d] = hit
+    return hit[1]
+
+
 def _raw_header(path: Path) -> list[str]:
     try:
         with open(path, newline="", encoding="utf-8-sig", errors="replace") as f:
@@ -97,20 +118,21 @@ def resolve_images(rel: pd.Series, root: Path, where, row_label: str = "line",
         guesses.append(candidates.astype(str))
     found = np.zeros(len(rel), bool)
     paths = np.empty(len(rel), dtype=object)
-    listing: dict[str, set] = {}
+    base = str(root).rstrip("/") + "/"
     for g in guesses:
-        base = str(root)
-        full = pd.Series([os.path.normpath(os.path.join(base, p)) for p in g], dtype=object)
-        dirs = full.map(os.path.dirname)
-        for d in dirs.unique():
-            if d not in listing:
-                try:
-                    listing[d] = {os.path.join(d, n) for n in os.listdir(d)}
-                except OSError:
-                    listing[d] = set()
-        exists = np.fromiter((p in listing[d] for p, d in zip(full, dirs)), bool, len(full))
+        if found.all():
+            break
+        full = g.where(g.str.startswith("/"), base + g)  # absolute paths stay as they are
+        split = full.str.rsplit("/", n=1)
+        dirs, names = split.str[0], split.str[-1]
+        exists = np.zeros(len(g), bool)
+        # one listing and one hashed membership test per folder, not a stat per row
+        for d, idx in dirs.groupby(dirs.to_numpy(), sort=False).indices.items():
+            exists[idx] = names.iloc[idx].isin(_listdir(d)).to_numpy()
+        norm = {d: os.path.normpath(d) for d in dirs.unique()}
         take = exists & ~found
-        paths[take] = full.to_numpy()[take]
+        if take.any():
+            paths[take] = (dirs[take].map(norm) + "/" + names[take]).to_numpy(dtype=object)
         found |= exists
     if found.all():
         return paths, None

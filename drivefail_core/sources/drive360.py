@@ -101,8 +101,8 @@ def load_all(path, *, speed_unit: str = "ms", camera: str | None = "cameraFront"
              data_root=None, rate_hz: float = 10.0) -> list[Drive]:
     """Every chapter of a Drive360 CSV as its own Drive."""
     csv, df, ch = _read(Path(path), speed_unit)
-    return [_chapter(csv, df[ch == c], _label(c), speed_unit, camera, data_root, rate_hz)
-            for c in pd.unique(ch)]
+    return [_chapter(csv, part, _label(c), speed_unit, camera, data_root, rate_hz)
+            for c, part in df.groupby(ch, sort=False)]
 
 
 def _label(c):
