@@ -21,9 +21,12 @@ MARK = "@@progress "
 class DemoBuild:
     """One background ``build_demo`` for one data root (start once, poll ``snapshot()``)."""
 
-    def __init__(self, data_root, force: bool = False):
+    def __init__(self, data_root, force: bool = False, command: list[str] | None = None):
+        """``command``: the child to run instead of ``python -m drivefail_core.jobs <root>``
+        (tests use a stand-in that prints progress lines)."""
         self.data_root = Path(data_root)
         self.force = force
+        self.command = command
         self._lock = threading.Lock()
         self._proc: subprocess.Popen | None = None
         self.stage = "waiting"
@@ -45,10 +48,10 @@ class DemoBuild:
             self.log.clear()
             self.started = time.time()
             env = dict(os.environ, PYTHONUNBUFFERED="1")
-            self._proc = subprocess.Popen(
-                [sys.executable, "-m", "drivefail_core.jobs", str(self.data_root)]
-                + (["--force"] if self.force else []),
-                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+            cmd = self.command or ([sys.executable, "-m", "drivefail_core.jobs", str(self.data_root)]
+                                   + (["--force"] if self.force else []))
+            self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                          text=True, env=env)
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
@@ -72,6 +75,13 @@ class DemoBuild:
             self.finished = time.time()
             if rc == 0:
                 self.stage, self.fraction = "done", 1.0
+
+    def wait(self, timeout_s: float | None = None) -> int | None:
+        """Block until the child and its reader are done (scripts and tests)."""
+        deadline = None if timeout_s is None else time.time() + timeout_s
+        while self.running and (deadline is None or time.time() < deadline):
+            time.sleep(0.05)
+        return self.returncode
 
     def cancel(self) -> None:
         with self._lock:

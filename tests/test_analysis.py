@@ -1,0 +1,224 @@
+"""The app's core: analysis (against the public metrics), view state, overlays, roads, jobs."""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drivefail_core import failure_flags, failure_reduction
+from drivefail_core.analysis import (RunAnalysis, curves_csv, reading_sentence, warning_table)
+from drivefail_core.errors import DrivefailError
+from drivefail_core.jobs import MARK, DemoBuild
+from drivefail_core.overlays import HAZARD, HUMAN, MODEL, SAFE, draw_overlay, placeholder_frame
+from drivefail_core.roads import road_paths
+from drivefail_core.testing import synthetic_frames, synthetic_heads
+from drivefail_core.viewstate import ViewState, parse_params
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return synthetic_frames(6000, 5, seed=3)
+
+
+@pytest.fixture(scope="module")
+def ana(frames):
+    return RunAnalysis(frames, synthetic_heads())
+
+
+def test_flags_match_the_public_equation(ana):
+    f = ana.frames
+    for t_a, t_s in ((5, 2), (7.5, 3.5), (1, 0.5)):
+        want = failure_flags(f["steer_deg"], f["steer_pred_deg"], f["speed_kmh"],
+                             f["speed_pred_kmh"], t_a, t_s)
+        np.testing.assert_array_equal(ana.flags(t_a, t_s), want)
+
+
+def test_reduction_curves_equal_failure_reduction(ana):
+    f = ana.frames
+    budgets = np.linspace(0, 1, 41)
+    for t_a, t_s in ((5, 2), (10, 5), (6, 2.5)):
+        g = ana.flags(t_a, t_s)
+        cur = ana.reduction_curves(t_a, t_s, budgets)
+        col = ana.hazard_choice(t_a, t_s).column
+        np.testing.assert_allclose(cur["learned"], failure_reduction(f[col], g, budgets))
+        np.testing.assert_allclose(cur["mc_dropout"], failure_reduction(f["mc_score"], g, budgets))
+        np.testing.assert_allclose(cur["oracle"], failure_reduction(g, g, budgets))
+        np.testing.assert_allclose(cur["regular_interval"], budgets)
+
+
+def test_reduction_with_ties_and_a_drive_filter():
+    rng = np.random.default_rng(0)
+    f = synthetic_frames(3000, 3, seed=5)
+    f["hazard_ta5_ts2"] = np.round(rng.random(len(f)), 1)  # heavy ties
+    a = RunAnalysis(f, [{"column": "hazard_ta5_ts2", "t_a": 5.0, "t_s": 2.0}])
+    mask = a.drive_mask([a.drive_ids[0], a.drive_ids[2]])
+    budgets = np.linspace(0, 1, 21)
+    got = a.reduction_curves(5, 2, budgets, mask=mask)
+    sub = a.frames[mask]
+    g = a.flags(5, 2)[mask]
+    np.testing.assert_allclose(got["learned"], failure_reduction(sub["hazard_ta5_ts2"], g, budgets))
+    assert a.summary(mask)["drives"] == 2 and a.summary(mask)["frames"] == int(mask.sum())
+
+
+def test_nearest_head_on_log_axes(ana):
+    exact = ana.hazard_choice(7, 3)
+    assert exact.exact and exact.column == "hazard_ta7_ts3"
+    near = ana.hazard_choice(6.5, 2.5)
+    assert not near.exact and "nearest" in near.describe()
+    assert (near.t_a, near.t_s) in {(7.0, 3.0), (7.0, 2.0), (5.0, 3.0)}
+
+
+def test_map_layer_never_hides_hazardous_frames(ana):
+    g = ana.flags(5, 2)
+    full = ana.map_layer(5, 2, max_points=100_000)
+    assert not full.aggregated and len(full.points) == ana.n
+    assert int(full.points["n_hazardous"].sum()) == int(g.sum())
+    thin = ana.map_layer(5, 2, max_points=500)
+    assert thin.aggregated and len(thin.points) <= 500
+    pts = thin.points
+    assert int(pts["n_frames"].sum()) == ana.n
+    assert int(pts["n_hazardous"].sum()) == int(g.sum())  # every hazardous frame is counted
+    red = pts[["r", "g", "b"]].apply(tuple, axis=1) == (220, 35, 35)
+    assert (red == (pts["n_hazardous"] > 0)).all()  # and any cell holding one is red
+    assert pts["n_hazardous"].is_monotonic_increasing  # hazardous drawn last (on top)
+    assert g[pts.loc[pts["n_hazardous"] > 0, "row"]].all()  # a click opens a hazardous frame
+    assert "none hidden" in thin.note()
+
+
+def test_map_with_handover_removes_the_handed_frames(ana):
+    budget = 0.25
+    hand = ana.handover_mask(5, 2, budget)
+    assert hand.sum() == round(budget * ana.n)
+    layer = ana.map_layer(5, 2, budget=budget, max_points=100_000, show_handover=True)
+    g = ana.flags(5, 2)
+    assert layer.n_hazardous == int((g & ~hand).sum()) and layer.n_handed_over == int(hand.sum())
+    # the removed share equals the learned curve at that budget (up to tie order)
+    removed = 1 - layer.n_hazardous / g.sum()
+    cur = ana.reduction_curves(5, 2, [budget]).iloc[0]
+    assert abs(removed - cur["learned"]) < 0.01
+    blue = (layer.points[["r", "g", "b"]].apply(tuple, axis=1) == (40, 110, 230)).sum()
+    assert blue == int(hand.sum())  # every handed-over frame, failures it removed included
+
+
+def test_gain_table_layout_and_values(ana):
+    t = ana.gain_table()
+    assert list(t.index) == ["10.0%", "15.0%", "20.0%", "25.0%", "30.0%", "35.0%", "40.0%"]
+    assert list(t.columns) == ["[5°, 2 km/h]", "[7°, 3 km/h]", "[10°, 5 km/h]"]
+    cur = ana.reduction_curves(7, 3, [0.25]).iloc[0]
+    assert t.loc["25.0%", "[7°, 3 km/h]"] == pytest.approx(
+        (1 - cur["regular_interval"]) / (1 - cur["learned"]) - 1)
+
+
+def test_gallery_picks_one_frame_per_class_and_confidence(ana):
+    gal = ana.gallery(5, 2)
+    assert list(zip(gal["verdict"], gal["confidence"])) == [
+        ("Safe", "high"), ("Safe", "medium"), ("Safe", "low"),
+        ("Hazardous", "high"), ("Hazardous", "medium"), ("Hazardous", "low")]
+    p = ana.hazard_score(5, 2)
+    safe = p[p < 0.5]
+    assert gal.iloc[0]["p_hazard"] == pytest.approx(safe.min())
+    assert gal.iloc[3]["p_hazard"] == pytest.approx(p.max())
+    assert gal["row"].is_unique
+
+
+def test_hazard_spans_cover_exactly_the_failures(ana):
+    rows = ana.drive_rows(ana.drive_ids[0])
+    g = ana.flags(5, 2)[rows]
+    spans = ana.hazard_spans(rows, 5, 2)
+    t = ana.t_s[rows]
+    inside = np.zeros(len(rows), dtype=bool)
+    for a, b in spans:
+        inside |= (t > a) & (t < b)
+    np.testing.assert_array_equal(inside, g)
+
+
+def test_bad_frames_are_user_errors(frames):
+    with pytest.raises(DrivefailError, match="missing column"):
+        RunAnalysis(frames.drop(columns=["steer_pred_deg"]))
+    bad = frames.copy()
+    bad.loc[7, "speed_pred_kmh"] = np.nan
+    with pytest.raises(DrivefailError, match="speed_pred_kmh.*row"):
+        RunAnalysis(bad)
+    with pytest.raises(DrivefailError, match="no drive"):
+        RunAnalysis(frames).drive_rows("nope")
+
+
+def test_sentence_csv_and_warning_table(ana):
+    row = ana.reduction_curves(5, 2, [0.25]).iloc[0].to_dict()
+    s = reading_sentence(row, 0.25)
+    assert s.startswith("With 25% manual driving the failure predictor removes "
+                        f"{row['learned']:.0%} of failures")
+    assert "regular intervals remove 25%" in s
+    none = reading_sentence({"budget": 0.1, "regular_interval": np.nan, "random": np.nan,
+                             "oracle": np.nan, "learned": np.nan}, 0.1)
+    assert "no failures" in none
+    csv = curves_csv(ana.reduction_curves(5, 2), 5, 2, "r1").decode().splitlines()
+    assert csv[0].startswith("run_id,t_a_deg,t_s_kmh,budget,learned") and len(csv) == 102
+    metrics = {"thresholds": [{"t_a": 5.0, "t_s": 2.0, "warning": {
+        "2": {"precision": 0.5, "recall": 0.25, "f1": 1 / 3}, "1": {"precision": 1, "recall": 1,
+                                                                   "f1": 1}}}]}
+    w = warning_table(metrics, 5, 2)
+    assert list(w.index) == ["1 s", "2 s"] and w.loc["2 s", "recall"] == 0.25
+    assert warning_table(metrics, 7, 3) is None
+
+
+def test_view_state_round_trip_and_validation():
+    vs = ViewState(run="r", t_a=7.5, t_s=3.0, drives=["a", "b"], budget_pct=40, drive="a",
+                   t=12.25, engine="folium", layout="toggle")
+    back, notes = parse_params(vs.to_params(), runs=["q", "r"], drive_ids=["a", "b"])
+    assert back == vs and notes == []
+    bad, notes = parse_params({"run": "x", "ta": "nan", "ts": "0.1", "budget": "101",
+                               "engine": "leaflet", "preset": "paper-9", "drive": "z"},
+                              runs=["q"], drive_ids=["a"])
+    assert bad.run == "q" and (bad.t_a, bad.t_s, bad.budget_pct) == (5.0, 2.0, 25)
+    assert bad.engine == "pydeck" and bad.drive is None and len(notes) == 7
+    snapped, _ = parse_params({"ta": "7.3", "preset": "paper-10-5"}, runs=[])
+    assert (snapped.t_a, snapped.t_s) == (7.5, 5.0)  # free value wins over preset, on the 0.5 grid
+
+
+def test_overlay_draws_both_drivers_and_the_verdict():
+    frame = np.full((96, 128, 3), 128, dtype=np.uint8)
+    haz = draw_overlay(frame, steer_deg=30, steer_pred_deg=-30, speed_kmh=50,
+                       speed_pred_kmh=20, p_hazard=0.9, caption="t")
+    assert haz.shape[1] == 320 and haz.dtype == np.uint8  # upscaled for readable text
+    colours = {tuple(c) for c in haz.reshape(-1, 3)}
+    for c in (HUMAN, MODEL, HAZARD):
+        assert c in colours
+    safe = draw_overlay(frame, steer_deg=0, steer_pred_deg=0, speed_kmh=50, speed_pred_kmh=50,
+                        p_hazard=0.1)
+    assert SAFE in {tuple(c) for c in safe.reshape(-1, 3)}
+    assert HAZARD not in {tuple(c) for c in safe.reshape(-1, 3)}
+    big = draw_overlay(np.zeros((874, 1164, 3), np.uint8), steer_deg=0, steer_pred_deg=0,
+                       speed_kmh=0, speed_pred_kmh=0)
+    assert big.shape[1] == 640
+    assert placeholder_frame(480, 270).shape == (270, 480, 3)
+
+
+def test_road_paths_split_at_drives_and_gaps():
+    lat = np.r_[np.linspace(60, 60.001, 50), np.linspace(60.01, 60.011, 50)]
+    lon = np.full(100, 25.0)
+    seg = np.r_[np.zeros(50), np.ones(50)]
+    paths = road_paths(lat, lon, seg, max_vertices=1000)
+    assert len(paths) == 2 and all(len(p) == 50 for p in paths)
+    lat2 = lat.copy()
+    lat2[25:] += 0.01  # a 1 km jump inside drive 0
+    assert len(road_paths(lat2, lon, seg)) == 3
+    thin = road_paths(lat, lon, seg, max_vertices=10)
+    assert sum(len(p) for p in thin) <= 20 and thin[0][0, 1] == 60.0 and thin[0][-1, 1] == 60.001
+
+
+def test_demo_build_job_reports_progress(tmp_path):
+    script = ("import time\n"
+              f"print('{MARK}' + '{{\"stage\": \"train\", \"fraction\": 0.5}}', flush=True)\n"
+              "print('epoch 1 loss 0.3', flush=True)\n")
+    job = DemoBuild(tmp_path, command=[sys.executable, "-c", script])
+    job.start()
+    assert job.wait(30) == 0
+    snap = job.snapshot()
+    assert snap["stage"] == "done" and snap["fraction"] == 1.0
+    assert snap["log"] == ["epoch 1 loss 0.3"]
+    failing = DemoBuild(tmp_path, command=[sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"])
+    failing.start()
+    assert failing.wait(30) == 3 and failing.snapshot()["log"][-1] == "boom"
