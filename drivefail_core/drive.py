@@ -152,6 +152,15 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
             raise DrivefailError(f"{where}: column {c!r} is {x[bad[0]]:g} at {row_label} "
                                  f"{row(bad[0])}; expected {lo:g} to {hi:g}")
 
+    if ("lat" in cols) != ("lon" in cols):
+        raise DrivefailError(f"{where}: has {'lat' if 'lat' in cols else 'lon'} without "
+                             f"{'lon' if 'lat' in cols else 'lat'}; GPS needs both columns")
+    if "lat" in cols:
+        lat_ok, lon_ok = ~np.isnan(cols["lat"]), ~np.isnan(cols["lon"])
+        if lat_ok.any() != lon_ok.any():
+            empty = "lat" if not lat_ok.any() else "lon"
+            raise DrivefailError(f"{where}: column {empty!r} has no values but "
+                                 f"{'lon' if empty == 'lat' else 'lat'} has; GPS needs both")
     # scene_* columns may be NaN ("not known here"), so only the signals must be gap-free
     continuous = [c for c in ("steer_deg", "speed_kmh", "lat", "lon") if c in cols]
     for c in continuous:

@@ -254,3 +254,8 @@ def test_missing_image_path():
     df = table(image=[f"/x/{i}.jpg" for i in range(41)])
     df.loc[6, "image"] = None
     rejects(df, "'image'", "row 6")
+
+
+def test_gps_needs_both_columns():
+    rejects(table(lat=47.0), "lat without lon")
+    rejects(table(lat=np.nan, lon=8.0), "'lat' has no values", "both")
