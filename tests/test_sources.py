@@ -639,3 +639,13 @@ def test_read_frames_rows_as_mask_and_images_in_threads(tmp_path):
     assert decode(d.read_frames(mask)) == decode(d.read_frames([2, 3]))
     # all 16 rows, images read in threads: row k is image 2.5 k (ties take the earlier sample)
     assert decode(d.read_frames()) == [int(np.floor(2.5 * k)) for k in range(len(d))]
+
+
+def test_native_video_offset_and_bad_fps(tmp_path):
+    folder = native_folder(tmp_path, fps=10, video_t0=-1.0)  # video started 1 s before signals
+    write_mp4(folder / "video.mp4", 120, fps=10)
+    assert decode(load_drive(folder).read_frames([0, 1])) == [10, 12]
+    (folder / "drive.json").write_text(json.dumps({"fps": "ten"}))
+    raises(lambda: load_drive(folder), "frame rate", "'ten'")
+    (folder / "drive.json").write_text(json.dumps({"video_t0": "start"}))
+    raises(lambda: load_drive(folder), "video_t0", "'start'")

@@ -76,10 +76,13 @@ def _align_video(drive: Drive, video: Path, meta: dict, folder: Path) -> None:
     sig = drive.signals
     if "frame" not in sig.columns:
         fps = meta.get("fps", video_fps)
-        if not isinstance(fps, (int, float)) or not fps > 0:
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
             raise DrivefailError(f"{video}: frame rate unknown (got {fps!r}); put \"fps\" in "
                                  f"{folder / 'drive.json'} or a 'frame' column in the signals")
         t0 = meta.get("video_t0", drive.meta["t0"])
+        if isinstance(t0, bool) or not isinstance(t0, (int, float)):
+            raise DrivefailError(f"{folder / 'drive.json'}: 'video_t0' must be a time in seconds "
+                                 f"on the signals' clock (got {t0!r})")
         frame = np.round((sig["t"].to_numpy() + drive.meta["t0"] - float(t0)) * fps)
         # a last sample that falls a frame past the end is a rounding matter, not a mismatch
         if frame.min() < -1 or frame.max() > n_frames:
