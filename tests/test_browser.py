@@ -1,0 +1,77 @@
+"""End to end: every page of the real app in headless Chromium, no exception box, one screenshot
+per page. Screenshots go to $DRIVEFAIL_SCREENSHOTS (e.g. docs/screenshots) or a temp folder.
+
+Run: pytest -m browser tests/test_browser.py  (needs /usr/bin/chromium; `.ci/run` installs it)
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from browser_util import CHROMIUM, PAGES, browser, exceptions, streamlit_server, visit, wait_ready  # noqa: E402
+
+pytestmark = [pytest.mark.browser,
+              pytest.mark.skipif(not Path(CHROMIUM).exists(),
+                                 reason=f"{CHROMIUM} missing (apt-get install chromium)")]
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory) -> Path:
+    env = os.environ.get("DRIVEFAIL_SCREENSHOTS")
+    return Path(env) if env else tmp_path_factory.mktemp("screenshots")
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    from drivefail_core.testing import write_synthetic_run
+
+    root = os.environ.get("DRIVEFAIL_BROWSER_DATA_ROOT")  # e.g. data/ with the demo run
+    if not root:
+        root = tmp_path_factory.mktemp("data")
+        write_synthetic_run(root, "synthetic", n_frames=4800, n_drives=4, with_video=True)
+    with streamlit_server(root) as url:
+        yield url
+
+
+@pytest.fixture(scope="module")
+def page():
+    with browser() as b:
+        p = b.new_page(viewport={"width": 1500, "height": 1000})
+        yield p
+
+
+@pytest.mark.parametrize("path", list(PAGES))
+def test_page_renders_without_exception(server, page, shots, path):
+    errors = visit(page, f"{server}/{path}", shots / f"{PAGES[path]}.png")
+    assert errors == []
+    assert (shots / f"{PAGES[path]}.png").stat().st_size > 10_000
+    if path == "failure_map":
+        assert page.query_selector_all("canvas"), "the pydeck map drew no canvas"
+    if path == "frame_explorer":
+        assert len(page.query_selector_all("[data-testid='stImage'] img")) >= 6 + 6  # strip + gallery
+
+
+def test_thresholds_go_into_the_url_and_survive_navigation(server, page):
+    visit(page, f"{server}/", settle_ms=200)
+    page.get_by_text("[7°, 3 km/h]").first.click()
+    wait_ready(page)
+    assert "ta=7" in page.url and "ts=3" in page.url
+    page.get_by_text("Manual-driving budget").first.click()
+    wait_ready(page)
+    assert "/budget" in page.url and "ta=7" in page.url
+    assert exceptions(page) == []
+    # a shared link opens the same view in a fresh session
+    visit(page, f"{server}/budget?ta=10&ts=5&budget=40", settle_ms=200)
+    text = page.inner_text("[data-testid='stMain']")
+    assert "With 40% manual driving" in text and "[10°, 5 km/h]" in text
+
+
+def test_empty_data_root_opens_the_build_page(tmp_path, page):
+    with streamlit_server(tmp_path) as url:
+        assert visit(page, url, settle_ms=200) == []
+        text = page.inner_text("[data-testid='stMain']")
+        assert "Build the demo" in text and "drivefail --data-root" in text
