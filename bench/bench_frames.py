@@ -31,7 +31,7 @@ def write_video(path: Path, n: int, w=640, h=360, fps=20) -> Path:
     return path
 
 
-def timed(fn, repeat=3) -> float:
+def timed(fn, repeat=5) -> float:
     best = np.inf
     for _ in range(repeat):
         t = time.perf_counter()
