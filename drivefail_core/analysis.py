@@ -34,6 +34,8 @@ METHOD_LABELS = {
     "random": "Random",
     "oracle": "Oracle (upper bound)",
 }
+TOOLTIP_HTML = ("<b>{verdict}</b> · {drive} · t = {t} s<br/>steer error {se}° · speed error "
+                "{ve} km/h<br/>P(hazardous) {p}<br/>{n_frames} frame(s) here, {n_hazardous} hazardous")
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 SAFE_RGB = (30, 160, 70)
 HAZARD_RGB = (220, 35, 35)
@@ -71,7 +73,9 @@ class MapLayer:
     """What one map sends to the browser.
 
     ``points`` has ``lon``, ``lat``, ``r``, ``g``, ``b``, ``radius_m``, ``n_frames``,
-    ``n_hazardous``, ``row`` (the frame a click opens), ``tip`` (tooltip text). Hazardous points come
+    ``n_hazardous``, ``row`` (the frame a click opens) and the tooltip fields of that frame:
+    ``drive``, ``t`` (s), ``se``/``ve`` (steering/speed error), ``p`` (P(hazardous), null when
+    unknown), ``verdict``; see :data:`TOOLTIP_HTML`. Hazardous points come
     last so they are drawn on top. When ``aggregated``, each point is a square cell of
     ``cell_m`` metres, red if *any* of its frames is hazardous — hazardous frames are never dropped.
     """
@@ -83,6 +87,18 @@ class MapLayer:
     n_hazardous: int
     n_handed_over: int
     n_no_gps: int
+
+    def tooltips(self) -> np.ndarray:
+        """The tooltip text per point, for engines without templates (folium)."""
+        pts = self.points
+        p = pts["p"].astype("float64").map(lambda v: "n/a" if v != v else f"{v:.2f}")
+        text = (pts["verdict"] + " · " + pts["drive"].astype(str) + " · t = "
+                + pts["t"].map("{:.2f} s".format) + "<br>steer error " + pts["se"].map("{:.1f}°".format)
+                + " · speed error " + pts["ve"].map("{:.1f} km/h".format) + "<br>P(hazardous) " + p)
+        if self.aggregated:
+            text = (pts["n_frames"].map("{:,} frames".format) + ", "
+                    + pts["n_hazardous"].map("{:,} hazardous".format) + "<br>shown: " + text)
+        return text.to_numpy(dtype=object)
 
     def note(self) -> str:
         parts = []
@@ -418,8 +434,8 @@ class RunAnalysis:
                                 show_handover, counts[cells], haz_counts[cells], sort=False)
         # cell centre = mean position of its frames
         w = counts[cells].astype(np.float64)
-        pts["lon"] = np.bincount(cell_sel, weights=lon[rows], minlength=n_cells)[cells] / w
-        pts["lat"] = np.bincount(cell_sel, weights=lat[rows], minlength=n_cells)[cells] / w
+        pts["lon"] = np.round(np.bincount(cell_sel, weights=lon[rows], minlength=n_cells)[cells] / w, 6)
+        pts["lat"] = np.round(np.bincount(cell_sel, weights=lat[rows], minlength=n_cells)[cells] / w, 6)
         pts["radius_m"] = cell_m * 0.6
         pts = pts.sort_values("n_hazardous", kind="stable").reset_index(drop=True)
         return MapLayer(pts, True, cell_m, n_sel, n_haz, n_hand, n_no_gps)
@@ -436,27 +452,23 @@ class RunAnalysis:
         if show_handover:
             colour = np.where((m & ~h)[:, None], np.array(HUMAN_RGB), colour)
         f = self.frames
-        p = score[rows] if score is not None else np.full(len(rows), np.nan)
+        p = np.round(score[rows], 2) if score is not None else np.full(len(rows), np.nan)
+        # tooltip fields as short numbers (the browser formats them: {drive}, {t}, {se}, …);
+        # no per-point strings built here, and a small JSON for the map
         pts = pd.DataFrame({
-            "lon": f["lon"].to_numpy()[rows], "lat": f["lat"].to_numpy()[rows],
+            "lon": np.round(f["lon"].to_numpy()[rows], 6), "lat": np.round(f["lat"].to_numpy()[rows], 6),
             "r": colour[:, 0], "g": colour[:, 1], "b": colour[:, 2],
             "radius_m": 4.0,
             "n_frames": 1 if counts is None else counts,
             "n_hazardous": h.astype(np.int64) if haz_counts is None else haz_counts,
             "row": rows,
+            "drive": f["drive_id"].to_numpy()[rows],
+            "t": np.round(self.t_s[rows], 2),
+            "se": np.round(self.steer_err_deg[rows], 1),
+            "ve": np.round(self.speed_err_kmh[rows], 1),
+            "p": pd.array(p, dtype="Float64"),  # NaN → null in JSON (NaN is not JSON)
+            "verdict": np.where(h, "Hazardous", np.where(m, "Human-driven", "Safe")),
         })
-        verdict = np.where(h, "Hazardous", np.where(m, "Human-driven", "Safe"))
-        tip = (f["drive_id"].to_numpy()[rows].astype(object) + " · t = "
-               + pd.Series(self.t_s[rows]).map("{:.2f} s".format).to_numpy(dtype=object)
-               + " · " + verdict.astype(object)
-               + "<br>steer error " + pd.Series(self.steer_err_deg[rows]).map("{:.1f}°".format).to_numpy(dtype=object)
-               + " · speed error " + pd.Series(self.speed_err_kmh[rows]).map("{:.1f} km/h".format).to_numpy(dtype=object)
-               + "<br>P(hazardous) " + pd.Series(p).map(lambda v: "n/a" if v != v else f"{v:.2f}").to_numpy(dtype=object))
-        if counts is not None:
-            tip = (pd.Series(counts).map("{:,} frames".format).to_numpy(dtype=object) + ", "
-                   + pd.Series(haz_counts).map("{:,} hazardous".format).to_numpy(dtype=object)
-                   + "<br>shown: " + tip)
-        pts["tip"] = tip
         if sort:
             pts = pts.sort_values("n_hazardous", kind="stable").reset_index(drop=True)
         return pts

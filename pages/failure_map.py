@@ -3,9 +3,10 @@ prediction at a manual-driving budget. Offline by default: the roads are the run
 import numpy as np
 import pandas as pd
 import pydeck as pdk
+from pydeck.bindings.json_tools import serialize
 import streamlit as st
 
-from drivefail_core.analysis import HAZARD_RGB, HUMAN_RGB, SAFE_RGB
+from drivefail_core.analysis import HAZARD_RGB, HUMAN_RGB, SAFE_RGB, TOOLTIP_HTML
 from pages import _ui
 
 ctx = _ui.context()
@@ -36,7 +37,7 @@ with c4:
 budget = st.session_state["budget_pct"] / 100
 choice = ana.hazard_choice(ctx.t_a, ctx.t_s)
 engine, layout = st.session_state["engine"], st.session_state["layout"]
-max_points = {"pydeck": 15_000, "folium": 2_500}[engine] * (2 if layout == "toggle" else 1)
+max_points = {"pydeck": 8_000, "folium": 2_000}[engine] * (2 if layout == "toggle" else 1)
 lat0, lon0, zoom = ana.view_centre(ctx.mask)
 left_title = f"(a) Driving model at {ctx.threshold_label}"
 right_title = f"(b) With failure prediction at {budget:.0%} manual driving"
@@ -54,19 +55,45 @@ def open_in_explorer(row: int) -> None:
     st.switch_page(st.session_state["_pages"]["explorer"])
 
 
+class CompactDeck(pdk.Deck):
+    """pydeck writes indented JSON for st.pydeck_chart; compact JSON is a third smaller."""
+
+    def to_json(self):
+        return serialize(self, compact=True)
+
+
+# colour picked in the browser from a small code: 0 Safe, 1 human-driven, 2 Hazardous
+COLOUR_EXPR = (f"c == 2 ? {list(HAZARD_RGB)} : c == 1 ? {list(HUMAN_RGB)} : {list(SAFE_RGB)}")
+
+
+def deck_points(layer) -> pd.DataFrame:
+    """Only the columns the browser needs, so the map's JSON stays small."""
+    pts = layer.points
+    code = np.where(pts["r"].to_numpy() == HAZARD_RGB[0], 2,
+                    np.where(pts["b"].to_numpy() == HUMAN_RGB[2], 1, 0))
+    keep = ["lon", "lat", "row", "drive", "t", "se", "ve", "p", "verdict"]
+    if layer.aggregated:
+        keep += ["n_frames", "n_hazardous"]
+    out = pts[keep].copy()
+    out["c"] = code
+    return out
+
+
 def pydeck_map(layer, key: str) -> None:
     roads = pdk.Layer("PathLayer", data=roads_frame(str(ctx.run.path), ana), get_path="path",
                       get_color=[140, 140, 140, 160], get_width=2, width_units="pixels",
                       width_min_pixels=1)
-    points = pdk.Layer("ScatterplotLayer", id="frames", data=layer.points,
-                       get_position=["lon", "lat"], get_fill_color=["r", "g", "b"],
-                       get_radius="radius_m", radius_min_pixels=2.5, radius_max_pixels=14,
+    points = pdk.Layer("ScatterplotLayer", id="frames", data=deck_points(layer),
+                       get_position=["lon", "lat"], get_fill_color=COLOUR_EXPR,
+                       get_radius=layer.cell_m * 0.6 if layer.aggregated else 4,
+                       radius_min_pixels=2.5, radius_max_pixels=14,
                        pickable=True, opacity=0.85, auto_highlight=True)
-    deck = pdk.Deck(layers=[roads, points],
-                    initial_view_state=pdk.ViewState(latitude=lat0, longitude=lon0, zoom=zoom),
-                    map_provider="carto" if basemap else None,
-                    map_style="light" if basemap else None,
-                    tooltip={"html": "{tip}", "style": {"fontSize": "12px"}})
+    deck = CompactDeck(layers=[roads, points],
+                       initial_view_state=pdk.ViewState(latitude=lat0, longitude=lon0, zoom=zoom),
+                       map_provider="carto" if basemap else None,
+                       map_style="light" if basemap else None,
+                       tooltip={"html": TOOLTIP_HTML if layer.aggregated else TOOLTIP_HTML.split(
+                           "<br/>{n_frames}")[0], "style": {"fontSize": "12px"}})
     event = st.pydeck_chart(deck, on_select="rerun", selection_mode="single-object", key=key,
                             height=560)
     picked = (event.selection.get("objects") or {}).get("frames") if event else None
@@ -95,7 +122,7 @@ def folium_map(layer, key: str) -> None:
         {"type": "Feature", "geometry": {"type": "Point", "coordinates": [lo, la]},
          "properties": {"c": c, "tip": t}}
         for lo, la, c, t in zip(pts["lon"].tolist(), pts["lat"].tolist(), colours,
-                                pts["tip"].tolist())]}
+                                layer.tooltips().tolist())]}
     folium.GeoJson(
         features, marker=folium.CircleMarker(radius=4, fill=True, fill_opacity=0.85, weight=0),
         style_function=lambda f: {"fillColor": f["properties"]["c"], "color": f["properties"]["c"]},

@@ -82,16 +82,19 @@ def series_figure(rows: np.ndarray, t_now: float) -> go.Figure:
     if score is not None:
         fig.add_trace(go.Scatter(x=t, y=score[rows], name="P(hazardous)",
                                  line=dict(color="rgb(230,140,20)", width=1.4)), row=3, col=1)
-    spans = ana.hazard_spans(rows, ctx.t_a, ctx.t_s)
-    if len(spans) <= 150:  # shading in the signal rows too, while it stays readable
-        for a, b in spans:
-            for r in (1, 2):
-                fig.add_vrect(x0=a, x1=b, fillcolor="rgba(220,35,35,0.12)", line_width=0,
-                              row=r, col=1)
+    if g.any():  # hazard shading in the signal rows: one bar per hazardous frame, one trace
+        for r, (true, pred) in enumerate((("steer_deg", "steer_pred_deg"),
+                                          ("speed_kmh", "speed_pred_kmh")), start=1):
+            y = np.r_[frames[true].to_numpy()[rows], frames[pred].to_numpy()[rows]]
+            lo, hi = float(y.min()), float(y.max())
+            fig.add_trace(go.Bar(x=t[g], y=np.full(int(g.sum()), hi - lo), base=lo,
+                                 width=1.0 / FPS, marker=dict(color="rgba(220,35,35,0.15)",
+                                                              line_width=0),
+                                 hoverinfo="skip", showlegend=False), row=r, col=1)
     fig.add_vline(x=t_now, line=dict(color="black", width=1.5, dash="dot"))
     fig.update_yaxes(range=[-0.05, 1.05], row=3, col=1)
     fig.update_xaxes(title_text="time in drive (s)", row=3, col=1)
-    fig.update_layout(height=560, margin=dict(l=10, r=10, t=40, b=10),
+    fig.update_layout(height=560, margin=dict(l=10, r=10, t=40, b=10), bargap=0,
                       legend=dict(orientation="h", y=1.08, x=0), hovermode="x unified")
     return fig
 

@@ -1,0 +1,223 @@
+"""Server time per app interaction on a 1,000,000-frame run, and the map page's load in Chromium.
+
+1. Writes a synthetic run of ``--frames`` frames (``testing.write_synthetic_run``; kept in
+   ``--data-root`` for the next time) and opens it the way the app does.
+2. Times what each interaction computes (median of ``--repeats``), through the same functions the
+   pages call: a threshold move (flags, both Fig. 3 map layers, the curves at the budget), a budget
+   move on the budget page (its fragment: curves + the operating point) and on the map page
+   (layer (b)), a drive-filter change, and the Table 2 gain table. Baseline in the same process:
+   the same curves computed from scratch with the public ``failure_reduction`` (one sort per call),
+   i.e. what a page without the per-run cache would do. Goal: ≤ 300 ms per interaction.
+3. AppTest: the full script of each page on the same run (widgets, plotly/pydeck serialisation),
+   first (cold caches) and after a threshold move.
+4. Chromium (Playwright, /usr/bin/chromium): time from navigation to the map page's script
+   finished and its map canvas drawn. Goal: ≤ 5 s.
+
+    nice python bench/bench_app.py [--frames 1000000] [--repeats 5] [--no-browser]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+
+
+def timed(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def ms(s: float) -> str:
+    return f"{s * 1000:8.1f} ms"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=1_000_000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--data-root", default=str(Path(tempfile.gettempdir()) / "drivefail-bench-app"))
+    ap.add_argument("--no-browser", action="store_true")
+    ap.add_argument("--no-apptest", action="store_true")
+    args = ap.parse_args()
+
+    from drivefail_core.analysis import RunAnalysis
+    from drivefail_core.metrics import failure_reduction
+    from drivefail_core.runs import open_run
+    from drivefail_core.testing import write_synthetic_run
+
+    run_id = f"bench-{args.frames}"
+    root = Path(args.data_root)
+    t0 = time.perf_counter()
+    try:
+        run = open_run(run_id, data_root=root)
+        print(f"run {run_id}: reusing {run.path}")
+    except Exception:
+        run = write_synthetic_run(root, run_id, n_frames=args.frames, seed=0)
+        print(f"run {run_id}: written in {time.perf_counter() - t0:.1f} s to {run.path}")
+    for other in (root / "runs").iterdir():  # the app should open on this run
+        if other.name != run_id and not other.name.startswith("."):
+            print(f"note: {other} is also under the data root")
+
+    t0 = time.perf_counter()
+    frames = open_run(run_id, data_root=root).frames
+    t_read = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ana = RunAnalysis(frames, run.hazard_heads)
+    for t_a, t_s in ((5, 2), (7, 3), (10, 5)):
+        ana.ranking(ana.hazard_choice(t_a, t_s).column)
+    ana.ranking("mc_score")
+    ana.map_layer(5, 2, max_points=8_000)
+    ana.road_paths()
+    t_open = time.perf_counter() - t0
+    print(f"\n{ana.n:,} frames, {len(ana.drive_ids)} drives")
+    print(f"  cold: read frames.parquet {ms(t_read)}; per-run analysis (sorts, cells, roads) {ms(t_open)}")
+
+    thresholds = [(5.0, 2.0), (6.0, 2.5), (7.0, 3.0), (8.5, 4.0), (10.0, 5.0), (12.0, 6.0)]
+    state = {"i": 0}
+
+    def next_threshold():
+        state["i"] += 1
+        return thresholds[state["i"] % len(thresholds)]
+
+    def threshold_move_map():
+        t_a, t_s = next_threshold()
+        ana._flags.clear()  # a threshold never seen before: nothing cached for it
+        ana.map_layer(t_a, t_s, max_points=8_000)
+        ana.map_layer(t_a, t_s, budget=0.25, max_points=8_000)
+        ana.reduction_curves(t_a, t_s, [0.25])
+
+    def threshold_move_budget_page():
+        t_a, t_s = next_threshold()
+        ana._flags.clear()
+        ana.reduction_curves(t_a, t_s)
+        ana.reduction_curves(t_a, t_s, [0.25])
+
+    budgets = iter(np.tile(np.linspace(0.05, 0.95, 19), 1000))
+
+    def budget_move_budget_page():
+        b = float(next(budgets))
+        ana.reduction_curves(7, 3)
+        ana.reduction_curves(7, 3, [b])
+
+    def budget_move_map():
+        ana.map_layer(7, 3, budget=float(next(budgets)), max_points=8_000)
+
+    drives = ana.drive_ids
+
+    def drive_filter():
+        sel = drives[: max(1, len(drives) // 3)]
+        mask = ana.drive_mask(sel)
+        ana.reduction_curves(7, 3, mask=mask)
+        ana.map_layer(7, 3, mask=mask, max_points=8_000)
+
+    def gain_table():
+        ana.gain_table()
+
+    cols = {t: ana.hazard_choice(*t).column for t in thresholds}
+    f = ana.frames
+
+    def baseline_curves():  # no per-run cache: sort the two scores again on every move
+        t_a, t_s = next_threshold()
+        g = ana.flags(t_a, t_s)
+        failure_reduction(f[cols[(t_a, t_s)]].to_numpy(), g, np.linspace(0, 1, 101))
+        failure_reduction(f["mc_score"].to_numpy(), g, np.linspace(0, 1, 101))
+
+    rows = [
+        ("threshold move, map page (2 layers + curve point)", threshold_move_map),
+        ("threshold move, budget page (curves + point)", threshold_move_budget_page),
+        ("budget move, budget page (fragment)", budget_move_budget_page),
+        ("budget move, map page (layer b)", budget_move_map),
+        ("drive filter (1/3 of drives): curves + map", drive_filter),
+        ("gain table, 3 thresholds x 7 budgets", gain_table),
+    ]
+    print(f"\nanalysis per interaction (median of {args.repeats}), goal <= 300 ms:")
+    results = {}
+    for name, fn in rows:
+        results[name] = timed(fn, args.repeats)
+        print(f"  {name:<52} {ms(results[name])}")
+    base = timed(baseline_curves, args.repeats)
+    cached = results["threshold move, budget page (curves + point)"]
+    print(f"  {'baseline: same curves, re-sorted per move':<52} {ms(base)}"
+          f"   (cached/baseline = {cached / base:.2f})")
+
+    if not args.no_apptest:
+        apptest(root, run_id, args.repeats)
+    if not args.no_browser:
+        browser_load(root, run_id)
+    return 0
+
+
+def apptest(root: Path, run_id: str, repeats: int) -> None:
+    """Whole-script server time per page with AppTest (includes chart serialisation)."""
+    from streamlit.runtime.pages_manager import PagesManager
+    from streamlit.testing.v1 import AppTest
+
+    init = PagesManager.__init__
+
+    def patched(self, *a, **k):  # see tests/test_app.py: keep st.navigation's v2 flag
+        init(self, *a, **k)
+        PagesManager.uses_pages_directory = False
+    PagesManager.__init__ = patched
+    os.environ["DRIVEFAIL_DATA_ROOT"] = str(root)
+    print("\nAppTest, whole script per rerun (server time incl. widgets and chart JSON):")
+    at = AppTest.from_file(str(REPO / "app.py"), default_timeout=600)
+    at.query_params["run"] = run_id
+    t0 = time.perf_counter()
+    at.run()
+    print(f"  {'first load (cold caches), overview':<52} {ms(time.perf_counter() - t0)}")
+    for page in ("pages/failure_map.py", "pages/budget.py", "pages/frame_explorer.py",
+                 "pages/overview.py"):
+        at.switch_page(page)
+        t0 = time.perf_counter()
+        at.run()
+        first = time.perf_counter() - t0
+        presets = ["paper-7-3", "paper-10-5", "paper-5-2"]
+        times = []
+        for i in range(repeats):
+            at.radio(key="w_preset").set_value(presets[i % 3])
+            t0 = time.perf_counter()
+            at.run()
+            times.append(time.perf_counter() - t0)
+        assert not at.exception, [e.value for e in at.exception]
+        name = page.split("/")[1][:-3]
+        print(f"  {name + ': open / preset change (median)':<52} {ms(first)} / {ms(statistics.median(times))}")
+    PagesManager.__init__ = init
+
+
+def browser_load(root: Path, run_id: str) -> None:
+    from browser_util import CHROMIUM, browser, streamlit_server, wait_ready
+
+    if not Path(CHROMIUM).exists():
+        print(f"\nChromium: {CHROMIUM} missing, skipped")
+        return
+    print("\nChromium (headless, software GL): map page, navigation → script done + map canvas")
+    with streamlit_server(root) as url, browser() as b:
+        page = b.new_page(viewport={"width": 1500, "height": 1000})
+        warm = page.goto(f"{url}/?run={run_id}")  # server warm-up: loads the run into the cache
+        wait_ready(page, timeout_ms=600_000)
+        for label in ("first visit of the page", "second visit"):
+            page = b.new_page(viewport={"width": 1500, "height": 1000})
+            t0 = time.perf_counter()
+            page.goto(f"{url}/failure_map?run={run_id}")
+            page.wait_for_selector("[data-testid='stDeckGlJsonChart'] canvas", timeout=120_000)
+            wait_ready(page, timeout_ms=120_000)
+            dt = time.perf_counter() - t0 - 0.8  # wait_ready's two settle pauses
+            print(f"  {label:<52} {dt:8.2f} s  (goal <= 5 s)")
+        del warm
+
+
+if __name__ == "__main__":
+    sys.exit(main())
