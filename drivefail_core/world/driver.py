@@ -269,7 +269,7 @@ def simulate(net: RoadNetwork, graph, nodes: list, minutes: float, rng) -> tuple
     while t < minutes * 60:
         d = rng.uniform(25, 80)
         episodes.append((t, t + d, int(rng.integers(0, 3))))
-        t += d + rng.exponential(55)
+        t += d + rng.exponential(75)
     oncoming = []  # (t_spawn, speed) of vehicles meeting us on two-way streets
     t = rng.exponential(12)
     while t < minutes * 60:
@@ -315,9 +315,9 @@ def simulate(net: RoadNetwork, graph, nodes: list, minutes: float, rng) -> tuple
                 lead["leaving"] = True
             if t >= tgt_next:
                 tgt_next = t + rng.uniform(4, 12)
-                tgt_v = rng.choice([0.0, rng.uniform(1.5, 4.5), rng.uniform(5, 11)], p=[0.3, 0.35, 0.35])
+                tgt_v = rng.choice([0.0, rng.uniform(1.5, 4.5), rng.uniform(5, 11)], p=[0.2, 0.3, 0.5])
             il = min(int(lead["s"] / DS_M), n - 1)
-            v0l = env[il] if lead["leaving"] else min(env[il], max(tgt_v, 0.1))
+            v0l = env[il] * 1.15 if lead["leaving"] else min(env[il], max(tgt_v, 0.1))
             gap_l = None
             for sg in signals:
                 if lead["s"] < sg.s < lead["s"] + 80 and sg.state(t) != "green" \
@@ -330,7 +330,7 @@ def simulate(net: RoadNetwork, graph, nodes: list, minutes: float, rng) -> tuple
             lead["v"] = max(0.0, lead["v"] + acc * dt)
             lead["s"] += lead["v"] * dt
             gap_now = lead["s"] - s_e
-            leaving_at_junction = lead["leaving"] and gap_now > 25 and any(
+            leaving_at_junction = lead["leaving"] and gap_now > 12 and any(
                 a <= lead["s"] <= b + 2 for a, b in path.inter_s)
             if gap_now > 110 or lead["s"] > path.length_m - 10 or leaving_at_junction:
                 lead = None

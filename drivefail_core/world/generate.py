@@ -157,7 +157,9 @@ def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int =
                     _write_drive(task)
                     bar.update(total // drives)
             else:
-                ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+                # spawn, not fork: a parent that already ran OpenCV or torch thread pools would
+                # deadlock forked children
+                ctx = mp.get_context("spawn")
                 counter = ctx.Value("l", 0)
                 with ctx.Pool(workers, initializer=_init_worker, initargs=(net.osm, counter)) as pool:
                     pending = pool.map_async(_write_drive, tasks, chunksize=1)
