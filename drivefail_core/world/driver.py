@@ -21,6 +21,7 @@ SIM_HZ = 20                # driver and traffic are stepped at 20 Hz, sampled at
 DS_M = 0.5                 # path resolution
 WHEELBASE_M = 2.7
 STEER_RATIO = 15.0
+STEER_LOCK_DEG = 540.0     # one and a half turns of the wheel each way
 CAR_LENGTH_M = 4.5
 CAMERA_BACK_M = 1.8        # the camera sits behind the windscreen, not at the front bumper
 LEAD_NONE_M = 250.0        # scene_lead_dist_m when no vehicle is ahead (beyond camera range)
@@ -141,7 +142,7 @@ def build_path(net: RoadNetwork, arcs: list, rng) -> RoutePath:
     cs = _smooth(c, 1.5 / DS_M)
     d = np.gradient(cs, axis=0)
     nl = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
-    driven = _smooth(c - offset[:, None] * nl, rng.uniform(3.0, 4.2) / DS_M)  # round the corners
+    driven = _smooth(c - offset[:, None] * nl, rng.uniform(4.2, 5.5) / DS_M)  # round the corners
 
     # resample the driven line uniformly in its own arclength
     st = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(driven, axis=0), axis=1))])
@@ -175,7 +176,7 @@ def build_path(net: RoadNetwork, arcs: list, rng) -> RoutePath:
     signals = []
     for q in node_s[net.node_signal[node_id]]:
         stop = q - 3.0
-        if stop > 20 and (not signals or stop - signals[-1] > 30.0):
+        if stop > 20 and (not signals or stop - signals[-1] > 60.0):  # one junction, one phase
             signals.append(stop)
     crossing = node_s[net.node_crossing[node_id]]
     return RoutePath(xy=xy, heading=heading, curvature=curvature, lane_offset_m=pick(offset),
@@ -209,7 +210,7 @@ def _conditions(n_frames: int, rng):
     while i < n_frames:
         j = min(n_frames, i + int(rng.uniform(90, 210) * FPS))
         lt = LIGHTS[rng.choice(3, p=[0.45, 0.22, 0.33])]
-        wt = WEATHERS[rng.choice(3, p=[0.45, 0.3, 0.25])]
+        wt = WEATHERS[rng.choice(3, p=[0.4, 0.3, 0.3])]
         if wt == "glare" and lt == "night":
             wt = "clear"
         light[i:j], weather[i:j], sun[i:j] = lt, wt, rng.uniform(-np.pi, np.pi)
@@ -221,7 +222,7 @@ class _Signal:
     def __init__(self, s, rng):
         self.s = s
         self.cycle = rng.uniform(45, 80)
-        self.green = rng.uniform(0.4, 0.6) * self.cycle
+        self.green = rng.uniform(0.5, 0.7) * self.cycle
         self.offset = rng.uniform(0, self.cycle)
 
     def state(self, t: float) -> str:
@@ -256,7 +257,7 @@ def simulate(net: RoadNetwork, graph, nodes: list, minutes: float, rng) -> tuple
 
     signals = [_Signal(s, rng) for s in path.signal_s]
     # pedestrians: most uncontrolled crossings, plus a few crossing mid-block
-    ped_s = [s for s in path.crossing_s if rng.random() < 0.6]
+    ped_s = [s for s in path.crossing_s if rng.random() < 0.5]
     ped_s += list(rng.uniform(60, path.length_m - 50, size=int(path.length_m / 700)))
     peds = []
     for s in sorted(ped_s):
@@ -380,7 +381,7 @@ def simulate(net: RoadNetwork, graph, nodes: list, minutes: float, rng) -> tuple
 
         if step_i % sub == 0:
             rec["t"][fi], rec["s"][fi], rec["v"][fi] = t, s_e, v
-            rec["steer"][fi] = steer_lag + noise
+            rec["steer"][fi] = np.clip(steer_lag + noise, -STEER_LOCK_DEG, STEER_LOCK_DEG)
             rec["lead_gap"][fi] = (lead["s"] - s_e) if lead is not None else LEAD_NONE_M
             objs = []
             if lead is not None:
@@ -444,8 +445,8 @@ def _finish(net, path, rec, objects, light, weather, sun_az, rng) -> Frames:
         turn = np.where(has, path.inter_turn[jj], "straight")
     idx = np.minimum((s / DS_M).astype(int), len(path.xy) - 1)
     rel = np.angle(np.exp(1j * (sun_az - heading)))
-    glare = np.where(weather == "glare", np.clip(np.cos(rel), 0, 1) ** 3, 0.0)
-    weather_seen = np.where((weather == "glare") & (glare < 0.35), "clear", weather)
+    glare = np.where(weather == "glare", np.clip(np.cos(rel), 0, 1) ** 1.5, 0.0)
+    weather_seen = np.where((weather == "glare") & (glare < 0.3), "clear", weather)
     table = {
         "t": rec["t"],
         "steer_deg": rec["steer"],
