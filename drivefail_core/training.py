@@ -51,6 +51,7 @@ class Preset:
     epochs: int  # driving model
     failure_epochs: int
     dropout: float
+    residual: bool = False  # driving heads predict the change from A_{t-1}, S_{t-1}
     weight_decay: float = 0.0
     checkpoint_steps: int = 200
     threads: int | None = None  # CPU threads (fixed, for reproducibility); None = all cores
@@ -61,7 +62,8 @@ PRESETS = {
     "paper": Preset("paper", "resnet34", 240, 224, 32, 8, 1e-5, 10, 10, 0.5,
                     checkpoint_steps=1000),
     # the demo on a laptop CPU: ResNet at width/4, 64 px, a larger step size to learn in minutes
-    "cpu": Preset("cpu", "small", 72, 64, 32, 16, 1e-3, 3, 3, 0.3, checkpoint_steps=100),
+    "cpu": Preset("cpu", "small", 72, 64, 32, 16, 1e-3, 3, 3, 0.3, residual=True,
+                  checkpoint_steps=100),
 }
 
 
@@ -361,7 +363,8 @@ def load_checkpoint(path: Path) -> dict:
 
 def model_from_checkpoint(state: dict) -> RCNet:
     cfg = state["config"]
-    model = RCNet(cfg["encoder"], state["task"], dropout=cfg["dropout"])
+    model = RCNet(cfg["encoder"], state["task"], dropout=cfg["dropout"],
+                  residual=cfg.get("residual", False))
     model.load_state_dict(state["model"])
     return model
 
@@ -596,7 +599,7 @@ def train_driving(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     norm = Norm.fit(train)
     data = Windows(train, frames, norm)
     torch.manual_seed(seed)
-    model = RCNet(preset.encoder, "driving", dropout=preset.dropout)
+    model = RCNet(preset.encoder, "driving", dropout=preset.dropout, residual=preset.residual)
     if pretrained:
         load_torchvision_weights(model.encoder, pretrained)
     ckpt = out / "driving.pt"

@@ -60,13 +60,16 @@ def monotone_grid(raw: torch.Tensor) -> torch.Tensor:
 
 class RCNet(nn.Module):
     def __init__(self, encoder: str = "small", task: str = "driving", *, fc_dim: int = 1024,
-                 dropout: float = 0.5, paper_thresholds=PAPER_THRESHOLDS, grid_t_a=GRID_T_A,
-                 grid_t_s=GRID_T_S):
+                 dropout: float = 0.5, residual: bool = False, paper_thresholds=PAPER_THRESHOLDS,
+                 grid_t_a=GRID_T_A, grid_t_s=GRID_T_S):
         super().__init__()
         if task not in ("driving", "failure"):
             raise ValueError(f"task {task!r}: expected 'driving' or 'failure'")
         self.task = task
         self.encoder_name = encoder
+        # residual: the driving heads predict the change from the last past sample A_{t-1},
+        # S_{t-1} (a skip connection, not in the paper; see docs/models.md)
+        self.residual = residual
         self.encoder = build_encoder(encoder)
         self.encoder.fc = nn.Identity()  # the ImageNet classifier is not used
         self.register_buffer("pixel_mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -111,7 +114,10 @@ class RCNet(nn.Module):
         s, _ = self.lstm_speed(speed_past.unsqueeze(-1))
         z = torch.cat([v[:, -1], a[:, -1], s[:, -1]], dim=-1)
         if self.task == "driving":
-            return {"steer": self.steer_head(z).squeeze(-1), "speed": self.speed_head(z).squeeze(-1)}
+            steer, speed = self.steer_head(z).squeeze(-1), self.speed_head(z).squeeze(-1)
+            if self.residual:
+                steer, speed = steer + steer_past[:, -1], speed + speed_past[:, -1]
+            return {"steer": steer, "speed": speed}
         raw = self.grid_head(z).view(-1, len(self.grid_t_a), len(self.grid_t_s))
         return {"paper_logits": torch.stack([h(z) for h in self.paper_heads], dim=1),  # (B, P, 2)
                 "grid_logits": monotone_grid(raw)}  # (B, n_a, n_s)
