@@ -20,6 +20,8 @@ CX, CY = W / 2, 112.0       # horizon a little above the middle: more road in vi
 CAM_H_M = 1.4
 NEAR_M, FAR_M = 0.8, 130.0
 WALL_FAR_M = 95.0
+GROUND_FLOOR_M = 3.6
+LAMP_FAR_M = 70.0
 _SHIFT = 2                   # sub-pixel vertex precision for cv2 fills
 _S = float(1 << _SHIFT)
 
@@ -73,9 +75,17 @@ class Camera:
                 pieces.append(np.stack([a + (b - a) * (j / k), a + (b - a) * ((j + 1) / k)], 1))
                 hts.append(net.wall_height_m[sel])
                 cols.append(net.wall_color[sel])
-        self.wall_ab = np.concatenate(pieces) if pieces else np.zeros((0, 2, 2))
-        self.wall_h = np.concatenate(hts) if hts else np.zeros(0)
-        self.wall_col = np.concatenate(cols) if cols else np.zeros((0, 3))
+        ab = np.concatenate(pieces) if pieces else np.zeros((0, 2, 2))
+        hgt = np.concatenate(hts) if hts else np.zeros(0)
+        col = np.concatenate(cols) if cols else np.zeros((0, 3))
+        # each piece twice: a darker shop-front storey, then the upper facade
+        self.wall_ab = np.concatenate([ab, ab])
+        self.wall_z0 = np.concatenate([np.zeros(len(ab)), np.full(len(ab), GROUND_FLOOR_M)])
+        self.wall_z1 = np.concatenate([np.full(len(ab), GROUND_FLOOR_M), hgt])
+        self.wall_col = np.concatenate([col * 0.55 + 10, col])
+        self.lamp_xy = getattr(net, "lamp_xy", None)
+        if self.lamp_xy is None:
+            self.lamp_xy = np.zeros((0, 2))
         self.wall_mid = self.wall_ab.mean(axis=1)
         self.bg = {}
         for light, (top, horizon) in SKY.items():
@@ -90,7 +100,7 @@ class Camera:
         # night: street lighting is dim; the headlight cone lights the road ahead
         below = np.clip(v / (H - CY), 0, 1)
         cone = np.exp(-(u / (60 + 300 * below)) ** 2) * np.clip(below * 3.0, 0, 1) ** 0.7
-        mask = 0.2 + 0.95 * cone * (0.45 + 0.55 * below)
+        mask = 0.27 + 0.9 * cone * (0.45 + 0.55 * below)
         self.night_mask = (np.clip(mask, 0, 1)[..., None].repeat(3, 2) * 255).astype(np.uint8)
         rng = np.random.default_rng(seed + 7919)
         import cv2
@@ -193,11 +203,13 @@ class Camera:
         fwd = (self.wall_mid[:, 0] - x) * np.cos(h) + (self.wall_mid[:, 1] - y) * np.sin(h)
         near = (d2 < WALL_FAR_M ** 2) & (fwd > -8)
         if near.any():
-            n = int(near.sum())
-            got = self._quads(self.wall_ab[near], np.zeros(n), self.wall_h[near],
+            got = self._quads(self.wall_ab[near], self.wall_z0[near], self.wall_z1[near],
                               self.wall_col[near], pose)
             if got is not None:
                 depth.append(got[0]), polys.append(got[1]), cols.append(got[2])
+        got = self._lamp_posts(pose, lamps, light == "night")
+        if got is not None:
+            depth.append(got[0]), polys.append(got[1]), cols.append(got[2])
         if objects:
             ab, z0, z1, col = _object_quads(objects, lamps, shadows)
             got = self._quads(ab, z0, z1, col, pose)
@@ -226,6 +238,24 @@ class Camera:
         if glare > 0.02 and abs(sun_rel_rad) < 1.3:
             self._glare(img, glare, sun_rel_rad)
         return img
+
+    def _lamp_posts(self, pose, lamps, lit):
+        """Street-lamp posts as thin camera-facing quads; their lamps glow at night."""
+        x, y, h = pose
+        c, s = np.cos(h), np.sin(h)
+        d = self.lamp_xy - (x, y)
+        fwd = d[:, 0] * c + d[:, 1] * s
+        sel = (fwd > 2.0) & (fwd < LAMP_FAR_M) & (np.abs(d[:, 0] * s - d[:, 1] * c) < fwd + 4)
+        if not sel.any():
+            return None
+        p = self.lamp_xy[sel]
+        right = np.array([s, -c]) * 0.08
+        ab = np.stack([p - right, p + right], axis=1)  # faces the camera (outward to the right)
+        n = len(p)
+        if lit:
+            for q in p:
+                lamps.append((q[0], q[1], 6.0, (150, 215, 250), 0.25, True))
+        return self._quads(ab, np.zeros(n), np.full(n, 6.2), np.tile([95.0, 98, 100], (n, 1)), pose)
 
     def _shadows(self, img, shadows, pose, tint):
         import cv2

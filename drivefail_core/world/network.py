@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import DrivefailError
 
 EARTH_RADIUS_M = 6_371_008.8
-NETWORK_VERSION = 4  # bump when the cached arrays change meaning
+NETWORK_VERSION = 5  # bump when the cached arrays change meaning
 LANE_WIDTH_M = 3.1  # default lane width where OSM has no `width`
 SIDEWALK_M = 2.6
 DEFAULT_MAXSPEED_KMH = {"motorway": 100, "trunk": 80, "primary": 50, "secondary": 40,
@@ -56,6 +56,7 @@ class RoadNetwork:
     wall_ab: np.ndarray = None     # (W, 2, 2) wall base end points, outward normal to the right
     wall_height_m: np.ndarray = None
     wall_color: np.ndarray = None  # (W, 3) BGR, already shaded by orientation
+    lamp_xy: np.ndarray = None     # (L, 2) street lamp posts
 
     def to_wgs84(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lat0, lon0 = self.origin
@@ -340,6 +341,24 @@ def _build_ground(net: RoadNetwork) -> None:
             zebra.append(_strip_quads(a[None], b[None], 0.25)[0])
     _add(ground, "zebra", zebra)
     net.ground = ground
+    # street lamps every ~30 m along the kerbs, both sides staggered (lit at night)
+    lamps, phase = [], 0.0
+    for key in sorted(seen):
+        ks = np.flatnonzero((net.edge_u == key[0]) & (net.edge_v == key[1]))
+        if len(ks) == 0:
+            ks = np.flatnonzero((net.edge_u == key[1]) & (net.edge_v == key[0]))
+        k = ks[0]
+        c = net.edge_coords[k]
+        seg = np.linalg.norm(np.diff(c, axis=0), axis=1)
+        s_cum = np.concatenate([[0.0], np.cumsum(seg)])
+        for q in np.arange(phase, s_cum[-1], 30.0):
+            j = min(int(np.searchsorted(s_cum, q, side="right")) - 1, len(seg) - 1)
+            d = (c[j + 1] - c[j]) / max(seg[j], 1e-9)
+            side = 1.0 if int(q / 30.0) % 2 else -1.0
+            p0 = c[j] + d * (q - s_cum[j])
+            lamps.append(p0 + side * (net.edge_width_m[k] / 2 + 0.9) * np.array([-d[1], d[0]]))
+        phase = (phase + s_cum[-1]) % 30.0
+    net.lamp_xy = np.asarray(lamps).reshape(-1, 2)
 
 
 def _build_buildings(net: RoadNetwork, osm, project) -> None:
