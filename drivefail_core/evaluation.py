@@ -148,6 +148,10 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
     return path
 
 
+def _pct(v, digits: int = 0) -> str:
+    return "n/a" if v is None else f"{v:.{digits}%}"  # None: undefined (no failures at all)
+
+
 def evaluate_cli(args, data_root) -> int:
     from .sources import load_dataset
 
@@ -165,8 +169,8 @@ def evaluate_cli(args, data_root) -> int:
         if th["kind"] != "paper":
             continue
         red = th["reduction"]
-        row = ", ".join(f"{budgets[i]:.0%}: learned {red['learned'][i]:.0%} / MC "
-                        f"{red['mc_dropout'][i]:.0%}" for i in at)
-        print(f"  [{th['t_a']:g}°, {th['t_s']:g} km/h] failures {th['failure_rate']:.1%}; "
+        row = ", ".join(f"{budgets[i]:.0%}: learned {_pct(red['learned'][i])} / MC "
+                        f"{_pct(red['mc_dropout'][i])}" for i in at)
+        print(f"  [{th['t_a']:g}°, {th['t_s']:g} km/h] failures {_pct(th['failure_rate'], 1)}; "
               f"removed at {row}")
     return 0
