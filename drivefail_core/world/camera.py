@@ -22,6 +22,7 @@ NEAR_M, FAR_M = 0.8, 130.0
 WALL_FAR_M = 95.0
 GROUND_FLOOR_M = 3.6
 LAMP_FAR_M = 70.0
+REUSE_M = 15.0              # candidate sets are refreshed after this much travel
 _SHIFT = 2                   # sub-pixel vertex precision for cv2 fills
 _S = float(1 << _SHIFT)
 
@@ -122,6 +123,7 @@ class Camera:
         self._bloom_levels = {}
         self.haze_img = {k: np.full((H, W, 3), v, np.uint8) for k, v in HAZE.items()}
         self.rain_gray = np.full((H, W, 3), 150, np.uint8)
+        self._cand = None
 
     # --- geometry -------------------------------------------------------------------------------
 
@@ -140,10 +142,11 @@ class Camera:
         x, y, h = pose
         c, s = np.cos(h), np.sin(h)
         fills = []
-        for polys, centre, radius, layer in self.groups:
-            dx, dy = centre[:, 0] - x, centre[:, 1] - y
-            sel = np.flatnonzero(((dx * c + dy * s) > -radius)
-                                 & (dx * dx + dy * dy < (FAR_M + radius) ** 2))
+        cand = self._candidates(x, y)["ground"]
+        for (polys, centre, radius, layer), idx in zip(self.groups, cand):
+            dx, dy = centre[idx, 0] - x, centre[idx, 1] - y
+            r = radius[idx]
+            sel = idx[((dx * c + dy * s) > -r) & (dx * dx + dy * dy < (FAR_M + r) ** 2)]
             if len(sel) == 0:
                 continue
             xr, zf = self._to_cam(polys[sel], pose)
@@ -197,35 +200,29 @@ class Camera:
         img = self.bg[light].copy()
         self._ground_layers(img, pose, tint)
 
-        depth, polys, cols, lamps, shadows = [], [], [], [], []
+        lamps, shadows = [], []
         x, y, h = pose
-        d2 = (self.wall_mid[:, 0] - x) ** 2 + (self.wall_mid[:, 1] - y) ** 2
-        fwd = (self.wall_mid[:, 0] - x) * np.cos(h) + (self.wall_mid[:, 1] - y) * np.sin(h)
-        near = (d2 < WALL_FAR_M ** 2) & (fwd > -8)
-        if near.any():
-            got = self._quads(self.wall_ab[near], self.wall_z0[near], self.wall_z1[near],
-                              self.wall_col[near], pose)
-            if got is not None:
-                depth.append(got[0]), polys.append(got[1]), cols.append(got[2])
-        got = self._lamp_posts(pose, lamps, light == "night")
-        if got is not None:
-            depth.append(got[0]), polys.append(got[1]), cols.append(got[2])
+        cand = self._candidates(x, y)
+        wi = cand["walls"]
+        mid = self.wall_mid[wi]
+        d2 = (mid[:, 0] - x) ** 2 + (mid[:, 1] - y) ** 2
+        fwd = (mid[:, 0] - x) * np.cos(h) + (mid[:, 1] - y) * np.sin(h)
+        wi = wi[(d2 < WALL_FAR_M ** 2) & (fwd > -8)]
+        parts = [(self.wall_ab[wi], self.wall_z0[wi], self.wall_z1[wi], self.wall_col[wi])]
+        parts.append(self._lamp_posts(pose, cand["lamps"], lamps, light == "night"))
         if objects:
-            ab, z0, z1, col = _object_quads(objects, lamps, shadows)
-            got = self._quads(ab, z0, z1, col, pose)
-            if got is not None:
-                depth.append(got[0]), polys.append(got[1]), cols.append(got[2])
+            parts.append(_object_quads(objects, lamps, shadows))
         if shadows:
             self._shadows(img, shadows, pose, tint)
-        if depth:
-            depth = np.concatenate(depth)
-            polys = np.concatenate(polys)
-            cols = np.concatenate(cols) * tint
+        parts = [p for p in parts if p is not None and len(p[0])]
+        got = self._quads(*(np.concatenate(q) for q in zip(*parts)), pose) if parts else None
+        if got is not None and len(got[0]):
+            depth, polys, cols = got
+            cols = cols * tint
             a = np.clip(depth / FAR_M, 0, 1)[:, None] ** 1.3 * 0.75  # aerial perspective
-            cols = cols * (1 - a) + HAZE[light] * a
-            for i in np.argsort(-depth):
-                cv2.fillConvexPoly(img, polys[i], tuple(float(q) for q in cols[i]),
-                                   lineType=cv2.LINE_8, shift=_SHIFT)
+            cols = (cols * (1 - a) + HAZE[light] * a).tolist()
+            for i in np.argsort(-depth, kind="stable"):
+                cv2.fillConvexPoly(img, polys[i], cols[i], lineType=cv2.LINE_8, shift=_SHIFT)
 
         if light == "night":
             cv2.multiply(img, self.night_mask, dst=img, scale=1 / 255.0)
@@ -239,23 +236,45 @@ class Camera:
             self._glare(img, glare, sun_rel_rad)
         return img
 
-    def _lamp_posts(self, pose, lamps, lit):
+    def _candidates(self, x, y) -> dict:
+        """Indices of everything within reach of (x, y), reused while the car moves < REUSE_M.
+
+        A superset: each frame still applies its exact distance and view tests to it, so the
+        frames do not depend on when the set was refreshed.
+        """
+        c = self._cand
+        if c is not None and (c["x"] - x) ** 2 + (c["y"] - y) ** 2 < REUSE_M ** 2:
+            return c
+
+        def near(points, reach):
+            return np.flatnonzero((points[:, 0] - x) ** 2 + (points[:, 1] - y) ** 2
+                                  < (reach + REUSE_M) ** 2)
+
+        self._cand = {"x": x, "y": y,
+                      "ground": [near(centre, FAR_M + radius.max(initial=0.0))
+                                 for _, centre, radius, _ in self.groups],
+                      "walls": near(self.wall_mid, WALL_FAR_M),
+                      "lamps": near(self.lamp_xy, LAMP_FAR_M)}
+        return self._cand
+
+    def _lamp_posts(self, pose, idx, lamps, lit):
         """Street-lamp posts as thin camera-facing quads; their lamps glow at night."""
         x, y, h = pose
         c, s = np.cos(h), np.sin(h)
-        d = self.lamp_xy - (x, y)
+        d = self.lamp_xy[idx] - (x, y)
         fwd = d[:, 0] * c + d[:, 1] * s
-        sel = (fwd > 2.0) & (fwd < LAMP_FAR_M) & (np.abs(d[:, 0] * s - d[:, 1] * c) < fwd + 4)
+        sel = (fwd > 2.0) & ((d * d).sum(axis=1) < LAMP_FAR_M ** 2) \
+            & (np.abs(d[:, 0] * s - d[:, 1] * c) < fwd + 4)
         if not sel.any():
             return None
-        p = self.lamp_xy[sel]
+        p = self.lamp_xy[idx[sel]]
         right = np.array([s, -c]) * 0.08
         ab = np.stack([p - right, p + right], axis=1)  # faces the camera (outward to the right)
         n = len(p)
         if lit:
             for q in p:
                 lamps.append((q[0], q[1], 6.0, (150, 215, 250), 0.25, True))
-        return self._quads(ab, np.zeros(n), np.full(n, 6.2), np.tile([95.0, 98, 100], (n, 1)), pose)
+        return ab, np.zeros(n), np.full(n, 6.2), np.tile([95.0, 98, 100], (n, 1))
 
     def _shadows(self, img, shadows, pose, tint):
         import cv2
