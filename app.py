@@ -5,7 +5,10 @@ with none yet, the app opens on "Build the demo". UI only: every number comes fr
 """
 import streamlit as st
 
-st.set_page_config(page_title="drivefail", page_icon=":material/directions_car:", layout="wide")
+from drivefail_core.overlays import app_icon  # noqa: E402
+
+# the icon is drawn locally: a material/emoji favicon would be fetched from the internet
+st.set_page_config(page_title="drivefail", page_icon=app_icon(), layout="wide")
 
 from drivefail_core.errors import DrivefailError  # noqa: E402
 from pages import _ui  # noqa: E402

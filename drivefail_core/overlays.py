@@ -140,3 +140,16 @@ def placeholder_frame(width: int, height: int, text: str = "no video for this fr
     (tw, th), _ = cv2.getTextSize(text, FONT, 0.6 * s, 1)
     _text(img, text, ((width - tw) // 2, (height + th) // 2 - int(20 * s)), 0.6 * s)
     return img
+
+
+def app_icon(size: int = 64) -> bytes:
+    """The app's favicon as PNG bytes, drawn here so that nothing is fetched: a red wheel."""
+    img = np.full((size, size, 3), 255, dtype=np.uint8)
+    c, r = (size // 2, size // 2), int(size * 0.4)
+    cv2.circle(img, c, r, HAZARD, max(2, size // 10), cv2.LINE_AA)
+    for a in (90, 210, 330):
+        t = math.radians(a)
+        cv2.line(img, c, (int(c[0] + r * math.cos(t)), int(c[1] - r * math.sin(t))), HAZARD,
+                 max(2, size // 12), cv2.LINE_AA)
+    cv2.circle(img, c, max(2, size // 9), HAZARD, -1, cv2.LINE_AA)
+    return cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))[1].tobytes()

@@ -179,8 +179,24 @@ def sidebar() -> tuple[Context | None, str | None, list[str]]:
     return ctx, None, notes
 
 
+def _ensure_app_ran() -> None:
+    """Run app.py first, even when a fresh server's first request is a deep link.
+
+    Until st.navigation has run once in a process, Streamlit (1.68) takes a ``pages/`` folder
+    beside the main script for the old v1 multipage layout and runs the requested page file
+    on its own — no sidebar, no run. Clear that flag and rerun: the rerun goes through app.py,
+    whose st.navigation resolves the same URL path.
+    """
+    from streamlit.runtime.pages_manager import PagesManager
+
+    if PagesManager.uses_pages_directory:
+        PagesManager.uses_pages_directory = False
+        st.rerun()
+
+
 def context() -> Context:
     """The context app.py made for this rerun (pages call this first)."""
+    _ensure_app_ran()
     ctx = st.session_state.get("_ctx")
     if ctx is None:
         st.error("No run is selected.")

@@ -8,6 +8,7 @@ import streamlit as st
 from drivefail_core.jobs import DemoBuild
 from pages import _ui
 
+_ui._ensure_app_ran()
 root = _ui.data_root()
 
 

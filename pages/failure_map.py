@@ -81,8 +81,10 @@ def deck_points(layer) -> pd.DataFrame:
 
 def pydeck_map(layer, key: str) -> None:
     roads = pdk.Layer("PathLayer", data=roads_frame(str(ctx.run.path), ana), get_path="path",
-                      get_color=[140, 140, 140, 160], get_width=2, width_units="pixels",
-                      width_min_pixels=1)
+                      get_color=[140, 140, 140, 160], get_width=2, width_min_pixels=1,
+                      # a plain string would become an accessor expression ("@@=pixels"),
+                      # which stalls deck.gl for seconds
+                      width_units=pdk.types.String("pixels"))
     points = pdk.Layer("ScatterplotLayer", id="frames", data=deck_points(layer),
                        get_position=["lon", "lat"], get_fill_color=COLOUR_EXPR,
                        get_radius=layer.cell_m * 0.6 if layer.aggregated else 4,
@@ -90,8 +92,10 @@ def pydeck_map(layer, key: str) -> None:
                        pickable=True, opacity=0.85, auto_highlight=True)
     deck = CompactDeck(layers=[roads, points],
                        initial_view_state=pdk.ViewState(latitude=lat0, longitude=lon0, zoom=zoom),
-                       map_provider="carto" if basemap else None,
-                       map_style="light" if basemap else None,
+                       # no basemap: leave map_style unset (pydeck's sentinel); map_style=None
+                       # makes st.pydeck_chart fetch a Carto style from the internet
+                       **({"map_provider": "carto", "map_style": "light"} if basemap
+                          else {"map_provider": None}),
                        tooltip={"html": TOOLTIP_HTML if layer.aggregated else TOOLTIP_HTML.split(
                            "<br/>{n_frames}")[0], "style": {"fontSize": "12px"}})
     event = st.pydeck_chart(deck, on_select="rerun", selection_mode="single-object", key=key,
