@@ -295,3 +295,20 @@ def test_cli_generate_then_validate(cache, tmp_path, capsys):
     assert "helsinki-s2-000" in capsys.readouterr().out
     assert main(["generate", str(out), "--drives", "5"]) == 1
     assert "multiple of 3" in capsys.readouterr().err
+
+
+def test_generate_from_a_script_without_main_guard(cache, tmp_path):
+    """Workers are fresh interpreters: a user's plain script (no __main__ guard) must work."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "plain.py"
+    out = tmp_path / "plain"
+    script.write_text("from drivefail_core.world import generate_dataset\n"
+                      f"generate_dataset({str(out)!r}, drives=3, minutes=0.05, workers=2, "
+                      "progress=False)\nprint('done')\n")
+    got = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120, env=dict(os.environ))
+    assert got.returncode == 0, got.stderr[-2000:]
+    assert got.stdout.strip().endswith("done")
+    assert len(list(out.glob("*/video.mp4"))) == 3

@@ -4,13 +4,21 @@ Each drive is simulated (``driver``), rendered (``camera``) and encoded as ``vid
 480×270, 4 fps: frame i is signals row i) in one worker process; drives run in parallel on the
 available cores. A drive folder appears only when complete (temp folder + rename), and the
 dataset folder only when every drive is in it.
+
+Workers are fresh interpreters (``python -m drivefail_core.world.generate --worker``), not
+multiprocessing children: forking a parent that has run OpenCV or torch thread pools deadlocks,
+and multiprocessing's spawn re-runs the caller's ``__main__`` (breaking scripts without a main
+guard). Each worker reports rendered frames on stdout for the progress bar.
 """
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import shutil
+import subprocess
+import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -23,10 +31,11 @@ SOURCE = "drivefail-world"
 GENERATOR_VERSION = 1
 ATTRIBUTION = "Map data © OpenStreetMap contributors, ODbL (openstreetmap.org/copyright)"
 
-_W: dict = {}  # per-process world: network, graph, route nodes, camera, progress counter
+_W: dict = {}  # per-process world: network, graph, route nodes, camera, progress callback
+_PROGRESS = "drivefail-progress "
 
 
-def _init_worker(osm, counter) -> None:
+def _init_worker(osm, counter=None) -> None:
     import cv2
     import networkx as nx
 
@@ -43,8 +52,7 @@ def _init_worker(osm, counter) -> None:
 def _tick(n: int) -> None:
     c = _W.get("counter")
     if c is not None:
-        with c.get_lock():
-            c.value += n
+        c(n)
 
 
 def drive_rng(seed: int, index: int) -> np.random.Generator:
@@ -109,6 +117,65 @@ def _write_drive(task: tuple) -> dict:
     return meta
 
 
+def _run_workers(osm: str, tasks: list, workers: int, bar) -> None:
+    """Run the drives in ``workers`` fresh interpreters (round robin), feeding the progress bar."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])  # works from a source checkout too
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    procs, errs, readers = [], [], []
+    lock = threading.Lock()
+
+    def read(proc):
+        for line in proc.stdout:
+            if line.startswith(_PROGRESS):
+                with lock:
+                    bar.update(int(line[len(_PROGRESS):]))
+
+    try:
+        for j in range(workers):
+            job = json.dumps({"osm": str(osm), "tasks": tasks[j::workers]})
+            err = tempfile.TemporaryFile(mode="w+")
+            proc = subprocess.Popen([sys.executable, "-m", "drivefail_core.world.generate",
+                                     "--worker"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                    stderr=err, text=True, env=env)
+            proc.stdin.write(job)
+            proc.stdin.close()
+            procs.append(proc)
+            errs.append(err)
+            readers.append(threading.Thread(target=read, args=(proc,), daemon=True))
+            readers[-1].start()
+        for proc, reader, err in zip(procs, readers, errs):
+            proc.wait()
+            reader.join()
+            if proc.returncode != 0:
+                err.seek(0)
+                tail = err.read().strip().splitlines()[-12:]
+                user = [ln for ln in tail if ln.startswith("drivefail_core.errors.DrivefailError")]
+                if user:
+                    raise DrivefailError(user[-1].split(": ", 1)[-1])
+                raise RuntimeError("a drivefail generate worker failed:\n" + "\n".join(tail))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        for err in errs:
+            err.close()
+
+
+def _worker_main() -> int:
+    job = json.loads(sys.stdin.read())
+
+    def report(n: int) -> None:
+        print(f"{_PROGRESS}{int(n)}", flush=True)
+
+    _init_worker(job["osm"], report)
+    for task in job["tasks"]:
+        _write_drive(tuple(task))
+    return 0
+
+
 def _cores() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -152,22 +219,11 @@ def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int =
         with tqdm(total=total, unit="frame", desc="generate", disable=not progress,
                   smoothing=0.1) as bar:
             if workers == 1:
-                _init_worker(net.osm, None)
+                _init_worker(net.osm, bar.update)
                 for task in tasks:
                     _write_drive(task)
-                    bar.update(total // drives)
             else:
-                # spawn, not fork: a parent that already ran OpenCV or torch thread pools would
-                # deadlock forked children
-                ctx = mp.get_context("spawn")
-                counter = ctx.Value("l", 0)
-                with ctx.Pool(workers, initializer=_init_worker, initargs=(net.osm, counter)) as pool:
-                    pending = pool.map_async(_write_drive, tasks, chunksize=1)
-                    while not pending.ready():
-                        pending.wait(0.25)
-                        bar.update(counter.value - bar.n)
-                    pending.get()  # re-raises a worker's error here
-                    bar.update(counter.value - bar.n)
+                _run_workers(net.osm, tasks, workers, bar)
         rng = np.random.default_rng([int(seed), 0x5B11])
         order = [ids[i] for i in rng.permutation(drives)]
         k = drives // 3
@@ -189,3 +245,9 @@ def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int =
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+if __name__ == "__main__":  # a worker process started by generate_dataset
+    if sys.argv[1:] == ["--worker"]:
+        sys.exit(_worker_main())
+    sys.exit("usage: drivefail generate OUT ... (this module runs as a worker only)")
