@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import DrivefailError
-from .metrics import safety_gain
+from .metrics import Ranking, safety_gain
 from .paper import PAPER_GAIN_BUDGETS as GAIN_BUDGETS, PAPER_THRESHOLDS
 from .roads import road_paths
 from .runs import hazard_column
@@ -40,16 +40,6 @@ REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_
 SAFE_RGB = (30, 160, 70)
 HAZARD_RGB = (220, 35, 35)
 HUMAN_RGB = (40, 110, 230)
-
-
-@dataclass(frozen=True)
-class Ranking:
-    """One score column sorted once, descending (NaN scores rank last)."""
-
-    order: np.ndarray      # frame indices, highest score first
-    rank: np.ndarray       # rank[i] = position of frame i in ``order``
-    sorted_scores: np.ndarray
-    ends: np.ndarray       # last position of each tie group
 
 
 @dataclass(frozen=True)
@@ -116,26 +106,6 @@ class MapLayer:
         return "; ".join(parts) + "."
 
 
-def _tie_ends(s: np.ndarray) -> np.ndarray:
-    """Last index of each tie group in descending scores ``s`` (NaNs form one group at the end)."""
-    differs = ~((s[1:] == s[:-1]) | (np.isnan(s[1:]) & np.isnan(s[:-1])))
-    return np.flatnonzero(np.append(differs, True))
-
-
-def _interp_reduction(ends: np.ndarray, sorted_flags: np.ndarray,
-                      budgets: np.ndarray) -> np.ndarray:
-    """DESIGN.md's failure_reduction on frames already sorted by descending score: linear
-    interpolation of cumulative failures through the tie-group ends (expected value over ties)."""
-    n = len(sorted_flags)
-    cum = np.cumsum(sorted_flags, dtype=np.int64)
-    total = int(cum[-1]) if n else 0
-    if total == 0:
-        return np.full(len(budgets), np.nan)
-    xs = np.concatenate(([0], ends + 1)).astype(np.float64)
-    ys = np.concatenate(([0], cum[ends])).astype(np.float64)
-    return np.interp(np.asarray(budgets, dtype=np.float64) * n, xs, ys) / total
-
-
 class RunAnalysis:
     """Per-run precomputation behind every interactive view.
 
@@ -152,8 +122,14 @@ class RunAnalysis:
                                  f"expected {', '.join(REQUIRED)}")
         if len(frames) == 0:
             raise DrivefailError(f"{source}: no frames (expected one row per evaluated frame)")
-        frames = frames.sort_values(["drive_id", "t"], kind="stable").reset_index(drop=True)
-        frames["drive_id"] = frames["drive_id"].astype(str)
+        codes, uniques = pd.factorize(frames["drive_id"].astype(str), sort=True)
+        t = frames["t"].to_numpy(dtype=np.float64)
+        same = codes[1:] == codes[:-1]
+        in_order = bool(np.all((codes[1:] > codes[:-1]) | (same & (t[1:] >= t[:-1]))))
+        if not in_order:  # run stores write (drive, t) order already; sort only when not
+            order = np.lexsort((t, codes))
+            frames, codes, t = frames.take(order), codes[order], t[order]
+        frames = frames.reset_index(drop=True)
         self.frames = frames
         self.n = len(frames)
         self.source = source
@@ -167,10 +143,9 @@ class RunAnalysis:
             cols[c] = v
         self.steer_err_deg = np.abs(cols["steer_deg"] - cols["steer_pred_deg"])
         self.speed_err_kmh = np.abs(cols["speed_kmh"] - cols["speed_pred_kmh"])
-        codes, uniques = pd.factorize(frames["drive_id"], sort=True)
         self.drive_codes = codes.astype(np.int32)
         self.drive_ids: list[str] = [str(u) for u in uniques]
-        self.t_s = frames["t"].to_numpy(dtype=np.float64)
+        self.t_s = t
         self.heads = [dict(h) for h in (hazard_heads or []) if h.get("column") in frames.columns]
         if not self.heads:  # runs written before hazard_heads: take the paper-named columns
             for t_a, t_s in PAPER_THRESHOLDS:
@@ -183,7 +158,8 @@ class RunAnalysis:
         self._rankings: dict[str, Ranking] = {}
         self._flags: OrderedDict = OrderedDict()
         self._cell_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self._cell_size: dict = {}
+        self._grids: dict = {}
+        self._scores: dict[str, np.ndarray] = {}
         self._roads = None
         self._lock = threading.Lock()  # one analysis is shared by every app session of the run
         self._xy = None
@@ -246,29 +222,33 @@ class RunAnalysis:
     def hazard_score(self, t_a: float, t_s: float) -> np.ndarray | None:
         """P(Hazardous) per frame from the head chosen by :meth:`hazard_choice`."""
         col = self.hazard_choice(t_a, t_s).column
-        return None if col is None else self.frames[col].to_numpy(dtype=np.float64)
+        return None if col is None else self.score(col)
+
+    def score(self, column: str) -> np.ndarray:
+        """A score column as float64 (converted once per run)."""
+        v = self._scores.get(column)
+        if v is None:
+            v = self.frames[column].to_numpy(dtype=np.float64)
+            v.flags.writeable = False
+            self._scores[column] = v
+        return v
 
     # -- rankings and reduction curves ------------------------------------------------------------
-    def ranking(self, column: str) -> Ranking:
-        """``column`` sorted once per run, descending; NaN scores last."""
-        r = self._rankings.get(column)
+    def ranking(self, column: str, mask=None) -> Ranking:
+        """``column`` sorted once per run (and per drive selection), for any threshold."""
+        key = (column, None if mask is None else hash(mask.tobytes()))
+        r = self._rankings.get(key)
         if r is None:
-            s = self.frames[column].to_numpy(dtype=np.float64)
-            key = np.where(np.isnan(s), -np.inf, s)
-            order = np.argsort(-key, kind="stable")
-            rank = np.empty(self.n, dtype=np.int64)
-            rank[order] = np.arange(self.n)
-            r = Ranking(order, rank, s[order], _tie_ends(s[order]))
-            self._rankings[column] = r
+            v = self.score(column)
+            r = Ranking(v if mask is None else v[mask], name=f"{self.source}: {column}")
+            with self._lock:
+                self._rankings[key] = r
+                while len(self._rankings) > 16:
+                    self._rankings.pop(next(iter(self._rankings)))
         return r
 
     def _reduction_for(self, column: str, g: np.ndarray, budgets, mask) -> np.ndarray:
-        r = self.ranking(column)
-        if mask is None:
-            return _interp_reduction(r.ends, g[r.order], budgets)
-        keep = mask[r.order]  # the global order restricted to the selection: no re-sort
-        order = r.order[keep]
-        return _interp_reduction(_tie_ends(r.sorted_scores[keep]), g[order], budgets)
+        return self.ranking(column, mask).reduction(g if mask is None else g[mask], budgets)
 
     def reduction_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
                          mask=None) -> pd.DataFrame:
@@ -291,18 +271,27 @@ class RunAnalysis:
         return pd.DataFrame(out)
 
     def handover_mask(self, t_a: float, t_s: float, budget: float, mask=None) -> np.ndarray:
-        """Frames driven by the human at ``budget``: the ⌊b·N⌉ most hazardous by the learned head."""
+        """Frames driven by the human at ``budget``: the ⌊b·N⌉ most hazardous by the learned head
+        (ties at the cut filled in frame order). O(N) compares on the cached sort, no argsort."""
+        out = np.zeros(self.n, dtype=bool)
         col = self.hazard_choice(t_a, t_s).column
         if col is None or budget <= 0:
-            return np.zeros(self.n, dtype=bool)
-        r = self.ranking(col)
-        if mask is None:
-            k = int(round(budget * self.n))
-            return r.rank < k
-        order = r.order[mask[r.order]]
-        k = int(round(budget * len(order)))
-        out = np.zeros(self.n, dtype=bool)
-        out[order[:k]] = True
+            return out
+        r = self.ranking(col, mask)
+        k = int(round(min(budget, 1.0) * r.n))
+        if k == 0:
+            return out
+        s = self.score(col)
+        cut = r.sorted[r.n - k]  # the k-th highest score
+        out = s > cut
+        if mask is not None:
+            out &= mask
+        need = k - int(out.sum())
+        if need > 0:
+            ties = s == cut
+            if mask is not None:
+                ties &= mask
+            out[np.flatnonzero(ties)[:need]] = True
         return out
 
     def gain_table(self, thresholds=PAPER_THRESHOLDS, budgets=GAIN_BUDGETS,
@@ -383,62 +372,75 @@ class RunAnalysis:
             self._cell_cache[cell_m] = c
         return c
 
+    def _grid(self, mask, max_points: int) -> dict:
+        """The selection's map grid, cached per (drives, max_points): the finest square grid with
+        at most ``max_points`` occupied cells, each frame's cell, and per cell its frame count,
+        mean position and a default representative frame. None of it depends on thresholds."""
+        x, y, ok, lat, lon = self._project()
+        sel = ok if mask is None else (ok & mask)
+        key = (max_points, None if mask is None else hash(mask.tobytes()))
+        grid = self._grids.get(key)
+        if grid is not None:
+            return grid
+        rows = np.flatnonzero(sel)
+        grid = {"sel": sel, "rows": rows, "aggregated": len(rows) > max_points, "cell_m": 0.0,
+                "n_no_gps": int((~ok if mask is None else (~ok & mask)).sum())}
+        if grid["aggregated"]:
+            cell_m = 5.0
+            while True:
+                cell, n_cells = self._cells(cell_m)
+                counts = np.bincount(cell[rows], minlength=n_cells)
+                if np.count_nonzero(counts) <= max_points or cell_m > 50_000:
+                    break
+                cell_m *= 2
+            cells = np.flatnonzero(counts)
+            w = counts[cells].astype(np.float64)
+            cell_sel = cell[rows]
+            rep = np.full(n_cells, -1, dtype=np.int64)
+            rep[cell_sel] = rows  # one of each cell's frames (which duplicate wins is irrelevant)
+            grid.update(cell_m=cell_m, cell=cell, n_cells=n_cells, cells=cells,
+                        counts=counts[cells], rep=rep,
+                        lon=np.round(np.bincount(cell_sel, weights=lon[rows], minlength=n_cells)[cells] / w, 6),
+                        lat=np.round(np.bincount(cell_sel, weights=lat[rows], minlength=n_cells)[cells] / w, 6))
+        with self._lock:
+            self._grids[key] = grid
+            while len(self._grids) > 8:
+                self._grids.pop(next(iter(self._grids)))
+        return grid
+
     def map_layer(self, t_a: float, t_s: float, *, budget: float | None = None, mask=None,
                   max_points: int = 20_000, show_handover: bool = False) -> MapLayer:
         """Safe/Hazardous points for one map, thinned by aggregation when there are too many.
 
         ``budget``: the paper's Fig. 3 right column — the ``budget`` most hazardous frames by the
         learned head are human-driven, so they count as Safe (``show_handover`` draws them blue).
+        Per threshold or budget this costs a few O(N) boolean passes and bincounts of the
+        hazardous and handed-over frames only; the grid itself is cached per selection.
         """
-        x, y, ok, lat, lon = self._project()
-        sel = ok if mask is None else (ok & mask)
-        n_no_gps = int((~ok if mask is None else (~ok & mask)).sum())
+        grid = self._grid(mask, max_points)
+        sel, rows = grid["sel"], grid["rows"]
         g = self.flags(t_a, t_s)
         hand = (self.handover_mask(t_a, t_s, budget, mask) if budget
                 else np.zeros(self.n, dtype=bool))
         haz = g & ~hand
         score = self.hazard_score(t_a, t_s)
-        rows = np.flatnonzero(sel)
-        n_sel = len(rows)
-        n_haz = int(haz[rows].sum())
-        n_hand = int(hand[rows].sum())
-        if n_sel <= max_points:
+        haz_rows = np.flatnonzero(haz & sel)
+        hand_rows = np.flatnonzero(hand & sel)
+        n_sel, n_haz, n_hand = len(rows), len(haz_rows), len(hand_rows)
+        if not grid["aggregated"]:
             return MapLayer(self._point_frame(rows, haz, hand, score, show_handover, None, None),
-                            False, 0.0, n_sel, n_haz, n_hand, n_no_gps)
-        size_key = (max_points, hash(sel.tobytes()))
-        cell_m = self._cell_size.get(size_key)
-        if cell_m is None:  # the finest grid with at most max_points occupied cells
-            cell_m = 5.0
-            while True:
-                cell, n_cells = self._cells(cell_m)
-                if np.count_nonzero(np.bincount(cell[rows], minlength=n_cells)) <= max_points \
-                        or cell_m > 50_000:
-                    break
-                cell_m *= 2
-            self._cell_size[size_key] = cell_m
-        cell, n_cells = self._cells(cell_m)
-        cell_sel = cell[rows]
-        counts = np.bincount(cell_sel, minlength=n_cells)
-        haz_counts = np.bincount(cell_sel, weights=haz[rows], minlength=n_cells).astype(np.int64)
-        hand_counts = np.bincount(cell_sel, weights=hand[rows], minlength=n_cells).astype(np.int64)
-        # representative frame per cell: its first hazardous frame, else its first frame
-        # representative frame per cell: one of its hazardous frames if it has any (fancy
-        # assignment keeps one of the duplicates; which one does not matter, no sort needed)
-        rep = np.full(n_cells, -1, dtype=np.int64)
-        rep[cell_sel] = rows
-        hrows = rows[haz[rows]]
-        rep[cell[hrows]] = hrows
-        cells = np.flatnonzero(counts)
-        reps = rep[cells]
-        pts = self._point_frame(reps, haz_counts[cells] > 0, hand_counts[cells] > 0, score,
-                                show_handover, counts[cells], haz_counts[cells], sort=False)
-        # cell centre = mean position of its frames
-        w = counts[cells].astype(np.float64)
-        pts["lon"] = np.round(np.bincount(cell_sel, weights=lon[rows], minlength=n_cells)[cells] / w, 6)
-        pts["lat"] = np.round(np.bincount(cell_sel, weights=lat[rows], minlength=n_cells)[cells] / w, 6)
-        pts["radius_m"] = cell_m * 0.6
+                            False, 0.0, n_sel, n_haz, n_hand, grid["n_no_gps"])
+        cell, n_cells, cells = grid["cell"], grid["n_cells"], grid["cells"]
+        haz_counts = np.bincount(cell[haz_rows], minlength=n_cells)[cells]
+        hand_counts = np.bincount(cell[hand_rows], minlength=n_cells)[cells]
+        rep = grid["rep"].copy()
+        rep[cell[haz_rows]] = haz_rows  # a cell with hazardous frames opens one of them
+        pts = self._point_frame(rep[cells], haz_counts > 0, hand_counts > 0, score,
+                                show_handover, grid["counts"], haz_counts, sort=False)
+        pts["lon"], pts["lat"] = grid["lon"], grid["lat"]
+        pts["radius_m"] = grid["cell_m"] * 0.6
         pts = pts.sort_values("n_hazardous", kind="stable").reset_index(drop=True)
-        return MapLayer(pts, True, cell_m, n_sel, n_haz, n_hand, n_no_gps)
+        return MapLayer(pts, True, grid["cell_m"], n_sel, n_haz, n_hand, grid["n_no_gps"])
 
     def _point_frame(self, rows, haz, hand, score, show_handover, counts, haz_counts,
                      sort: bool = True) -> pd.DataFrame:
@@ -451,18 +453,17 @@ class RunAnalysis:
         colour = np.where(h[:, None], np.array(HAZARD_RGB), np.array(SAFE_RGB))
         if show_handover:
             colour = np.where((m & ~h)[:, None], np.array(HUMAN_RGB), colour)
-        f = self.frames
         p = np.round(score[rows], 2) if score is not None else np.full(len(rows), np.nan)
         # tooltip fields as short numbers (the browser formats them: {drive}, {t}, {se}, …);
         # no per-point strings built here, and a small JSON for the map
         pts = pd.DataFrame({
-            "lon": np.round(f["lon"].to_numpy()[rows], 6), "lat": np.round(f["lat"].to_numpy()[rows], 6),
+            "lon": np.round(self._project()[4][rows], 6), "lat": np.round(self._project()[3][rows], 6),
             "r": colour[:, 0], "g": colour[:, 1], "b": colour[:, 2],
             "radius_m": 4.0,
             "n_frames": 1 if counts is None else counts,
             "n_hazardous": h.astype(np.int64) if haz_counts is None else haz_counts,
             "row": rows,
-            "drive": f["drive_id"].to_numpy()[rows],
+            "drive": np.asarray(self.drive_ids, dtype=object)[self.drive_codes[rows]],
             "t": np.round(self.t_s[rows], 2),
             "se": np.round(self.steer_err_deg[rows], 1),
             "ve": np.round(self.speed_err_kmh[rows], 1),

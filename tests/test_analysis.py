@@ -222,3 +222,11 @@ def test_demo_build_job_reports_progress(tmp_path):
     failing = DemoBuild(tmp_path, command=[sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"])
     failing.start()
     assert failing.wait(30) == 3 and failing.snapshot()["log"][-1] == "boom"
+
+
+def test_shuffled_frames_give_the_same_analysis(frames, ana):
+    shuffled = RunAnalysis(frames.sample(frac=1.0, random_state=0), synthetic_heads())
+    assert shuffled.drive_ids == ana.drive_ids
+    np.testing.assert_array_equal(shuffled.t_s, ana.t_s)
+    np.testing.assert_array_equal(shuffled.flags(7, 3), ana.flags(7, 3))
+    pd.testing.assert_frame_equal(shuffled.reduction_curves(7, 3), ana.reduction_curves(7, 3))
