@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import shutil
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -71,7 +72,7 @@ def _generate(folder: Path) -> None:
     from .world.generate import generate_dataset
 
     generate_dataset(folder, drives=DEMO_DATASET["drives"], minutes=DEMO_DATASET["minutes"],
-                     seed=DEMO_DATASET["seed"], osm=None, workers=None)
+                     seed=DEMO_DATASET["seed"], osm=None, workers=None, overwrite=True)
 
 
 def _dataset(root: Path, force: bool, st: _Stages) -> dict:
@@ -91,19 +92,26 @@ def _dataset(root: Path, force: bool, st: _Stages) -> dict:
     st.say(f"dataset: generating {DEMO_DATASET['drives']} drives × {DEMO_DATASET['minutes']:g} min "
            f"into {root}")
     st("generate", "generating the demo drives", 0.0)
-    tmp = root.with_name(f".{root.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+    (root / STAMP).unlink(missing_ok=True)  # the stamp is written last: it marks completion
+    done = threading.Event()
+
+    def watch():  # the generator builds drives in a hidden folder beside root; count them
+        while not done.wait(0.5):
+            n = sum(1 for c in root.parent.glob(f".{root.name}.partial-*/*")
+                    if c.is_dir() and not c.name.startswith("."))
+            st("generate", f"generating the demo drives ({n}/{DEMO_DATASET['drives']})",
+               0.95 * n / DEMO_DATASET["drives"])
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
     try:
-        _generate(tmp)
-        splits = json.loads((tmp / "splits.json").read_text())
-        stamp = {**want, "stamp": _stamp_of([want, splits, time.time()])}
-        _write_stamp(tmp, stamp)
-        if root.exists():
-            shutil.rmtree(root)
-        os.replace(tmp, root)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        _generate(root)  # atomic: the dataset folder appears (or is replaced) only when complete
+    finally:
+        done.set()
+        watcher.join()
+    splits = json.loads((root / "splits.json").read_text())
+    stamp = {**want, "stamp": _stamp_of([want, splits, time.time()])}
+    _write_stamp(root, stamp)
     drives, splits = load_dataset(root)
     st("generate", "dataset ready", 1.0)
     return {**stamp, "drives": drives, "splits": splits}
