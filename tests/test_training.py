@@ -171,3 +171,44 @@ def test_ddp_two_cpu_processes_over_gloo(tiny, tmp_path):
     drives, splits = load_dataset(tiny)
     n_windows = sum(len(drives[i]) - K for i in splits["1"])
     assert 0.5 * n_windows <= state["history"][0]["samples"] <= n_windows
+
+
+def test_failure_labels_are_the_paper_horizon_of_the_failures(tiny):
+    from drivefail_core.metrics import failure_flags, horizon_flags
+
+    drives, splits = load_dataset(tiny)
+    d = drives[splits["2"][0]]
+    a = d.signals["steer_deg"].to_numpy()[K:]
+    s = d.signals["speed_kmh"].to_numpy()[K:]
+    pred_a = a.copy()
+    pred_a[10] += 6.0  # one steering failure at [5°, 2 km/h], not at [7°, 3 km/h]
+    pred_s = s.copy()
+    pred_s[30] += 4.0  # one speed failure at [5, 2] and [7, 3], not at [10, 5]
+    lab = training.failure_labels(d, pred_a, pred_s)
+    assert lab["paper"].shape == (len(d), 3) and not lab["paper"][:K].any()
+    h52 = lab["paper"][K:, 0]
+    np.testing.assert_array_equal(h52, horizon_flags(failure_flags(a, pred_a, s, pred_s, 5, 2), 8))
+    assert h52[2:11].all() and not h52[11:22].any() and h52[22:31].all()  # g_[t, t+8]
+    assert lab["paper"][K:, 1].sum() == 9 and not lab["paper"][:, 2].any()
+    # the grid cell (5, 2) carries the same labels as the paper head
+    from drivefail_core.models import GRID_T_A, GRID_T_S
+    np.testing.assert_array_equal(lab["grid"][:, GRID_T_A.index(5.0), GRID_T_S.index(2.0)],
+                                  lab["paper"][:, 0])
+
+
+def test_cli_pretrained_weights_reach_the_encoder(tiny, tmp_path):
+    from drivefail_core import cli
+    from drivefail_core.models import small_resnet
+
+    src = small_resnet()
+    torch.nn.init.constant_(src.conv1.weight, 0.01)
+    torch.save(src.state_dict(), tmp_path / "w.pth")
+    out = tmp_path / "m"
+    assert cli.main(["train", str(tiny), "--out", str(out), "--stage", "driving", "--epochs", "1",
+                     "--pretrained", str(tmp_path / "w.pth")]) == 0
+    state = training.load_checkpoint(out / "driving.pt")
+    assert state["config"]["pretrained"] == str(tmp_path / "w.pth")
+    w = state["model"]["encoder.conv1.weight"]
+    assert (w - 0.01).abs().max() < 0.05  # started from the given weights (1 epoch moved it little)
+    assert cli.main(["train", str(tiny), "--out", str(out), "--pretrained",
+                     str(tmp_path / "nope.pth")]) == 1
