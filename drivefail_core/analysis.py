@@ -507,14 +507,12 @@ class RunAnalysis:
             conf = np.abs(p[idx] - 0.5) * 2
             targets = {"high": conf.max(), "medium": (conf.max() + conf.min()) / 2,
                        "low": conf.min()}
-            used = set()
+            free = np.ones(len(idx), dtype=bool)  # never show one frame twice
             for level, target in targets.items():
-                dist = np.abs(conf - target)
-                for j in np.argsort(dist, kind="stable")[:4]:  # avoid showing one frame twice
-                    if int(idx[j]) not in used:
-                        break
+                dist = np.where(free, np.abs(conf - target), np.inf)
+                j = int(np.argmin(dist))  # O(N): no sort of the class
+                free[j] = False
                 r = int(idx[j])
-                used.add(r)
                 picks.append((verdict, level, r, float(p[r]), self.frames["drive_id"].iat[r],
                               float(self.t_s[r]), bool(g[r])))
         return pd.DataFrame(picks, columns=cols)

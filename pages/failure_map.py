@@ -1,5 +1,7 @@
 """Failure map: where the driving model fails (the paper's Fig. 3), without and with failure
 prediction at a manual-driving budget. Offline by default: the roads are the run's own GPS traces."""
+import json
+
 import numpy as np
 import pandas as pd
 import pydeck as pdk
@@ -44,8 +46,9 @@ right_title = f"(b) With failure prediction at {budget:.0%} manual driving"
 
 
 @st.cache_data(max_entries=4, show_spinner=False)
-def roads_frame(run_key: str, _ana) -> pd.DataFrame:
-    return pd.DataFrame({"path": [p.tolist() for p in _ana.road_paths()]})
+def roads_json(run_key: str, _ana) -> str:
+    """The road outlines as PathLayer JSON, once per run."""
+    return json.dumps([{"path": p.tolist()} for p in _ana.road_paths()], separators=(",", ":"))
 
 
 def open_in_explorer(row: int) -> None:
@@ -56,10 +59,26 @@ def open_in_explorer(row: int) -> None:
 
 
 class CompactDeck(pdk.Deck):
-    """pydeck writes indented JSON for st.pydeck_chart; compact JSON is a third smaller."""
+    """A Deck whose layer data is JSON made by pandas' C writer, spliced into compact JSON.
+
+    pydeck would turn each DataFrame into a list of dicts and json.dumps it with a Python
+    callback per object (about 4x slower on 8,000 points), and indents it for st.pydeck_chart.
+    Layers get ``data=<placeholder>``; ``raw`` maps each placeholder to its JSON text.
+    """
+
+    def __init__(self, *, raw: dict[str, str], **kwargs):
+        super().__init__(**kwargs)
+        self._raw = raw
 
     def to_json(self):
-        return serialize(self, compact=True)
+        raw = self.__dict__.pop("_raw")  # pydeck serialises every attribute
+        try:
+            text = serialize(self, compact=True)
+        finally:
+            self._raw = raw
+        for placeholder, data in raw.items():
+            text = text.replace(json.dumps(placeholder), data, 1)
+        return text
 
 
 # colour picked in the browser from a small code: 0 Safe, 1 human-driven, 2 Hazardous
@@ -80,17 +99,19 @@ def deck_points(layer) -> pd.DataFrame:
 
 
 def pydeck_map(layer, key: str) -> None:
-    roads = pdk.Layer("PathLayer", data=roads_frame(str(ctx.run.path), ana), get_path="path",
+    raw = {"@@roads": roads_json(str(ctx.run.path), ana),
+           "@@frames": deck_points(layer).to_json(orient="records", double_precision=6)}
+    roads = pdk.Layer("PathLayer", data="@@roads", get_path="path",
                       get_color=[140, 140, 140, 160], get_width=2, width_min_pixels=1,
                       # a plain string would become an accessor expression ("@@=pixels"),
                       # which stalls deck.gl for seconds
                       width_units=pdk.types.String("pixels"))
-    points = pdk.Layer("ScatterplotLayer", id="frames", data=deck_points(layer),
+    points = pdk.Layer("ScatterplotLayer", id="frames", data="@@frames",
                        get_position=["lon", "lat"], get_fill_color=COLOUR_EXPR,
                        get_radius=layer.cell_m * 0.6 if layer.aggregated else 4,
                        radius_min_pixels=2.5, radius_max_pixels=14,
                        pickable=True, opacity=0.85, auto_highlight=True)
-    deck = CompactDeck(layers=[roads, points],
+    deck = CompactDeck(raw=raw, layers=[roads, points],
                        initial_view_state=pdk.ViewState(latitude=lat0, longitude=lon0, zoom=zoom),
                        # no basemap: leave map_style unset (pydeck's sentinel); map_style=None
                        # makes st.pydeck_chart fetch a Carto style from the internet
