@@ -150,15 +150,17 @@ class Camera:
             if len(sel) == 0:
                 continue
             xr, zf = self._to_cam(polys[sel], pose)
-            keep = (zf >= NEAR_M).any(axis=1)
-            if not keep.any():
-                continue
-            uv = _clip_project(xr[keep], zf[keep])
-            lay = layer[sel[keep]]
-            cuts = np.searchsorted(lay, np.arange(len(LAYERS) + 1))
-            for k in range(len(LAYERS)):
-                if cuts[k + 1] > cuts[k]:
-                    fills.append((k, uv[cuts[k]:cuts[k + 1]]))
+            front = zf >= NEAR_M
+            whole = front.all(axis=1)
+            part = front.any(axis=1) & ~whole  # only these need clipping at the near plane
+            for rows, project in ((whole, _project), (part, _clip_project)):
+                if not rows.any():
+                    continue
+                uv = project(xr[rows], zf[rows])
+                cuts = np.searchsorted(layer[sel[rows]], np.arange(len(LAYERS) + 1))
+                for k in range(len(LAYERS)):
+                    if cuts[k + 1] > cuts[k]:
+                        fills.append((k, uv[cuts[k]:cuts[k + 1]]))
         for k, uv in sorted(fills, key=lambda f: f[0]):  # stable: quads before discs per layer
             color = tuple(float(q) for q in np.asarray(LAYERS[k][1]) * tint)
             cv2.fillPoly(img, list(uv), color, lineType=cv2.LINE_8, shift=_SHIFT)
@@ -328,6 +330,12 @@ class Camera:
         y0 = int(np.clip(y0, 0, H))
         cv2.addWeighted(img, 1 - 0.3 * glare, self.haze_img["day"], 0.3 * glare, 0, dst=img)
         cv2.add(img, bloom[y0:y0 + H, x0:x0 + W], dst=img)
+
+
+def _project(xr: np.ndarray, zf: np.ndarray) -> np.ndarray:
+    """Ground polygons (P, K) wholly in front of the near plane -> int32 pixels (P, K, 2)."""
+    uv = np.stack([CX + F_PX * xr / zf, CY + F_PX * CAM_H_M / zf], axis=-1)
+    return np.round(np.clip(uv, -3e4, 3e4) * _S).astype(np.int32)
 
 
 def _clip_project(xr: np.ndarray, zf: np.ndarray) -> np.ndarray:

@@ -176,6 +176,18 @@ def _worker_main() -> int:
     return 0
 
 
+def _check_routable(net) -> None:
+    import networkx as nx
+
+    graph = net.graph()
+    scc = max(nx.strongly_connected_components(graph), key=len) if graph.number_of_nodes() else ()
+    span = np.ptp(net.node_xy[list(scc)], axis=0).max() if len(scc) else 0.0
+    if len(scc) < 20 or span < 300:
+        raise DrivefailError(f"{net.osm}: its largest connected drivable network has {len(scc)} "
+                             f"nodes spanning {span:.0f} m; expected a town-sized extract "
+                             "(at least 20 junction nodes over 300 m)")
+
+
 def _cores() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -205,6 +217,7 @@ def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int =
         raise DrivefailError(f"{out}: folder exists and is not empty (choose a new folder, "
                              "or pass overwrite=True)")
     net = load_network(osm)  # parses (or reads the cache) once, before any worker starts
+    _check_routable(net)
     stem = Path(net.osm).name.split(".")[0].lower().replace(" ", "_") or "osm"
     ids = [f"{stem}-s{seed}-{i:03d}" for i in range(drives)]
     out.parent.mkdir(parents=True, exist_ok=True)
