@@ -79,7 +79,7 @@ def main() -> int:
     for t_a, t_s in ((5, 2), (7, 3), (10, 5)):
         ana.ranking(ana.hazard_choice(t_a, t_s).column)
     ana.ranking("mc_score")
-    ana.map_layer(5, 2, max_points=8_000)
+    ana.map_layer(5, 2, max_points=10_000)
     ana.road_paths()
     t_open = time.perf_counter() - t0
     print(f"\n{ana.n:,} frames, {len(ana.drive_ids)} drives")
@@ -95,8 +95,8 @@ def main() -> int:
     def threshold_move_map():
         t_a, t_s = next_threshold()
         ana._flags.clear()  # a threshold never seen before: nothing cached for it
-        ana.map_layer(t_a, t_s, max_points=8_000)
-        ana.map_layer(t_a, t_s, budget=0.25, max_points=8_000)
+        ana.map_layer(t_a, t_s, max_points=10_000)
+        ana.map_layer(t_a, t_s, budget=0.25, max_points=10_000)
         ana.reduction_curves(t_a, t_s, [0.25])
 
     def threshold_move_budget_page():
@@ -113,7 +113,7 @@ def main() -> int:
         ana.reduction_curves(7, 3, [b])
 
     def budget_move_map():
-        ana.map_layer(7, 3, budget=float(next(budgets)), max_points=8_000)
+        ana.map_layer(7, 3, budget=float(next(budgets)), max_points=10_000)
 
     drives = ana.drive_ids
 
@@ -121,7 +121,7 @@ def main() -> int:
         sel = drives[: max(1, len(drives) // 3)]
         mask = ana.drive_mask(sel)
         ana.reduction_curves(7, 3, mask=mask)
-        ana.map_layer(7, 3, mask=mask, max_points=8_000)
+        ana.map_layer(7, 3, mask=mask, max_points=10_000)
 
     def gain_table():
         ana.gain_table()
@@ -136,7 +136,7 @@ def main() -> int:
         failure_reduction(f["mc_score"].to_numpy(), g, np.linspace(0, 1, 101))
 
     rows = [
-        ("threshold move, map page (2 layers + curve point)", threshold_move_map),
+        ("threshold move, map page (layers a, b + curve point)", threshold_move_map),
         ("threshold move, budget page (curves + point)", threshold_move_budget_page),
         ("budget move, budget page (fragment)", budget_move_budget_page),
         ("budget move, map page (layer b)", budget_move_map),
@@ -150,7 +150,7 @@ def main() -> int:
         print(f"  {name:<52} {ms(results[name])}")
     base = timed(baseline_curves, args.repeats)
     cached = results["threshold move, budget page (curves + point)"]
-    print(f"  {'baseline: same curves, re-sorted per move':<52} {ms(base)}"
+    print(f"  {'baseline: same curves, public API, one sort per call':<52} {ms(base)}"
           f"   (cached/baseline = {cached / base:.2f})")
 
     if not args.no_apptest:
@@ -198,7 +198,7 @@ def apptest(root: Path, run_id: str, repeats: int) -> None:
 
 
 def browser_load(root: Path, run_id: str) -> None:
-    from browser_util import CHROMIUM, browser, streamlit_server, wait_ready
+    from browser_util import CHROMIUM, READY, browser, streamlit_server, wait_ready
 
     if not Path(CHROMIUM).exists():
         print(f"\nChromium: {CHROMIUM} missing, skipped")
@@ -206,17 +206,28 @@ def browser_load(root: Path, run_id: str) -> None:
     print("\nChromium (headless, software GL): map page, navigation → script done + map canvas")
     with streamlit_server(root) as url, browser() as b:
         page = b.new_page(viewport={"width": 1500, "height": 1000})
-        warm = page.goto(f"{url}/?run={run_id}")  # server warm-up: loads the run into the cache
+        page.goto(f"{url}/?run={run_id}")  # server warm-up: loads the run into the cache
         wait_ready(page, timeout_ms=600_000)
-        for label in ("first visit of the page", "second visit"):
+        page.close()
+
+        def load(path: str) -> float:
             page = b.new_page(viewport={"width": 1500, "height": 1000})
             t0 = time.perf_counter()
-            page.goto(f"{url}/failure_map?run={run_id}")
-            page.wait_for_selector("[data-testid='stDeckGlJsonChart'] canvas", timeout=120_000)
-            wait_ready(page, timeout_ms=120_000)
-            dt = time.perf_counter() - t0 - 0.8  # wait_ready's two settle pauses
-            print(f"  {label:<52} {dt:8.2f} s  (goal <= 5 s)")
-        del warm
+            page.goto(f"{url}/{path}")
+            page.wait_for_selector(READY, timeout=120_000)
+            if "failure_map" in path:  # done = script finished and the map drawn
+                page.wait_for_selector(f"{READY} [data-testid='stDeckGlJsonChart'] canvas",
+                                       timeout=120_000)
+            dt = time.perf_counter() - t0
+            page.close()
+            return dt
+
+        for label, path in (("map page, one map (default)", f"failure_map?run={run_id}"),
+                            ("map page, one map, again", f"failure_map?run={run_id}"),
+                            ("map page, side by side", f"failure_map?run={run_id}&layout=side"),
+                            ("baseline: overview page (no map)", f"?run={run_id}")):
+            print(f"  {label:<52} {load(path):8.2f} s"
+                  + ("  (goal <= 5 s)" if "one map" in label else ""))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ T_S_RANGE = (0.5, 15.0)     # km/h
 STEP = 0.5
 PRESETS = {"paper-5-2": (5.0, 2.0), "paper-7-3": (7.0, 3.0), "paper-10-5": (10.0, 5.0)}
 ENGINES = ("pydeck", "folium")
-LAYOUTS = ("side", "toggle")
+LAYOUTS = ("toggle", "side")
 
 
 def preset_label(t_a: float, t_s: float) -> str:
@@ -38,7 +38,7 @@ class ViewState:
     drive: str | None = None       # frame explorer
     t: float | None = None         # frame explorer time (s)
     engine: str = "pydeck"
-    layout: str = "side"
+    layout: str = "toggle"         # one map at a time: half the WebGL work of side by side
 
     def to_params(self) -> dict[str, str]:
         """Query parameters for this state (defaults left out, so links stay short)."""

@@ -25,7 +25,7 @@ with c1:
     _ui.bound(st.radio, "Map engine", "engine", options=["pydeck", "folium"], horizontal=True,
               help="pydeck: WebGL, fast for very large runs. folium: Leaflet, canvas-drawn.")
 with c2:
-    _ui.bound(st.radio, "Layout", "layout", options=["side", "toggle"], horizontal=True,
+    _ui.bound(st.radio, "Layout", "layout", options=["toggle", "side"], horizontal=True,
               format_func={"side": "Side by side", "toggle": "One map, toggle"}.get)
 with c3:
     _ui.bound(st.slider, "Manual driving (% of frames handed to the human)", "budget_pct",
@@ -39,7 +39,10 @@ with c4:
 budget = st.session_state["budget_pct"] / 100
 choice = ana.hazard_choice(ctx.t_a, ctx.t_s)
 engine, layout = st.session_state["engine"], st.session_state["layout"]
-max_points = {"pydeck": 8_000, "folium": 2_000}[engine] * (2 if layout == "toggle" else 1)
+# what one map sends at most (more frames are aggregated into cells): two maps side by side
+# share a smaller budget so the page opens as fast as one map
+max_points = {("pydeck", "toggle"): 10_000, ("pydeck", "side"): 6_000,
+              ("folium", "toggle"): 3_000, ("folium", "side"): 2_000}[engine, layout]
 lat0, lon0, zoom = ana.view_centre(ctx.mask)
 left_title = f"(a) Driving model at {ctx.threshold_label}"
 right_title = f"(b) With failure prediction at {budget:.0%} manual driving"
@@ -195,9 +198,9 @@ if layout == "side":
         if choice.column is not None:
             draw(predicted_layer(), "b")
 else:
-    which = st.segmented_control("Show", [left_title, right_title], default=left_title,
-                                 key="map_which") or left_title
-    if which == left_title or choice.column is None:
+    which = st.segmented_control("Show", ["a", "b"], default="a", key="map_which",
+                                 format_func={"a": left_title, "b": right_title}.get) or "a"
+    if which == "a" or choice.column is None:
         draw(model_layer(), "a")
     else:
         draw(predicted_layer(), "b")
