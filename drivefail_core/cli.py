@@ -52,8 +52,13 @@ def cmd_report(args) -> int:
 def cmd_generate(args) -> int:
     from .world.generate import generate_dataset
 
-    generate_dataset(args.out, drives=args.drives, minutes=args.minutes, seed=args.seed,
-                     osm=args.osm, workers=args.workers)
+    import json
+
+    out = generate_dataset(args.out, drives=args.drives, minutes=args.minutes, seed=args.seed,
+                           osm=args.osm, workers=args.workers)
+    info = json.loads((out / "dataset.json").read_text())
+    print(f"wrote {args.drives} drives × {args.minutes:g} min to {out} in {info['generate_s']:.1f} s "
+          f"(splits.json: 3 × {args.drives // 3} drives); map data © OpenStreetMap contributors")
     return 0
 
 
