@@ -165,7 +165,7 @@ class Camera:
             color = tuple(float(q) for q in np.asarray(LAYERS[k][1]) * tint)
             cv2.fillPoly(img, list(uv), color, lineType=cv2.LINE_8, shift=_SHIFT)
 
-    def _quads(self, ab, z0, z1, col, pose, lit_dir=True):
+    def _quads(self, ab, z0, z1, col, pose):
         """Vertical quads with base segments ab (n, 2, 2) between heights z0..z1 (n,).
 
         Returns (depth, polygon int32 (4, 2), colour) for the visible, front-facing ones.
