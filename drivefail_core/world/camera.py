@@ -100,7 +100,8 @@ class Camera:
         v = np.arange(H)[:, None] - CY
         # night: street lighting is dim; the headlight cone lights the road ahead
         below = np.clip(v / (H - CY), 0, 1)
-        cone = np.exp(-(u / (60 + 300 * below)) ** 2) * np.clip(below * 3.0, 0, 1) ** 0.7
+        # the beams reach a little above the horizon: people and cars ahead are lit, not roofs
+        cone = np.exp(-(u / (60 + 300 * below)) ** 2) * np.clip((v + 25) / 70.0, 0, 1) ** 0.7
         mask = 0.27 + 0.9 * cone * (0.45 + 0.55 * below)
         self.night_mask = (np.clip(mask, 0, 1)[..., None].repeat(3, 2) * 255).astype(np.uint8)
         rng = np.random.default_rng(seed + 7919)

@@ -210,7 +210,7 @@ def _conditions(n_frames: int, rng):
     while i < n_frames:
         j = min(n_frames, i + int(rng.uniform(90, 210) * FPS))
         lt = LIGHTS[rng.choice(3, p=[0.45, 0.22, 0.33])]
-        wt = WEATHERS[rng.choice(3, p=[0.4, 0.3, 0.3])]
+        wt = WEATHERS[rng.choice(3, p=[0.35, 0.3, 0.35])]
         if wt == "glare" and lt == "night":
             wt = "clear"
         light[i:j], weather[i:j], sun[i:j] = lt, wt, rng.uniform(-np.pi, np.pi)
@@ -446,7 +446,7 @@ def _finish(net, path, rec, objects, light, weather, sun_az, rng) -> Frames:
     idx = np.minimum((s / DS_M).astype(int), len(path.xy) - 1)
     rel = np.angle(np.exp(1j * (sun_az - heading)))
     glare = np.where(weather == "glare", np.clip(np.cos(rel), 0, 1) ** 1.5, 0.0)
-    weather_seen = np.where((weather == "glare") & (glare < 0.3), "clear", weather)
+    weather_seen = np.where((weather == "glare") & (glare < 0.25), "clear", weather)
     table = {
         "t": rec["t"],
         "steer_deg": rec["steer"],
