@@ -334,16 +334,21 @@ class RunAnalysis:
                                          self.drive_codes)
         return self._roads
 
-    def view_centre(self, mask=None) -> tuple[float, float, float]:
-        """(lat, lon, zoom) that frames the selected frames' GPS."""
+    def view_centre(self, mask=None, width_px: int = 900, height_px: int = 560
+                    ) -> tuple[float, float, float]:
+        """(lat, lon, zoom) that fits the selected frames' GPS into a map of that size
+        (web-Mercator: 256·2^zoom pixels round the world)."""
         _, _, ok, lat, lon = self._project()
         sel = ok if mask is None else ok & mask
         if not sel.any():
             return 0.0, 0.0, 1.0
         la, lo = lat[sel], lon[sel]
-        span_deg = max(float(np.ptp(la)), float(np.ptp(lo)) * math.cos(math.radians(float(la.mean()))), 1e-4)
-        zoom = float(np.clip(math.log2(360.0 / span_deg) - 1.2, 1, 18))
-        return float((la.min() + la.max()) / 2), float((lo.min() + lo.max()) / 2), zoom
+        lat_c = float((la.min() + la.max()) / 2)
+        d_lon = max(float(np.ptp(lo)), 1e-5)
+        d_lat = max(float(np.ptp(la)), 1e-5) / math.cos(math.radians(lat_c))  # Mercator stretch
+        zoom = min(math.log2(width_px * 360 / (256 * d_lon)),
+                   math.log2(height_px * 360 / (256 * d_lat))) - 0.25  # a margin
+        return lat_c, float((lo.min() + lo.max()) / 2), float(np.clip(zoom, 1, 18))
 
     def _project(self):
         """Equirectangular metres around the run's mean position (enough for city-sized runs)."""

@@ -43,7 +43,8 @@ engine, layout = st.session_state["engine"], st.session_state["layout"]
 # share a smaller budget so the page opens as fast as one map
 max_points = {("pydeck", "toggle"): 10_000, ("pydeck", "side"): 6_000,
               ("folium", "toggle"): 3_000, ("folium", "side"): 2_000}[engine, layout]
-lat0, lon0, zoom = ana.view_centre(ctx.mask)
+lat0, lon0, zoom = ana.view_centre(ctx.mask, width_px=520 if layout == "side" else 1000,
+                                  height_px=560)
 left_title = f"(a) Driving model at {ctx.threshold_label}"
 right_title = f"(b) With failure prediction at {budget:.0%} manual driving"
 
@@ -166,7 +167,8 @@ def folium_map(layer, key: str) -> None:
 
 
 def draw(layer, key: str) -> None:
-    (pydeck_map if engine == "pydeck" else folium_map)(layer, f"{engine}_{key}")
+    with st.container(border=True):
+        (pydeck_map if engine == "pydeck" else folium_map)(layer, f"{engine}_{key}")
     st.caption(layer.note())
 
 

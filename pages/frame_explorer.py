@@ -51,8 +51,8 @@ def strip_images(drive_id: str, rows: np.ndarray, i: int):
                            speed_kmh=float(frames["speed_kmh"].iat[r]),
                            speed_pred_kmh=float(frames["speed_pred_kmh"].iat[r]),
                            p_hazard=None if score is None else float(score[r]),
-                           caption=label, highlight=o == 0)
-        out.append((img, o))
+                           highlight=o == 0)
+        out.append((img, label))
     return out
 
 
@@ -69,7 +69,7 @@ def series_figure(rows: np.ndarray, t_now: float) -> go.Figure:
     for row, (true, pred) in enumerate((("steer_deg", "steer_pred_deg"),
                                         ("speed_kmh", "speed_pred_kmh")), start=1):
         fig.add_trace(go.Scatter(x=t, y=frames[true].to_numpy()[rows], name="Human",
-                                 line=dict(color=human, width=1.6), legendgroup="h",
+                                 line=dict(color=human, width=2.6), legendgroup="h",
                                  showlegend=row == 1), row=row, col=1)
         fig.add_trace(go.Scatter(x=t, y=frames[pred].to_numpy()[rows], name="Network",
                                  line=dict(color=model, width=1.6), legendgroup="m",
@@ -148,8 +148,9 @@ def explorer():
     st.markdown("**What the model saw** (t − 0.75 s … t) **and what came next** (t + 1 s, t + 2 s)"
                 + ("" if has_video else " — this run has no video, gauges only"))
     cols = st.columns(3) + st.columns(3)  # two rows of three: big enough to read the gauges
-    for col, (img, _) in zip(cols, images):
-        col.image(img, width="stretch")
+    for col, (img, label) in zip(cols, images):
+        col.image(img, width="stretch", caption=("**t (now)**" if label == "t" else label)
+                  .replace("t - ", "t − "))
     st.plotly_chart(series_figure(rows, float(t[i])), width="stretch",
                     config={"displaylogo": False})
     _ui.sync_url()
