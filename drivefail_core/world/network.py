@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import DrivefailError
 
 EARTH_RADIUS_M = 6_371_008.8
-NETWORK_VERSION = 5  # bump when the cached arrays change meaning
+NETWORK_VERSION = 6  # bump when the cached arrays change meaning
 LANE_WIDTH_M = 3.1  # default lane width where OSM has no `width`
 SIDEWALK_M = 2.6
 DEFAULT_MAXSPEED_KMH = {"motorway": 100, "trunk": 80, "primary": 50, "secondary": 40,
@@ -320,6 +320,19 @@ def _build_ground(net: RoadNetwork) -> None:
                 _add(ground, "marking", _strip_quads(piece[:-1], piece[1:], 0.07, side * (hw - 0.35)))
     # intersections and ends: discs over the joins of the street quads
     ends = np.unique(np.concatenate([net.edge_u, net.edge_v]))
+    # a node inside a nearly straight street needs no disc: its two quads already meet
+    heading = {}
+    for k, c in enumerate(net.edge_coords):
+        if len(c) >= 2:
+            heading.setdefault(net.edge_u[k], []).append(c[1] - c[0])
+            heading.setdefault(net.edge_v[k], []).append(c[-2] - c[-1])
+    straight = np.zeros(len(net.node_xy), bool)
+    for n, ds in heading.items():
+        if net.node_degree[n] == 2 and len(ds) >= 2:
+            a, b = ds[0], ds[1]
+            cos = -(a @ b) / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-9)
+            straight[n] = cos > np.cos(np.radians(6.0))
+    ends = ends[~straight[ends]]
     _add(ground, "sidewalk_joint", _disc(net.node_xy[ends], node_half_w[ends] + SIDEWALK_M, 12))
     _add(ground, "road_joint", _disc(net.node_xy[ends], node_half_w[ends] + np.where(
         inter[ends], 1.5, 0.0), 12))
