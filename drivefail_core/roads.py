@@ -13,7 +13,7 @@ import numpy as np
 EARTH_M_PER_DEG = 111_320.0
 
 
-def road_paths(lat, lon, segment, *, max_vertices: int = 12_000, gap_m: float = 60.0
+def road_paths(lat, lon, segment, *, max_vertices: int = 10_000, gap_m: float = 60.0
                ) -> list[np.ndarray]:
     """Polylines ``[(lon, lat), …]`` along the frames, split at each new ``segment`` (drive) and
     at GPS gaps longer than ``gap_m``; thinned to about ``max_vertices`` vertices in all (every

@@ -51,8 +51,13 @@ right_title = f"(b) With failure prediction at {budget:.0%} manual driving"
 
 @st.cache_data(max_entries=4, show_spinner=False)
 def roads_json(run_key: str, _ana) -> str:
-    """The road outlines as PathLayer JSON, once per run."""
-    return json.dumps([{"path": p.tolist()} for p in _ana.road_paths()], separators=(",", ":"))
+    """The road outlines as LineLayer segments (JSON), once per run. A PathLayer of long paths
+    takes deck.gl seconds to tessellate on a CPU-only browser; segments draw at once."""
+    segs = [np.hstack((p[:-1], p[1:])) for p in _ana.road_paths()]
+    if not segs:
+        return "[]"
+    df = pd.DataFrame(np.vstack(segs), columns=["x0", "y0", "x1", "y1"])
+    return df.to_json(orient="records", double_precision=5)
 
 
 def open_in_explorer(row: int) -> None:
@@ -105,10 +110,10 @@ def deck_points(layer) -> pd.DataFrame:
 def pydeck_map(layer, key: str) -> None:
     raw = {"@@roads": roads_json(str(ctx.run.path), ana),
            "@@frames": deck_points(layer).to_json(orient="records", double_precision=6)}
-    roads = pdk.Layer("PathLayer", data="@@roads", get_path="path",
-                      get_color=[140, 140, 140, 160], get_width=2, width_min_pixels=1,
-                      # a plain string would become an accessor expression ("@@=pixels"),
-                      # which stalls deck.gl for seconds
+    roads = pdk.Layer("LineLayer", data="@@roads", get_source_position=["x0", "y0"],
+                      get_target_position=["x1", "y1"], get_color=[140, 140, 140, 170],
+                      get_width=2, width_min_pixels=1,
+                      # a plain string would become an accessor expression ("@@=pixels")
                       width_units=pdk.types.String("pixels"))
     points = pdk.Layer("ScatterplotLayer", id="frames", data="@@frames",
                        get_position=["lon", "lat"], get_fill_color=COLOUR_EXPR,
