@@ -53,6 +53,8 @@ def curves_view():
                       yaxis=dict(title="failures removed (%)", range=[0, 101]),
                       legend=dict(orientation="h", y=-0.2), hovermode="x unified")
     st.plotly_chart(fig, width="stretch", config={"displaylogo": False})
+    st.caption("Random handover and regular intervals coincide in expectation (both remove the "
+               "budget's share of failures); the oracle hands over exactly the failing frames.")
     st.download_button("Download the curves (CSV)", curves_csv(curves, ctx.t_a, ctx.t_s, run.run_id),
                        file_name=f"{run.run_id}_reduction_ta{ctx.t_a:g}_ts{ctx.t_s:g}.csv",
                        mime="text/csv")

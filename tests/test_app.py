@@ -154,3 +154,17 @@ def test_explorer_gallery_open_button_moves_the_cursor(monkeypatch, root):
     before = t
     at.button[1].click().run()  # "−¼ s"
     assert at.slider(key="w_fx_t").value == max(before - 0.25, 0.0)
+
+
+@pytest.mark.parametrize("params", [{"engine": "folium"}, {"layout": "side"},
+                                    {"engine": "folium", "layout": "side", "drives": "sim-0002"}])
+def test_map_engines_and_layouts(monkeypatch, root, params):
+    at = app(monkeypatch, root, **params)
+    at.switch_page("pages/failure_map.py").run()
+    assert_clean(at)
+    captions = " ".join(c.value for c in at.caption)
+    assert "frames drawn" in captions
+    if params.get("layout") != "side":  # the toggle shows (b) on request
+        at.segmented_control(key="map_which").set_value("b").run()
+        assert_clean(at)
+        assert "handed to the human driver" in " ".join(c.value for c in at.caption)
