@@ -145,6 +145,14 @@ def test_steering_and_speed_are_plausible(sims):
     assert np.percentile(np.abs(accel), 99.9) < 7.5
 
 
+def test_routes_never_run_out(sims):
+    """The route is planned longer than the drive: the car never stands at a dead end."""
+    for path, f in sims:
+        driven_m = f.table["speed_kmh"].sum() / 3.6 / 4
+        assert driven_m < path.length_m - 100
+        assert (f.table["speed_kmh"][-40:] > 1).any()  # still moving in its last 10 s
+
+
 def test_same_seed_same_drive_other_seed_other_drive(net, sims):
     path, f = _sim(net, 0)
     for col, v in f.table.items():

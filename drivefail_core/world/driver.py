@@ -79,28 +79,30 @@ class RoutePath:
 
 
 def plan_route(net: RoadNetwork, graph, nodes: list, length_m: float, rng) -> list:
-    """Arc rows of a route at least ``length_m`` long: shortest paths to random destinations."""
+    """Arc rows of a route at least ``length_m`` long: shortest paths to random destinations.
+
+    Where two paths join the driver does not U-turn — unless the street is a dead end.
+    """
     import networkx as nx
 
     node = nodes[rng.integers(len(nodes))]
     arcs, total, prev = [], 0.0, None
-    tries = 0
+    failed = 0
     while total < length_m:
-        tries += 1
-        if tries > 10_000:
-            break
         target = nodes[rng.integers(len(nodes))]
         if np.linalg.norm(net.node_xy[target] - net.node_xy[node]) < 250:
             continue
-        blocked = prev
+        blocked = prev if failed < 8 else None  # no way on without turning: turn around
 
-        def weight(a, b, d, blocked=blocked, start=node):  # no U-turn where two paths join
+        def weight(a, b, d, blocked=blocked, start=node):
             return None if (a == start and b == blocked) else d["length"]
 
         try:
             route = nx.shortest_path(graph, node, target, weight=weight)
         except nx.NetworkXNoPath:
+            failed += 1
             continue
+        failed = 0
         for a, b in zip(route[:-1], route[1:]):
             d = graph[a][b]
             arcs.append(d["arc"])
