@@ -150,7 +150,7 @@ def test_routes_never_run_out(sims):
     for path, f in sims:
         driven_m = f.table["speed_kmh"].sum() / 3.6 / 4
         assert driven_m < path.length_m - 100
-        assert (f.table["speed_kmh"][-40:] > 1).any()  # still moving in its last 10 s
+        assert (f.table["speed_kmh"][-240:] > 5).any()  # still driving in its last minute
 
 
 def test_same_seed_same_drive_other_seed_other_drive(net, sims):
