@@ -164,6 +164,20 @@ class RunAnalysis:
         self._lock = threading.Lock()  # one analysis is shared by every app session of the run
         self._xy = None
 
+    def warm(self, max_points=(10_000, 6_000)) -> None:
+        """Do the per-run work of the first clicks ahead (rankings of the paper heads and MC
+        dropout, the map grids and roads); the app runs it in a background thread."""
+        for t_a, t_s in PAPER_THRESHOLDS:
+            col = self.hazard_choice(t_a, t_s).column
+            if col is not None:
+                self.ranking(col)
+        if self.has_mc:
+            self.ranking("mc_score")
+        if self.has_gps:
+            self.road_paths()
+            for m in max_points:
+                self._grid(None, m)
+
     # -- selection ------------------------------------------------------------------------------
     def drive_mask(self, drive_ids=None) -> np.ndarray | None:
         """Boolean mask of the frames of ``drive_ids`` (None or empty: all frames → None)."""

@@ -4,6 +4,7 @@ mirrored in the URL, and the per-run caches. UI only — every number comes from
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,6 +65,8 @@ def load_run(root: str, run_id: str, stamp: float):
     """The run and its per-run analysis (sorts done once, shared by every session)."""
     run = open_run(run_id, data_root=root)
     ana = RunAnalysis(run.frames, run.hazard_heads, source=str(run.path / "frames.parquet"))
+    # sorts and map grids for the first clicks, without holding up this page
+    threading.Thread(target=ana.warm, name=f"warm-{run_id}", daemon=True).start()
     return run, ana
 
 

@@ -149,7 +149,7 @@ def explorer():
                 + ("" if has_video else " — this run has no video, gauges only"))
     cols = st.columns(3) + st.columns(3)  # two rows of three: big enough to read the gauges
     for col, (img, label) in zip(cols, images):
-        col.image(img, width="stretch", caption=("**t (now)**" if label == "t" else label)
+        col.image(img, width="stretch", output_format="JPEG", caption=("**t (now)**" if label == "t" else label)
                   .replace("t - ", "t − "))
     st.plotly_chart(series_figure(rows, float(t[i])), width="stretch",
                     config={"displaylogo": False})
@@ -183,7 +183,7 @@ for verdict in ("Safe", "Hazardous"):
                            speed_pred_kmh=float(frames["speed_pred_kmh"].iat[r]),
                            p_hazard=float(p["p_hazard"]))
         with col:
-            st.image(img, width="stretch")
+            st.image(img, width="stretch", output_format="JPEG")
             st.caption(f"**{verdict}, {p['confidence']} confidence** · {drive_id} at {p['t']:.2f} s · "
                        f"P = {p['p_hazard']:.2f} · actually "
                        + ("failed" if p["failed"] else "safe"))
