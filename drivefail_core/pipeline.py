@@ -162,6 +162,11 @@ def build_demo(data_root="data", force: bool = False, progress: Progress | None 
 
     data_root = Path(data_root)
     st = _Stages(progress, verbose)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    if load > 0.5 * (cores or 1):  # say why it may take longer than the few minutes promised
+        st.say(f"note: the CPUs are busy (load average {load:.1f} on {cores} cores): "
+               "the demo will take longer than on an idle machine")
     ds = _dataset(data_root / "demo-dataset", force, st)
     models_stamp = _models(data_root / "demo-models", ds, force, seed, st)
     if not force:
