@@ -286,6 +286,11 @@ def test_generate_rejects_bad_arguments(cache, dataset, tmp_path):
         generate_dataset(tmp_path / "a", drives=4, minutes=1)
     with pytest.raises(DrivefailError, match="--minutes"):
         generate_dataset(tmp_path / "b", drives=3, minutes=0)
+    with pytest.raises(DrivefailError, match="--seed"):
+        generate_dataset(tmp_path / "d", drives=3, minutes=0.1, seed=-1)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(DrivefailError, match="not a folder"):
+        generate_dataset(tmp_path / "file", drives=3, minutes=0.1)
     with pytest.raises(DrivefailError, match="not empty"):
         generate_dataset(dataset, drives=3, minutes=0.1)
     with pytest.raises(DrivefailError, match="not found"):

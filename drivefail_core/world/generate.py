@@ -212,7 +212,11 @@ def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int =
                              "(the drives are split into three equal datasets)")
     if not (0.05 <= float(minutes) <= 600):
         raise DrivefailError(f"--minutes {minutes}: expected between 0.05 and 600 minutes per drive")
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise DrivefailError(f"--seed {seed}: expected a non-negative integer")
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DrivefailError(f"{out}: exists and is not a folder (expected a new dataset folder)")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise DrivefailError(f"{out}: folder exists and is not empty (choose a new folder, "
                              "or pass overwrite=True)")
