@@ -2,7 +2,7 @@
 
     python bench/bench_train.py [--preset cpu] [--steps 20] [--threads 2]
 
-Prints training samples/s with shared-frame batches (each frame of a batch's contiguous runs of
+Prints training samples/s (median step, the two layouts interleaved) with shared-frame batches (each frame of a batch's contiguous runs of
 windows encoded once, ~B+3 frames per run) against naive batches (4·B frames, every window's
 frames encoded separately), measured in the same run on the same random frames, and inference
 frames/s (driving model, one encoder pass per frame) with and without the MC-dropout passes.
@@ -34,23 +34,29 @@ def fake_data(n_drives: int, n: int, size: int, seed: int = 0) -> Windows:
     return Windows(drives, frames, Norm.fit(drives))
 
 
-def train_rate(model, data, preset, steps: int, naive: bool) -> float:
-    opt = torch.optim.Adam(model.parameters(), lr=preset.lr)
+def train_rates(model, data, preset, steps: int) -> tuple[float, float]:
+    """(shared, naive) training samples/s. The two layouts alternate step by step on copies of
+    one model, and each rate is the batch size over the median step time: on shared, noisy CPUs
+    both see the same conditions and a burst of contention does not decide the ratio."""
+    import copy
+
+    models = {"shared": model, "naive": copy.deepcopy(model)}
+    opts = {k: torch.optim.Adam(m.parameters(), lr=preset.lr) for k, m in models.items()}
     batches = data.epoch_batches(preset.batch_size, preset.run_length, 0, 0)
-    model.train()
-    n, seconds = 0, 0.0
+    times = {k: [] for k in models}
     for i in range(steps + 2):
-        b = data.batch(batches[i % len(batches)], preset.crop, train=True, naive=naive)
-        t0 = time.perf_counter()
-        out = model(b["frames"], b["idx"], b["steer_past"], b["speed_past"])
-        loss, _ = driving_loss(out, b)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if i >= 2:  # the first steps warm up the allocator
-            seconds += time.perf_counter() - t0
-            n += len(b["idx"])
-    return n / seconds
+        for mode, m in models.items():
+            m.train()
+            b = data.batch(batches[i % len(batches)], preset.crop, train=True, naive=mode == "naive")
+            t0 = time.perf_counter()
+            out = m(b["frames"], b["idx"], b["steer_past"], b["speed_past"])
+            loss, _ = driving_loss(out, b)
+            opts[mode].zero_grad()
+            loss.backward()
+            opts[mode].step()
+            if i >= 2:  # the first steps warm up the allocator
+                times[mode].append((time.perf_counter() - t0) / len(b["idx"]))
+    return tuple(1.0 / float(np.median(times[k])) for k in ("shared", "naive"))
 
 
 def main():
@@ -67,8 +73,7 @@ def main():
     model = RCNet(preset.encoder, "driving", dropout=preset.dropout)
     print(f"preset {preset.name}: encoder {preset.encoder} at {preset.crop} px, batch "
           f"{preset.batch_size} (runs of {preset.run_length}), {torch.get_num_threads()} threads")
-    shared = train_rate(model, data, preset, a.steps, naive=False)
-    naive = train_rate(model, data, preset, a.steps, naive=True)
+    shared, naive = train_rates(model, data, preset, a.steps)
     frames_per_batch = preset.batch_size + (preset.batch_size // preset.run_length) * 3
     print(f"training, shared frames  : {shared:8.1f} samples/s  (~{frames_per_batch} frames encoded per batch)")
     print(f"training, naive 4 per win: {naive:8.1f} samples/s  ({4 * preset.batch_size} frames per batch)")
@@ -76,9 +81,12 @@ def main():
     fr, st, sp = data.frames[0], data.steer[0], data.speed[0]
     for passes in (0, a.mc_passes):
         predict(model, fr[:64], st[:64], sp[:64], preset.crop, mc_passes=passes)  # warm-up
-        t0 = time.perf_counter()
-        predict(model, fr, st, sp, preset.crop, mc_passes=passes)
-        dt = time.perf_counter() - t0
+        dts = []
+        for _ in range(3):  # best of 3: the CPUs are shared
+            t0 = time.perf_counter()
+            predict(model, fr, st, sp, preset.crop, mc_passes=passes)
+            dts.append(time.perf_counter() - t0)
+        dt = min(dts)
         what = "inference" if not passes else f"inference + {passes} MC-dropout passes"
         print(f"{what:38s}: {len(fr) / dt:8.1f} frames/s")
 
