@@ -351,7 +351,7 @@ class RunAnalysis:
     def view_centre(self, mask=None, width_px: int = 900, height_px: int = 560
                     ) -> tuple[float, float, float]:
         """(lat, lon, zoom) that fits the selected frames' GPS into a map of that size
-        (web-Mercator: 256·2^zoom pixels round the world)."""
+        (deck.gl/MapLibre web-Mercator: 512·2^zoom pixels round the world)."""
         _, _, ok, lat, lon = self._project()
         sel = ok if mask is None else ok & mask
         if not sel.any():
@@ -360,8 +360,8 @@ class RunAnalysis:
         lat_c = float((la.min() + la.max()) / 2)
         d_lon = max(float(np.ptp(lo)), 1e-5)
         d_lat = max(float(np.ptp(la)), 1e-5) / math.cos(math.radians(lat_c))  # Mercator stretch
-        zoom = min(math.log2(width_px * 360 / (256 * d_lon)),
-                   math.log2(height_px * 360 / (256 * d_lat))) - 0.25  # a margin
+        zoom = min(math.log2(width_px * 360 / (512 * d_lon)),
+                   math.log2(height_px * 360 / (512 * d_lat))) - 0.2  # a margin
         return lat_c, float((lo.min() + lo.max()) / 2), float(np.clip(zoom, 1, 18))
 
     def _project(self):
