@@ -126,8 +126,8 @@ def test_turns_happen_at_intersections(net, sims):
     # and the scene truth names the turns: steering far left happens where a left turn is next
     turn = np.concatenate([f.table["scene_turn"] for _, f in sims])
     steer = np.concatenate([f.table["steer_deg"] for _, f in sims])
-    assert (turn[steer > 150] == "left").mean() > 0.6
-    assert (turn[steer < -150] == "right").mean() > 0.6
+    assert (turn[steer > 150] == "left").mean() > 0.8
+    assert (turn[steer < -150] == "right").mean() > 0.8
 
 
 def test_steering_and_speed_are_plausible(sims):

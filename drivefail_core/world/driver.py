@@ -26,6 +26,7 @@ CAR_LENGTH_M = 4.5
 CAMERA_BACK_M = 1.8        # the camera sits behind the windscreen, not at the front bumper
 LEAD_NONE_M = 250.0        # scene_lead_dist_m when no vehicle is ahead (beyond camera range)
 TURN_DEG = 35.0            # heading change across an intersection that counts as a turn
+JUNCTION_EXIT_M = 10.0     # a junction stays "current" until the car is this far past it
 LIGHTS = ("day", "dusk", "night")
 WEATHERS = ("clear", "rain", "glare")
 
@@ -440,7 +441,7 @@ def _finish(net, path, rec, objects, light, weather, sun_az, rng) -> Frames:
     dist = np.full(n_frames, LEAD_NONE_M)
     turn = np.full(n_frames, "straight", dtype=object)
     if len(path.inter_s):
-        j = np.searchsorted(path.inter_s[:, 1], s)  # next junction not yet left behind
+        j = np.searchsorted(path.inter_s[:, 1] + JUNCTION_EXIT_M, s)  # current or next junction
         has = j < len(path.inter_s)
         jj = np.minimum(j, len(path.inter_s) - 1)
         dist = np.where(has, np.maximum(path.inter_s[jj, 0] - s, 0.0), LEAD_NONE_M)
