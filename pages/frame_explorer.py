@@ -95,7 +95,8 @@ def series_figure(rows: np.ndarray, t_now: float) -> go.Figure:
     fig.update_yaxes(range=[-0.05, 1.05], row=3, col=1)
     fig.update_xaxes(title_text="time in drive (s)", row=3, col=1)
     fig.update_layout(height=560, margin=dict(l=10, r=10, t=40, b=10), bargap=0,
-                      legend=dict(orientation="h", y=1.08, x=0), hovermode="x unified")
+                      legend=dict(orientation="h", y=1.1, x=1, xanchor="right"),
+                      hovermode="x unified")
     return fig
 
 
