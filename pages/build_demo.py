@@ -31,9 +31,15 @@ st.code(f"drivefail --data-root {root} demo", language="bash")
 build = job(str(root))
 
 
-@st.fragment(run_every=1.0)
+running = build.snapshot()["running"]
+
+
+@st.fragment(run_every=1.0 if running else None)  # poll only while a build runs
 def progress_view():
     snap = build.snapshot()
+    if running and not snap["running"]:  # it just finished: refresh the runs, stop polling
+        _ui.runs_under.clear()
+        st.rerun()
     if snap["running"]:
         with st.status(f"Building the demo — {snap['stage']}", state="running", expanded=True):
             st.progress(snap["fraction"], text=f"{snap['fraction']:.0%} · "
@@ -43,18 +49,19 @@ def progress_view():
         st.button("Cancel", on_click=build.cancel)
     elif snap["returncode"] == 0:
         st.success(f"The demo run is ready ({snap['elapsed_s'] / 60:.1f} min).")
-        _ui.runs_under.clear()
         if st.button("Open it", type="primary"):
             st.session_state["run"] = "demo"
-            st.rerun()
+            st.switch_page(st.session_state["_pages"]["overview"])
     else:
         if snap["returncode"] is not None:
             st.error("The build stopped (exit code {}): {}".format(
                 snap["returncode"], (snap["log"] or ["no output"])[-1]))
             with st.expander("Log"):
                 st.code("\n".join(snap["log"]), language=None)
-        st.button("Build the demo", type="primary", on_click=build.start,
-                  help="Takes a while on a CPU; you can keep using the app meanwhile.")
+        if st.button("Build the demo", type="primary",
+                     help="Takes a while on a CPU; you can keep using the app meanwhile."):
+            build.start()
+            st.rerun()  # a full rerun turns the polling on
 
 
 progress_view()

@@ -1,6 +1,8 @@
 """AppTest: the app's page logic — presets, sliders, query parameters, empty and broken data."""
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -168,3 +170,28 @@ def test_map_engines_and_layouts(monkeypatch, root, params):
         at.segmented_control(key="map_which").set_value("b").run()
         assert_clean(at)
         assert "handed to the human driver" in " ".join(c.value for c in at.caption)
+
+
+def test_build_page_runs_the_job_and_reports_failure(monkeypatch, tmp_path):
+    """The build button starts the background job; a failing build is an error box with its
+    last log line (a stand-in child replaces the real pipeline)."""
+    import drivefail_core.jobs as jobs
+
+    script = ("import sys\n"
+              "print('@@progress {\"stage\": \"generate\", \"fraction\": 0.1}')\n"
+              "print('drivefail: error: no OSM extract')\n"
+              "sys.exit(1)\n")
+    init = jobs.DemoBuild.__init__
+
+    def stand_in(self, data_root, force=False, command=None):
+        init(self, data_root, force, [sys.executable, "-c", script])
+    monkeypatch.setattr(jobs.DemoBuild, "__init__", stand_in)
+    at = app(monkeypatch, tmp_path)
+    at.button[0].click().run()
+    assert_clean(at)
+    for _ in range(50):
+        at.run()
+        if at.error:
+            break
+        time.sleep(0.1)
+    assert at.error and "no OSM extract" in at.error[0].value
