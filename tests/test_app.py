@@ -195,3 +195,24 @@ def test_build_page_runs_the_job_and_reports_failure(monkeypatch, tmp_path):
             break
         time.sleep(0.1)
     assert at.error and "no OSM extract" in at.error[0].value
+
+
+def test_run_without_gps_or_video_still_renders(monkeypatch, tmp_path):
+    """comma2k19-like runs: no GPS on some drives, no video at all — no page breaks."""
+    from drivefail_core.runs import write_run
+    from drivefail_core.testing import synthetic_frames, synthetic_heads
+
+    f = synthetic_frames(1200, 2, seed=4, grid=False)
+    f["lat"], f["lon"] = float("nan"), float("nan")
+    write_run(tmp_path, "nogps", f, {"source": "test", "splits": {"3": ["sim-0001", "sim-0002"]},
+                                     "config": {}, "mc_passes": 5,
+                                     "hazard_heads": synthetic_heads(grid=False)})
+    at = app(monkeypatch, tmp_path, ta="6", ts="2.5")  # no head of its own: nearest is used
+    for page in PAGES:
+        at.switch_page(page).run()
+        assert_clean(at)
+        assert not at.error, (page, [e.value for e in at.error])
+    at.switch_page("pages/failure_map.py").run()
+    assert "no GPS" in at.info[0].value
+    at.switch_page("pages/budget.py").run()
+    assert "nearest head" in at.caption[0].value
