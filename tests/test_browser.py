@@ -34,7 +34,7 @@ def server(tmp_path_factory):
         root = tmp_path_factory.mktemp("data")
         write_synthetic_run(root, "synthetic", n_frames=4800, n_drives=4, with_video=True)
     with streamlit_server(root) as url:
-        yield url
+        yield url, Path(root)
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,8 @@ def page():
 
 @pytest.mark.parametrize("path", list(PAGES))
 def test_page_renders_without_exception(server, page, shots, path):
-    errors = visit(page, f"{server}/{path}", shots / f"{PAGES[path]}.png")
+    url, _ = server
+    errors = visit(page, f"{url}/{path}", shots / f"{PAGES[path]}.png")
     assert errors == []
     assert (shots / f"{PAGES[path]}.png").stat().st_size > 10_000
     if path == "failure_map":
@@ -56,6 +57,7 @@ def test_page_renders_without_exception(server, page, shots, path):
 
 
 def test_thresholds_go_into_the_url_and_survive_navigation(server, page):
+    server, _ = server
     visit(page, f"{server}/", settle_ms=200)
     page.get_by_text("[7°, 3 km/h]").first.click()
     wait_ready(page)
@@ -75,3 +77,39 @@ def test_empty_data_root_opens_the_build_page(tmp_path, page):
         assert visit(page, url, settle_ms=200) == []
         text = page.inner_text("[data-testid='stMain']")
         assert "Build the demo" in text and "drivefail --data-root" in text
+
+
+def test_clicking_a_map_point_opens_it_in_the_frame_explorer(server, page):
+    """Hover a frame's pixel (web-Mercator from the map's centre and zoom), click it: the
+    explorer opens on that drive and time, in the URL too."""
+    import math
+
+    from drivefail_core.analysis import RunAnalysis
+    from drivefail_core.runs import list_runs, open_run
+
+    url, root = server
+    run = open_run(list_runs(root)[0].run_id, data_root=root)
+    ana = RunAnalysis(run.frames, run.hazard_heads)
+    lat0, lon0, zoom = ana.view_centre(None, width_px=1000, height_px=560)  # as the page does
+
+    def world(lat, lon):
+        size = 512 * 2 ** zoom
+        y = math.log(math.tan(math.pi / 4 + math.radians(lat) / 2))
+        return size * (lon + 180) / 360, size * (1 - y / math.pi) / 2
+
+    visit(page, f"{url}/failure_map?run={run.run_id}", settle_ms=200)
+    canvas = page.wait_for_selector("[data-testid='stDeckGlJsonChart'] canvas")
+    page.wait_for_timeout(1500)
+    box = canvas.bounding_box()
+    row = ana.n // 2
+    wx, wy = world(float(ana.frames["lat"].iat[row]), float(ana.frames["lon"].iat[row]))
+    cx, cy = world(lat0, lon0)
+    x, y = box["x"] + box["width"] / 2 + wx - cx, box["y"] + box["height"] / 2 + wy - cy
+    page.mouse.move(x, y)
+    page.wait_for_selector(".deck-tooltip", state="visible", timeout=10_000)
+    page.mouse.click(x, y)
+    page.wait_for_url("**/frame_explorer?**", timeout=30_000)
+    wait_ready(page)
+    assert "drive=" in page.url and "t=" in page.url and exceptions(page) == []
+    drive = page.url.split("drive=")[1].split("&")[0]
+    assert drive in page.inner_text("[data-testid='stMain']")
