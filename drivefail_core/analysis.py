@@ -106,6 +106,26 @@ class MapLayer:
         return "; ".join(parts) + "."
 
 
+def choose_head(heads: list[dict], t_a: float, t_s: float) -> HazardChoice:
+    """The hazard head for [t_a, t_s]: the exact one if trained, else the nearest on log-scaled
+    axes (a head for [7°, 3 km/h] is as near to [3.5°, 3] as to [14°, 3])."""
+    if not heads:
+        return HazardChoice(None, None, None, False)
+    la, ls = math.log(float(t_a)), math.log(float(t_s))
+    best = min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
+    exact = math.isclose(best["t_a"], t_a) and math.isclose(best["t_s"], t_s)
+    return HazardChoice(best["column"], float(best["t_a"]), float(best["t_s"]), exact)
+
+
+def hazard_for_threshold(run, t_a: float, t_s: float) -> tuple[np.ndarray | None, HazardChoice]:
+    """P(Hazardous) per row of ``run.frames`` for [t_a, t_s] (architecture.md's contract), and
+    which head gave it. None when the run has no hazard head."""
+    choice = choose_head(run.hazard_heads, t_a, t_s)
+    if choice.column is None:
+        return None, choice
+    return run.frames[choice.column].to_numpy(dtype=np.float64), choice
+
+
 class RunAnalysis:
     """Per-run precomputation behind every interactive view.
 
@@ -225,13 +245,7 @@ class RunAnalysis:
 
     def hazard_choice(self, t_a: float, t_s: float) -> HazardChoice:
         """The exact head for [t_a, t_s] if the run has one, else the nearest on log-scaled axes."""
-        if not self.heads:
-            return HazardChoice(None, None, None, False)
-        la, ls = math.log(float(t_a)), math.log(float(t_s))
-        best = min(self.heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2
-                   + (math.log(h["t_s"]) - ls) ** 2)
-        exact = math.isclose(best["t_a"], t_a) and math.isclose(best["t_s"], t_s)
-        return HazardChoice(best["column"], float(best["t_a"]), float(best["t_s"]), exact)
+        return choose_head(self.heads, t_a, t_s)
 
     def hazard_score(self, t_a: float, t_s: float) -> np.ndarray | None:
         """P(Hazardous) per frame from the head chosen by :meth:`hazard_choice`."""

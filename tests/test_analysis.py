@@ -230,3 +230,14 @@ def test_shuffled_frames_give_the_same_analysis(frames, ana):
     np.testing.assert_array_equal(shuffled.t_s, ana.t_s)
     np.testing.assert_array_equal(shuffled.flags(7, 3), ana.flags(7, 3))
     pd.testing.assert_frame_equal(shuffled.reduction_curves(7, 3), ana.reduction_curves(7, 3))
+
+
+def test_hazard_for_threshold_follows_the_run_heads(tmp_path):
+    from drivefail_core.analysis import hazard_for_threshold
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "r", n_frames=400, n_drives=1)
+    p, choice = hazard_for_threshold(run, 7, 3)
+    assert choice.exact and np.array_equal(p, run.frames["hazard_ta7_ts3"].to_numpy(np.float64))
+    _, near = hazard_for_threshold(run, 13, 7.5)
+    assert not near.exact and (near.t_a, near.t_s) == (14.0, 8.0)
