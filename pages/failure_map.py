@@ -31,7 +31,7 @@ with c3:
     _ui.bound(st.slider, "Manual driving (% of frames handed to the human)", "budget_pct",
               min_value=0, max_value=100, step=1, format="%d %%")
 with c4:
-    show_human = st.toggle("Mark human-driven frames", value=False,
+    show_human = st.toggle("Show handovers", value=False,
                            help="Draw the frames handed over to the human in blue instead of "
                                 "green (the paper counts them as Safe).")
     basemap = st.toggle("Basemap (needs internet)", value=False)

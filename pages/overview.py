@@ -71,11 +71,28 @@ with right:
 
 st.subheader("What made this run")
 cfg = meta.get("config") or {}
+
+
+def _model_line(cfg: dict) -> str:
+    """e.g. "RCNet · resnet18 encoder · preset cpu · 8 epochs · cpu" from run.json's config."""
+    drv = cfg.get("driving") if isinstance(cfg.get("driving"), dict) else {}
+    parts = []
+    if drv.get("encoder"):
+        parts += ["RCNet", f"{drv['encoder']} encoder"]
+    if cfg.get("preset"):
+        parts.append(f"preset {cfg['preset']}")
+    if drv.get("epochs"):
+        parts.append(f"{drv['epochs']} epochs")
+    if cfg.get("device"):
+        parts.append(str(cfg["device"]))
+    return " · ".join(parts) or str(cfg.get("model") or cfg.get("generator") or "?")
+
+
 splits = meta.get("splits") or {}
 facts = {
     "Data": meta.get("source", "?"),
     "Splits (drives)": " · ".join(f"Dataset {k}: {len(v)}" for k, v in sorted(splits.items())) or "?",
-    "Model": cfg.get("model") or cfg.get("preset") or cfg.get("generator") or "?",
+    "Model": _model_line(cfg),
     "Frame rate / horizon": f"{meta.get('fps', 4)} Hz · m = {meta.get('horizon', 8)} frames",
     "MC-dropout passes": meta.get("mc_passes", "?"),
     "Hazard heads": ", ".join(f"[{h['t_a']:g}°, {h['t_s']:g}]" for h in run.hazard_heads
