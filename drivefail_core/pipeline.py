@@ -183,5 +183,7 @@ def build_demo(data_root="data", force: bool = False, progress: Progress | None 
                     run_id=RUN_ID, source="demo", mc_passes=DEMO_MC_PASSES,
                     config_extra={"demo_stamp": models_stamp, "demo_dataset": DEMO_DATASET},
                     progress=lambda lab, f: st("evaluate", f"evaluating: {lab}", f))
+    # the decoded-frame cache (~220 MB) only speeds up training and evaluation: free the disk
+    shutil.rmtree(data_root / "demo-models" / "cache", ignore_errors=True)
     st.say(f"run written: {path}  (see it: `drivefail report demo`, `streamlit run app.py`)")
     return path

@@ -79,6 +79,7 @@ def test_build_demo_is_idempotent_and_force_rebuilds(tmp_path, monkeypatch):
     path = pipeline.build_demo(tmp_path, progress=lambda stage, f: seen.append((stage, f)),
                                verbose=False)
     assert path == tmp_path / "runs" / "demo" and len(calls) == 1
+    assert not (tmp_path / "demo-models" / "cache").exists()  # frame cache freed
     fractions = [f for _, f in seen]
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
     created = open_run("demo", data_root=tmp_path).meta["created"]
