@@ -44,13 +44,14 @@ def hazard_colour(p: float) -> tuple[int, int, int]:
 
 
 def _wheel(img, centre, radius, steer_deg, steer_pred_deg, scale):
-    """Steering wheel gauge: a ring with one spoke per driver, rotated by the wheel angle
-    (positive = left = anticlockwise on screen); beyond ±180° the spoke stops and shows the value."""
+    """Steering wheel gauge: a ring with one spoke per driver, turned by the wheel angle as a real
+    wheel turns (positive = left = anticlockwise on screen; a full turn is 360°, so the
+    numbers beside the gauge tell −490° from −130°)."""
     cx, cy = centre
     cv2.circle(img, centre, radius + 3, SHADE, -1, cv2.LINE_AA)
     cv2.circle(img, centre, radius, (200, 200, 200), max(1, radius // 10), cv2.LINE_AA)
     for angle, colour in ((steer_deg, HUMAN), (steer_pred_deg, MODEL)):
-        a = math.radians(max(-180.0, min(180.0, float(angle))))
+        a = math.radians(float(angle))
         tip = (int(round(cx - radius * math.sin(a))), int(round(cy - radius * math.cos(a))))
         cv2.line(img, centre, tip, colour, max(2, radius // 6), cv2.LINE_AA)
     cv2.circle(img, centre, max(2, radius // 6), (200, 200, 200), -1, cv2.LINE_AA)
