@@ -28,18 +28,18 @@ left, right = st.columns(2, gap="large")
 with left:
     st.subheader("Driving accuracy (MAE)")
     m = ana.mae(ctx.mask)
-    rows = [
-        {"": "Steering-wheel angle (°)", "This run": m["steer_deg"],
-         "Paper, our model": paper.PAPER_MAE["steer_deg"],
-         "Paper, CNN+LSTM": paper.PAPER_MAE_BASELINES["CNN+LSTM"]["steer_deg"]},
-        {"": "Speed (m/s)", "This run": m["speed_ms"], "Paper, our model": paper.PAPER_MAE["speed_ms"],
-         "Paper, CNN+LSTM": paper.PAPER_MAE_BASELINES["CNN+LSTM"]["speed_ms"]},
-        {"": "Speed (km/h)", "This run": m["speed_kmh"],
-         "Paper, our model": paper.PAPER_MAE["speed_ms"] * 3.6, "Paper, CNN+LSTM": None},
+    base = paper.PAPER_MAE_BASELINES["CNN+LSTM"]
+
+    def num(v):
+        return "n/a" if v is None or v != v else f"{v:.2f}"
+    rows = [  # the paper's Table 1 reports N.A. where it has no figure
+        ("Steering-wheel angle (°)", m["steer_deg"], paper.PAPER_MAE["steer_deg"], base["steer_deg"]),
+        ("Speed (m/s)", m["speed_ms"], paper.PAPER_MAE["speed_ms"], base["speed_ms"]),
+        ("Speed (km/h)", m["speed_kmh"], paper.PAPER_MAE["speed_ms"] * 3.6,
+         None if base["speed_ms"] is None else base["speed_ms"] * 3.6),
     ]
-    st.dataframe(pd.DataFrame(rows).set_index(""), width="stretch",
-                 column_config={k: st.column_config.NumberColumn(format="%.2f") for k in
-                                ("This run", "Paper, our model", "Paper, CNN+LSTM")})
+    st.table(pd.DataFrame([[num(v) for v in r[1:]] for r in rows], index=[r[0] for r in rows],
+                          columns=["This run", "Paper: our model", "Paper: CNN+LSTM"]))
     st.caption("Paper: Table 1 of Hecker, Dai, Van Gool (IV 2018), on their Swiss dataset; "
                "this run is evaluated on its own Dataset 3.")
 
@@ -57,15 +57,16 @@ with right:
         rate_rows.append({
             "Threshold [T_a, T_s]": f"[{t_a:g}°, {t_s:g} km/h]"
                                     + ("  ← current" if (t_a, t_s) == (ctx.t_a, ctx.t_s) else ""),
-            "Hazardous frames": int(g.sum()),
+            "Failures": int(g.sum()),
             "Failure rate": float(g.mean()) if len(g) else float("nan"),
-            "Failure predictor": ("trained for it" if choice.exact else
-                                  "none" if choice.column is None else
-                                  f"nearest: [{choice.t_a:g}°, {choice.t_s:g} km/h]"),
+            "Predictor head": ("own" if choice.exact else
+                               "none" if choice.column is None else
+                               f"nearest [{choice.t_a:g}°, {choice.t_s:g}]"),
         })
     st.dataframe(pd.DataFrame(rate_rows).set_index("Threshold [T_a, T_s]"), width="stretch",
                  column_config={"Failure rate": st.column_config.ProgressColumn(
-                     format="percent", min_value=0.0, max_value=1.0)})
+                     format="percent", min_value=0.0, max_value=1.0, width="small"),
+                     "Failures": st.column_config.NumberColumn(width="small")})
     st.caption("A frame is Hazardous when |steering error| ≥ T_a or |speed error| ≥ T_s "
                "(the paper's Eq. 1).")
 
@@ -100,6 +101,6 @@ facts = {
                     + (f" + {sum(h.get('kind') == 'grid' for h in run.hazard_heads)} grid heads"
                        if any(h.get("kind") == "grid" for h in run.hazard_heads) else ""),
 }
-st.table(pd.DataFrame({"": list(facts), "value": [str(v) for v in facts.values()]}).set_index(""))
+st.table(pd.DataFrame({"": list(facts), " ": [str(v) for v in facts.values()]}).set_index(""))
 with st.expander("run.json config"):
     st.code(json.dumps(cfg, indent=2, default=str), language="json")

@@ -78,7 +78,7 @@ def test_slider_off_preset_reads_custom(monkeypatch, root):
     assert at.radio(key="w_preset").value == "Custom"
     assert at.query_params["ta"] == "8.5"
     # the failure-rate table follows: the current threshold is added to the paper's three
-    table = at.dataframe[1].value
+    table = at.dataframe[0].value
     assert any("8.5°, 2 km/h" in str(i) for i in table.index)
 
 
