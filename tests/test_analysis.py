@@ -241,3 +241,25 @@ def test_hazard_for_threshold_follows_the_run_heads(tmp_path):
     assert choice.exact and np.array_equal(p, run.frames["hazard_ta7_ts3"].to_numpy(np.float64))
     _, near = hazard_for_threshold(run, 13, 7.5)
     assert not near.exact and (near.t_a, near.t_s) == (14.0, 8.0)
+
+
+def test_app_numbers_equal_the_run_metrics_json(tmp_path):
+    """What the pages show is what metrics.json holds (runs.compute_metrics)."""
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "r", n_frames=3000, n_drives=3, seed=2)
+    a = RunAnalysis(run.frames, run.hazard_heads)
+    budgets = np.asarray(run.metrics["budgets"], dtype=float)
+    gain = a.gain_table()
+    for th in run.metrics["thresholds"]:
+        t_a, t_s = th["t_a"], th["t_s"]
+        cur = a.reduction_curves(t_a, t_s, budgets)
+        for method, values in th["reduction"].items():
+            np.testing.assert_allclose(cur[method], np.asarray(values, dtype=float), atol=1e-9,
+                                       err_msg=f"{method} at [{t_a}, {t_s}]")
+        assert a.failure_rate(t_a, t_s) == pytest.approx(th["failure_rate"])
+        label = f"[{t_a:g}°, {t_s:g} km/h]"
+        if label in gain.columns:
+            want = np.interp([0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40], budgets,
+                             np.asarray(th["safety_gain"]["learned"], dtype=float))
+            np.testing.assert_allclose(gain[label].to_numpy(), want, rtol=1e-9)
