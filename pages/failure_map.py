@@ -144,13 +144,20 @@ def folium_map(layer, key: str) -> None:
 
     m = folium.Map(location=[lat0, lon0], zoom_start=int(round(zoom)), prefer_canvas=True,
                    tiles="CartoDB positron" if basemap else None, control_scale=True)
+    # Leaflet from this server (static/leaflet), not from CDNs: the map works offline. The
+    # other folium defaults (jQuery, Bootstrap, awesome-markers) are not needed here.
+    m.default_js = [("leaflet", "/app/static/leaflet/leaflet.js")]
+    m.default_css = [("leaflet_css", "/app/static/leaflet/leaflet.css")]
     if not basemap:  # a plain light background so the roads read without tiles
         m.get_root().header.add_child(folium.Element(
             "<style>.leaflet-container{background:#f4f4f2}</style>"))
+    pts = layer.points
+    if len(pts):  # Leaflet fits the drawn frames itself
+        m.fit_bounds([[float(pts["lat"].min()), float(pts["lon"].min())],
+                      [float(pts["lat"].max()), float(pts["lon"].max())]])
     paths = [p[:, ::-1].tolist() for p in ana.road_paths()]
     if paths:
         folium.PolyLine(paths, color="#8c8c8c", weight=2, opacity=0.7).add_to(m)
-    pts = layer.points
     colours = ["#%02x%02x%02x" % rgb for rgb in zip(pts["r"], pts["g"], pts["b"])]
     features = {"type": "FeatureCollection", "features": [
         {"type": "Feature", "geometry": {"type": "Point", "coordinates": [lo, la]},

@@ -113,3 +113,17 @@ def test_clicking_a_map_point_opens_it_in_the_frame_explorer(server, page):
     assert "drive=" in page.url and "t=" in page.url and exceptions(page) == []
     drive = page.url.split("drive=")[1].split("&")[0]
     assert drive in page.inner_text("[data-testid='stMain']")
+
+
+def test_maps_work_offline(server, page):
+    """Neither engine asks the internet for anything (no tiles, styles, scripts or fonts)."""
+    url, _ = server
+    remote = []
+    page.on("request", lambda r: remote.append(r.url) if "127.0.0.1" not in r.url
+            and not r.url.startswith(("data:", "blob:")) else None)
+    visit(page, f"{url}/failure_map", settle_ms=1500)
+    assert page.query_selector_all("[data-testid='stDeckGlJsonChart'] canvas")
+    visit(page, f"{url}/failure_map?engine=folium", settle_ms=3000)
+    frame = next(f for f in page.frames if "streamlit_folium" in f.url)
+    frame.wait_for_selector(".leaflet-container path, .leaflet-container canvas", timeout=30_000)
+    assert remote == []
