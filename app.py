@@ -41,9 +41,11 @@ if error and nav.title != BUILD.title:
     st.info("Pick another run in the sidebar, rebuild it (`drivefail demo --force` for the demo), "
             "or remove the folder.")
 else:
+    if ctx is not None:
+        _ui.sync_url()  # widget callbacks already ran: the URL is right even if a page stops early
     try:
         nav.run()
     except DrivefailError as e:  # a user-fixable problem in the data: say what, never a traceback
         st.error(str(e), icon=":material/error:")
 if ctx is not None or error is not None:
-    _ui.sync_url()
+    _ui.sync_url()  # and again for what the page itself set (explorer defaults, a map pick)
