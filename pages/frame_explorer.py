@@ -107,6 +107,8 @@ def step(delta_rows: int):
     st.session_state["fx_t"] = float(t[i])
 
 
+if st.session_state.pop("_play_end", False):  # the drive ended while playing: stop
+    st.session_state["fx_play"] = False
 playing = st.toggle("Play (real time)", key="fx_play",
                     help="Steps through the drive at 4 frames per second of drive per second")
 
@@ -114,6 +116,10 @@ playing = st.toggle("Play (real time)", key="fx_play",
 @st.fragment(run_every=0.5 if playing else None)
 def explorer():
     if playing:
+        rows_now = ana.drive_rows(st.session_state["fx_drive"])
+        if (st.session_state.get("fx_t") or 0.0) >= ana.t_s[rows_now[-1]]:
+            st.session_state["_play_end"] = True
+            st.rerun()  # a full rerun turns the toggle (and the timer) off
         step(2)  # 0.5 s of drive per 0.5 s tick: real time
     c1, c2 = st.columns([1, 3])
     with c1:

@@ -216,3 +216,13 @@ def test_run_without_gps_or_video_still_renders(monkeypatch, tmp_path):
     assert "no GPS" in at.info[0].value
     at.switch_page("pages/budget.py").run()
     assert "nearest head" in at.caption[0].value
+
+
+def test_play_stops_at_the_end_of_the_drive(monkeypatch, root):
+    at = app(monkeypatch, root)
+    at.switch_page("pages/frame_explorer.py").run()
+    end = at.slider(key="w_fx_t").max
+    at.slider(key="w_fx_t").set_value(end).run()
+    at.toggle(key="fx_play").set_value(True).run()
+    assert_clean(at)
+    assert at.toggle(key="fx_play").value is False and at.slider(key="w_fx_t").value == end
