@@ -14,8 +14,10 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from browser_util import CHROMIUM, PAGES, browser, exceptions, streamlit_server, visit, wait_ready  # noqa: E402
 
+# Skipped only on a developer machine without chromium; in CI (.ci/run installs it) a missing
+# browser is a failure, never a silent skip.
 pytestmark = [pytest.mark.browser,
-              pytest.mark.skipif(not Path(CHROMIUM).exists(),
+              pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),
                                  reason=f"{CHROMIUM} missing (apt-get install chromium)")]
 
 
