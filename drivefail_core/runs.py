@@ -10,14 +10,11 @@ one step; a writer killed at any point leaves the previous version (or nothing) 
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import os
 import re
 import shutil
-import sys
-import uuid
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from functools import cached_property
@@ -26,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import atomic
+from .atomic import OLD_PREFIX, TMP_PREFIX  # noqa: F401 - part of the run store's layout
 from .errors import DrivefailError
 from .paper import PAPER_THRESHOLDS
 from .metrics import (
@@ -39,7 +38,6 @@ BUDGETS = tuple(round(0.05 * i, 2) for i in range(21))
 FRAME_COLUMNS = ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "steer_pred_deg",
                  "speed_kmh", "speed_pred_kmh", "mc_score")
 FINITE_COLUMNS = ("t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh", "mc_score")
-TMP_PREFIX, OLD_PREFIX = ".tmp-", ".old-"
 _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
 
@@ -227,87 +225,6 @@ def _dump_json(obj, path: Path) -> None:
     path.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
-def _fsync_tree(folder: Path) -> None:
-    """Data on disk before the swap, so that a crash cannot expose a run of empty files."""
-    for p in sorted(folder.rglob("*"), reverse=True) + [folder]:
-        _fsync_dir(p)
-
-
-def _fsync_dir(folder: Path) -> None:
-    if os.name == "posix":  # files and folders alike
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Atomically swap two existing paths (Linux renameat2 RENAME_EXCHANGE); False if unsupported."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    at_fdcwd, rename_exchange = -100, 2
-    rc = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
-    return rc == 0
-
-
-def _swap_into_place(tmp: Path, final: Path) -> None:
-    """Make ``tmp`` be ``final`` in one step; the previous ``final`` is removed afterwards."""
-    if not final.exists():
-        os.rename(tmp, final)
-        return
-    if _exchange(tmp, final):  # tmp now holds the previous version
-        shutil.rmtree(tmp, ignore_errors=True)
-        return
-    # Portable fallback: two renames. A writer killed between them leaves the previous version
-    # as OLD_PREFIX<id>-…, which readers put back (see _recover).
-    old = final.parent / f"{OLD_PREFIX}{final.name}-{uuid.uuid4().hex[:8]}"
-    os.rename(final, old)
-    os.rename(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
-
-
-def _recover(runs_dir: Path, run_id: str | None = None) -> None:
-    """Put back a previous version left aside by a writer killed between its two renames."""
-    if not runs_dir.is_dir():
-        return
-    for old in sorted(runs_dir.glob(f"{OLD_PREFIX}{run_id or ''}*")):
-        name = old.name[len(OLD_PREFIX):].rsplit("-", 1)[0]
-        if (run_id is None or name == run_id) and not (runs_dir / name).exists():
-            try:
-                os.rename(old, runs_dir / name)
-            except OSError:
-                pass
-
-
-def _clean_stale_temps(runs_dir: Path, run_id: str) -> None:
-    """Remove temp folders of ``run_id`` left by writers that are no longer running."""
-    for tmp in runs_dir.glob(f"{TMP_PREFIX}{run_id}-*"):
-        try:
-            pid = int(tmp.name.rsplit("-", 2)[-2])
-        except (ValueError, IndexError):
-            continue
-        if pid != os.getpid() and not _pid_alive(pid):
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _pid_alive(pid: int) -> bool:
-    if os.name != "posix":
-        return True  # cannot tell cheaply: keep it
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
               media: dict | None = None) -> Path:
     """Write run ``run_id`` under ``<data_root>/runs/``, replacing an existing one atomically.
@@ -350,12 +267,7 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
                                  f"run's media ({len(missing)} missing)")
 
     runs_dir = Path(data_root) / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    _recover(runs_dir, run_id)
-    _clean_stale_temps(runs_dir, run_id)
-    tmp = runs_dir / f"{TMP_PREFIX}{run_id}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with atomic.staged_dir(runs_dir / run_id) as tmp:
         for rel, src in media.items():
             dst = tmp / rel
             dst.parent.mkdir(parents=True, exist_ok=True)
@@ -363,12 +275,6 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
         frames.to_parquet(tmp / FRAMES, index=False)
         _dump_json(meta, tmp / RUN_JSON)
         _dump_json(metrics, tmp / METRICS)
-        _fsync_tree(tmp)
-        _swap_into_place(tmp, runs_dir / run_id)
-        _fsync_dir(runs_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return runs_dir / run_id
 
 
@@ -460,7 +366,7 @@ def open_run(run_id_or_path, data_root=None) -> Run:
     if isinstance(run_id_or_path, Path) or "/" in s or os.sep in s:
         return Run(run_id_or_path)
     runs_dir = Path(data_root if data_root is not None else "data") / "runs"
-    _recover(runs_dir, s)
+    atomic.recover(runs_dir, s)
     if (runs_dir / s).is_dir():
         return Run(runs_dir / s)
     if Path(s).is_dir():
@@ -506,7 +412,7 @@ class RunInfo:
 def list_runs(data_root) -> list[RunInfo]:
     """Every run under ``<data_root>/runs/``, newest first; broken ones carry their error."""
     runs_dir = Path(data_root) / "runs"
-    _recover(runs_dir)
+    atomic.recover(runs_dir)
     if not runs_dir.is_dir():
         return []
     infos = []

@@ -144,7 +144,7 @@ def test_rewrite_fallback_without_atomic_swap(tmp_path, small, monkeypatch):
 
     frames, meta = small
     write_run(tmp_path, "r1", frames, meta)
-    monkeypatch.setattr(runs, "_exchange", lambda a, b: False)
+    monkeypatch.setattr(runs.atomic, "_exchange", lambda a, b: False)
     write_run(tmp_path, "r1", frames.iloc[:300], {**meta, "source": "second"})
     assert open_run("r1", data_root=tmp_path).meta["source"] == "second"
     assert [p.name for p in (tmp_path / "runs").iterdir()] == ["r1"]
@@ -334,7 +334,7 @@ WRITER = textwrap.dedent("""
                 hang()
         runs._dump_json = dump
     else:                         # killed between the two renames of the portable swap
-        runs._exchange = lambda a, b: False
+        runs.atomic._exchange = lambda a, b: False
         real_rename = runs.os.rename
         def rename(src, dst):
             real_rename(src, dst)

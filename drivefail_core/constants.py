@@ -1,0 +1,51 @@
+"""One home for the numbers every module shares: the sample rate, the horizon, the window
+length, the paper's thresholds and the hazard-head grid, and the :class:`Threshold` value type.
+
+Definitions are in ``docs/design.md``; import from here, never restate a value.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+FPS = 4                                # f: every drive is resampled to this rate (Hz)
+FRAME_S = 1.0 / FPS                    # one sample period (s)
+K = 4                                  # frames (and past signal samples) per model window
+FIRST_T = K                            # first row of a drive with k past samples (eq. 1)
+HORIZON_S = 2.0                        # failures are predicted this far ahead
+HORIZON = int(round(HORIZON_S * FPS))  # m: the horizon in frames (8)
+METRICS_HORIZONS_S = (1, 2, 3)         # warning metrics are reported at these horizons (s)
+
+
+class Threshold(NamedTuple):
+    """A failure threshold [T_a °, T_s km/h]: a frame fails when |A − Â| ≥ T_a or |S − Ŝ| ≥ T_s.
+
+    A tuple, so ``t_a, t_s = th`` and ``th == (5.0, 2.0)`` keep working.
+    """
+
+    t_a_deg: float
+    t_s_kmh: float
+
+    @classmethod
+    def of(cls, t_a_deg, t_s_kmh) -> "Threshold":
+        return cls(float(t_a_deg), float(t_s_kmh))
+
+    @property
+    def label(self) -> str:
+        """``[5°, 2 km/h]`` — the one way a threshold is written for people."""
+        return f"[{self.t_a_deg:g}°, {self.t_s_kmh:g} km/h]"
+
+    @property
+    def column(self) -> str:
+        """``hazard_ta5_ts2`` — the run store's column of this threshold's hazard head."""
+        return f"hazard_ta{self.t_a_deg:g}_ts{self.t_s_kmh:g}".replace(".", "p")
+
+    def isclose(self, t_a_deg, t_s_kmh) -> bool:
+        return (abs(self.t_a_deg - float(t_a_deg)) <= 1e-9 * max(1.0, abs(self.t_a_deg))
+                and abs(self.t_s_kmh - float(t_s_kmh)) <= 1e-9 * max(1.0, abs(self.t_s_kmh)))
+
+
+# The paper's three thresholds (Fig. 3, Table 2), tightest to loosest.
+PAPER_THRESHOLDS = (Threshold(5.0, 2.0), Threshold(7.0, 3.0), Threshold(10.0, 5.0))
+# The grid head's thresholds: log-ish spacing over the app's sliders.
+GRID_T_A_DEG = (2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 15.0, 20.0)
+GRID_T_S_KMH = (1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0)
