@@ -240,6 +240,31 @@ def reduction_curves(scores: Mapping, flags, budgets) -> dict:
     return out
 
 
+HANDOVER_METHODS = ("learned", "mc_dropout", "regular_interval", "random", "oracle")
+
+
+def handover_table(flags, budgets, scores: Mapping | None = None) -> dict[str, np.ndarray]:
+    """Failures removed at each budget by every handover method, for the same ``flags``.
+
+    ``scores`` maps a method name (``"learned"``, ``"mc_dropout"``, or any other score) to an
+    array or a :class:`Ranking`; methods without a score are left out. Regular-interval and
+    random handover remove the budget itself in expectation; the oracle hands over the failures
+    first: min(b·N, F) / F. With no failures every entry is NaN. The one place the handover
+    table is built: ``metrics.json`` and the app both read it from here.
+    """
+    g = _flags(flags)
+    b, _ = _budgets(budgets)
+    total, n = int(g.sum()), len(g)
+    out = {name: (s if isinstance(s, Ranking) else Ranking(s, name=str(name))).reduction(g, b)
+           for name, s in (scores or {}).items()}
+    nan = np.full(len(b), np.nan)
+    out["regular_interval"] = b.copy() if total else nan
+    out["random"] = b.copy() if total else nan.copy()
+    out["oracle"] = np.minimum(b * n, total) / total if total else nan.copy()
+    order = [m for m in HANDOVER_METHODS if m in out] + [m for m in out if m not in HANDOVER_METHODS]
+    return {m: out[m] for m in order}
+
+
 def regular_interval_reduction(flags, budgets, period: int | None = None, phase: int = 0):
     """Handover at regular intervals, blind to the scene.
 

@@ -28,8 +28,7 @@ from .atomic import OLD_PREFIX, TMP_PREFIX  # noqa: F401 - part of the run store
 from .errors import DrivefailError
 from .paper import PAPER_THRESHOLDS
 from .metrics import (
-    Ranking, failure_flags, horizon_flags, mae, regular_interval_reduction, safety_gain,
-    warning_metrics,
+    Ranking, failure_flags, handover_table, horizon_flags, mae, safety_gain, warning_metrics,
 )
 
 RUN_JSON, FRAMES, METRICS = "run.json", "frames.parquet", "metrics.json"
@@ -83,10 +82,7 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
         g = failure_flags(a, ap, s, sp, head["t_a"], head["t_s"])
         score = frames[head["column"]].to_numpy()
         rank = Ranking(score, name=head["column"])
-        learned = rank.reduction(g, budgets)
-        mc = mc_rank.reduction(g, budgets)
-        regular = regular_interval_reduction(g, budgets)
-        oracle = Ranking(g).reduction(g, budgets)
+        table = handover_table(g, budgets, {"learned": rank, "mc_dropout": mc_rank})
         warning = {}
         for h in horizons_s:
             labels = horizon_flags(g, m=int(round(fps * h)), segment=segment)
@@ -97,15 +93,9 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
             "column": head["column"], "kind": head["kind"],
             "n_failures": int(g.sum()),
             "failure_rate": _json_float(g.mean()) if len(g) else None,
-            "reduction": {
-                "learned": _json_list(learned), "mc_dropout": _json_list(mc),
-                "regular_interval": _json_list(regular), "random": _json_list(regular),
-                "oracle": _json_list(oracle),
-            },
-            "safety_gain": {
-                "learned": _json_list(safety_gain(learned, regular)),
-                "mc_dropout": _json_list(safety_gain(mc, regular)),
-            },
+            "reduction": {m: _json_list(v) for m, v in table.items()},
+            "safety_gain": {m: _json_list(safety_gain(table[m], table["regular_interval"]))
+                            for m in ("learned", "mc_dropout")},
             "warning": warning,
         })
     speed_mae_kmh = mae(s, sp)
