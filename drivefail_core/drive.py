@@ -10,10 +10,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import DrivefailError
+from .errors import BadDataError
 
-FPS = 4  # the paper's f: every drive is resampled to this rate
-STEP_S = 1.0 / FPS
+from .constants import FPS, FRAME_S as STEP_S  # noqa: F401 - FPS is part of this module's API
 CANONICAL = ("t", "steer_deg", "speed_kmh", "lat", "lon")
 REQUIRED = ("t", "steer_deg", "speed_kmh")
 MAX_GAP_S = 1.0  # NaN gaps up to this long are interpolated; longer ones are rejected
@@ -89,21 +88,21 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
     """
     where = str(file)
     if not isinstance(df, pd.DataFrame):
-        raise DrivefailError(f"{where}: expected a table of signals, got {type(df).__name__}")
+        raise BadDataError(f"{where}: expected a table of signals, got {type(df).__name__}", path=where)
     dup = df.columns[df.columns.duplicated()].unique().tolist()
     if dup:
-        raise DrivefailError(f"{where}: duplicate column(s) {', '.join(map(repr, dup))}; "
-                             "each column must appear once")
+        raise BadDataError(f"{where}: duplicate column(s) {', '.join(map(repr, dup))}; "
+                           "each column must appear once", path=where)
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
-        raise DrivefailError(f"{where}: missing column(s) {', '.join(map(repr, missing))}; "
-                             f"expected at least {', '.join(REQUIRED)} "
-                             f"(found: {', '.join(map(str, df.columns)) or 'none'})")
+        raise BadDataError(f"{where}: missing column(s) {', '.join(map(repr, missing))}; "
+                           f"expected at least {', '.join(REQUIRED)} "
+                           f"(found: {', '.join(map(str, df.columns)) or 'none'})", path=where)
     n = len(df)
     if n == 0:
-        raise DrivefailError(f"{where}: no rows; a drive needs at least two samples")
+        raise BadDataError(f"{where}: no rows; a drive needs at least two samples", path=where)
     if n == 1:
-        raise DrivefailError(f"{where}: only one row; a drive needs at least two samples")
+        raise BadDataError(f"{where}: only one row; a drive needs at least two samples", path=where)
     labels = df.index
 
     def row(i: int):
@@ -120,28 +119,28 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
         cols["image"] = df["image"].to_numpy(dtype=object)
         bad = np.flatnonzero(pd.isna(cols["image"]))
         if bad.size:
-            raise DrivefailError(f"{where}: column 'image' is empty at {row_label} "
-                                 f"{row(bad[0])}; expected an image path per row")
+            raise BadDataError(f"{where}: column 'image' is empty at {row_label} "
+                               f"{row(bad[0])}; expected an image path per row", path=where, column='image')
 
     t = cols["t"]
     bad = np.flatnonzero(np.isnan(t))
     if bad.size:
-        raise DrivefailError(f"{where}: column 't' is empty at {row_label} {row(bad[0])}; "
-                             "every sample needs a time")
+        raise BadDataError(f"{where}: column 't' is empty at {row_label} {row(bad[0])}; "
+                           "every sample needs a time", path=where, column='t')
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = bad[0] + 1
         what = "repeats" if dt[bad[0]] == 0 else "goes backwards"
-        raise DrivefailError(f"{where}: time {what} at {row_label} {row(i)} "
-                             f"(t = {t[i]:g} s after {t[i - 1]:g} s); "
-                             "'t' must be strictly increasing")
+        raise BadDataError(f"{where}: time {what} at {row_label} {row(i)} "
+                           f"(t = {t[i]:g} s after {t[i - 1]:g} s); "
+                           "'t' must be strictly increasing", path=where)
     big = np.flatnonzero(dt > MAX_GAP_S)
     if big.size:
         i = big[0] + 1
-        raise DrivefailError(f"{where}: no samples from t = {t[i - 1]:g} s to {t[i]:g} s "
-                             f"({dt[big[0]]:.2f} s, before {row_label} {row(i)}); "
-                             f"gaps up to {MAX_GAP_S:g} s can be filled")
+        raise BadDataError(f"{where}: no samples from t = {t[i - 1]:g} s to {t[i]:g} s "
+                           f"({dt[big[0]]:.2f} s, before {row_label} {row(i)}); "
+                           f"gaps up to {MAX_GAP_S:g} s can be filled", path=where)
 
     for c, (lo, hi) in RANGES.items():
         if c not in cols:
@@ -149,18 +148,18 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
         x = cols[c]
         bad = np.flatnonzero((x < lo) | (x > hi))
         if bad.size:
-            raise DrivefailError(f"{where}: column {c!r} is {x[bad[0]]:g} at {row_label} "
-                                 f"{row(bad[0])}; expected {lo:g} to {hi:g}")
+            raise BadDataError(f"{where}: column {c!r} is {x[bad[0]]:g} at {row_label} "
+                               f"{row(bad[0])}; expected {lo:g} to {hi:g}", path=where, column=c)
 
     if ("lat" in cols) != ("lon" in cols):
-        raise DrivefailError(f"{where}: has {'lat' if 'lat' in cols else 'lon'} without "
-                             f"{'lon' if 'lat' in cols else 'lat'}; GPS needs both columns")
+        raise BadDataError(f"{where}: has {'lat' if 'lat' in cols else 'lon'} without "
+                           f"{'lon' if 'lat' in cols else 'lat'}; GPS needs both columns", path=where)
     if "lat" in cols:
         lat_ok, lon_ok = ~np.isnan(cols["lat"]), ~np.isnan(cols["lon"])
         if lat_ok.any() != lon_ok.any():
             empty = "lat" if not lat_ok.any() else "lon"
-            raise DrivefailError(f"{where}: column {empty!r} has no values but "
-                                 f"{'lon' if empty == 'lat' else 'lat'} has; GPS needs both")
+            raise BadDataError(f"{where}: column {empty!r} has no values but "
+                               f"{'lon' if empty == 'lat' else 'lat'} has; GPS needs both", path=where, column=empty)
     # scene_* columns may be NaN ("not known here"), so only the signals must be gap-free
     continuous = [c for c in ("steer_deg", "speed_kmh", "lat", "lon") if c in cols]
     for c in continuous:
@@ -174,15 +173,15 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
         ok = ~np.isnan(f)
         bad = np.flatnonzero(ok & ((f < 0) | (f != np.round(f))))
         if bad.size:
-            raise DrivefailError(f"{where}: column 'frame' is {f[bad[0]]:g} at {row_label} "
-                                 f"{row(bad[0])}; expected a video frame index (integer >= 0)")
+            raise BadDataError(f"{where}: column 'frame' is {f[bad[0]]:g} at {row_label} "
+                               f"{row(bad[0])}; expected a video frame index (integer >= 0)", path=where, column='frame')
 
     # --- resample to 4 Hz on t0 + k/4 ---
     t0 = float(t[0])
     n_out = int(np.floor((t[-1] - t0) / STEP_S + 1e-9)) + 1
     if n_out < 2:
-        raise DrivefailError(f"{where}: the drive spans {t[-1] - t0:.3f} s; at least "
-                             f"{STEP_S:g} s (two samples at {FPS} Hz) is needed")
+        raise BadDataError(f"{where}: the drive spans {t[-1] - t0:.3f} s; at least "
+                           f"{STEP_S:g} s (two samples at {FPS} Hz) is needed", path=where)
     rel = t - t0
     grid = np.arange(n_out) * STEP_S
     out = {"t": grid}
@@ -221,10 +220,10 @@ _BLANKS = ["", "nan", "na", "n/a", "null", "none"]  # spellings of "missing", no
 def _numeric(s: pd.Series, col: str, where: str, row, row_label: str) -> np.ndarray:
     """The column as float64; text names the column and the first bad row, inf is rejected."""
     if s.dtype == bool or s.dtype.kind == "b":
-        raise DrivefailError(f"{where}: column {col!r} holds true/false values; expected numbers")
+        raise BadDataError(f"{where}: column {col!r} holds true/false values; expected numbers", path=where, column=col)
     if s.dtype.kind in "mM":
-        raise DrivefailError(f"{where}: column {col!r} holds dates/durations; expected numbers "
-                             "(for 't': seconds)")
+        raise BadDataError(f"{where}: column {col!r} holds dates/durations; expected numbers "
+                           "(for 't': seconds)", path=where, column=col)
     if s.dtype.kind in "iuf":
         x = s.to_numpy(dtype=np.float64, na_value=np.nan)
     else:
@@ -232,13 +231,13 @@ def _numeric(s: pd.Series, col: str, where: str, row, row_label: str) -> np.ndar
         blank = s.astype(str).str.strip().str.lower().isin(_BLANKS).to_numpy()
         bad = np.flatnonzero(conv.isna().to_numpy() & s.notna().to_numpy() & ~blank)
         if bad.size:
-            raise DrivefailError(f"{where}: column {col!r} must be numeric, but {row_label} "
-                                 f"{row(bad[0])} holds {s.iloc[bad[0]]!r}")
+            raise BadDataError(f"{where}: column {col!r} must be numeric, but {row_label} "
+                               f"{row(bad[0])} holds {s.iloc[bad[0]]!r}", path=where, column=col)
         x = conv.to_numpy(dtype=np.float64, na_value=np.nan)
     bad = np.flatnonzero(np.isinf(x))
     if bad.size:
-        raise DrivefailError(f"{where}: column {col!r} is {x[bad[0]]} at {row_label} "
-                             f"{row(bad[0])}; expected a finite number")
+        raise BadDataError(f"{where}: column {col!r} is {x[bad[0]]} at {row_label} "
+                           f"{row(bad[0])}; expected a finite number", path=where, column=col)
     return x
 
 
@@ -249,7 +248,7 @@ def _check_gaps(t: np.ndarray, x: np.ndarray, col: str, where: str, row, row_lab
         return
     vi = np.flatnonzero(ok)
     if vi.size == 0:
-        raise DrivefailError(f"{where}: column {col!r} has no values; expected numbers")
+        raise BadDataError(f"{where}: column {col!r} has no values; expected numbers", path=where, column=col)
     # stretch lengths in seconds: before the first valid, between valid neighbours, after the last
     starts = np.concatenate(([0], vi[:-1] + 1, [vi[-1] + 1]))
     ends = np.concatenate(([vi[0]], vi[1:], [len(x)]))  # exclusive: first valid after the gap
@@ -261,9 +260,9 @@ def _check_gaps(t: np.ndarray, x: np.ndarray, col: str, where: str, row, row_lab
         b = bad[0]
         first, last = row(starts[b]), row(ends[b] - 1)
         rows = f"{row_label} {first}" if first == last else f"{row_label}s {first}-{last}"
-        raise DrivefailError(f"{where}: column {col!r} is empty at {rows}: no value for "
-                             f"{lens[b]:.2f} s (t = {t_from[b]:g} s to {t_to[b]:g} s); "
-                             f"gaps up to {MAX_GAP_S:g} s can be filled")
+        raise BadDataError(f"{where}: column {col!r} is empty at {rows}: no value for "
+                           f"{lens[b]:.2f} s (t = {t_from[b]:g} s to {t_to[b]:g} s); "
+                           f"gaps up to {MAX_GAP_S:g} s can be filled", path=where, column=col)
 
 
 def _linear(grid: np.ndarray, rel: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -290,6 +289,6 @@ def numeric_column(df: pd.DataFrame, col: str, file, row_label: str = "row") -> 
     For loaders that compute with a column (unit conversion, clocks) before ``make_drive``.
     """
     if col not in df.columns:
-        raise DrivefailError(f"{file}: missing column {col!r}")
+        raise BadDataError(f"{file}: missing column {col!r}", path=file, column=col)
     labels = df.index
     return _numeric(df[col], col, str(file), lambda i: labels[int(i)], row_label)

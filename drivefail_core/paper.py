@@ -10,8 +10,7 @@ import math
 
 import numpy as np
 
-# [T_a deg, T_s km/h], tightest to loosest
-PAPER_THRESHOLDS = ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0))
+from .constants import FPS, PAPER_THRESHOLDS, Threshold
 
 # Table 1: mean absolute error (speed in m/s, steering-wheel angle in degrees)
 PAPER_MAE = {"speed_ms": 0.15, "steer_deg": 3.66}
@@ -71,7 +70,7 @@ def format_report(run) -> str:
     lines = [
         f"Run {run.run_id}  ({run.path})",
         f"  source: {meta.get('source', '?')}   created: {meta.get('created', '?')}   "
-        f"{m.get('n_drives', '?')} drives, {m.get('n_frames', '?'):,} frames at {meta.get('fps', 4)} Hz"
+        f"{m.get('n_drives', '?')} drives, {m.get('n_frames', '?'):,} frames at {meta.get('fps', FPS)} Hz"
         f"   MC dropout passes: {meta.get('mc_passes', '?')}",
         "",
         "Table 1. Control performance: mean absolute error",
@@ -87,7 +86,7 @@ def format_report(run) -> str:
 
     col = 22
     header = f"  {'Manual driving':<16}" + "".join(
-        f"{f'[{a:.1f}°, {s:g} km/h]':^{col}}" for a, s in PAPER_THRESHOLDS)
+        f"{Threshold(a, s).label:^{col}}" for a, s in PAPER_THRESHOLDS)
     sub = f"  {'':<16}" + "".join(f"{'ours':>10}{'paper':>10}  " for _ in PAPER_THRESHOLDS)
     lines += [header.rstrip(), sub.rstrip()]
     ours = {th: run_gain(m, *th) for th in PAPER_THRESHOLDS}
@@ -105,7 +104,7 @@ def format_report(run) -> str:
     at = np.flatnonzero(np.isclose(budgets, 0.25))
     for a, s in PAPER_THRESHOLDS:
         th = _threshold_entry(m, a, s)
-        label = f"[{a:g}°, {s:g} km/h]"
+        label = Threshold(a, s).label
         if th is None:
             lines.append(f"  {label:<20}  no hazard head for this threshold in the run")
             continue
@@ -116,5 +115,5 @@ def format_report(run) -> str:
     missing = [th for th in PAPER_THRESHOLDS if _threshold_entry(m, *th) is None]
     if missing:
         lines += ["", "  n/a: the run has no hazard head for "
-                  + ", ".join(f"[{a:g}°, {s:g} km/h]" for a, s in missing)]
+                  + ", ".join(th.label for th in missing)]
     return "\n".join(lines)

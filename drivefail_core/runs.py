@@ -25,8 +25,8 @@ import pandas as pd
 
 from . import atomic
 from .atomic import OLD_PREFIX, TMP_PREFIX  # noqa: F401 - part of the run store's layout
-from .errors import DrivefailError
-from .paper import PAPER_THRESHOLDS
+from .errors import DrivefailError, BadDataError, IncompleteError, NotFoundError
+from .constants import FPS, HORIZON, METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold
 from .metrics import (
     Ranking, failure_flags, handover_table, horizon_flags, mae, safety_gain, warning_metrics,
 )
@@ -42,7 +42,7 @@ _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
 def hazard_column(t_a: float, t_s: float) -> str:
     """Column name of the hazard head for threshold [t_a deg, t_s km/h]: ``hazard_ta5_ts2``."""
-    return f"hazard_ta{float(t_a):g}_ts{float(t_s):g}".replace(".", "p")
+    return Threshold.of(t_a, t_s).column
 
 
 # --- metrics.json ---------------------------------------------------------------------------------
@@ -69,8 +69,8 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     """
     heads = _check_heads(meta.get("hazard_heads"), RUN_JSON)
     _check_frames(frames, heads, FRAMES)
-    fps = int(meta.get("fps", 4))
-    horizons_s = meta.get("metrics_horizons_s", [1, 2, 3])
+    fps = int(meta.get("fps", FPS))
+    horizons_s = meta.get("metrics_horizons_s", list(METRICS_HORIZONS_S))
     budgets = np.array(BUDGETS)
     a, ap = frames["steer_deg"].to_numpy(), frames["steer_pred_deg"].to_numpy()
     s, sp = frames["speed_kmh"].to_numpy(), frames["speed_pred_kmh"].to_numpy()
@@ -113,71 +113,71 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
 
 def _check_heads(heads, where) -> list[dict]:
     if not isinstance(heads, list) or not heads:
-        raise DrivefailError(f"{where}: expected 'hazard_heads', a non-empty list of "
-                             '{"column", "t_a", "t_s"}')
+        raise BadDataError(f"{where}: expected 'hazard_heads', a non-empty list of "
+                           '{"column", "t_a", "t_s"}', path=where)
     out = []
     for i, h in enumerate(heads):
         if not isinstance(h, dict) or not {"column", "t_a", "t_s"} <= set(h):
-            raise DrivefailError(f"{where}: hazard_heads[{i}] must have 'column', 't_a', 't_s', got {h!r}")
+            raise BadDataError(f"{where}: hazard_heads[{i}] must have 'column', 't_a', 't_s', got {h!r}", path=where)
         try:
             t_a, t_s = float(h["t_a"]), float(h["t_s"])
         except (TypeError, ValueError):
-            raise DrivefailError(f"{where}: hazard_heads[{i}]: t_a/t_s must be numbers") from None
+            raise BadDataError(f"{where}: hazard_heads[{i}]: t_a/t_s must be numbers", path=where) from None
         if not (math.isfinite(t_a) and math.isfinite(t_s) and t_a >= 0 and t_s >= 0):
-            raise DrivefailError(f"{where}: hazard_heads[{i}]: t_a/t_s must be finite and ≥ 0")
+            raise BadDataError(f"{where}: hazard_heads[{i}]: t_a/t_s must be finite and ≥ 0", path=where)
         kind = h.get("kind") or ("paper" if (t_a, t_s) in PAPER_THRESHOLDS else "grid")
         out.append({**h, "t_a": t_a, "t_s": t_s, "kind": kind})
     cols = [h["column"] for h in out]
     if len(set(cols)) != len(cols):
-        raise DrivefailError(f"{where}: hazard_heads name a column twice: {cols}")
+        raise BadDataError(f"{where}: hazard_heads name a column twice: {cols}", path=where)
     return out
 
 
 def _check_frames(frames: pd.DataFrame, heads: list[dict], where) -> None:
     if not isinstance(frames, pd.DataFrame):
-        raise DrivefailError(f"{where}: expected a pandas DataFrame, got {type(frames).__name__}")
+        raise BadDataError(f"{where}: expected a pandas DataFrame, got {type(frames).__name__}", path=where)
     required = list(FRAME_COLUMNS) + [h["column"] for h in heads]
     missing = [c for c in required if c not in frames.columns]
     if missing:
-        raise DrivefailError(f"{where}: missing column(s) {', '.join(missing)}")
+        raise BadDataError(f"{where}: missing column(s) {', '.join(missing)}", path=where)
     if frames.columns.duplicated().any():
-        raise DrivefailError(f"{where}: duplicate column(s) "
-                             f"{', '.join(frames.columns[frames.columns.duplicated()])}")
+        raise BadDataError(f"{where}: duplicate column(s) "
+                           f"{', '.join(frames.columns[frames.columns.duplicated()])}", path=where)
     if len(frames) == 0:
-        raise DrivefailError(f"{where}: no rows (expected one row per evaluated frame)")
+        raise BadDataError(f"{where}: no rows (expected one row per evaluated frame)", path=where)
     if frames["drive_id"].isna().any():
-        raise DrivefailError(f"{where}: column drive_id: empty at row {int(np.flatnonzero(frames['drive_id'].isna())[0])}")
+        raise BadDataError(f"{where}: column drive_id: empty at row {int(np.flatnonzero(frames['drive_id'].isna())[0])}", path=where)
     numeric = [c for c in FRAME_COLUMNS if c != "drive_id"] + [h["column"] for h in heads]
     for c in numeric:
         if not pd.api.types.is_numeric_dtype(frames[c]) or pd.api.types.is_bool_dtype(frames[c]):
-            raise DrivefailError(f"{where}: column {c}: expected numbers, got {frames[c].dtype}")
+            raise BadDataError(f"{where}: column {c}: expected numbers, got {frames[c].dtype}", path=where)
     for c in FINITE_COLUMNS:
         v = frames[c].to_numpy(dtype=np.float64)
         bad = ~np.isfinite(v)
         if bad.any():
-            raise DrivefailError(f"{where}: column {c}: expected finite numbers, got {v[bad][0]} "
-                                 f"at row {int(np.flatnonzero(bad)[0])}")
+            raise BadDataError(f"{where}: column {c}: expected finite numbers, got {v[bad][0]} "
+                               f"at row {int(np.flatnonzero(bad)[0])}", path=where)
     for h in heads:
         v = frames[h["column"]].to_numpy(dtype=np.float64)
         bad = ~((v >= 0) & (v <= 1))
         if bad.any():
-            raise DrivefailError(f"{where}: column {h['column']}: expected probabilities in [0, 1], "
-                                 f"got {v[bad][0]} at row {int(np.flatnonzero(bad)[0])}")
+            raise BadDataError(f"{where}: column {h['column']}: expected probabilities in [0, 1], "
+                               f"got {v[bad][0]} at row {int(np.flatnonzero(bad)[0])}", path=where)
     if "video" in frames.columns:
         has_video = frames["video"].notna().to_numpy() & (frames["video"].astype(str) != "").to_numpy()
         if has_video.any():
             if "video_frame" not in frames.columns:
-                raise DrivefailError(f"{where}: column video is set but column video_frame is missing")
+                raise BadDataError(f"{where}: column video is set but column video_frame is missing", path=where)
             vf = pd.to_numeric(frames["video_frame"], errors="coerce").to_numpy(dtype=np.float64)
             bad = has_video & ~((vf >= 0) & (np.floor(vf) == vf))
             if bad.any():
                 row = int(np.flatnonzero(bad)[0])
-                raise DrivefailError(f"{where}: column video_frame: expected a frame index ≥ 0 where "
-                                     f"video is set, got {frames['video_frame'].iloc[row]!r} at row {row}")
+                raise BadDataError(f"{where}: column video_frame: expected a frame index ≥ 0 where "
+                                   f"video is set, got {frames['video_frame'].iloc[row]!r} at row {row}", path=where)
             per_drive = frames.loc[has_video].groupby("drive_id", sort=False)["video"].nunique()
             if (per_drive > 1).any():
-                raise DrivefailError(f"{where}: column video: drive {per_drive.index[per_drive > 1][0]!r} "
-                                     "names more than one video (expected one video per drive)")
+                raise BadDataError(f"{where}: column video: drive {per_drive.index[per_drive > 1][0]!r} "
+                                   "names more than one video (expected one video per drive)", path=where)
     # Each drive is one contiguous block in time order: horizon windows rely on it.
     seg = pd.factorize(frames["drive_id"])[0]
     if len(seg) > 1:
@@ -186,20 +186,20 @@ def _check_frames(frames: pd.DataFrame, heads: list[dict], where) -> None:
         if len(np.unique(starts)) != len(starts):
             dup = pd.Series(starts).duplicated().to_numpy()
             row = int(np.concatenate(([0], new_block))[np.flatnonzero(dup)[0]])
-            raise DrivefailError(f"{where}: drive {frames['drive_id'].iloc[row]!r} is split: its rows "
-                                 f"must be contiguous (again at row {row})")
+            raise BadDataError(f"{where}: drive {frames['drive_id'].iloc[row]!r} is split: its rows "
+                               f"must be contiguous (again at row {row})", path=where)
         t = frames["t"].to_numpy(dtype=np.float64)
         back = (np.diff(t) <= 0) & (seg[1:] == seg[:-1])
         if back.any():
             row = int(np.flatnonzero(back)[0]) + 1
-            raise DrivefailError(f"{where}: column t: expected strictly increasing time within drive "
-                                 f"{frames['drive_id'].iloc[row]!r}, got {t[row]} after {t[row - 1]} at row {row}")
+            raise BadDataError(f"{where}: column t: expected strictly increasing time within drive "
+                               f"{frames['drive_id'].iloc[row]!r}, got {t[row]} after {t[row - 1]} at row {row}", path=where)
 
 
 def _check_run_id(run_id: str) -> str:
     if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
-        raise DrivefailError(f"run id {run_id!r}: expected letters, digits, '.', '_' or '-' "
-                             "(starting with a letter or digit, at most 128)")
+        raise BadDataError(f"run id {run_id!r}: expected letters, digits, '.', '_' or '-' "
+                           "(starting with a letter or digit, at most 128)")
     return run_id
 
 
@@ -228,13 +228,14 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
     """
     _check_run_id(run_id)
     if not isinstance(meta, dict):
-        raise DrivefailError(f"{RUN_JSON}: expected a dict of run settings, got {type(meta).__name__}")
+        raise BadDataError(f"{RUN_JSON}: expected a dict of run settings, got {type(meta).__name__}", path=RUN_JSON)
     meta = {
         "run_id": run_id,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "drivefail_version": _version(),
         "source": "unknown", "splits": {}, "config": {},
-        "fps": 4, "horizon": 8, "mc_passes": None, "metrics_horizons_s": [1, 2, 3],
+        "fps": FPS, "horizon": HORIZON, "mc_passes": None,
+        "metrics_horizons_s": list(METRICS_HORIZONS_S),
         **meta,
     }
     meta["run_id"] = run_id
@@ -246,15 +247,15 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
     for rel, src in media.items():
         relp = Path(rel)
         if relp.is_absolute() or ".." in relp.parts or relp.as_posix() in (RUN_JSON, FRAMES, METRICS):
-            raise DrivefailError(f"media: {rel!r} must be a path inside the run (like media/x.mp4)")
+            raise BadDataError(f"media: {rel!r} must be a path inside the run (like media/x.mp4)")
         if not Path(src).is_file():
-            raise DrivefailError(f"media: source file {src} for {rel!r} not found")
+            raise NotFoundError(f"media: source file {src} for {rel!r} not found")
     if "video" in frames.columns:
         named = set(frames["video"].dropna().astype(str)) - {""}
         missing = sorted(v for v in named if v not in {Path(r).as_posix() for r in media})
         if missing:
-            raise DrivefailError(f"{FRAMES}: column video names {missing[0]!r}, which is not in the "
-                                 f"run's media ({len(missing)} missing)")
+            raise BadDataError(f"{FRAMES}: column video names {missing[0]!r}, which is not in the "
+                               f"run's media ({len(missing)} missing)", path=FRAMES)
 
     runs_dir = Path(data_root) / "runs"
     with atomic.staged_dir(runs_dir / run_id) as tmp:
@@ -272,13 +273,13 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
 
 def _load_json(path: Path) -> dict:
     if not path.is_file():
-        raise DrivefailError(f"{path}: missing (not a complete run)")
+        raise IncompleteError(f"{path}: missing (not a complete run)")
     try:
         obj = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DrivefailError(f"{path}: not valid JSON ({e})") from None
+        raise BadDataError(f"{path}: not valid JSON ({e})", path=path) from None
     if not isinstance(obj, dict):
-        raise DrivefailError(f"{path}: expected a JSON object, got {type(obj).__name__}")
+        raise BadDataError(f"{path}: expected a JSON object, got {type(obj).__name__}", path=path)
     return obj
 
 
@@ -288,14 +289,15 @@ class Run:
     def __init__(self, path):
         self.path = Path(path)
         if not self.path.is_dir():
-            raise DrivefailError(f"{self.path}: run folder not found")
+            raise NotFoundError(f"{self.path}: run folder not found")
         self.meta = _load_json(self.path / RUN_JSON)
         self.hazard_heads = _check_heads(self.meta.get("hazard_heads"), self.path / RUN_JSON)
-        self.run_id = str(self.meta.get("run_id") or self.path.name)
+        # a run is its folder: a copy under a new name is that name (run.json keeps the original)
+        self.run_id = self.path.name
         self.metrics = _load_json(self.path / METRICS)
         for key in ("mae", "budgets", "thresholds"):
             if key not in self.metrics:
-                raise DrivefailError(f"{self.path / METRICS}: missing key {key!r}")
+                raise BadDataError(f"{self.path / METRICS}: missing key {key!r}")
         self._frames_schema()
 
     def _frames_schema(self) -> None:
@@ -303,18 +305,18 @@ class Run:
 
         p = self.path / FRAMES
         if not p.is_file():
-            raise DrivefailError(f"{p}: missing (not a complete run)")
+            raise IncompleteError(f"{p}: missing (not a complete run)")
         try:
             meta = pq.read_metadata(p)
         except Exception as e:  # pyarrow raises several types for a corrupt file
-            raise DrivefailError(f"{p}: not a readable Parquet file ({e})") from None
+            raise BadDataError(f"{p}: not a readable Parquet file ({e})", path=p) from None
         names = set(meta.schema.names)
         missing = [c for c in FRAME_COLUMNS if c not in names]
         missing += [h["column"] for h in self.hazard_heads if h["column"] not in names]
         if missing:
-            raise DrivefailError(f"{p}: missing column(s) {', '.join(missing)}"
-                                 + (" (named in run.json hazard_heads)" if any(
-                                     c.startswith("hazard") for c in missing) else ""))
+            raise BadDataError(f"{p}: missing column(s) {', '.join(missing)}"
+                               + (" (named in run.json hazard_heads)" if any(
+                                     c.startswith("hazard") for c in missing) else ""), path=p)
         self.n_frames = meta.num_rows
 
     @cached_property
@@ -322,7 +324,7 @@ class Run:
         try:
             return pd.read_parquet(self.path / FRAMES)
         except Exception as e:
-            raise DrivefailError(f"{self.path / FRAMES}: cannot be read ({e})") from None
+            raise BadDataError(f"{self.path / FRAMES}: cannot be read ({e})") from None
 
     @property
     def drive_ids(self) -> list[str]:
@@ -332,17 +334,18 @@ class Run:
         """RGB uint8 frames (n, H, W, 3) of drive ``drive_id`` at the given ``video_frame``s.
 
         ``size`` = (width, height) resizes. The video is the drive's ``video`` column (a path
-        inside the run); DrivefailError when the drive has no video.
+        inside the run); NotFoundError when the drive has no video,
+        BadDataError when it cannot be decoded.
         """
         from .frames import read_video_frames
 
         f = self.frames
         if "video" not in f.columns:
-            raise DrivefailError(f"{self.path / FRAMES}: no column video — this run has no frames")
+            raise NotFoundError(f"{self.path / FRAMES}: no column video — this run has no frames")
         videos = f.loc[f["drive_id"] == drive_id, "video"].dropna()
         videos = videos[videos.astype(str) != ""]
         if videos.empty:
-            raise DrivefailError(f"{self.path / FRAMES}: drive {drive_id!r} has no video")
+            raise NotFoundError(f"{self.path / FRAMES}: drive {drive_id!r} has no video")
         video = self.path / str(videos.iloc[0])
         return read_video_frames(video, video_frames, size=size)
 
@@ -362,8 +365,8 @@ def open_run(run_id_or_path, data_root=None) -> Run:
     if Path(s).is_dir():
         return Run(s)
     known = [r.run_id for r in list_runs(runs_dir.parent)]
-    raise DrivefailError(f"run {s!r} not found under {runs_dir}"
-                         + (f" (runs: {', '.join(known)})" if known else " (no runs yet)"))
+    raise NotFoundError(f"run {s!r} not found under {runs_dir}"
+                        + (f" (runs: {', '.join(known)})" if known else " (no runs yet)"))
 
 
 @dataclass
@@ -415,7 +418,7 @@ def list_runs(data_root) -> list[RunInfo]:
             infos.append(RunInfo(run_id=p.name, path=p, error=str(e)))
             continue
         heads = sorted(run.metrics.get("thresholds", []), key=lambda h: h.get("kind") != "paper")
-        rates = {f"[{h['t_a']:g}°, {h['t_s']:g} km/h]": h["failure_rate"] for h in heads
+        rates = {Threshold.of(h["t_a"], h["t_s"]).label: h["failure_rate"] for h in heads
                  if h.get("failure_rate") is not None}
         infos.append(RunInfo(run_id=run.run_id, path=p, created=run.meta.get("created"),
                              source=run.meta.get("source"), n_frames=run.n_frames,

@@ -17,24 +17,21 @@ import pandas as pd
 
 from .errors import DrivefailError
 from .metrics import failure_flags
-from .paper import PAPER_THRESHOLDS
-from .runs import hazard_column, open_run, write_run
+from .constants import FPS, GRID_T_A_DEG, GRID_T_S_KMH, HORIZON, PAPER_THRESHOLDS, Threshold
+from .runs import open_run, write_run
 
-GRID_T_A = (3.0, 5.0, 7.0, 10.0, 14.0)
-GRID_T_S = (1.0, 2.0, 3.0, 5.0, 8.0)
 HELSINKI = (60.1699, 24.9384)
-FPS = 4
 WHEELBASE_M, STEER_RATIO = 2.7, 15.0
 WEATHER = ("clear", "overcast", "rain", "snow")
 
 
 def synthetic_heads(grid: bool = True) -> list[dict]:
     """``run.json`` hazard heads: the paper's three, plus a T_a × T_s grid when ``grid``."""
-    heads = [{"column": hazard_column(a, s), "t_a": a, "t_s": s, "kind": "paper"}
-             for a, s in PAPER_THRESHOLDS]
+    heads = [{"column": th.column, "t_a": th.t_a_deg, "t_s": th.t_s_kmh, "kind": "paper"}
+             for th in PAPER_THRESHOLDS]
     if grid:
-        heads += [{"column": hazard_column(a, s), "t_a": a, "t_s": s, "kind": "grid"}
-                  for a in GRID_T_A for s in GRID_T_S if (a, s) not in PAPER_THRESHOLDS]
+        heads += [{"column": Threshold(a, s).column, "t_a": a, "t_s": s, "kind": "grid"}
+                  for a in GRID_T_A_DEG for s in GRID_T_S_KMH if (a, s) not in PAPER_THRESHOLDS]
     return heads
 
 
@@ -192,7 +189,7 @@ def write_synthetic_run(data_root, run_id: str = "synthetic", n_frames: int = 20
         "source": "synthetic", "splits": {"1": [], "2": [], "3": ids},
         "config": {"generator": "drivefail_core.testing.synthetic_frames", "seed": seed,
                    "n_frames": int(n_frames)},
-        "fps": FPS, "horizon": 8, "mc_passes": 20, "hazard_heads": synthetic_heads(grid),
+        "fps": FPS, "horizon": HORIZON, "mc_passes": 20, "hazard_heads": synthetic_heads(grid),
     }
     with tempfile.TemporaryDirectory(prefix="drivefail-synth-") as tmp:
         media = {}

@@ -18,6 +18,7 @@ from drivefail_core import (
     DrivefailError, compute_metrics, failure_flags, failure_reduction, horizon_flags, list_runs,
     open_run, warning_metrics, write_run,
 )
+from drivefail_core.constants import GRID_T_A_DEG, GRID_T_S_KMH
 from drivefail_core.runs import BUDGETS, hazard_column
 from drivefail_core.testing import frame_marker, synthetic_frames, synthetic_heads, write_synthetic_run
 
@@ -48,7 +49,7 @@ def test_synthetic_frames_are_plausible_and_deterministic():
     assert df["lat"].between(59.9, 60.4).all() and df["lon"].between(24.5, 25.4).all()
     assert (df.groupby("drive_id")["t"].diff().dropna() == 0.25).all()
     heads = synthetic_heads()
-    assert {h["kind"] for h in heads} == {"paper", "grid"} and len(heads) == 25
+    assert {h["kind"] for h in heads} == {"paper", "grid"} and len(heads) == len(GRID_T_A_DEG) * len(GRID_T_S_KMH)
     assert all(h["column"] in df for h in heads)
     assert {"scene_weather", "scene_traffic", "scene_curvature_1pm"} <= set(df.columns)
     m = compute_metrics(df, {"hazard_heads": heads})

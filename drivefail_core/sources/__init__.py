@@ -11,7 +11,7 @@ import inspect
 from pathlib import Path
 
 from ..drive import Drive
-from ..errors import DrivefailError
+from ..errors import BadDataError, DrivefailError, NotFoundError
 from . import comma2k19, drive360, native, udacity
 from ._io import read_json
 
@@ -27,7 +27,7 @@ def detect_format(path) -> str:
     """The format name of a drive path; DrivefailError if the path is missing or not recognised."""
     path = Path(path)
     if not path.exists():
-        raise DrivefailError(f"{path}: no such file or folder")
+        raise NotFoundError(f"{path}: no such file or folder")
     if native.is_native(path):
         return "native"
     if comma2k19.is_comma2k19(path):
@@ -41,20 +41,20 @@ def detect_format(path) -> str:
 
         if {"t", "steer_deg", "speed_kmh"} & set(header_fields(path)):
             return "native"
-    raise DrivefailError(
+    raise BadDataError(
         f"{path}: unknown drive format; expected a native drive folder (signals.parquet or "
         "signals.csv), a Drive360 CSV, a comma2k19 segment folder (processed_log/) or a Udacity "
-        "interpolated.csv / driving_log.csv (see docs/formats.md)")
+        "interpolated.csv / driving_log.csv (see docs/formats.md)", path=path)
 
 
 def _module(path, format: str):
     if format == "auto":
         format = detect_format(path)
     elif format not in FORMATS:
-        raise DrivefailError(f"unknown format {format!r}; expected auto, "
-                             + ", ".join(FORMATS))
+        raise BadDataError(f"unknown format {format!r}; expected auto, "
+                           + ", ".join(FORMATS))
     if not Path(path).exists():
-        raise DrivefailError(f"{path}: no such file or folder")
+        raise NotFoundError(f"{path}: no such file or folder")
     return FORMATS[format]
 
 
@@ -64,8 +64,8 @@ def _call(mod, fn_name: str, path, options: dict):
     unknown = sorted(set(options) - set(known))
     if unknown:
         name = mod.__name__.rsplit(".", 1)[-1]
-        raise DrivefailError(f"{path}: option(s) {', '.join(unknown)} do not apply to {name} "
-                             f"drives; {name} takes: {', '.join(known) or 'no options'}")
+        raise BadDataError(f"{path}: option(s) {', '.join(unknown)} do not apply to {name} "
+                           f"drives; {name} takes: {', '.join(known) or 'no options'}", path=path)
     return fn(Path(path), **options)
 
 
@@ -93,11 +93,11 @@ def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[st
     """
     folder = Path(folder)
     if not folder.is_dir():
-        raise DrivefailError(f"{folder}: no such dataset folder")
+        raise NotFoundError(f"{folder}: no such dataset folder")
     split_file = folder / "splits.json"
     if not split_file.is_file():
-        raise DrivefailError(f"{split_file}: missing; a dataset needs a split manifest "
-                             '{"1": [drive ids], "2": [...], "3": [...]}')
+        raise NotFoundError(f"{split_file}: missing; a dataset needs a split manifest "
+                            '{"1": [drive ids], "2": [...], "3": [...]}')
     raw = read_json(split_file)
     drives: dict[str, Drive] = {}
     unknown: dict[str, DrivefailError] = {}  # sub-folders that are no drive (yet): see below
@@ -109,34 +109,34 @@ def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[st
             continue
         for d in load_drives(sub, **options):
             if d.drive_id in drives:
-                raise DrivefailError(f"{sub}: drive id {d.drive_id!r} is also used by "
-                                     f"{drives[d.drive_id].path}; drive ids must be unique")
+                raise BadDataError(f"{sub}: drive id {d.drive_id!r} is also used by "
+                                   f"{drives[d.drive_id].path}; drive ids must be unique", path=sub)
             drives[d.drive_id] = d
     if not drives:
-        raise DrivefailError(f"{folder}: no drive folders in this dataset")
+        raise BadDataError(f"{folder}: no drive folders in this dataset", path=folder)
     return drives, _check_splits(raw, split_file, drives, unknown)
 
 
 def _check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[str, list[str]]:
     keys = sorted(map(str, raw))
     if keys != ["1", "2", "3"]:
-        raise DrivefailError(f"{where}: keys are {keys}; expected exactly \"1\", \"2\", \"3\" "
-                             "(train driving model / train failure predictor / evaluate)")
+        raise BadDataError(f"{where}: keys are {keys}; expected exactly \"1\", \"2\", \"3\" "
+                           "(train driving model / train failure predictor / evaluate)", path=where)
     splits: dict[str, list[str]] = {}
     seen: dict[str, str] = {}
     for k in ("1", "2", "3"):
         ids = raw[k]
         if not isinstance(ids, list) or not ids or not all(isinstance(i, str) for i in ids):
-            raise DrivefailError(f"{where}: split {k!r} must be a non-empty list of drive ids")
+            raise BadDataError(f"{where}: split {k!r} must be a non-empty list of drive ids", path=where)
         for i in ids:
             if i in seen:
-                raise DrivefailError(f"{where}: drive {i!r} is in split {seen[i]!r} and {k!r}; "
-                                     "the splits must be disjoint")
+                raise BadDataError(f"{where}: drive {i!r} is in split {seen[i]!r} and {k!r}; "
+                                   "the splits must be disjoint", path=where)
             if i not in drives and i in unknown:
                 raise unknown[i]  # a folder of that name exists: say what is wrong with it
             if i not in drives:
-                raise DrivefailError(f"{where}: split {k!r} names drive {i!r}, which is not in "
-                                     f"{where.parent} (found: {', '.join(sorted(drives))})")
+                raise BadDataError(f"{where}: split {k!r} names drive {i!r}, which is not in "
+                                   f"{where.parent} (found: {', '.join(sorted(drives))})", path=where)
             seen[i] = k
         splits[k] = list(ids)
     return splits

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..errors import DrivefailError
+from ..errors import BadDataError, NotFoundError
 
 
 def read_csv(path: Path, **kw) -> pd.DataFrame:
@@ -20,16 +20,16 @@ def read_csv(path: Path, **kw) -> pd.DataFrame:
     try:
         df = pd.read_csv(path, **kw)
     except pd.errors.EmptyDataError:
-        raise DrivefailError(f"{path}: empty file; expected a CSV table of signals") from None
+        raise BadDataError(f"{path}: empty file; expected a CSV table of signals", path=path) from None
     except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
-        raise DrivefailError(f"{path}: not a readable CSV table ({_first_line(e)})") from None
+        raise BadDataError(f"{path}: not a readable CSV table ({_first_line(e)})", path=path) from None
     first = 1 if kw.get("header", "infer") is None else 2
     if first == 2:  # pandas renames a repeated name to "name.1": catch it in the raw header
         names = _raw_header(path)
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise DrivefailError(f"{path}: duplicate column(s) {', '.join(map(repr, dup))} in "
-                                 "the header; each column must appear once")
+            raise BadDataError(f"{path}: duplicate column(s) {', '.join(map(repr, dup))} in "
+                               "the header; each column must appear once", path=path)
     df.index = np.arange(first, first + len(df))
     return df
 
@@ -38,7 +38,7 @@ def read_parquet(path: Path) -> pd.DataFrame:
     try:
         df = pd.read_parquet(path)
     except Exception as e:  # pyarrow raises several types for a damaged file
-        raise DrivefailError(f"{path}: not a readable Parquet file ({_first_line(e)})") from None
+        raise BadDataError(f"{path}: not a readable Parquet file ({_first_line(e)})", path=path) from None
     return df.reset_index(drop=True)
 
 
@@ -46,9 +46,9 @@ def read_json(path: Path) -> dict:
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise DrivefailError(f"{path}: not readable JSON ({_first_line(e)})") from None
+        raise BadDataError(f"{path}: not readable JSON ({_first_line(e)})", path=path) from None
     if not isinstance(data, dict):
-        raise DrivefailError(f"{path}: expected a JSON object {{...}}, got {type(data).__name__}")
+        raise BadDataError(f"{path}: expected a JSON object {{...}}, got {type(data).__name__}", path=path)
     return data
 
 
@@ -111,8 +111,8 @@ def resolve_images(rel: pd.Series, root: Path, where, row_label: str = "line",
     """
     if rel.isna().any():
         i = int(np.flatnonzero(rel.isna().to_numpy())[0])
-        raise DrivefailError(f"{where}: image column {rel.name!r} is empty at {row_label} "
-                             f"{rel.index[i]}")
+        raise BadDataError(f"{where}: image column {rel.name!r} is empty at {row_label} "
+                           f"{rel.index[i]}", path=where)
     guesses = [rel.astype(str)]
     if candidates is not None:
         guesses.append(candidates.astype(str))
@@ -139,5 +139,5 @@ def resolve_images(rel: pd.Series, root: Path, where, row_label: str = "line",
     if not found.any():
         return None, f"{rel.name} images not found under {root}"
     i = int(np.flatnonzero(~found)[0])
-    raise DrivefailError(f"{where}: image {rel.iloc[i]!r} ({row_label} {rel.index[i]}) not found "
-                         f"under {root}, though other images are there")
+    raise NotFoundError(f"{where}: image {rel.iloc[i]!r} ({row_label} {rel.index[i]}) not found "
+                        f"under {root}, though other images are there")

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..drive import Drive, STEP_S, make_drive
-from ..errors import DrivefailError
+from ..errors import BadDataError, NotFoundError
 from ..frames import probe_video
 
 SPEED = "processed_log/CAN/speed"
@@ -31,14 +31,14 @@ def is_comma2k19(path: Path) -> bool:
 def _array(folder: Path, rel: str, ndim: tuple[int, ...]) -> np.ndarray:
     f = folder / rel
     if not f.is_file():
-        raise DrivefailError(f"{f}: missing; a comma2k19 segment needs {rel}")
+        raise NotFoundError(f"{f}: missing; a comma2k19 segment needs {rel}")
     try:
         a = np.load(f, allow_pickle=False)
     except Exception as e:  # not .npy: numpy raises ValueError/OSError/EOFError/...
-        raise DrivefailError(f"{f}: not a numpy array file ({str(e).splitlines()[0]})") from None
+        raise BadDataError(f"{f}: not a numpy array file ({str(e).splitlines()[0]})", path=f) from None
     if a.ndim not in ndim or a.dtype.kind not in "iuf":
-        raise DrivefailError(f"{f}: array of shape {a.shape} and type {a.dtype}; expected a "
-                             f"numeric array with {' or '.join(map(str, ndim))} dimension(s)")
+        raise BadDataError(f"{f}: array of shape {a.shape} and type {a.dtype}; expected a "
+                           f"numeric array with {' or '.join(map(str, ndim))} dimension(s)", path=f)
     return a.astype(np.float64)
 
 
@@ -46,19 +46,19 @@ def _stream(folder: Path, rel: str, cols: int | None) -> tuple[np.ndarray, np.nd
     t = _array(folder, rel + "/t", (1,))
     v = _array(folder, rel + "/value", (1, 2))
     if len(v) != len(t):
-        raise DrivefailError(f"{folder / rel}: 'value' has {len(v)} rows but 't' has {len(t)}; "
-                             "expected one value per time")
+        raise BadDataError(f"{folder / rel}: 'value' has {len(v)} rows but 't' has {len(t)}; "
+                           "expected one value per time")
     if v.ndim == 2 and cols is not None and v.shape[1] < cols:
-        raise DrivefailError(f"{folder / rel}/value: {v.shape[1]} column(s); expected {cols}")
+        raise BadDataError(f"{folder / rel}/value: {v.shape[1]} column(s); expected {cols}")
     if len(t) < 2:
-        raise DrivefailError(f"{folder / rel}/t: {len(t)} sample(s); expected a recording")
+        raise BadDataError(f"{folder / rel}/t: {len(t)} sample(s); expected a recording")
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
-        raise DrivefailError(f"{folder / rel}/t: not a finite time at index {bad[0]}")
+        raise BadDataError(f"{folder / rel}/t: not a finite time at index {bad[0]}")
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
-        raise DrivefailError(f"{folder / rel}/t: time does not increase at index {back[0] + 1} "
-                             f"({t[back[0] + 1]:.6f} after {t[back[0]]:.6f})")
+        raise BadDataError(f"{folder / rel}/t: time does not increase at index {back[0] + 1} "
+                           f"({t[back[0] + 1]:.6f} after {t[back[0]]:.6f})")
     return t, v
 
 
@@ -72,7 +72,7 @@ def load(path, *, drive_id: str | None = None, video: bool = True) -> Drive:
     lo, hi = max(t_sp[0], t_st[0]), min(t_sp[-1], t_st[-1])
     keep = (t_sp >= lo) & (t_sp <= hi)
     if keep.sum() < 2:
-        raise DrivefailError(f"{folder}: the speed and steering recordings do not overlap in time")
+        raise BadDataError(f"{folder}: the speed and steering recordings do not overlap in time", path=folder)
     t = t_sp[keep]
     df = pd.DataFrame({"t": t,
                        "steer_deg": np.interp(t, t_st, steer_deg),
@@ -107,10 +107,10 @@ def _align_video(drive: Drive, folder: Path, video_path: Path) -> None:
     off = np.abs(frame_times[j] - t_abs)
     if off.max() > STEP_S:
         i = int(off.argmax())
-        raise DrivefailError(f"{folder / FRAME_TIMES}: no video frame within {STEP_S:g} s of "
-                             f"t = {drive.signals['t'].iloc[i]:g} s (the video covers "
-                             f"{frame_times[0] - drive.meta['t0']:.2f} s to "
-                             f"{frame_times[-1] - drive.meta['t0']:.2f} s of the drive)")
+        raise BadDataError(f"{folder / FRAME_TIMES}: no video frame within {STEP_S:g} s of "
+                           f"t = {drive.signals['t'].iloc[i]:g} s (the video covers "
+                           f"{frame_times[0] - drive.meta['t0']:.2f} s to "
+                           f"{frame_times[-1] - drive.meta['t0']:.2f} s of the drive)")
     drive.signals["frame"] = j.astype(np.int64)
     drive.meta["video_frames"] = int(len(frame_times))
     drive.meta["fps"] = float(1.0 / np.median(np.diff(frame_times)))

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..drive import Drive, make_drive, numeric_column
-from ..errors import DrivefailError
+from ..errors import BadDataError, DrivefailError, NotFoundError
 from ._io import header_fields, read_csv, resolve_images
 
 REQUIRED = ("chapter", "canSteering", "canSpeed")
@@ -33,8 +33,8 @@ def _csv_of(path: Path) -> Path:
         return path
     found = [p for p in sorted(path.glob("*.csv")) if _is_drive360_csv(p)]
     if len(found) != 1:
-        raise DrivefailError(f"{path}: {'no' if not found else len(found)} Drive360 CSV files in "
-                             "this folder; pass the CSV itself")
+        raise NotFoundError(f"{path}: {'no' if not found else len(found)} Drive360 CSV files in "
+                            "this folder; pass the CSV itself")
     return found[0]
 
 
@@ -52,20 +52,20 @@ def is_drive360(path: Path) -> bool:
 def _read(path: Path, speed_unit: str):
     csv = _csv_of(path)
     if speed_unit not in SPEED_UNITS:
-        raise DrivefailError(f"speed_unit {speed_unit!r} not known; expected one of "
-                             + ", ".join(SPEED_UNITS))
+        raise BadDataError(f"speed_unit {speed_unit!r} not known; expected one of "
+                           + ", ".join(SPEED_UNITS))
     df = read_csv(csv, low_memory=False)
     dup = df.columns[df.columns.duplicated()].unique().tolist()
     missing = [c for c in REQUIRED if c not in df.columns]
     if dup or missing:
         what = f"duplicate column(s) {dup}" if dup else f"missing column(s) {missing}"
-        raise DrivefailError(f"{csv}: {what}; a Drive360 CSV needs {', '.join(REQUIRED)}")
+        raise BadDataError(f"{csv}: {what}; a Drive360 CSV needs {', '.join(REQUIRED)}", path=csv)
     if df.empty:
-        raise DrivefailError(f"{csv}: no rows; expected Drive360 samples")
+        raise BadDataError(f"{csv}: no rows; expected Drive360 samples", path=csv)
     chapter = numeric_column(df, "chapter", csv, "line")
     if np.isnan(chapter).any():
         i = int(np.flatnonzero(np.isnan(chapter))[0])
-        raise DrivefailError(f"{csv}: column 'chapter' is empty at line {df.index[i]}")
+        raise BadDataError(f"{csv}: column 'chapter' is empty at line {df.index[i]}", path=csv, column='chapter')
     return csv, df, chapter
 
 
@@ -84,16 +84,16 @@ def load(path, *, chapter=None, speed_unit: str = "ms", camera: str | None = "ca
     if chapter is None:
         if len(present) > 1:
             shown = ", ".join(map(str, present[:10])) + (", …" if len(present) > 10 else "")
-            raise DrivefailError(f"{csv}: holds {len(present)} chapters ({shown}); pass "
-                                 "chapter=N to load one, or load_drives() for all")
+            raise BadDataError(f"{csv}: holds {len(present)} chapters ({shown}); pass "
+                               "chapter=N to load one, or load_drives() for all", path=csv)
         chapter = present[0]
     try:
         want = float(chapter)
     except (TypeError, ValueError):
-        raise DrivefailError(f"chapter {chapter!r}: expected a chapter number") from None
+        raise BadDataError(f"chapter {chapter!r}: expected a chapter number") from None
     if want not in set(ch.tolist()):
-        raise DrivefailError(f"{csv}: no chapter {chapter}; chapters are "
-                             + ", ".join(map(str, present[:20])))
+        raise BadDataError(f"{csv}: no chapter {chapter}; chapters are "
+                           + ", ".join(map(str, present[:20])), path=csv)
     return _chapter(csv, df[ch == want], _label(want), speed_unit, camera, data_root, rate_hz)
 
 
@@ -116,7 +116,7 @@ def _chapter(csv: Path, part: pd.DataFrame, chapter, speed_unit, camera, data_ro
         t = numeric_column(part, "t", csv, "line")
     else:
         if not rate_hz or rate_hz <= 0:
-            raise DrivefailError(f"rate_hz must be > 0 (got {rate_hz!r})")
+            raise BadDataError(f"rate_hz must be > 0 (got {rate_hz!r})")
         t = np.arange(len(part)) / float(rate_hz)
     out = pd.DataFrame({
         "t": t,
@@ -130,9 +130,9 @@ def _chapter(csv: Path, part: pd.DataFrame, chapter, speed_unit, camera, data_ro
     if camera is not None:
         if camera not in part.columns:
             if camera != "cameraFront":
-                raise DrivefailError(f"{csv}: no image column {camera!r}; image columns here: "
-                                     + (", ".join(c for c in CAMERAS if c in part.columns)
-                                        or "none"))
+                raise BadDataError(f"{csv}: no image column {camera!r}; image columns here: "
+                                   + (", ".join(c for c in CAMERAS if c in part.columns)
+                                        or "none"), path=csv, column=camera)
         else:
             root = Path(data_root) if data_root is not None else csv.parent
             # the starter kit joins data_dir + path, so a path may start with "/"
@@ -149,6 +149,7 @@ def _chapter(csv: Path, part: pd.DataFrame, chapter, speed_unit, camera, data_ro
         # make_drive names steer_deg/speed_kmh; say which Drive360 column that is
         msg = str(e).replace("'steer_deg'", "'canSteering' (steer_deg)")
         msg = msg.replace("'speed_kmh'", f"'canSpeed' (speed_kmh, read as {speed_unit})")
-        raise DrivefailError(msg) from None
+        raise BadDataError(msg, path=csv, column=getattr(e, 'column', None),
+                           row=getattr(e, 'row', None)) from None
     drive.path = csv
     return drive

@@ -7,16 +7,15 @@ default the first ``t``; ``fps`` from drive.json, default the video's own).
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .. import atomic
 from ..drive import Drive, make_drive
-from ..errors import DrivefailError
+from ..errors import BadDataError
 from ..frames import probe_video
 from ._io import read_csv, read_json, read_parquet
 
@@ -37,7 +36,7 @@ def load(path, *, drive_id: str | None = None) -> Drive:
         folder = path
         signals_file = next((folder / n for n in SIGNAL_FILES if (folder / n).is_file()), None)
         if signals_file is None:
-            raise DrivefailError(f"{folder}: no signals.parquet or signals.csv in this folder")
+            raise BadDataError(f"{folder}: no signals.parquet or signals.csv in this folder", path=folder)
         bundled = True
     else:
         folder, signals_file, bundled = path.parent, path, path.name in SIGNAL_FILES
@@ -54,12 +53,12 @@ def load(path, *, drive_id: str | None = None) -> Drive:
     if bundled:
         name = meta.get("video", "video.mp4")
         if not isinstance(name, str):
-            raise DrivefailError(f"{folder / 'drive.json'}: 'video' must be a file name")
+            raise BadDataError(f"{folder / 'drive.json'}: 'video' must be a file name")
         if (folder / name).is_file():
             video = folder / name
         elif "video" in meta:
-            raise DrivefailError(f"{folder / 'drive.json'}: names video {name!r}, "
-                                 f"which is not in {folder}")
+            raise BadDataError(f"{folder / 'drive.json'}: names video {name!r}, "
+                               f"which is not in {folder}")
 
     did = drive_id or meta.get("drive_id") or (folder.name if bundled else signals_file.stem)
     if video is None and "frame" in df.columns:
@@ -77,27 +76,27 @@ def _align_video(drive: Drive, video: Path, meta: dict, folder: Path) -> None:
     if "frame" not in sig.columns:
         fps = meta.get("fps", video_fps)
         if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
-            raise DrivefailError(f"{video}: frame rate unknown (got {fps!r}); put \"fps\" in "
-                                 f"{folder / 'drive.json'} or a 'frame' column in the signals")
+            raise BadDataError(f"{video}: frame rate unknown (got {fps!r}); put \"fps\" in "
+                               f"{folder / 'drive.json'} or a 'frame' column in the signals", path=video)
         t0 = meta.get("video_t0", drive.meta["t0"])
         if isinstance(t0, bool) or not isinstance(t0, (int, float)):
-            raise DrivefailError(f"{folder / 'drive.json'}: 'video_t0' must be a time in seconds "
-                                 f"on the signals' clock (got {t0!r})")
+            raise BadDataError(f"{folder / 'drive.json'}: 'video_t0' must be a time in seconds "
+                               f"on the signals' clock (got {t0!r})")
         frame = np.round((sig["t"].to_numpy() + drive.meta["t0"] - float(t0)) * fps)
         # a last sample that falls a frame past the end is a rounding matter, not a mismatch
         if frame.min() < -1 or frame.max() > n_frames:
-            raise DrivefailError(
+            raise BadDataError(
                 f"{video}: the signals run from {sig['t'].iloc[0]:g} s to {sig['t'].iloc[-1]:g} s "
                 f"but the video covers {n_frames / fps:.2f} s ({n_frames} frames at {fps:g} fps); "
-                "trim the signals or give 'frame' indices")
+                "trim the signals or give 'frame' indices", path=video)
         sig["frame"] = np.clip(frame, 0, n_frames - 1).astype(np.int64)
         drive.meta.setdefault("fps", float(fps))
     else:
         bad = np.flatnonzero(sig["frame"].to_numpy() >= n_frames)
         if bad.size:
             i = bad[0]
-            raise DrivefailError(f"{video}: has {n_frames} frames, but the signals ask for frame "
-                                 f"{int(sig['frame'].iloc[i])} at t = {sig['t'].iloc[i]:g} s")
+            raise BadDataError(f"{video}: has {n_frames} frames, but the signals ask for frame "
+                               f"{int(sig['frame'].iloc[i])} at t = {sig['t'].iloc[i]:g} s", path=video)
         drive.meta.setdefault("fps", video_fps)
     drive.meta["video_frames"] = n_frames
 
@@ -110,34 +109,14 @@ def write_native_drive(folder, signals: pd.DataFrame, meta: dict | None = None,
     folder is replaced. ``video_src`` is copied (or moved with ``move_video=True``).
     """
     folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.tmp-", dir=folder.parent))
-    try:
+    with atomic.staged_dir(folder) as tmp:
         signals.to_parquet(tmp / "signals.parquet", index=False)
         m = {"drive_id": folder.name, **(meta or {})}
         (tmp / "drive.json").write_text(json.dumps(m, indent=2, default=_json_default),
                                         encoding="utf-8")
         if video_src is not None:
             (shutil.move if move_video else shutil.copyfile)(str(video_src), tmp / "video.mp4")
-        _swap_in(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return folder
-
-
-def _swap_in(tmp: Path, folder: Path) -> None:
-    if not folder.exists():
-        os.replace(tmp, folder)
-        return
-    old = folder.with_name(f".{folder.name}.old-{os.getpid()}")
-    os.replace(folder, old)
-    try:
-        os.replace(tmp, folder)
-    except BaseException:
-        os.replace(old, folder)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
 
 
 def _json_default(o):

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from ..drive import Drive, make_drive, numeric_column
-from ..errors import DrivefailError
+from ..errors import BadDataError, DrivefailError
 from ._io import header_fields, read_csv, resolve_images
 
 CHALLENGE_FILE = "interpolated.csv"
@@ -49,7 +49,7 @@ def _csv_of(path: Path) -> Path:
         for name in (CHALLENGE_FILE, SIM_FILE):
             if (path / name).is_file():
                 return path / name
-        raise DrivefailError(f"{path}: no {CHALLENGE_FILE} or {SIM_FILE} in this folder")
+        raise BadDataError(f"{path}: no {CHALLENGE_FILE} or {SIM_FILE} in this folder", path=path)
     return path
 
 
@@ -70,9 +70,9 @@ def load(path, *, camera: str = "center", steer_scale_deg: float = 25.0,
         elif csv.name == CHALLENGE_FILE:
             kind = "challenge"
         else:
-            raise DrivefailError(f"{csv}: not a Udacity CSV; expected the Challenge 2 header "
-                                 f"({','.join(CHALLENGE_COLS)},…) or the simulator's columns "
-                                 f"{','.join(SIM_COLS)}")
+            raise BadDataError(f"{csv}: not a Udacity CSV; expected the Challenge 2 header "
+                               f"({','.join(CHALLENGE_COLS)},…) or the simulator's columns "
+                               f"{','.join(SIM_COLS)}", path=csv)
     did = drive_id or (csv.parent.name if csv.name in (CHALLENGE_FILE, SIM_FILE) else csv.stem)
     if kind == "challenge":
         return _challenge(csv, camera, did)
@@ -83,27 +83,27 @@ def _challenge(csv: Path, camera: str, did: str) -> Drive:
     df = read_csv(csv, low_memory=False)
     missing = [c for c in CHALLENGE_COLS if c not in df.columns]
     if missing:
-        raise DrivefailError(f"{csv}: missing column(s) {missing}; a Challenge 2 "
-                             "interpolated.csv has index,timestamp,width,height,frame_id,"
-                             "filename,angle,torque,speed,lat,long,alt")
+        raise BadDataError(f"{csv}: missing column(s) {missing}; a Challenge 2 "
+                           "interpolated.csv has index,timestamp,width,height,frame_id,"
+                           "filename,angle,torque,speed,lat,long,alt", path=csv)
     cams = sorted(map(str, df["frame_id"].dropna().unique()))
     part = df[df["frame_id"].astype(str) == f"{camera}_camera"]
     if part.empty:
-        raise DrivefailError(f"{csv}: no rows with frame_id '{camera}_camera'; "
-                             f"frame_id values: {', '.join(cams) or 'none'}")
+        raise BadDataError(f"{csv}: no rows with frame_id '{camera}_camera'; "
+                           f"frame_id values: {', '.join(cams) or 'none'}", path=csv)
     values = {c: numeric_column(part, c, csv, "line")
               for c in ("angle", "speed", "torque", "lat", "long") if c in part.columns}
     zero = np.logical_and.reduce([np.nan_to_num(v, nan=0.0) == 0 for v in values.values()])
     first = int(np.argmin(zero)) if not zero.all() else len(zero)
     if first == len(zero):
-        raise DrivefailError(f"{csv}: every {camera}_camera row is zero; no recorded signals")
+        raise BadDataError(f"{csv}: every {camera}_camera row is zero; no recorded signals", path=csv)
     part = part.iloc[first:]
     values = {c: v[first:] for c, v in values.items()}
     ts = pd.to_numeric(part["timestamp"], errors="coerce")
     if ts.isna().any():
         numeric_column(part, "timestamp", csv, "line")  # raises naming the line
         i = int(np.flatnonzero(ts.isna().to_numpy())[0])
-        raise DrivefailError(f"{csv}: column 'timestamp' is empty at line {part.index[i]}")
+        raise BadDataError(f"{csv}: column 'timestamp' is empty at line {part.index[i]}", path=csv, column='timestamp')
     # subtract in integers: ns since 1970 do not fit a float64 exactly
     ts_int = ts.to_numpy().astype(np.int64) if ts.dtype.kind in "iu" else ts.to_numpy()
     out = pd.DataFrame({
@@ -124,18 +124,18 @@ def _challenge(csv: Path, camera: str, did: str) -> Drive:
 
 def _sim(csv: Path, camera: str, steer_scale_deg: float, rate_hz, did: str) -> Drive:
     if camera not in ("center", "left", "right"):
-        raise DrivefailError(f"camera {camera!r}: the simulator records center, left, right")
+        raise BadDataError(f"camera {camera!r}: the simulator records center, left, right")
     has_header = header_fields(csv)[:len(SIM_COLS)] == list(SIM_COLS)
     df = read_csv(csv, header=0 if has_header else None, low_memory=False)
     if df.shape[1] != len(SIM_COLS):
-        raise DrivefailError(f"{csv}: {df.shape[1]} column(s); a simulator driving_log.csv has "
-                             f"{len(SIM_COLS)}: {','.join(SIM_COLS)}")
+        raise BadDataError(f"{csv}: {df.shape[1]} column(s); a simulator driving_log.csv has "
+                           f"{len(SIM_COLS)}: {','.join(SIM_COLS)}", path=csv)
     df.columns = list(SIM_COLS)
     images = df[camera].astype(str).str.strip()
     names = images.str.replace("\\", "/", regex=False).str.rsplit("/", n=1).str[-1]
     if rate_hz is not None:
         if not rate_hz > 0:
-            raise DrivefailError(f"rate_hz must be > 0 (got {rate_hz!r})")
+            raise BadDataError(f"rate_hz must be > 0 (got {rate_hz!r})")
         t = np.arange(len(df)) / float(rate_hz)
     else:
         t = _times_from_names(names, csv, df.index)
@@ -159,15 +159,15 @@ def _times_from_names(names: pd.Series, csv: Path, index) -> np.ndarray:
     bad = parts.isna().any(axis=1).to_numpy()
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise DrivefailError(f"{csv}: image name {names.iloc[i]!r} (line {index[i]}) holds no "
-                             "time (expected *_YYYY_MM_DD_HH_MM_SS_mmm.jpg); pass rate_hz=…")
+        raise BadDataError(f"{csv}: image name {names.iloc[i]!r} (line {index[i]}) holds no "
+                           "time (expected *_YYYY_MM_DD_HH_MM_SS_mmm.jpg); pass rate_hz=…", path=csv)
     stamp = pd.to_datetime(parts[0] + "-" + parts[1] + "-" + parts[2] + " " + parts[3] + ":"
                            + parts[4] + ":" + parts[5] + "." + parts[6],
                            format="%Y-%m-%d %H:%M:%S.%f", errors="coerce")
     if stamp.isna().any():
         i = int(np.flatnonzero(stamp.isna().to_numpy())[0])
-        raise DrivefailError(f"{csv}: image name {names.iloc[i]!r} (line {index[i]}) holds an "
-                             "invalid date")
+        raise BadDataError(f"{csv}: image name {names.iloc[i]!r} (line {index[i]}) holds an "
+                           "invalid date", path=csv)
     ns = stamp.to_numpy().astype("datetime64[ns]").astype(np.int64)
     return (ns - ns[0]) / 1e9
 
@@ -180,4 +180,5 @@ def _make(out: pd.DataFrame, did: str, csv: Path, meta: dict, names: dict) -> Dr
         msg = str(e)
         for ours, theirs in names.items():
             msg = msg.replace(f"'{ours}'", f"'{theirs}' ({ours})")
-        raise DrivefailError(msg) from None
+        raise BadDataError(msg, path=csv, column=getattr(e, 'column', None),
+                           row=getattr(e, 'row', None)) from None

@@ -16,7 +16,7 @@ import numpy as np
 
 from .network import INTERSECTION_DEGREE, RoadNetwork
 
-FPS = 4
+from ..constants import FPS
 SIM_HZ = 20                # driver and traffic are stepped at 20 Hz, sampled at 4 Hz
 DS_M = 0.5                 # path resolution
 WHEELBASE_M = 2.7

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import atomic
 from ..errors import DrivefailError
 from .driver import FPS, LEAD_NONE_M, STEER_RATIO, WHEELBASE_M, simulate
 
@@ -67,53 +67,48 @@ def _write_drive(task: tuple) -> dict:
     net, camera = _W["net"], _W["camera"]
     rng = drive_rng(seed, index)
     path, fr = simulate(net, _W["graph"], _W["nodes"], minutes, rng)
-    folder = Path(folder)
-    tmp = folder.parent / f".{folder.name}.partial"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    from .camera import H, W
+    # the drive folder appears whole or not at all
+    with atomic.staged_dir(Path(folder)) as tmp:
+        from .camera import H, W
 
-    video = tmp / "video.mp4"
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (W, H))
-    if not writer.isOpened():
-        raise DrivefailError(f"{video}: OpenCV cannot write mp4v video here")
-    n = len(fr.pose)
-    done = 0
-    for i in range(n):
-        writer.write(camera.render(fr.pose[i], fr.objects[i], light=fr.light[i],
-                                   rain=bool(fr.rain[i]), glare=float(fr.glare[i]),
-                                   sun_rel_rad=float(fr.sun_rel_rad[i]), frame_index=i))
-        if i - done >= 47:
-            _tick(i - done)
-            done = i
-    writer.release()
-    _tick(n - done)
+        video = tmp / "video.mp4"
+        writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (W, H))
+        if not writer.isOpened():
+            raise DrivefailError(f"{video}: OpenCV cannot write mp4v video here")
+        n = len(fr.pose)
+        done = 0
+        for i in range(n):
+            writer.write(camera.render(fr.pose[i], fr.objects[i], light=fr.light[i],
+                                       rain=bool(fr.rain[i]), glare=float(fr.glare[i]),
+                                       sun_rel_rad=float(fr.sun_rel_rad[i]), frame_index=i))
+            if i - done >= 47:
+                _tick(i - done)
+                done = i
+        writer.release()
+        _tick(n - done)
 
-    table = pd.DataFrame(fr.table)
-    table.to_parquet(tmp / "signals.parquet", index=False)
-    light = table["scene_light"].value_counts(normalize=True).round(4).to_dict()
-    weather = table["scene_weather"].value_counts(normalize=True).round(4).to_dict()
-    meta = {
-        "drive_id": drive_id,
-        "fps": FPS,
-        "source": SOURCE,
-        "seed": int(seed),
-        "drive_index": int(index),
-        "osm": Path(net.osm).name,
-        "attribution": ATTRIBUTION,
-        "frames": int(n),
-        "duration_s": float(n / FPS),
-        "route_km": round(float(path.length_m) / 1000, 3),
-        "conditions": {"light": light, "weather": weather},
-        "camera": {"width": W, "height": H, "focal_px": 330.0, "height_m": 1.4},
-        "vehicle": {"wheelbase_m": WHEELBASE_M, "steer_ratio": STEER_RATIO},
-        "scene_lead_dist_m_none": LEAD_NONE_M,
-        "generator_version": GENERATOR_VERSION,
-    }
-    (tmp / "drive.json").write_text(json.dumps(meta, indent=2))
-    if folder.exists():
-        shutil.rmtree(folder)
-    os.replace(tmp, folder)
+        table = pd.DataFrame(fr.table)
+        table.to_parquet(tmp / "signals.parquet", index=False)
+        light = table["scene_light"].value_counts(normalize=True).round(4).to_dict()
+        weather = table["scene_weather"].value_counts(normalize=True).round(4).to_dict()
+        meta = {
+            "drive_id": drive_id,
+            "fps": FPS,
+            "source": SOURCE,
+            "seed": int(seed),
+            "drive_index": int(index),
+            "osm": Path(net.osm).name,
+            "attribution": ATTRIBUTION,
+            "frames": int(n),
+            "duration_s": float(n / FPS),
+            "route_km": round(float(path.length_m) / 1000, 3),
+            "conditions": {"light": light, "weather": weather},
+            "camera": {"width": W, "height": H, "focal_px": 330.0, "height_m": 1.4},
+            "vehicle": {"wheelbase_m": WHEELBASE_M, "steer_ratio": STEER_RATIO},
+            "scene_lead_dist_m_none": LEAD_NONE_M,
+            "generator_version": GENERATOR_VERSION,
+        }
+        (tmp / "drive.json").write_text(json.dumps(meta, indent=2))
     return meta
 
 
@@ -225,14 +220,11 @@ def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int =
     stem = Path(net.osm).name.split(".")[0].lower().replace(" ", "_") or "osm"
     ids = [f"{stem}-s{seed}-{i:03d}" for i in range(drives)]
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    tasks = [(str(tmp / d), d, seed, i, float(minutes)) for i, d in enumerate(ids)]
-    total = drives * max(8, int(round(minutes * 60 * FPS)))
-    workers = max(1, min(int(workers or _cores()), drives))
-    t0 = time.perf_counter()
-    try:
+    with atomic.staged_dir(out) as tmp:
+        tasks = [(str(tmp / d), d, seed, i, float(minutes)) for i, d in enumerate(ids)]
+        total = drives * max(8, int(round(minutes * 60 * FPS)))
+        workers = max(1, min(int(workers or _cores()), drives))
+        t0 = time.perf_counter()
         with tqdm(total=total, unit="frame", desc="generate", disable=not progress,
                   smoothing=0.1) as bar:
             if workers == 1:
@@ -251,16 +243,6 @@ def generate_dataset(out, *, drives: int = 6, minutes: float = 10.0, seed: int =
             "osm": Path(net.osm).name, "attribution": ATTRIBUTION, "fps": FPS,
             "generator_version": GENERATOR_VERSION,
             "generate_s": round(time.perf_counter() - t0, 2), "workers": workers}, indent=2))
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{os.getpid()}"
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

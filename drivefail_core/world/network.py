@@ -14,12 +14,12 @@ import hashlib
 import json
 import os
 import pickle
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .. import atomic
 from ..errors import DrivefailError
 
 EARTH_RADIUS_M = 6_371_008.8
@@ -116,11 +116,8 @@ def load_network(osm: str | os.PathLike | None = None) -> RoadNetwork:
             pass
     net = _parse(path)
     try:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(net, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, cache)
+        atomic.write_with(cache, lambda p: p.write_bytes(
+            pickle.dumps(net, protocol=pickle.HIGHEST_PROTOCOL)), fsync=False)
     except OSError:  # a read-only cache is only slower
         pass
     return net
