@@ -178,24 +178,32 @@ def write_synthetic_video(path, steer_deg, speed_kmh, size: tuple[int, int] = (1
 
 def write_synthetic_run(data_root, run_id: str = "synthetic", n_frames: int = 2000,
                         n_drives: int | None = None, seed: int = 0, *, with_video: bool = False,
-                        grid: bool = True, scenes: bool = True, video_size=(128, 96)):
+                        grid: bool = True, scenes: bool = True, video_size=(128, 96),
+                        drive_names: list[str] | None = None, meta: dict | None = None):
     """Write a synthetic run through :func:`write_run` and return it opened (a ``Run``).
 
     ``with_video``: one small real mp4v video per drive in ``media/`` (frame explorer tests).
+    ``drive_names``: drive ids to use instead of ``sim-0001`` … (any text: the hostile-input
+    tests use markup; the media files keep their plain names). ``meta``: run.json entries to add.
     """
     frames = synthetic_frames(n_frames, n_drives, seed, grid=grid, scenes=scenes, video=with_video)
+    if drive_names is not None:
+        plain = list(pd.unique(frames["drive_id"]))
+        if len(drive_names) != len(plain):
+            raise DrivefailError(f"drive_names: expected {len(plain)} names, got {len(drive_names)}")
+        frames["drive_id"] = frames["drive_id"].map(dict(zip(plain, drive_names)))
     ids = list(pd.unique(frames["drive_id"]))
     meta = {
         "source": "synthetic", "splits": {"1": [], "2": [], "3": ids},
         "config": {"generator": "drivefail_core.testing.synthetic_frames", "seed": seed,
                    "n_frames": int(n_frames)},
         "fps": FPS, "horizon": HORIZON, "mc_passes": 20, "hazard_heads": synthetic_heads(grid),
+        **(meta or {}),
     }
     with tempfile.TemporaryDirectory(prefix="drivefail-synth-") as tmp:
         media = {}
         if with_video:
-            for drive_id, rows in frames.groupby("drive_id", sort=False):
-                rel = f"media/{drive_id}.mp4"
+            for rel, rows in frames.groupby("video", sort=False):
                 media[rel] = write_synthetic_video(Path(tmp) / rel, rows["steer_deg"].to_numpy(),
                                                    rows["speed_kmh"].to_numpy(), video_size)
         path = write_run(data_root, run_id, frames, meta, media=media)
