@@ -135,8 +135,8 @@ def _check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[s
             if i not in drives and i in unknown:
                 raise unknown[i]  # a folder of that name exists: say what is wrong with it
             if i not in drives:
-                raise BadDataError(f"{where}: split {k!r} names drive {i!r}, which is not in "
-                                   f"{where.parent} (found: {', '.join(sorted(drives))})", path=where)
+                raise NotFoundError(f"{where}: split {k!r} names drive {i!r}, which is not in "
+                                    f"{where.parent} (found: {', '.join(sorted(drives))})")
             seen[i] = k
         splits[k] = list(ids)
     return splits
