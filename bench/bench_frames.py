@@ -47,8 +47,10 @@ def bench_video(path: Path, n: int) -> None:
         def run(idx):
             cap = cv2.VideoCapture(str(path))
             try:
-                f = frames._read_sequential if kind == "seq" else frames._read_seeking
-                return f(cap, path, np.unique(idx), None)
+                read = frames._sequential if kind == "seq" else frames._seeking
+                wanted = np.unique(idx)
+                return frames._stack(read(cap, path, wanted), len(wanted),
+                                     lambda img: frames._prepare(img, None))
             finally:
                 cap.release()
         return run

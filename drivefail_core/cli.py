@@ -5,6 +5,8 @@ User errors (DrivefailError) print one line and exit 1, never a traceback.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -52,8 +54,6 @@ def cmd_report(args) -> int:
 def cmd_generate(args) -> int:
     from .world.generate import generate_dataset
 
-    import json
-
     out = generate_dataset(args.out, drives=args.drives, minutes=args.minutes, seed=args.seed,
                            osm=args.osm, workers=args.workers)
     info = json.loads((out / "dataset.json").read_text())
@@ -65,15 +65,54 @@ def cmd_generate(args) -> int:
 # --- models (issue: models, training, evaluation) -----------------------------------------------
 
 def cmd_train(args) -> int:
-    from .training import train_cli
+    from .sources import load_dataset
+    from .training import get_preset, read_history, train_driving, train_failure
 
-    return train_cli(args) or 0
+    drives, splits = load_dataset(args.dataset)
+    preset = get_preset(args.preset)
+    if args.stage in ("driving", "both"):
+        train_driving(drives, splits, args.out, preset=preset, epochs=args.epochs, seed=args.seed,
+                      pretrained=args.pretrained, resume=args.resume)
+    if args.stage in ("failure", "both"):
+        train_failure(drives, splits, args.out, preset=preset, epochs=args.epochs, seed=args.seed,
+                      resume=args.resume)
+    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one summary
+        for task, h in read_history(args.out).items():
+            last = h["epochs"][-1] if h["epochs"] else {}
+            print(f"{task}: {len(h['epochs'])} epochs, last loss {last.get('loss', math.nan):.4f}, "
+                  f"{last.get('samples_per_s', math.nan):.1f} samples/s → {Path(args.out)}")
+    return 0
+
+
+def _pct(v, digits: int = 0) -> str:
+    return "n/a" if v is None else f"{v:.{digits}%}"  # None: undefined (no failures at all)
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluation import evaluate_cli
+    from .constants import Threshold
+    from .evaluation import evaluate
+    from .sources import load_dataset
 
-    return evaluate_cli(args, data_root=_data_root(args)) or 0
+    drives, splits = load_dataset(args.dataset)
+    run_id = args.run_id or Path(args.dataset).resolve().name
+    path = evaluate(drives, splits, args.models, _data_root(args), run_id=run_id,
+                    source=str(Path(args.dataset).resolve()),
+                    **({} if args.mc_passes is None else {"mc_passes": args.mc_passes}))
+    metrics = json.loads((path / "metrics.json").read_text())
+    m = metrics["mae"]
+    print(f"run {run_id} → {path}\n  MAE steering {m['steer_deg']:.2f} deg, speed "
+          f"{m['speed_kmh']:.2f} km/h ({m['speed_ms']:.3f} m/s) on {metrics['n_frames']} frames")
+    budgets = metrics["budgets"]
+    at = [budgets.index(b) for b in (0.1, 0.25, 0.4) if b in budgets]
+    for th in metrics["thresholds"]:
+        if th["kind"] != "paper":
+            continue
+        red = th["reduction"]
+        row = ", ".join(f"{budgets[i]:.0%}: learned {_pct(red['learned'][i])} / MC "
+                        f"{_pct(red['mc_dropout'][i])}" for i in at)
+        print(f"  {Threshold.of(th['t_a'], th['t_s']).label} failures "
+              f"{_pct(th['failure_rate'], 1)}; removed at {row}")
+    return 0
 
 
 def cmd_demo(args) -> int:
@@ -127,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("dataset")
     s.add_argument("--models", required=True, help="folder written by `drivefail train`")
     s.add_argument("--run-id", default=None)
-    s.add_argument("--mc-passes", type=int, default=20)
+    s.add_argument("--mc-passes", type=int, default=None,
+                   help="MC-dropout passes (default 20)")
     s.set_defaults(func=cmd_evaluate)
 
     s = sub.add_parser("demo", help="generate the embedded dataset, train, evaluate: run `demo`")

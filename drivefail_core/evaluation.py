@@ -7,7 +7,6 @@ window (eq. 1 needs 4 past samples) and are not in the run.
 """
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path
 from typing import Callable
@@ -17,34 +16,34 @@ import numpy as np
 import pandas as pd
 import torch
 
-from .drive import FPS, Drive
+from .constants import FIRST_T, FPS, HORIZON, K, Threshold
+from .drive import Drive
 from .errors import DrivefailError
-from .training import (FIRST_T, HORIZON, Norm, Windows, _split, driving_predictions, load_checkpoint,
-                       load_frames, model_from_checkpoint, predict)
+from .frames import load_frames
+from .models import RCNetConfig
+from .training import (Norm, driving_predictions, load_checkpoint, model_from_checkpoint,
+                       predict_drive, read_history, save_checkpoint, split_drives)
 
 DEFAULT_MC_PASSES = 20
 
 
-def _heads(failure_state: dict) -> tuple[list[dict], list[tuple[str, int, tuple]]]:
+def _heads(config: RCNetConfig) -> tuple[list[dict], list[tuple[str, str, tuple]]]:
     """hazard_heads for run.json and where each column comes from: ("paper", i) / ("grid", (i, j)).
 
     Grid cells that coincide with a paper threshold are left out: the paper head has that column.
     """
-    from .runs import hazard_column
-
     heads, sources = [], []
-    for i, (ta, ts) in enumerate(failure_state["paper_thresholds"]):
-        col = hazard_column(ta, ts)
-        heads.append({"column": col, "t_a": float(ta), "t_s": float(ts), "kind": "paper"})
-        sources.append((col, "paper", (i,)))
+    for i, th in enumerate(map(Threshold._make, config.paper_thresholds)):
+        heads.append({"column": th.column, "t_a": th.t_a_deg, "t_s": th.t_s_kmh, "kind": "paper"})
+        sources.append((th.column, "paper", (i,)))
     taken = {h["column"] for h in heads}
-    for i, ta in enumerate(failure_state["grid_t_a"]):
-        for j, ts in enumerate(failure_state["grid_t_s"]):
-            col = hazard_column(ta, ts)
-            if col in taken:
+    for i, ta in enumerate(config.grid_t_a):
+        for j, ts in enumerate(config.grid_t_s):
+            th = Threshold(ta, ts)
+            if th.column in taken:
                 continue
-            heads.append({"column": col, "t_a": float(ta), "t_s": float(ts), "kind": "grid"})
-            sources.append((col, "grid", (i, j)))
+            heads.append({"column": th.column, "t_a": ta, "t_s": ts, "kind": "grid"})
+            sources.append((th.column, "grid", (i, j)))
     return heads, sources
 
 
@@ -85,13 +84,9 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
     models_dir = Path(models_dir)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     tell = progress or (lambda stage, f: None)
-    driving = load_checkpoint(models_dir / "driving.pt")
-    failure = load_checkpoint(models_dir / "failure.pt")
-    for name, st in (("driving.pt", driving), ("failure.pt", failure)):
-        if not st.get("complete"):
-            raise DrivefailError(f"{models_dir / name}: training not finished "
-                                 "(continue it with `drivefail train --resume`)")
-    set3 = _split(drives, splits, "3")
+    driving = load_checkpoint(models_dir / "driving.pt", complete=True)
+    failure = load_checkpoint(models_dir / "failure.pt", complete=True)
+    set3 = split_drives(drives, splits, "3")
     cfg = driving["config"]
     tell("frames of Dataset 3", 0.0)
     frames = load_frames(set3, cfg["resize"], models_dir / "cache", desc="frames (Dataset 3)")
@@ -101,14 +96,13 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
     tell("failure predictor", 0.6)
     fmodel = model_from_checkpoint(failure)
     norm = Norm(**failure["norm"])
-    heads, sources = _heads(failure)
+    fcfg = fmodel.config
+    heads, sources = _heads(fcfg)
     tables, media = [], {}
     with tempfile.TemporaryDirectory(prefix="drivefail-eval-") as tmp:
         tmp = Path(tmp)
         for d, fr, p in zip(set3, frames, preds):
-            w = Windows([d], [fr], norm)
-            r = predict(fmodel, fr, w.steer[0], w.speed[0], failure["config"]["crop"],
-                        device=device)
+            r = predict_drive(fmodel, d, fr, norm, failure["config"]["crop"], device=device)
             sig = d.signals.iloc[FIRST_T:]
             video, vframe = _video_for(d, tmp)
             rel = f"media/{d.drive_id}.mp4"
@@ -131,46 +125,17 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
             cols["video_frame"] = vframe[FIRST_T:]
             tables.append(pd.DataFrame(cols))
         tell("writing the run", 0.9)
-        hist_path = models_dir / "history.json"
-        history = json.loads(hist_path.read_text()) if hist_path.is_file() else {}
+        history = read_history(models_dir)
         for name, st in (("driving.pt", driving), ("failure.pt", failure)):
-            torch.save(_slim(st), tmp / name)
+            save_checkpoint(tmp / name, _slim(st))
             media[f"models/{name}"] = tmp / name
         meta = {"source": source, "splits": {k: list(v) for k, v in splits.items()},
                 "config": {"preset": cfg["name"], "driving": cfg, "failure": failure["config"],
-                           "k": FIRST_T, "evaluated_from_row": FIRST_T, "device": str(device),
+                           "k": K, "evaluated_from_row": FIRST_T, "device": str(device),
                            "dataset2_labels": failure.get("labels", {}), **(config_extra or {})},
                 "fps": FPS, "horizon": HORIZON, "mc_passes": int(mc_passes),
                 "hazard_heads": heads, "history": history,
-                "grid": {"t_a": list(failure["grid_t_a"]), "t_s": list(failure["grid_t_s"])}}
+                "grid": {"t_a": list(fcfg.grid_t_a), "t_s": list(fcfg.grid_t_s)}}
         path = write_run(data_root, run_id, pd.concat(tables, ignore_index=True), meta, media)
     tell("done", 1.0)
     return path
-
-
-def _pct(v, digits: int = 0) -> str:
-    return "n/a" if v is None else f"{v:.{digits}%}"  # None: undefined (no failures at all)
-
-
-def evaluate_cli(args, data_root) -> int:
-    from .sources import load_dataset
-
-    drives, splits = load_dataset(args.dataset)
-    run_id = args.run_id or Path(args.dataset).resolve().name
-    path = evaluate(drives, splits, args.models, data_root, run_id=run_id,
-                    source=str(Path(args.dataset).resolve()), mc_passes=args.mc_passes)
-    metrics = json.loads((path / "metrics.json").read_text())
-    m = metrics["mae"]
-    print(f"run {run_id} → {path}\n  MAE steering {m['steer_deg']:.2f} deg, speed "
-          f"{m['speed_kmh']:.2f} km/h ({m['speed_ms']:.3f} m/s) on {metrics['n_frames']} frames")
-    budgets = metrics["budgets"]
-    at = [budgets.index(b) for b in (0.1, 0.25, 0.4) if b in budgets]
-    for th in metrics["thresholds"]:
-        if th["kind"] != "paper":
-            continue
-        red = th["reduction"]
-        row = ", ".join(f"{budgets[i]:.0%}: learned {_pct(red['learned'][i])} / MC "
-                        f"{_pct(red['mc_dropout'][i])}" for i in at)
-        print(f"  [{th['t_a']:g}°, {th['t_s']:g} km/h] failures {_pct(th['failure_rate'], 1)}; "
-              f"removed at {row}")
-    return 0

@@ -16,7 +16,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from .errors import DrivefailError
+from . import atomic
+from .errors import DrivefailError, IncompleteError, NotFoundError
 
 RUN_ID = "demo"
 DEMO_DATASET = {"drives": 6, "minutes": 10.0, "seed": 0}  # ≈ 14,400 frames at 4 Hz
@@ -41,9 +42,15 @@ def _read_stamp(folder: Path) -> dict | None:
 
 
 def _write_stamp(folder: Path, obj: dict) -> None:
-    tmp = folder / f".{STAMP}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, folder / STAMP)
+    atomic.write_json(folder / STAMP, obj)
+
+
+def _damaged(e: DrivefailError) -> DrivefailError:
+    """A demo output that exists but cannot be used (``e`` names the file): rebuilding is the
+    user's call, as it may take minutes, so say how instead of silently redoing it."""
+    err = type(e)(f"{e}; `drivefail demo --force` rebuilds the demo")
+    err.__dict__.update(vars(e))  # keep path / column / row
+    return err
 
 
 class _Stages:
@@ -87,8 +94,10 @@ def _dataset(root: Path, force: bool, st: _Stages) -> dict:
             st.say(f"dataset: {root} exists ({len(drives)} drives), skipped")
             st("generate", "dataset ready", 1.0)
             return {**have, "drives": drives, "splits": splits}
+        except NotFoundError as e:  # a part went missing: make it again
+            st.say(f"dataset: {root} is not complete ({e}); generating it again")
         except DrivefailError as e:
-            st.say(f"dataset: {root} is not valid ({e}); generating it again")
+            raise _damaged(e) from e
     st.say(f"dataset: generating {DEMO_DATASET['drives']} drives × {DEMO_DATASET['minutes']:g} min "
            f"into {root}")
     st("generate", "generating the demo drives", 0.0)
@@ -127,11 +136,13 @@ def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
     folder.mkdir(parents=True, exist_ok=True)
     _write_stamp(folder, {**want, "complete": False})
 
-    def done(name):
+    def done(name):  # False: train it (a partial checkpoint resumes); damaged: the user decides
         try:
             return bool(load_checkpoint(folder / name).get("complete"))
-        except DrivefailError:
+        except NotFoundError:
             return False
+        except DrivefailError as e:
+            raise _damaged(e) from e
 
     for stage, name, fn in (("driving", "driving.pt", train_driving),
                             ("failure", "failure.pt", train_failure)):
@@ -149,6 +160,20 @@ def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
     return stamp
 
 
+def _current_run(data_root: Path):
+    """The demo run, or None when it is missing or partial (then it is evaluated again)."""
+    from .runs import open_run
+
+    if not (data_root / "runs" / RUN_ID).exists():  # not yet written: nothing is wrong
+        return None
+    try:
+        return open_run(RUN_ID, data_root=data_root)
+    except (NotFoundError, IncompleteError):
+        return None
+    except DrivefailError as e:
+        raise _damaged(e) from e
+
+
 def build_demo(data_root="data", force: bool = False, progress: Progress | None = None, *,
                seed: int = 0, verbose: bool = True) -> Path:
     """Generate ``<data_root>/demo-dataset/``, train into ``<data_root>/demo-models/``, evaluate
@@ -158,7 +183,6 @@ def build_demo(data_root="data", force: bool = False, progress: Progress | None 
     Steps whose outputs are complete and current are skipped; ``force`` rebuilds all of them.
     """
     from .evaluation import evaluate
-    from .runs import open_run
 
     data_root = Path(data_root)
     st = _Stages(progress, verbose)
@@ -169,15 +193,11 @@ def build_demo(data_root="data", force: bool = False, progress: Progress | None 
                "the demo will take longer than on an idle machine")
     ds = _dataset(data_root / "demo-dataset", force, st)
     models_stamp = _models(data_root / "demo-models", ds, force, seed, st)
-    if not force:
-        try:
-            run = open_run(RUN_ID, data_root=data_root)
-            if run.meta.get("config", {}).get("demo_stamp") == models_stamp:
-                st.say(f"run: {run.path} is current, skipped")
-                st("evaluate", "run ready", 1.0)
-                return Path(run.path)
-        except DrivefailError:
-            pass
+    run = None if force else _current_run(data_root)
+    if run is not None and run.meta.get("config", {}).get("demo_stamp") == models_stamp:
+        st.say(f"run: {run.path} is current, skipped")
+        st("evaluate", "run ready", 1.0)
+        return Path(run.path)
     st.say(f"evaluating on Dataset 3 ({DEMO_MC_PASSES} MC-dropout passes)")
     path = evaluate(ds["drives"], ds["splits"], data_root / "demo-models", data_root,
                     run_id=RUN_ID, source="demo", mc_passes=DEMO_MC_PASSES,

@@ -98,6 +98,20 @@ def test_build_demo_is_idempotent_and_force_rebuilds(tmp_path, monkeypatch):
     assert open_run("demo", data_root=tmp_path).meta["created"] >= created
 
 
+def test_build_demo_does_not_retrain_over_a_damaged_checkpoint(tmp_path):
+    from drivefail_core.errors import BadDataError
+
+    folder = tmp_path / "demo-models"
+    folder.mkdir()
+    want = {"dataset": "abc", "preset": str(pipeline.DEMO_PRESET), "seed": 0}
+    pipeline._write_stamp(folder, {**want, "complete": True})
+    (folder / "driving.pt").write_bytes(b"damaged")
+    ds = {"stamp": "abc", "drives": {}, "splits": {}}
+    with pytest.raises(BadDataError, match=r"driving\.pt: .*; `drivefail demo --force`"):
+        pipeline._models(folder, ds, False, 0, pipeline._Stages(None, verbose=False))
+    assert (folder / "driving.pt").read_bytes() == b"damaged"  # left for the user to decide
+
+
 def test_cli_train_and_evaluate(tmp_path, capsys):
     ds = make_tiny_dataset(tmp_path / "ds", n_drives=3, n=40)
     assert cli.main(["train", str(ds), "--out", str(tmp_path / "m"), "--epochs", "1"]) == 0

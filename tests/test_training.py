@@ -13,8 +13,10 @@ import pandas as pd
 import pytest
 import torch
 
+from drivefail_core import frames as frames_mod
 from drivefail_core import training
-from drivefail_core.errors import DrivefailError
+from drivefail_core.errors import BadDataError, DrivefailError, NotFoundError
+from drivefail_core.models import RCNet, RCNetConfig
 from drivefail_core.sources import load_dataset
 from drivefail_core.sources.native import write_native_drive
 from drivefail_core.training import K, Windows, get_preset
@@ -133,6 +135,56 @@ def test_checkpoints_are_loaded_safely_and_checked(tmp_path):
         training.load_checkpoint(p)
     with pytest.raises(DrivefailError, match="not found"):
         training.load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_checkpoint_errors_say_their_kind(tmp_path):
+    with pytest.raises(NotFoundError):
+        training.load_checkpoint(tmp_path / "missing.pt")
+    (tmp_path / "cut.pt").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(BadDataError, match="cut.pt") as e:
+        training.load_checkpoint(tmp_path / "cut.pt")
+    assert e.value.path == str(tmp_path / "cut.pt")
+
+
+def test_checkpoint_rebuilds_the_model_from_its_config(tiny, tmp_path):
+    drives, splits = load_dataset(tiny)
+    d = drives[splits["2"][0]]
+    cfg = RCNetConfig(task="failure", dropout=0.1, grid_t_a=(3.0, 6.0), grid_t_s=(2.0, 4.0, 8.0))
+    a, s = d.signals["steer_deg"].to_numpy()[K:], d.signals["speed_kmh"].to_numpy()[K:]
+    labels = [training.failure_labels(d, a + 4.0, s, cfg.paper_thresholds, cfg.grid_t_a,
+                                      cfg.grid_t_s)]
+    data = Windows([d], [np.zeros((len(d), 3, 16, 16), np.uint8)], training.Norm.fit([d]), labels)
+    torch.manual_seed(0)
+    training.fit(RCNet(cfg), data, task="failure", preset=tiny_preset(), epochs=1, seed=0,
+                 ckpt=tmp_path / "f.pt", config={}, resume=False, extra_state={})
+    model = training.model_from_checkpoint(training.load_checkpoint(tmp_path / "f.pt"))
+    assert model.config == cfg and (model.grid_t_a, model.grid_t_s) == (cfg.grid_t_a, cfg.grid_t_s)
+    out = model.eval()(torch.zeros(4, 3, 16, 16, dtype=torch.uint8), torch.arange(4)[None],
+                       torch.zeros(1, 4), torch.zeros(1, 4))
+    assert out["grid_logits"].shape == (1, 2, 3)
+    # a checkpoint from before model_config was saved: today's defaults + its training config
+    old = RCNet("small", "driving", dropout=0.3, residual=True)
+    training.save_checkpoint(tmp_path / "old.pt", {
+        "version": training.CHECKPOINT_VERSION, "task": "driving", "model": old.state_dict(),
+        "config": {"encoder": "small", "dropout": 0.3, "residual": True}})
+    back = training.model_from_checkpoint(training.load_checkpoint(tmp_path / "old.pt"))
+    assert back.config == old.config == RCNetConfig(dropout=0.3, residual=True)
+    assert all(torch.equal(v, back.state_dict()[k]) for k, v in old.state_dict().items())
+
+
+def test_frame_cache_errors_name_the_video(tiny, tmp_path):
+    import shutil
+
+    shutil.copytree(tiny, tmp_path / "ds")
+    drives, splits = load_dataset(tmp_path / "ds")
+    d = drives[splits["1"][0]]
+    Path(d.video_path).write_bytes(b"not a video")  # damaged after the drive was loaded
+    with pytest.raises(BadDataError, match=Path(d.video_path).name) as e:
+        training.drive_frames(d, 20, None)
+    assert e.value.path == str(d.video_path)
+    Path(d.video_path).unlink()
+    with pytest.raises(NotFoundError, match=Path(d.video_path).name):
+        frames_mod.read_video_frames(d.video_path, [0, 1])
 
 
 def test_empty_split_is_a_clear_error(tiny, tmp_path):

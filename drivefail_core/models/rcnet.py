@@ -21,16 +21,17 @@ the heads), so MC dropout can reuse one encoder pass: see :meth:`RCNet.visual_hi
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..constants import GRID_T_A_DEG, GRID_T_S_KMH, K, PAPER_THRESHOLDS
 from .resnet import build_encoder
 
-K = 4  # frames (and past signal samples) per window
-PAPER_THRESHOLDS = ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0))  # [T_a deg, T_s km/h], paper Fig. 3
-GRID_T_A = (2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 15.0, 20.0)  # deg, log-ish spacing over the sliders
-GRID_T_S = (1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0)  # km/h
+# the names this package has always exported: the values live in constants.py
+GRID_T_A, GRID_T_S = GRID_T_A_DEG, GRID_T_S_KMH
 
 # ImageNet statistics: the pretrained torchvision encoders expect them
 _MEAN = (0.485, 0.456, 0.406)
@@ -58,22 +59,58 @@ def monotone_grid(raw: torch.Tensor) -> torch.Tensor:
     return torch.stack(rows, dim=1)
 
 
+@dataclass(frozen=True)
+class RCNetConfig:
+    """Everything RCNet's shape depends on; checkpoints store it (``dataclasses.asdict``) so a
+    model is rebuilt exactly, whatever the defaults are by then."""
+    encoder: str = "small"  # "small" | "resnet18" | "resnet34"
+    task: str = "driving"  # "driving" | "failure"
+    fc_dim: int = 1024
+    dropout: float = 0.5
+    # residual: the driving heads predict the change from the last past sample A_{t-1},
+    # S_{t-1} (a skip connection, not in the paper; see docs/models.md)
+    residual: bool = False
+    k: int = K  # frames per window it was trained on (the LSTMs themselves take any length)
+    paper_thresholds: tuple = PAPER_THRESHOLDS  # one CE head each (failure task)
+    grid_t_a: tuple = GRID_T_A_DEG  # the grid head's axes (failure task)
+    grid_t_s: tuple = GRID_T_S_KMH
+
+    def __post_init__(self):
+        if self.task not in ("driving", "failure"):
+            raise ValueError(f"task {self.task!r}: expected 'driving' or 'failure'")
+        # plain tuples of floats: a checkpoint must hold only what torch.load(weights_only) reads
+        fix = object.__setattr__
+        fix(self, "paper_thresholds", tuple((float(a), float(s)) for a, s in self.paper_thresholds))
+        fix(self, "grid_t_a", tuple(map(float, self.grid_t_a)))
+        fix(self, "grid_t_s", tuple(map(float, self.grid_t_s)))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RCNetConfig":
+        """From ``asdict(config)``; keys a later version added are left at their defaults."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
 class RCNet(nn.Module):
-    def __init__(self, encoder: str = "small", task: str = "driving", *, fc_dim: int = 1024,
-                 dropout: float = 0.5, residual: bool = False, paper_thresholds=PAPER_THRESHOLDS,
-                 grid_t_a=GRID_T_A, grid_t_s=GRID_T_S):
+    def __init__(self, config: RCNetConfig | str | None = None, task: str | None = None,
+                 **options):
+        """``RCNet(RCNetConfig(...))``; ``RCNet("small", "driving", dropout=0.3)`` is shorthand
+        for the config with those fields."""
         super().__init__()
-        if task not in ("driving", "failure"):
-            raise ValueError(f"task {task!r}: expected 'driving' or 'failure'")
-        self.task = task
-        self.encoder_name = encoder
-        # residual: the driving heads predict the change from the last past sample A_{t-1},
-        # S_{t-1} (a skip connection, not in the paper; see docs/models.md)
-        self.residual = residual
-        self.encoder = build_encoder(encoder)
+        if not isinstance(config, RCNetConfig):
+            given = {"encoder": config, "task": task, **options}
+            config = RCNetConfig(**{k: v for k, v in given.items() if v is not None})
+        elif task is not None or options:
+            raise TypeError("RCNet(config): pass the config alone")
+        self.config = c = config
+        self.task = c.task
+        self.encoder_name = c.encoder
+        self.residual = c.residual
+        self.encoder = build_encoder(c.encoder)
         self.encoder.fc = nn.Identity()  # the ImageNet classifier is not used
         self.register_buffer("pixel_mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+        fc_dim, dropout = c.fc_dim, c.dropout
         self.visual_fc1 = nn.Linear(self.encoder.feature_dim, fc_dim)
         self.visual_fc2 = nn.Linear(fc_dim, fc_dim)
         self.drop = nn.Dropout(dropout)
@@ -81,14 +118,13 @@ class RCNet(nn.Module):
         self.lstm_steer = nn.LSTM(1, 16, num_layers=2, batch_first=True)
         self.lstm_speed = nn.LSTM(1, 16, num_layers=2, batch_first=True)
         d = 128 + 16 + 16
-        if task == "driving":
+        if c.task == "driving":
             self.steer_head = _mlp(d, 512, 1, dropout)
             self.speed_head = _mlp(d, 512, 1, dropout)
         else:
-            self.paper_thresholds = tuple(tuple(map(float, t)) for t in paper_thresholds)
-            self.grid_t_a = tuple(map(float, grid_t_a))
-            self.grid_t_s = tuple(map(float, grid_t_s))
-            self.paper_heads = nn.ModuleList(_mlp(d, 512, 2, dropout) for _ in paper_thresholds)
+            self.paper_thresholds = c.paper_thresholds
+            self.grid_t_a, self.grid_t_s = c.grid_t_a, c.grid_t_s
+            self.paper_heads = nn.ModuleList(_mlp(d, 512, 2, dropout) for _ in c.paper_thresholds)
             self.grid_head = _mlp(d, 512, len(self.grid_t_a) * len(self.grid_t_s), dropout)
             with torch.no_grad():  # start with small steps between cells: softplus(-3) ≈ 0.05
                 self.grid_head[-1].bias.fill_(-3.0)
@@ -121,6 +157,10 @@ class RCNet(nn.Module):
         raw = self.grid_head(z).view(-1, len(self.grid_t_a), len(self.grid_t_s))
         return {"paper_logits": torch.stack([h(z) for h in self.paper_heads], dim=1),  # (B, P, 2)
                 "grid_logits": monotone_grid(raw)}  # (B, n_a, n_s)
+
+    @classmethod
+    def from_config(cls, config: RCNetConfig) -> "RCNet":
+        return cls(config)
 
     def forward(self, frames, frame_idx, steer_past, speed_past):
         return self.head_pass(self.visual_hidden(self.encode(frames)), frame_idx, steer_past,

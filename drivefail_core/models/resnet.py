@@ -13,7 +13,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from ..errors import DrivefailError
+from ..errors import BadDataError, DrivefailError
+from .files import load_torch_file
 
 
 class BasicBlock(nn.Module):
@@ -107,16 +108,11 @@ def load_torchvision_weights(encoder: ResNet, path: str | Path) -> None:
     other key must be present with the same shape.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DrivefailError(f"{path}: pretrained weights file not found")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is a user error here
-        raise DrivefailError(f"{path}: not a PyTorch state dict ({e})") from e
+    state = load_torch_file(path, "pretrained weights file")
     if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
         state = state["state_dict"]
     if not isinstance(state, dict):
-        raise DrivefailError(f"{path}: expected a state dict (mapping of tensor names)")
+        raise BadDataError(f"{path}: expected a state dict (mapping of tensor names)", path=path)
     own = encoder.state_dict()
     missing = [k for k in own if k not in state and not k.startswith("fc.")]
     wrong = [f"{k} {tuple(state[k].shape)} (expected {tuple(v.shape)})" for k, v in own.items()
@@ -124,7 +120,8 @@ def load_torchvision_weights(encoder: ResNet, path: str | Path) -> None:
     if missing or wrong:
         what = (f"missing keys {missing[:5]}" if missing else "") + \
                (f" wrong shapes {wrong[:5]}" if wrong else "")
-        raise DrivefailError(f"{path}: does not match the encoder's torchvision layout: {what}")
+        raise BadDataError(f"{path}: does not match the encoder's torchvision layout: {what}",
+                           path=path)
     keep = {k: v for k, v in state.items()
             if k in own and (not k.startswith("fc.") or v.shape == own[k].shape)}
     encoder.load_state_dict(keep, strict=False)

@@ -1,0 +1,151 @@
+"""What the models learn from: windows over drives (eq. 1), their batches, failure labels and
+the paper's Datasets 1/2/3.
+
+A window at row t is the frames t-3 … t and the signals t-4 … t-1 (k = 4); rows t < FIRST_T have
+none. Batches are built from *contiguous runs* of windows, so B windows share about B + 3 frames
+per run, each encoded once (``RCNet`` takes unique frames + an index).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..constants import FIRST_T, GRID_T_A_DEG, GRID_T_S_KMH, HORIZON, K, PAPER_THRESHOLDS
+from ..drive import Drive
+from ..errors import BadDataError
+from ..metrics import failure_flags, horizon_flags
+
+
+@dataclass
+class Norm:
+    """Signal normalisation from Dataset 1 (the paper normalises the CAN signals, λ = 1)."""
+    steer_mean: float
+    steer_std: float
+    speed_mean: float
+    speed_std: float
+
+    @classmethod
+    def fit(cls, drives: list[Drive]) -> "Norm":
+        a = np.concatenate([d.signals["steer_deg"].to_numpy(np.float64) for d in drives])
+        s = np.concatenate([d.signals["speed_kmh"].to_numpy(np.float64) for d in drives])
+        return cls(float(a.mean()), float(max(a.std(), 1e-3)), float(s.mean()),
+                   float(max(s.std(), 1e-3)))
+
+
+class Windows:
+    """The windows t = 4 … n−1 of some drives, their frames and (for the failure predictor)
+    labels. ``batch(runs)`` builds one batch from runs (drive index, first t, length)."""
+
+    def __init__(self, drives: list[Drive], frames: list[np.ndarray], norm: Norm,
+                 labels: list[dict[str, np.ndarray]] | None = None):
+        short = [d.drive_id for d in drives if len(d) <= FIRST_T]
+        if short:
+            raise BadDataError(f"drives {short}: need more than {FIRST_T} samples (1 s) each")
+        self.drives, self.frames, self.norm, self.labels = drives, frames, norm, labels
+        self.steer = [((d.signals["steer_deg"].to_numpy(np.float32) - norm.steer_mean)
+                       / norm.steer_std).astype(np.float32) for d in drives]
+        self.speed = [((d.signals["speed_kmh"].to_numpy(np.float32) - norm.speed_mean)
+                       / norm.speed_std).astype(np.float32) for d in drives]
+        self.lengths = [len(d) for d in drives]
+
+    @property
+    def n_windows(self) -> int:
+        return sum(n - FIRST_T for n in self.lengths)
+
+    def epoch_batches(self, batch_size: int, run_length: int, seed: int, epoch: int):
+        """Runs of ``run_length`` consecutive windows at a random phase, shuffled, grouped into
+        batches of about ``batch_size`` windows. A pure function of (seed, epoch)."""
+        rng = np.random.default_rng([seed, epoch])
+        runs = []
+        for di, n in enumerate(self.lengths):
+            cut = FIRST_T + int(rng.integers(run_length))
+            edges = np.unique(np.r_[FIRST_T, np.arange(cut, n, run_length), n])
+            runs += [(di, int(a), int(b - a)) for a, b in zip(edges[:-1], edges[1:])]
+        runs = [runs[i] for i in rng.permutation(len(runs))]
+        per = max(1, batch_size // run_length)
+        return [runs[i:i + per] for i in range(0, len(runs), per)]
+
+    def batch(self, runs, crop: int, train: bool, naive: bool = False) -> dict[str, torch.Tensor]:
+        """Unique frames of the runs + index (B, 4); ``naive`` repeats frames 4× (for bench)."""
+        imgs, idx, steer, speed, ts, dis = [], [], [], [], [], []
+        offset = 0
+        for di, t0, length in runs:
+            t = np.arange(t0, t0 + length)
+            win = t[:, None] + np.arange(-K + 1, 1)  # frames t-3 … t
+            past = t[:, None] + np.arange(-K, 0)  # signals t-4 … t-1
+            if naive:
+                imgs.append(self.frames[di][win.ravel()])
+                idx.append(offset + np.arange(length * K).reshape(length, K))
+                offset += length * K
+            else:
+                imgs.append(self.frames[di][t0 - K + 1:t0 + length])
+                idx.append(offset + win - (t0 - K + 1))
+                offset += length + K - 1
+            steer.append(self.steer[di][past])
+            speed.append(self.speed[di][past])
+            ts.append(t)
+            dis.append(np.full(length, di))
+        frames = torch.from_numpy(np.concatenate(imgs))
+        out = {"frames": crop_frames(frames, crop, train),
+               "idx": torch.from_numpy(np.concatenate(idx)),
+               "steer_past": torch.from_numpy(np.concatenate(steer)),
+               "speed_past": torch.from_numpy(np.concatenate(speed))}
+        t, di = np.concatenate(ts), np.concatenate(dis)
+        out["steer"] = torch.from_numpy(np.concatenate([self.steer[d][tt] for d, tt in
+                                                        _groups(di, t)]))
+        out["speed"] = torch.from_numpy(np.concatenate([self.speed[d][tt] for d, tt in
+                                                        _groups(di, t)]))
+        if self.labels is not None:
+            for key in ("paper", "grid"):
+                out[key] = torch.from_numpy(np.concatenate(
+                    [self.labels[d][key][tt] for d, tt in _groups(di, t)]).astype(np.float32))
+        return out
+
+
+def _groups(di: np.ndarray, t: np.ndarray):
+    """(drive, rows) per contiguous stretch of equal drive index, in order."""
+    cuts = np.flatnonzero(np.diff(di)) + 1
+    return [(int(d[0]), tt) for d, tt in zip(np.split(di, cuts), np.split(t, cuts))]
+
+
+def crop_frames(frames: torch.Tensor, crop: int, train: bool) -> torch.Tensor:
+    """Random crop per frame in training (torch RNG), centre crop otherwise."""
+    size = frames.shape[-1]
+    if crop >= size:
+        return frames
+    if not train:
+        o = (size - crop) // 2
+        return frames[..., o:o + crop, o:o + crop].contiguous()
+    oy, ox = torch.randint(0, size - crop + 1, (2, frames.shape[0])).tolist()
+    return torch.stack([f[:, y:y + crop, x:x + crop] for f, y, x in zip(frames, oy, ox)])
+
+
+def failure_labels(drive: Drive, steer_pred_deg: np.ndarray, speed_pred_kmh: np.ndarray,
+                   paper_thresholds=PAPER_THRESHOLDS, grid_t_a=GRID_T_A_DEG,
+                   grid_t_s=GRID_T_S_KMH, m: int = HORIZON) -> dict[str, np.ndarray]:
+    """Labels per signal row (rows < FIRST_T are padding): g_[t,t+m] for each paper threshold
+    ``paper`` (n, P) and each grid cell ``grid`` (n, n_a, n_s), cut at the end of the drive."""
+    sig = drive.signals.iloc[FIRST_T:]
+    a, s = sig["steer_deg"].to_numpy(), sig["speed_kmh"].to_numpy()
+
+    def h(ta, ts):
+        g = failure_flags(a, steer_pred_deg, s, speed_pred_kmh, ta, ts)
+        return np.r_[np.zeros(FIRST_T, bool), horizon_flags(g, m)]
+
+    paper = np.stack([h(ta, ts) for ta, ts in paper_thresholds], axis=1)
+    grid = np.stack([np.stack([h(ta, ts) for ts in grid_t_s], axis=1) for ta in grid_t_a], axis=1)
+    return {"paper": paper, "grid": grid}
+
+
+def split_drives(drives: dict[str, Drive], splits: dict, key: str) -> list[Drive]:
+    """The drives of Dataset ``key`` ("1", "2" or "3") of ``splits.json``, in its order."""
+    ids = splits.get(key) or []
+    if not ids:
+        raise BadDataError(f"splits.json: Dataset {key} is empty; the paper's protocol needs "
+                           "drives in Datasets 1 (driving), 2 (failure) and 3 (evaluation)")
+    missing = [i for i in ids if i not in drives]
+    if missing:
+        raise BadDataError(f"splits.json: Dataset {key} names unknown drives {missing[:5]}")
+    return [drives[i] for i in ids]

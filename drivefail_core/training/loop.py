@@ -1,0 +1,237 @@
+"""The training loop: losses, DDP, checkpoints, reproducible randomness, and ``fit``.
+
+Robustness: a checkpoint is written atomically every ``checkpoint_steps`` and at every epoch end,
+with the optimizer state; the random state is a pure function of (seed, rank, step), so
+``resume=True`` after a kill ends with the same weights as a run left alone.
+``torchrun --nproc_per_node N -m drivefail_core.cli train ...`` trains with DDP (gloo on CPU,
+NCCL on GPUs); each rank takes an equal share of the batches.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from .. import atomic
+from ..errors import BadDataError, IncompleteError
+from ..models import RCNet, load_torch_file
+from .config import Preset
+from .data import Windows
+
+CHECKPOINT_VERSION = 1  # model_config was added without a bump: older checkpoints still load
+
+
+# --- losses -------------------------------------------------------------------------------------
+
+def driving_loss(out, batch, lam: float = 1.0):
+    ls = F.mse_loss(out["steer"], batch["steer"])
+    lv = F.mse_loss(out["speed"], batch["speed"])
+    return ls + lam * lv, {"steer": ls.item(), "speed": lv.item()}
+
+
+def failure_loss(out, batch):
+    pl = out["paper_logits"]
+    ce = F.cross_entropy(pl.reshape(-1, 2), batch["paper"].reshape(-1).long())
+    bce = F.binary_cross_entropy_with_logits(out["grid_logits"], batch["grid"])
+    return ce + bce, {"ce": ce.item(), "bce": bce.item()}
+
+
+LOSSES = {"driving": driving_loss, "failure": failure_loss}
+
+
+# --- distributed --------------------------------------------------------------------------------
+
+@dataclass
+class Dist:
+    rank: int = 0
+    world: int = 1
+    device: torch.device = torch.device("cpu")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def setup_distributed() -> Dist:
+    """DDP when launched by torchrun (WORLD_SIZE > 1): gloo on CPU, NCCL on GPUs."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    cuda = torch.cuda.is_available()
+    if world <= 1:
+        return Dist(device=torch.device("cuda" if cuda else "cpu"))
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if cuda else "gloo")
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    if cuda:
+        torch.cuda.set_device(local)
+    return Dist(dist.get_rank(), dist.get_world_size(),
+                torch.device(f"cuda:{local}" if cuda else "cpu"))
+
+
+def _sum_over_ranks(values: list[float], d: Dist) -> list[float]:
+    if d.world == 1:
+        return values
+    import torch.distributed as dist
+    t = torch.tensor(values, dtype=torch.float64, device=d.device)
+    dist.all_reduce(t)
+    return t.tolist()
+
+
+def _barrier(d: Dist):
+    if d.world > 1:
+        import torch.distributed as dist
+        dist.barrier()
+
+
+# --- checkpoints and history.json ---------------------------------------------------------------
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    atomic.write_with(path, lambda p: torch.save(state, p))
+
+
+def load_checkpoint(path: Path, *, complete: bool = False) -> dict:
+    """A checkpoint's state. NotFoundError when missing, BadDataError when unreadable or not
+    ours; with ``complete=True`` IncompleteError when its training has not finished."""
+    path = Path(path)
+    state = load_torch_file(path, "drivefail checkpoint",
+                            " (train first: `drivefail train`)")
+    if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+        raise BadDataError(f"{path}: not a drivefail checkpoint (version "
+                           f"{CHECKPOINT_VERSION} expected)", path=path)
+    if complete and not state.get("complete"):
+        raise IncompleteError(f"{path}: training not finished "
+                              "(continue it with `drivefail train --resume`)")
+    return state
+
+
+def read_history(folder: Path) -> dict:
+    """``<folder>/history.json`` ({} before any training)."""
+    path = Path(folder) / "history.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def update_history(folder: Path, task: str, history: list, extra: dict | None = None) -> None:
+    data = read_history(folder)
+    data[task] = {"epochs": history, **(extra or {})}
+    atomic.write_text(Path(folder) / "history.json", json.dumps(data, indent=2))
+
+
+# --- reproducible randomness --------------------------------------------------------------------
+
+def _step_seed(seed: int, rank: int, step: int) -> int:
+    return (seed * 1_000_003 + rank * 7_919 + step) % (2 ** 63)
+
+
+def set_deterministic(threads: int | None = None) -> None:
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    if threads:
+        torch.set_num_threads(threads)
+
+
+# --- the loop -----------------------------------------------------------------------------------
+
+def _new_acc() -> dict:
+    """Running sums of the current epoch (kept in checkpoints, so a resumed epoch counts all)."""
+    return {"loss": 0.0, "n": 0, "parts": {}, "seconds": 0.0}
+
+
+def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, seed: int,
+        ckpt: Path, config: dict, resume: bool, extra_state: dict,
+        on_step: Callable[[int], None] | None = None,
+        progress: Callable[[float], None] | None = None, dist: Dist | None = None) -> list:
+    """Adam on ``data``; returns the per-epoch history. Checkpoints go to ``ckpt``."""
+    dist = dist or Dist()
+    model.to(dist.device)
+    net = model
+    if dist.world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+        net = DDP(model, device_ids=[dist.device.index] if dist.device.type == "cuda" else None)
+    opt = torch.optim.Adam(model.parameters(), lr=preset.lr, weight_decay=preset.weight_decay)
+    loss_fn = LOSSES[task]
+
+    # start from scratch, or where the last checkpoint left off
+    start_epoch, start_step, global_step, history, acc = 0, 0, 0, [], _new_acc()
+    if resume and ckpt.is_file():
+        state = load_checkpoint(ckpt)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        start_epoch, start_step = state["epoch"], state["step_in_epoch"]
+        global_step, history, acc = state["global_step"], state["history"], state["acc"]
+        if state.get("complete"):
+            return history
+
+    def checkpoint(epoch, step_in_epoch, complete=False):
+        if dist.main:
+            save_checkpoint(ckpt, {"version": CHECKPOINT_VERSION, "task": task,
+                                   "model_config": asdict(model.config),
+                                   "model": model.state_dict(), "optimizer": opt.state_dict(),
+                                   "epoch": epoch, "step_in_epoch": step_in_epoch,
+                                   "global_step": global_step, "history": history, "acc": acc,
+                                   "config": config, "complete": complete, **extra_state,
+                                   "rng": torch.get_rng_state()})
+        _barrier(dist)
+
+    if start_epoch >= epochs:  # nothing left to do (resumed at the very end)
+        checkpoint(epochs, 0, complete=True)
+        return history
+    for epoch in range(start_epoch, epochs):
+        batches = data.epoch_batches(preset.batch_size, preset.run_length, seed, epoch)
+        steps = len(batches) // dist.world
+        batches = batches[dist.rank::dist.world][:steps]  # equal counts keep DDP in step
+        first = start_step if epoch == start_epoch else 0
+        net.train()
+        bar = tqdm(total=steps, initial=first, desc=f"{task} epoch {epoch + 1}/{epochs}",
+                   unit="batch", disable=not dist.main, leave=False)
+        for i in range(first, steps):
+            t0 = time.perf_counter()
+            torch.manual_seed(_step_seed(seed, dist.rank, global_step))  # crops and dropout
+            b = data.batch(batches[i], preset.crop, train=True)
+            b = {k: v.to(dist.device, non_blocking=True) for k, v in b.items()}
+            out = net(b["frames"], b["idx"], b["steer_past"], b["speed_past"])
+            loss, parts = loss_fn(out, b)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            global_step += 1
+
+            n = len(b["idx"])
+            acc["loss"] += loss.item() * n
+            acc["n"] += n
+            for k, v in parts.items():
+                acc["parts"][k] = acc["parts"].get(k, 0.0) + v * n
+            acc["seconds"] += time.perf_counter() - t0
+            bar.set_postfix(loss=f"{acc['loss'] / acc['n']:.4f}",
+                            samples_s=f"{acc['n'] * dist.world / max(acc['seconds'], 1e-9):.0f}")
+            bar.update()
+            if progress is not None:
+                progress((epoch - start_epoch + (i + 1) / steps) / max(1, epochs - start_epoch))
+            if preset.checkpoint_steps and global_step % preset.checkpoint_steps == 0 \
+                    and i + 1 < steps:
+                checkpoint(epoch, i + 1)
+            if on_step is not None:
+                on_step(global_step)
+        bar.close()
+        history.append(_epoch_record(epoch, acc, global_step, preset.lr, dist))
+        acc = _new_acc()
+        checkpoint(epoch + 1, 0, complete=epoch + 1 == epochs)
+    return history
+
+
+def _epoch_record(epoch: int, acc: dict, global_step: int, lr: float, dist: Dist) -> dict:
+    """One history.json entry: the epoch's means over all ranks."""
+    names = sorted(acc["parts"])
+    loss_sum, n_all, *parts = _sum_over_ranks(
+        [acc["loss"], acc["n"]] + [acc["parts"][k] for k in names], dist)
+    return {"epoch": epoch + 1, "loss": loss_sum / max(n_all, 1),
+            **{k: v / max(n_all, 1) for k, v in zip(names, parts)},
+            "samples": int(n_all), "seconds": round(acc["seconds"], 3),
+            "samples_per_s": n_all / max(acc["seconds"], 1e-9),
+            "steps": global_step, "lr": lr}
