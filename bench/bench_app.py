@@ -29,15 +29,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "bench"))
 
-
-def timed(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+from bench_metrics import median_time as timed  # noqa: E402  (median of repeats)
 
 
 def ms(s: float) -> str:
@@ -46,14 +40,17 @@ def ms(s: float) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=1_000_000)
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--data-root", default=str(Path(tempfile.gettempdir()) / "drivefail-bench-app"))
-    ap.add_argument("--no-browser", action="store_true")
-    ap.add_argument("--no-apptest", action="store_true")
+    ap.add_argument("--frames", type=int, default=1_000_000,
+                    help="frames in the synthetic run (e.g. 100000 for a quick look)")
+    ap.add_argument("--repeats", type=int, default=5, help="timings per interaction (median)")
+    ap.add_argument("--data-root", default=str(Path(tempfile.gettempdir()) / "drivefail-bench-app"),
+                    help="where the synthetic run is written and kept for the next time")
+    ap.add_argument("--no-browser", action="store_true", help="skip the Chromium map-page load")
+    ap.add_argument("--no-apptest", action="store_true", help="skip the whole-script AppTest timings")
     args = ap.parse_args()
 
-    from drivefail_core.analysis import RunAnalysis
+    from drivefail_app.analysis import RunAnalysis
+    from drivefail_core.constants import PAPER_THRESHOLDS, Threshold
     from drivefail_core.metrics import failure_reduction
     from drivefail_core.runs import open_run
     from drivefail_core.testing import write_synthetic_run
@@ -76,16 +73,18 @@ def main() -> int:
     t_read = time.perf_counter() - t0
     t0 = time.perf_counter()
     ana = RunAnalysis(frames, run.hazard_heads)
-    for t_a, t_s in ((5, 2), (7, 3), (10, 5)):
-        ana.ranking(ana.hazard_choice(t_a, t_s).column)
+    for th in PAPER_THRESHOLDS:
+        ana.ranking(ana.hazard_choice(*th).column)
     ana.ranking("mc_score")
     ana.map_layer(5, 2, max_points=10_000)
-    ana.road_paths()
+    ana.map.road_paths()
     t_open = time.perf_counter() - t0
     print(f"\n{ana.n:,} frames, {len(ana.drive_ids)} drives")
     print(f"  cold: read frames.parquet {ms(t_read)}; per-run analysis (sorts, cells, roads) {ms(t_open)}")
 
-    thresholds = [(5.0, 2.0), (6.0, 2.5), (7.0, 3.0), (8.5, 4.0), (10.0, 5.0), (12.0, 6.0)]
+    # the paper's thresholds, each followed by one with no head of its own (nearest head)
+    off_head = (Threshold(6.0, 2.5), Threshold(8.5, 4.0), Threshold(12.0, 6.0))
+    thresholds = [th for pair in zip(PAPER_THRESHOLDS, off_head) for th in pair]
     state = {"i": 0}
 
     def next_threshold():
@@ -162,15 +161,11 @@ def main() -> int:
 
 def apptest(root: Path, run_id: str, repeats: int) -> None:
     """Whole-script server time per page with AppTest (includes chart serialisation)."""
-    from streamlit.runtime.pages_manager import PagesManager
     from streamlit.testing.v1 import AppTest
 
-    init = PagesManager.__init__
+    from drivefail_app.state import PRESETS
+    from drivefail_app import PAGE_FILES
 
-    def patched(self, *a, **k):  # see tests/test_app.py: keep st.navigation's v2 flag
-        init(self, *a, **k)
-        PagesManager.uses_pages_directory = False
-    PagesManager.__init__ = patched
     os.environ["DRIVEFAIL_DATA_ROOT"] = str(root)
     print("\nAppTest, whole script per rerun (server time incl. widgets and chart JSON):")
     at = AppTest.from_file(str(REPO / "app.py"), default_timeout=600)
@@ -178,23 +173,21 @@ def apptest(root: Path, run_id: str, repeats: int) -> None:
     t0 = time.perf_counter()
     at.run()
     print(f"  {'first load (cold caches), overview':<52} {ms(time.perf_counter() - t0)}")
-    for page in ("pages/failure_map.py", "pages/budget.py", "pages/frame_explorer.py",
-                 "pages/overview.py"):
+    for page in (PAGE_FILES[k] for k in ("map", "budget", "explorer", "overview")):
         at.switch_page(page)
         t0 = time.perf_counter()
         at.run()
         first = time.perf_counter() - t0
-        presets = ["paper-7-3", "paper-10-5", "paper-5-2"]
+        presets = list(PRESETS)[1:] + list(PRESETS)[:1]  # a change each time
         times = []
         for i in range(repeats):
-            at.radio(key="w_preset").set_value(presets[i % 3])
+            at.radio(key="w_preset").set_value(presets[i % len(presets)])
             t0 = time.perf_counter()
             at.run()
             times.append(time.perf_counter() - t0)
         assert not at.exception, [e.value for e in at.exception]
-        name = page.split("/")[1][:-3]
+        name = Path(page).stem
         print(f"  {name + ': open / preset change (median)':<52} {ms(first)} / {ms(statistics.median(times))}")
-    PagesManager.__init__ = init
 
 
 def browser_load(root: Path, run_id: str) -> None:

@@ -1,4 +1,5 @@
-"""The app's core: analysis (against the public metrics), view state, overlays, roads, jobs."""
+"""The app's view logic (drivefail_app): analysis against the public metrics, the map grid, words
+and tables, view state, map objects, overlays, road outlines, and the build job."""
 from __future__ import annotations
 
 import sys
@@ -7,14 +8,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from drivefail_app.analysis import RunAnalysis, hazard_for_threshold
+from drivefail_app.mapgrid import HAZARDOUS, HUMAN_DRIVEN, road_paths
+from drivefail_app.overlays import HAZARD, HUMAN, MODEL, SAFE, draw_overlay, placeholder_frame
+from drivefail_app.present import (curves_csv, describe_choice, layer_note, reading_sentence,
+                                   tooltips, warning_table)
+from drivefail_app.state import PARAM, ViewState, parse_params
 from drivefail_core import failure_flags, failure_reduction
-from drivefail_core.analysis import (RunAnalysis, curves_csv, reading_sentence, warning_table)
-from drivefail_core.errors import DrivefailError
+from drivefail_core.constants import GRID_T_A_DEG, GRID_T_S_KMH, PAPER_THRESHOLDS, Threshold
+from drivefail_core.errors import BadDataError, DrivefailError, NotFoundError
 from drivefail_core.jobs import MARK, DemoBuild
-from drivefail_core.overlays import HAZARD, HUMAN, MODEL, SAFE, draw_overlay, placeholder_frame
-from drivefail_core.roads import road_paths
+from drivefail_core.paper import PAPER_GAIN_BUDGETS
 from drivefail_core.testing import synthetic_frames, synthetic_heads
-from drivefail_core.viewstate import ViewState, parse_params
 
 
 @pytest.fixture(scope="module")
@@ -65,9 +70,10 @@ def test_reduction_with_ties_and_a_drive_filter():
 def test_nearest_head_on_log_axes(ana):
     exact = ana.hazard_choice(7, 3)
     assert exact.exact and exact.column == "hazard_ta7_ts3"
+    assert describe_choice(exact) == "hazard head trained for [7°, 3 km/h]"
     near = ana.hazard_choice(6.5, 2.5)
-    assert not near.exact and "nearest" in near.describe()
-    assert (near.t_a, near.t_s) in {(7.0, 3.0), (7.0, 2.0), (5.0, 3.0)}
+    assert not near.exact and "nearest" in describe_choice(near)
+    assert near.threshold in {(7.0, 3.0), (7.0, 2.0), (5.0, 3.0)}
 
 
 def test_map_layer_never_hides_hazardous_frames(ana):
@@ -80,26 +86,29 @@ def test_map_layer_never_hides_hazardous_frames(ana):
     pts = thin.points
     assert int(pts["n_frames"].sum()) == ana.n
     assert int(pts["n_hazardous"].sum()) == int(g.sum())  # every hazardous frame is counted
-    red = pts[["r", "g", "b"]].apply(tuple, axis=1) == (220, 35, 35)
-    assert (red == (pts["n_hazardous"] > 0)).all()  # and any cell holding one is red
+    red = pts["category"] == HAZARDOUS
+    assert (red == (pts["n_hazardous"] > 0)).all()  # and any cell holding one is Hazardous
     assert pts["n_hazardous"].is_monotonic_increasing  # hazardous drawn last (on top)
     assert g[pts.loc[pts["n_hazardous"] > 0, "row"]].all()  # a click opens a hazardous frame
-    assert "none hidden" in thin.note()
+    assert "none hidden" in layer_note(thin)
+    tips = tooltips(thin)
+    assert len(tips) == len(pts) and tips[-1].startswith(f"{pts['n_frames'].iat[-1]:,} frames, ")
+    assert "shown: Hazardous · " in tips[-1]
 
 
 def test_map_with_handover_removes_the_handed_frames(ana):
     budget = 0.25
     hand = ana.handover_mask(5, 2, budget)
     assert hand.sum() == round(budget * ana.n)
-    layer = ana.map_layer(5, 2, budget=budget, max_points=100_000, show_handover=True)
+    layer = ana.map_layer(5, 2, budget=budget, max_points=100_000)
     g = ana.flags(5, 2)
     assert layer.n_hazardous == int((g & ~hand).sum()) and layer.n_handed_over == int(hand.sum())
     # the removed share equals the learned curve at that budget (up to tie order)
     removed = 1 - layer.n_hazardous / g.sum()
     cur = ana.reduction_curves(5, 2, [budget]).iloc[0]
     assert abs(removed - cur["learned"]) < 0.01
-    blue = (layer.points[["r", "g", "b"]].apply(tuple, axis=1) == (40, 110, 230)).sum()
-    assert blue == int(hand.sum())  # every handed-over frame, failures it removed included
+    human = (layer.points["category"] == HUMAN_DRIVEN).sum()
+    assert human == int(hand.sum())  # every handed-over frame, failures it removed included
 
 
 def test_gain_table_layout_and_values(ana):
@@ -123,26 +132,69 @@ def test_gallery_picks_one_frame_per_class_and_confidence(ana):
     assert gal["row"].is_unique
 
 
-def test_hazard_spans_cover_exactly_the_failures(ana):
-    rows = ana.drive_rows(ana.drive_ids[0])
-    g = ana.flags(5, 2)[rows]
-    spans = ana.hazard_spans(rows, 5, 2)
-    t = ana.t_s[rows]
-    inside = np.zeros(len(rows), dtype=bool)
-    for a, b in spans:
-        inside |= (t > a) & (t < b)
-    np.testing.assert_array_equal(inside, g)
+def test_explorer_times_steps_and_strip(ana):
+    rows = ana.drive_rows(ana.drive_ids[1])
+    t = ana.time_s[rows]
+    assert ana.time_index(rows, t[10] + 0.1) == 11 and ana.time_index(rows, None) == 0
+    assert ana.step_time(ana.drive_ids[1], t[10], -4) == t[6]
+    assert ana.step_time(ana.drive_ids[1], t[-1], 4) == t[-1]  # clipped at the end
+    hot = ana.hottest_time(ana.drive_ids[1], 5, 2)
+    assert ana.hazard_score(5, 2)[rows][t == hot][0] == ana.hazard_score(5, 2)[rows].max()
+    strip = ana.strip(rows, 2)  # near the start: the frames before the drive are left out
+    assert [o for o, _ in strip] == [-2, -1, 0, 4, 8] and strip[2][1] == rows[2]
+    assert set(ana.signals_at(int(rows[0]))) == {"steer_deg", "steer_pred_deg", "speed_kmh",
+                                                 "speed_pred_kmh"}
+
+
+def test_overview_tables(ana):
+    from drivefail_app.present import failure_rate_table, mae_table, run_facts
+
+    current = Threshold(8.5, 2.0)
+    table = failure_rate_table(ana, PAPER_THRESHOLDS, current)
+    assert list(table.index) == [th.label for th in PAPER_THRESHOLDS] + ["[8.5°, 2 km/h]  ← current"]
+    assert table["Failures"].iloc[0] == int(ana.flags(5, 2).sum())
+    assert table["Failure rate"].iloc[1] == pytest.approx(ana.flags(7, 3).mean())
+    assert table["Predictor head"].iloc[0] == "own"
+    assert table["Predictor head"].iloc[3].startswith("nearest [")
+    assert mae_table(ana.mae()).loc["Speed (km/h)", "Paper: CNN+LSTM"] == "n/a"
+    facts = run_facts({"source": "x", "config": {"preset": "cpu"}}, synthetic_heads())
+    assert facts.loc["Hazard heads", " "].startswith("[5°, 2 km/h], [7°, 3 km/h], [10°, 5 km/h] + ")
+    assert facts.loc["Frame rate / horizon", " "] == "4 Hz · m = 8 frames"
+
+
+def test_map_objects_are_compact_and_offline(ana):
+    import json
+    import re
+
+    from drivefail_app.maps import MapView, deck_points, folium_map, pydeck_deck, roads_json
+
+    layer = ana.map_layer(5, 2, budget=0.25, max_points=500)
+    view = MapView(*ana.map.view_centre(), show_handover=True)
+    deck_obj = pydeck_deck(layer, roads_json(ana.map.road_paths()), view)
+    deck = json.loads(deck_obj.to_json())
+    frames = next(lyr for lyr in deck["layers"] if lyr["id"] == "frames")
+    assert len(frames["data"]) == len(layer.points)
+    assert frames["data"][0].keys() == set(deck_points(layer).columns)
+    assert "40, 110, 230" in frames["getFillColor"]  # handovers drawn blue when shown
+    assert "{n_frames}" in deck_obj._tooltip["html"]  # st.pydeck_chart sends the tooltip itself
+    html = folium_map(layer, ana.map.road_paths(), view).get_root().render()
+    assert "/app/static/leaflet/leaflet.js" in html  # no script or stylesheet from elsewhere
+    assert not re.search(r'<(script|link)[^>]+(src|href)="https?:', html)
+    row = int(layer.points["row"].iat[3])
+    assert layer.nearest_row(layer.points["lat"].iat[3], layer.points["lon"].iat[3]) == row
 
 
 def test_bad_frames_are_user_errors(frames):
-    with pytest.raises(DrivefailError, match="missing column"):
+    with pytest.raises(BadDataError, match="missing column"):
         RunAnalysis(frames.drop(columns=["steer_pred_deg"]))
     bad = frames.copy()
     bad.loc[7, "speed_pred_kmh"] = np.nan
-    with pytest.raises(DrivefailError, match="speed_pred_kmh.*row"):
+    with pytest.raises(BadDataError, match="speed_pred_kmh.*row 7") as e:
         RunAnalysis(bad)
-    with pytest.raises(DrivefailError, match="no drive"):
+    assert (e.value.column, e.value.row) == ("speed_pred_kmh", 7)
+    with pytest.raises(NotFoundError, match="no drive"):
         RunAnalysis(frames).drive_rows("nope")
+    assert issubclass(NotFoundError, DrivefailError)
 
 
 def test_sentence_csv_and_warning_table(ana):
@@ -154,19 +206,19 @@ def test_sentence_csv_and_warning_table(ana):
     none = reading_sentence({"budget": 0.1, "regular_interval": np.nan, "random": np.nan,
                              "oracle": np.nan, "learned": np.nan}, 0.1)
     assert "no failures" in none
-    csv = curves_csv(ana.reduction_curves(5, 2), 5, 2, "r1").decode().splitlines()
+    csv = curves_csv(ana.reduction_curves(5, 2), Threshold(5, 2), "r1").decode().splitlines()
     assert csv[0].startswith("run_id,t_a_deg,t_s_kmh,budget,learned") and len(csv) == 102
     metrics = {"thresholds": [{"t_a": 5.0, "t_s": 2.0, "warning": {
         "2": {"precision": 0.5, "recall": 0.25, "f1": 1 / 3}, "1": {"precision": 1, "recall": 1,
                                                                    "f1": 1}}}]}
-    w = warning_table(metrics, 5, 2)
+    w = warning_table(metrics, Threshold(5, 2))
     assert list(w.index) == ["1 s", "2 s"] and w.loc["2 s", "recall"] == 0.25
-    assert warning_table(metrics, 7, 3) is None
+    assert warning_table(metrics, Threshold(7, 3)) is None
 
 
 def test_view_state_round_trip_and_validation():
     vs = ViewState(run="r", t_a=7.5, t_s=3.0, drives=["a", "b"], budget_pct=40, drive="a",
-                   t=12.25, engine="folium", layout="toggle")
+                   time_s=12.25, engine="folium", layout="toggle")
     back, notes = parse_params(vs.to_params(), runs=["q", "r"], drive_ids=["a", "b"])
     assert back == vs and notes == []
     bad, notes = parse_params({"run": "x", "ta": "nan", "ts": "0.1", "budget": "101",
@@ -176,6 +228,12 @@ def test_view_state_round_trip_and_validation():
     assert bad.engine == "pydeck" and bad.drive is None and len(notes) == 7
     snapped, _ = parse_params({"ta": "7.3", "preset": "paper-10-5"}, runs=[])
     assert (snapped.t_a, snapped.t_s) == (7.5, 5.0)  # free value wins over preset, on the 0.5 grid
+    # one name per field; the URL's names are the documented query parameters
+    assert PARAM == {"run": "run", "t_a": "ta", "t_s": "ts", "drives": "drives",
+                     "budget_pct": "budget", "drive": "drive", "time_s": "t", "engine": "engine",
+                     "layout": "layout"}
+    assert ViewState().to_params() == {}
+    assert ViewState(t_a=10.0).to_params() == {"ta": "10", "ts": "2"}  # thresholds go together
 
 
 def test_overlay_draws_both_drivers_and_the_verdict():
@@ -227,20 +285,23 @@ def test_demo_build_job_reports_progress(tmp_path):
 def test_shuffled_frames_give_the_same_analysis(frames, ana):
     shuffled = RunAnalysis(frames.sample(frac=1.0, random_state=0), synthetic_heads())
     assert shuffled.drive_ids == ana.drive_ids
-    np.testing.assert_array_equal(shuffled.t_s, ana.t_s)
+    np.testing.assert_array_equal(shuffled.time_s, ana.time_s)
     np.testing.assert_array_equal(shuffled.flags(7, 3), ana.flags(7, 3))
     pd.testing.assert_frame_equal(shuffled.reduction_curves(7, 3), ana.reduction_curves(7, 3))
 
 
 def test_hazard_for_threshold_follows_the_run_heads(tmp_path):
-    from drivefail_core.analysis import hazard_for_threshold
     from drivefail_core.testing import write_synthetic_run
 
     run = write_synthetic_run(tmp_path, "r", n_frames=400, n_drives=1)
     p, choice = hazard_for_threshold(run, 7, 3)
     assert choice.exact and np.array_equal(p, run.frames["hazard_ta7_ts3"].to_numpy(np.float64))
     _, near = hazard_for_threshold(run, 13, 7.5)
-    assert not near.exact and (near.t_a, near.t_s) == (14.0, 8.0)
+    # on the product grid, the nearest head on log axes is the nearest value on each axis
+    def nearest(values, v):
+        return min(values, key=lambda x: abs(np.log(x / v)))
+    assert not near.exact
+    assert near.threshold == (nearest(GRID_T_A_DEG, 13), nearest(GRID_T_S_KMH, 7.5))
 
 
 def test_app_numbers_equal_the_run_metrics_json(tmp_path):
@@ -254,12 +315,14 @@ def test_app_numbers_equal_the_run_metrics_json(tmp_path):
     for th in run.metrics["thresholds"]:
         t_a, t_s = th["t_a"], th["t_s"]
         cur = a.reduction_curves(t_a, t_s, budgets)
-        for method, values in th["reduction"].items():
-            np.testing.assert_allclose(cur[method], np.asarray(values, dtype=float), atol=1e-9,
-                                       err_msg=f"{method} at [{t_a}, {t_s}]")
+        shown = [m for m in cur.columns if m != "budget"]  # every curve the app draws
+        assert set(shown) <= set(th["reduction"]), (shown, list(th["reduction"]))
+        for method in shown:
+            np.testing.assert_allclose(cur[method], np.asarray(th["reduction"][method], dtype=float),
+                                       atol=1e-9, err_msg=f"{method} at [{t_a}, {t_s}]")
         assert a.failure_rate(t_a, t_s) == pytest.approx(th["failure_rate"])
-        label = f"[{t_a:g}°, {t_s:g} km/h]"
+        label = Threshold(t_a, t_s).label
         if label in gain.columns:
-            want = np.interp([0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40], budgets,
+            want = np.interp(PAPER_GAIN_BUDGETS, budgets,
                              np.asarray(th["safety_gain"]["learned"], dtype=float))
             np.testing.assert_allclose(gain[label].to_numpy(), want, rtol=1e-9)

@@ -1,6 +1,9 @@
-"""AppTest: the app's page logic — presets, sliders, query parameters, empty and broken data."""
+"""AppTest: the app's page logic — presets, sliders, query parameters, empty and broken data —
+and the app's layout rules (pages hold UI only, the view logic imports without Streamlit)."""
 from __future__ import annotations
 
+import ast
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -8,28 +11,15 @@ from pathlib import Path
 import pytest
 from streamlit.testing.v1 import AppTest
 
-from drivefail_core.analysis import RunAnalysis
+from drivefail_app.analysis import RunAnalysis
+from drivefail_app import PAGE_FILES
 from drivefail_core.testing import write_synthetic_run
 
-APP = str(Path(__file__).resolve().parents[1] / "app.py")
-PAGES = ["pages/overview.py", "pages/failure_map.py", "pages/frame_explorer.py",
-         "pages/budget.py", "pages/build_demo.py"]
-
-
-@pytest.fixture(autouse=True)
-def navigation_v2(monkeypatch):
-    """AppTest (Streamlit 1.68) resets PagesManager.uses_pages_directory before every run, so from
-    the second run on, a `pages/` folder beside app.py is taken for the old v1 multipage layout and
-    the page file runs without app.py. A real server keeps the flag st.navigation set (False);
-    do the same here."""
-    from streamlit.runtime.pages_manager import PagesManager
-
-    init = PagesManager.__init__
-
-    def patched(self, *args, **kwargs):
-        init(self, *args, **kwargs)
-        PagesManager.uses_pages_directory = False
-    monkeypatch.setattr(PagesManager, "__init__", patched)
+REPO = Path(__file__).resolve().parents[1]
+APP = str(REPO / "app.py")
+PAGES = list(PAGE_FILES.values())
+OVERVIEW, MAP, EXPLORER, BUDGET = (PAGE_FILES[k] for k in ("overview", "map", "explorer", "budget"))
+VIEW_MODULES = ("analysis", "mapgrid", "present", "state", "charts", "maps", "overlays", "memo")
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +37,51 @@ def app(monkeypatch, root, **params) -> AppTest:
     return at.run()
 
 
+def app_like(other: AppTest, page: str) -> AppTest:
+    """A fresh session opened on ``other``'s URL (same data root) and ``page``."""
+    at = AppTest.from_file(APP, default_timeout=60)
+    for k in other.query_params:
+        at.query_params[k] = other.query_params[k]
+    at.run()
+    return at.switch_page(page).run()
+
+
 def assert_clean(at: AppTest) -> None:
     assert not at.exception, [e.value for e in at.exception]
+
+
+def visit_every_page(at: AppTest) -> None:
+    for page in PAGES:
+        at.switch_page(page).run()
+        assert_clean(at)
+        assert not at.error, (page, [e.value for e in at.error])
+
+
+def test_pages_hold_ui_only():
+    """No page file defines a class; each is a script of widgets over drivefail_app."""
+    files = sorted((REPO / "app_pages").glob("*.py"))
+    assert {str(f.relative_to(REPO)) for f in files} == set(PAGES)
+    for f in files:
+        classes = [n.name for n in ast.walk(ast.parse(f.read_text())) if isinstance(n, ast.ClassDef)]
+        assert not classes, f"{f.name} defines {classes}: move them into drivefail_app"
+    assert not (REPO / "pages").exists()  # the legacy folder Streamlit would take for v1 pages
+
+
+def test_view_modules_import_without_streamlit():
+    code = ("import sys; " + "; ".join(f"import drivefail_app.{m}" for m in VIEW_MODULES)
+            + "; print('streamlit' in sys.modules, 'torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+    listed = {p.stem for p in (REPO / "drivefail_app").glob("*.py")} - {"__init__", "widgets"}
+    assert listed == set(VIEW_MODULES)
+
+
+def test_core_never_imports_the_app():
+    for f in (REPO / "drivefail_core").rglob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n.split(".")[0] in ("drivefail_app", "streamlit") for n in names), f
 
 
 def test_every_page_renders(monkeypatch, root):
@@ -57,10 +90,7 @@ def test_every_page_renders(monkeypatch, root):
     assert not at.error
     assert at.title[0].value == "Run synthetic"
     assert [m.value for m in at.metric][0] == "3"  # drives
-    for page in PAGES:
-        at.switch_page(page).run()
-        assert_clean(at)
-        assert not at.error, (page, [e.value for e in at.error])
+    visit_every_page(at)
 
 
 def test_preset_sets_both_sliders_and_the_url(monkeypatch, root):
@@ -85,10 +115,10 @@ def test_slider_off_preset_reads_custom(monkeypatch, root):
 def test_state_survives_page_switches(monkeypatch, root):
     at = app(monkeypatch, root)
     at.slider(key="w_t_s").set_value(4.0).run()
-    at.switch_page("pages/budget.py").run()
+    at.switch_page(BUDGET).run()
     at.slider(key="w_budget_pct").set_value(40).run()
-    at.switch_page("pages/overview.py").run()
-    at.switch_page("pages/budget.py").run()
+    at.switch_page(OVERVIEW).run()
+    at.switch_page(BUDGET).run()
     assert at.slider(key="w_t_s").value == 4.0
     assert at.slider(key="w_budget_pct").value == 40
     assert at.query_params["budget"] == "40"
@@ -106,7 +136,7 @@ def test_query_params_round_trip(monkeypatch, root):
     got = {k: at.query_params[k] for k in ("run", "ta", "ts", "budget", "drives", "engine")}
     assert got == {"run": "synthetic", "ta": "10", "ts": "5", "budget": "35",
                    "drives": drives[1], "engine": "folium"}
-    at.switch_page("pages/budget.py").run()
+    at.switch_page(BUDGET).run()
     assert at.slider(key="w_budget_pct").value == 35
     assert "35% manual driving" in at.markdown[0].value
 
@@ -144,25 +174,29 @@ def test_broken_run_is_an_error_not_a_traceback(monkeypatch, tmp_path):
 
 def test_explorer_gallery_open_button_moves_the_cursor(monkeypatch, root):
     at = app(monkeypatch, root)
-    at.switch_page("pages/frame_explorer.py").run()
+    at.switch_page(EXPLORER).run()
     assert_clean(at)
     assert any("What the model saw" in m.value for m in at.markdown)
     btn = at.button(key="open_Safe_high")
     btn.click().run()
     assert_clean(at)
-    t = at.slider(key="w_fx_t").value
+    t = at.slider(key="w_time_s").value
     assert at.query_params["t"] == f"{t:g}"
-    assert at.query_params["drive"] == at.selectbox(key="w_fx_drive").value
+    assert at.query_params["drive"] == at.selectbox(key="w_drive").value
     before = t
     at.button[1].click().run()  # "−¼ s"
-    assert at.slider(key="w_fx_t").value == max(before - 0.25, 0.0)
+    assert at.slider(key="w_time_s").value == max(before - 0.25, 0.0)
+    # the URL opens the same frame in a fresh session
+    again = app_like(at, page=EXPLORER)
+    assert again.slider(key="w_time_s").value == at.slider(key="w_time_s").value
+    assert again.selectbox(key="w_drive").value == at.selectbox(key="w_drive").value
 
 
 @pytest.mark.parametrize("params", [{"engine": "folium"}, {"layout": "side"},
                                     {"engine": "folium", "layout": "side", "drives": "sim-0002"}])
 def test_map_engines_and_layouts(monkeypatch, root, params):
     at = app(monkeypatch, root, **params)
-    at.switch_page("pages/failure_map.py").run()
+    at.switch_page(MAP).run()
     assert_clean(at)
     captions = " ".join(c.value for c in at.caption)
     assert "frames drawn" in captions
@@ -208,21 +242,18 @@ def test_run_without_gps_or_video_still_renders(monkeypatch, tmp_path):
                                      "config": {}, "mc_passes": 5,
                                      "hazard_heads": synthetic_heads(grid=False)})
     at = app(monkeypatch, tmp_path, ta="6", ts="2.5")  # no head of its own: nearest is used
-    for page in PAGES:
-        at.switch_page(page).run()
-        assert_clean(at)
-        assert not at.error, (page, [e.value for e in at.error])
-    at.switch_page("pages/failure_map.py").run()
+    visit_every_page(at)
+    at.switch_page(MAP).run()
     assert "no GPS" in at.info[0].value
-    at.switch_page("pages/budget.py").run()
+    at.switch_page(BUDGET).run()
     assert "nearest head" in at.caption[0].value
 
 
 def test_play_stops_at_the_end_of_the_drive(monkeypatch, root):
     at = app(monkeypatch, root)
-    at.switch_page("pages/frame_explorer.py").run()
-    end = at.slider(key="w_fx_t").max
-    at.slider(key="w_fx_t").set_value(end).run()
+    at.switch_page(EXPLORER).run()
+    end = at.slider(key="w_time_s").max
+    at.slider(key="w_time_s").set_value(end).run()
     at.toggle(key="fx_play").set_value(True).run()
     assert_clean(at)
-    assert at.toggle(key="fx_play").value is False and at.slider(key="w_fx_t").value == end
+    assert at.toggle(key="fx_play").value is False and at.slider(key="w_time_s").value == end

@@ -86,13 +86,14 @@ def test_clicking_a_map_point_opens_it_in_the_frame_explorer(server, page):
     explorer opens on that drive and time, in the URL too."""
     import math
 
-    from drivefail_core.analysis import RunAnalysis
+    from drivefail_app.analysis import RunAnalysis
+    from drivefail_app.maps import HEIGHT_PX, WIDTH_PX
     from drivefail_core.runs import list_runs, open_run
 
     url, root = server
     run = open_run(list_runs(root)[0].run_id, data_root=root)
     ana = RunAnalysis(run.frames, run.hazard_heads)
-    lat0, lon0, zoom = ana.view_centre(None, width_px=1000, height_px=560)  # as the page does
+    lat0, lon0, zoom = ana.map.view_centre(None, width_px=WIDTH_PX["toggle"], height_px=HEIGHT_PX)
 
     def world(lat, lon):
         size = 512 * 2 ** zoom

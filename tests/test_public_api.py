@@ -12,7 +12,7 @@ def test_every_public_name_resolves():
 
 
 def test_import_is_light_and_streamlit_free():
-    code = ("import sys, drivefail_core, drivefail_core.analysis, drivefail_core.overlays;"
+    code = ("import sys, drivefail_core, drivefail_app.analysis, drivefail_app.overlays;"
             "print('streamlit' in sys.modules, 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]

@@ -5,21 +5,12 @@ so it never freezes the app; this page only polls its progress.
 """
 import streamlit as st
 
-from drivefail_core.jobs import DemoBuild
-from pages import _ui
+from drivefail_app import widgets
 
-_ui._ensure_app_ran()
-root = _ui.data_root()
-
-
-@st.cache_resource(max_entries=2)
-def job(root_str: str) -> DemoBuild:
-    """One build per data root for the whole server (a second click joins the running one)."""
-    return DemoBuild(root_str)
-
+root = widgets.data_root()
 
 st.title("Build the demo")
-if st.session_state.get("_ctx") is None:
+if not widgets.has_context():
     st.info(f"There is no evaluated run under **{root}/runs** yet.")
 st.markdown(
     "The demo simulates drives on real OpenStreetMap streets with a rendered camera, trains the "
@@ -28,9 +19,7 @@ st.markdown(
 st.markdown("From a terminal, the same thing:")
 st.code(f"drivefail --data-root {root} demo", language="bash")
 
-build = job(str(root))
-
-
+build = widgets.demo_build(str(root))
 running = build.snapshot()["running"]
 
 
@@ -38,7 +27,7 @@ running = build.snapshot()["running"]
 def progress_view():
     snap = build.snapshot()
     if running and not snap["running"]:  # it just finished: refresh the runs, stop polling
-        _ui.runs_under.clear()
+        widgets.runs_under.clear()
         st.rerun()
     if snap["running"]:
         with st.status(f"Building the demo — {snap['stage']}", state="running", expanded=True):
@@ -50,8 +39,7 @@ def progress_view():
     elif snap["returncode"] == 0:
         st.success(f"The demo run is ready ({snap['elapsed_s'] / 60:.1f} min).")
         if st.button("Open it", type="primary"):
-            st.session_state["run"] = "demo"
-            st.switch_page(st.session_state["_pages"]["overview"])
+            widgets.open_run_page("demo")
     else:
         if snap["returncode"] is not None:
             st.error("The build stopped (exit code {}): {}".format(

@@ -1,4 +1,4 @@
-"""OpenCV overlays for the frame strip (the paper's Fig. 6 look).
+"""OpenCV overlays for the frame strip (the paper's Fig. 6 look), and the app's icon.
 
 Human (blue) versus model (green) steering as a wheel gauge, speed as two bars, the hazard
 confidence as a bar and the Safe/Hazardous verdict as a badge. RGB uint8 in, RGB uint8 out.
@@ -10,10 +10,9 @@ import math
 import cv2
 import numpy as np
 
-HUMAN = (40, 110, 230)    # RGB
-MODEL = (30, 190, 70)
-HAZARD = (220, 35, 35)
-SAFE = (30, 160, 70)
+from .present import HAZARD_RGB as HAZARD, HUMAN_RGB as HUMAN, SAFE_RGB as SAFE
+
+MODEL = (30, 190, 70)     # RGB; the network's gauge (brighter than in the plots, on dark)
 INK = (245, 245, 245)
 SHADE = (20, 20, 20)
 MIN_WIDTH = 320           # frames are upscaled to this so the text stays readable
@@ -141,6 +140,14 @@ def placeholder_frame(width: int, height: int, text: str = "no video for this fr
     (tw, th), _ = cv2.getTextSize(text, FONT, 0.6 * s, 1)
     _text(img, text, ((width - tw) // 2, (height + th) // 2 - int(20 * s)), 0.6 * s)
     return img
+
+
+def frame_with_gauges(frame: np.ndarray | None, signals: dict, *, p_hazard: float | None = None,
+                      highlight: bool = False) -> np.ndarray:
+    """:func:`draw_overlay` of one frame's ``signals`` (steer_deg, steer_pred_deg, speed_kmh,
+    speed_pred_kmh) on its camera frame, or on a placeholder when there is no video."""
+    base = frame if frame is not None else placeholder_frame(480, 270)
+    return draw_overlay(base, **signals, p_hazard=p_hazard, highlight=highlight)
 
 
 def app_icon(size: int = 64) -> bytes:

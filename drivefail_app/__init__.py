@@ -1,0 +1,25 @@
+"""drivefail's Streamlit app, minus Streamlit: the view logic behind ``app.py`` and ``app_pages/``.
+
+One job per module; only :mod:`.widgets` imports Streamlit, so everything else is plain Python
+that tests and benchmarks import directly:
+
+- :mod:`.analysis` — numbers per run (flags, hazard heads, rankings, curves, gains, gallery)
+- :mod:`.mapgrid` — map geometry: projection, road outlines, points and cells by category
+- :mod:`.present` — how things are shown: colours, labels, tooltips, sentences, tables, CSVs
+- :mod:`.charts` — the plotly figures (reduction curves, a drive's signals)
+- :mod:`.maps` — the pydeck and folium map objects of a map layer
+- :mod:`.overlays` — OpenCV drawing of the frame strip overlays
+- :mod:`.state` — the view state shared by the session and the URL
+- :mod:`.memo` — the small thread-safe caches the per-run objects keep
+- :mod:`.widgets` — Streamlit: sidebar, bound widgets, caches, URL sync
+
+``drivefail_core`` never imports this package.
+"""
+
+PAGE_FILES = {  # the app's pages (app.py's st.navigation), relative to app.py
+    "overview": "app_pages/overview.py",
+    "map": "app_pages/failure_map.py",
+    "explorer": "app_pages/frame_explorer.py",
+    "budget": "app_pages/budget.py",
+    "build": "app_pages/build_demo.py",
+}

@@ -1,0 +1,354 @@
+"""Numbers per run, for the app: what a slider move asks, vectorised and cached per run.
+
+:class:`RunAnalysis` is built once per run (the app keeps it in a resource cache, shared by all
+sessions). Building it does the work that does not depend on the thresholds: absolute errors, one
+sort per score column (a :class:`~drivefail_core.metrics.Ranking`, made on first use), and the
+map grid (:class:`~.mapgrid.MapGrid`). A threshold or budget query afterwards is a handful of O(N)
+numpy passes — no sort, no Python loop over frames.
+
+The handover curves come from :func:`drivefail_core.metrics.handover_table`, the one place
+``metrics.json`` is computed from too, so the app shows what the run store holds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from drivefail_core.constants import FPS, HORIZON, K, PAPER_THRESHOLDS, Threshold
+from drivefail_core.errors import BadDataError, NotFoundError
+from drivefail_core.metrics import Ranking, handover_table, safety_gain
+from drivefail_core.paper import PAPER_GAIN_BUDGETS
+
+from .mapgrid import MAX_POINTS, MapGrid, MapLayer
+from .memo import Memo, mask_key
+
+CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
+REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
+SIGNALS = ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
+STRIP_OFFSETS = tuple(range(1 - K, 1)) + (FPS, HORIZON)  # the k frames the model saw, t + 1 s, 2 s
+
+
+@dataclass(frozen=True)
+class HazardChoice:
+    """Which hazard head answers a threshold: ``column`` None when the run has no head at all;
+    ``threshold`` the one the chosen head was trained for; ``exact`` when that is the one asked."""
+
+    column: str | None
+    threshold: Threshold | None
+    exact: bool
+
+
+def choose_head(heads: list[dict], t_a: float, t_s: float) -> HazardChoice:
+    """The hazard head for [t_a, t_s]: the exact one if trained, else the nearest on log-scaled
+    axes (a head for [7°, 3 km/h] is as near to [3.5°, 3] as to [14°, 3])."""
+    if not heads:
+        return HazardChoice(None, None, False)
+    la, ls = math.log(float(t_a)), math.log(float(t_s))
+    best = min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
+    th = Threshold.of(best["t_a"], best["t_s"])
+    return HazardChoice(best["column"], th, th.isclose(t_a, t_s))
+
+
+def hazard_for_threshold(run, t_a: float, t_s: float) -> tuple[np.ndarray | None, HazardChoice]:
+    """P(Hazardous) per row of ``run.frames`` for [t_a, t_s] (architecture.md's contract), and
+    which head gave it. None when the run has no hazard head."""
+    choice = choose_head(run.hazard_heads, t_a, t_s)
+    if choice.column is None:
+        return None, choice
+    return run.frames[choice.column].to_numpy(dtype=np.float64), choice
+
+
+class RunAnalysis:
+    """Per-run precomputation behind every interactive view.
+
+    ``frames`` has the ``frames.parquet`` columns of DESIGN.md; ``hazard_heads`` is
+    ``run.json["hazard_heads"]``. The frames are sorted by (drive, time) once, here; ``row``
+    numbers in results refer to that order (``self.frames``). Threshold parameters are ``t_a``
+    (steering, °) and ``t_s`` (speed, km/h); times are ``time_s``.
+    """
+
+    def __init__(self, frames: pd.DataFrame, hazard_heads: list[dict] | None = None,
+                 *, source: str = "frames.parquet"):
+        missing = [c for c in REQUIRED if c not in frames.columns]
+        if missing:
+            raise BadDataError(f"{source}: missing column(s) {', '.join(missing)}; "
+                               f"expected {', '.join(REQUIRED)}", path=source, column=missing[0])
+        if len(frames) == 0:
+            raise BadDataError(f"{source}: no frames (expected one row per evaluated frame)",
+                               path=source)
+        codes, uniques = pd.factorize(frames["drive_id"].astype(str), sort=True)
+        time_s = frames["t"].to_numpy(dtype=np.float64)
+        same = codes[1:] == codes[:-1]
+        in_order = bool(np.all((codes[1:] > codes[:-1]) | (same & (time_s[1:] >= time_s[:-1]))))
+        if not in_order:  # run stores write (drive, time) order already; sort only when not
+            order = np.lexsort((time_s, codes))
+            frames, codes, time_s = frames.take(order), codes[order], time_s[order]
+        self.frames = frames = frames.reset_index(drop=True)
+        self.n = len(frames)
+        self.source = source
+        signals = frames[list(SIGNALS)].to_numpy(dtype=np.float64)
+        bad = np.argwhere(~np.isfinite(signals))
+        if len(bad):
+            row, col = int(bad[0, 0]), SIGNALS[int(bad[0, 1])]
+            raise BadDataError(f"{source}: column {col} has a NaN/inf value in row {row} "
+                               "(expected finite numbers)", path=source, column=col, row=row)
+        self.steer_err_deg = np.abs(signals[:, 0] - signals[:, 1])
+        self.speed_err_kmh = np.abs(signals[:, 2] - signals[:, 3])
+        self.drive_codes = codes.astype(np.int32)
+        self.drive_ids: list[str] = [str(u) for u in uniques]
+        self.time_s = time_s
+        self.heads = [dict(h) for h in (hazard_heads or []) if h.get("column") in frames.columns]
+        if not self.heads:  # runs written before hazard_heads: take the paper-named columns
+            self.heads = [{"column": th.column, "t_a": th.t_a_deg, "t_s": th.t_s_kmh,
+                           "kind": "paper"} for th in PAPER_THRESHOLDS if th.column in frames.columns]
+        self.has_mc = "mc_score" in frames.columns
+        self.has_video = {"video", "video_frame"} <= set(frames.columns)
+        self.has_gps = {"lat", "lon"} <= set(frames.columns) and bool(frames["lat"].notna().any())
+        nan = np.full(self.n, np.nan)
+        self.map = MapGrid(frames["lat"].to_numpy() if self.has_gps else nan,
+                           frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes)
+        self._flags = Memo(8)
+        self._rankings = Memo(16)
+        self._scores = Memo(64)
+
+    def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"])
+             ) -> None:
+        """Do the per-run work of the first clicks ahead (rankings of the paper heads and MC
+        dropout, the map grids and roads); the app runs it in a background thread."""
+        for th in PAPER_THRESHOLDS:
+            col = self.hazard_choice(*th).column
+            if col is not None:
+                self.ranking(col)
+        if self.has_mc:
+            self.ranking("mc_score")
+        if self.has_gps:
+            self.map.road_paths()
+            for m in max_points:
+                self.map.grid(None, m)
+
+    # -- selection ------------------------------------------------------------------------------
+    def drive_mask(self, drive_ids=None) -> np.ndarray | None:
+        """Boolean mask of the frames of ``drive_ids`` (None or empty: all frames → None)."""
+        if not drive_ids:
+            return None
+        wanted = np.isin(np.asarray(self.drive_ids, dtype=object), list(drive_ids))
+        return wanted[self.drive_codes]
+
+    def drive_rows(self, drive_id: str) -> np.ndarray:
+        """Row numbers of one drive, in time order."""
+        try:
+            code = self.drive_ids.index(str(drive_id))
+        except ValueError:
+            raise NotFoundError(f"{self.source}: no drive {drive_id!r} in this run "
+                                f"(drives: {', '.join(self.drive_ids[:5])}…)") from None
+        lo, hi = np.searchsorted(self.drive_codes, [code, code + 1])
+        return np.arange(lo, hi)
+
+    # -- thresholds -----------------------------------------------------------------------------
+    def flags(self, t_a: float, t_s: float) -> np.ndarray:
+        """g_t = (|A − Â| ≥ T_a) OR (|S − Ŝ| ≥ T_s) per frame (≥, as DESIGN.md says)."""
+        def make():
+            g = (self.steer_err_deg >= float(t_a)) | (self.speed_err_kmh >= float(t_s))
+            g.flags.writeable = False
+            return g
+        return self._flags((float(t_a), float(t_s)), make)
+
+    def _selected_flags(self, t_a: float, t_s: float, mask) -> np.ndarray:
+        g = self.flags(t_a, t_s)
+        return g if mask is None else g[mask]
+
+    def n_failures(self, t_a: float, t_s: float, mask=None) -> int:
+        return int(self._selected_flags(t_a, t_s, mask).sum())
+
+    def failure_rate(self, t_a: float, t_s: float, mask=None) -> float:
+        g = self._selected_flags(t_a, t_s, mask)
+        return float(g.mean()) if len(g) else float("nan")
+
+    def hazard_choice(self, t_a: float, t_s: float) -> HazardChoice:
+        """The exact head for [t_a, t_s] if the run has one, else the nearest on log-scaled axes."""
+        return choose_head(self.heads, t_a, t_s)
+
+    def hazard_score(self, t_a: float, t_s: float) -> np.ndarray | None:
+        """P(Hazardous) per frame from the head chosen by :meth:`hazard_choice`."""
+        col = self.hazard_choice(t_a, t_s).column
+        return None if col is None else self.score(col)
+
+    def score(self, column: str) -> np.ndarray:
+        """A score column as float64 (converted once per run)."""
+        def make():
+            v = self.frames[column].to_numpy(dtype=np.float64)
+            v.flags.writeable = False
+            return v
+        return self._scores(column, make)
+
+    # -- rankings and handover ------------------------------------------------------------------
+    def ranking(self, column: str, mask=None) -> Ranking:
+        """``column`` sorted once per run (and per drive selection), for any threshold."""
+        def make():
+            v = self.score(column)
+            return Ranking(v if mask is None else v[mask], name=f"{self.source}: {column}")
+        return self._rankings((column, mask_key(mask)), make)
+
+    def handover_scores(self, t_a: float, t_s: float, mask=None) -> dict[str, Ranking]:
+        """The run's handover scores for [t_a, t_s]: the learned head's and MC dropout's."""
+        col = self.hazard_choice(t_a, t_s).column
+        scores = {} if col is None else {"learned": self.ranking(col, mask)}
+        if self.has_mc:
+            scores["mc_dropout"] = self.ranking("mc_score", mask)
+        return scores
+
+    def reduction_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
+                         mask=None) -> pd.DataFrame:
+        """Fraction of failures removed at each budget, per handover method (``budget`` column,
+        then one column per method the run has: ``metrics.handover_table``)."""
+        budgets = np.asarray(budgets, dtype=np.float64)
+        table = handover_table(self._selected_flags(t_a, t_s, mask), budgets,
+                               scores=self.handover_scores(t_a, t_s, mask))
+        return pd.DataFrame({"budget": budgets, **table})
+
+    def handover_mask(self, t_a: float, t_s: float, budget: float, mask=None) -> np.ndarray:
+        """Frames driven by the human at ``budget``: the ⌊b·N⌉ most hazardous by the learned head
+        (ties at the cut filled in frame order). O(N) compares on the cached sort, no argsort."""
+        out = np.zeros(self.n, dtype=bool)
+        col = self.hazard_choice(t_a, t_s).column
+        if col is None or budget <= 0:
+            return out
+        r = self.ranking(col, mask)
+        k = int(round(min(budget, 1.0) * r.n))
+        if k == 0:
+            return out
+        s = self.score(col)
+        cut = r.sorted[r.n - k]  # the k-th highest score
+        out = s > cut
+        if mask is not None:
+            out &= mask
+        need = k - int(out.sum())
+        if need > 0:  # fill from the tie group at the cut, in frame order
+            ties = s == cut
+            if mask is not None:
+                ties &= mask
+            out[np.flatnonzero(ties)[:need]] = True
+        return out
+
+    def gain_table(self, thresholds=PAPER_THRESHOLDS, budgets=PAPER_GAIN_BUDGETS,
+                   method: str = "learned", mask=None) -> pd.DataFrame:
+        """The paper's Table 2 layout: rows = manual-driving budget, columns = thresholds;
+        values = safety gain of ``method`` over regular intervals (fractions, +0.25 = +25 %)."""
+        data = {}
+        for th in map(Threshold._make, thresholds):
+            cur = self.reduction_curves(*th, budgets, mask)
+            data[th.label] = (safety_gain(cur[method], cur["regular_interval"])
+                              if method in cur else np.full(len(budgets), np.nan))
+        index = pd.Index([f"{b:.1%}" for b in budgets], name="Manual driving")
+        return pd.DataFrame(data, index=index)
+
+    # -- run at a glance ------------------------------------------------------------------------
+    def summary(self, mask=None) -> dict:
+        """Drives, frames, hours and km (speed integrated over the 1/FPS frame period)."""
+        sel = slice(None) if mask is None else mask
+        speed = self.frames["speed_kmh"].to_numpy(dtype=np.float64)[sel]
+        n = int(len(speed))
+        drives = int(len(np.unique(self.drive_codes[sel]))) if n else 0
+        return {"drives": drives, "frames": n, "hours": n / FPS / 3600.0,
+                "km": float(speed.sum()) / FPS / 3600.0}
+
+    def mae(self, mask=None) -> dict:
+        sel = slice(None) if mask is None else mask
+        speed_kmh = float(self.speed_err_kmh[sel].mean())
+        return {"steer_deg": float(self.steer_err_deg[sel].mean()), "speed_kmh": speed_kmh,
+                "speed_ms": speed_kmh / 3.6}
+
+    # -- maps -----------------------------------------------------------------------------------
+    def map_layer(self, t_a: float, t_s: float, *, budget: float | None = None, mask=None,
+                  max_points: int = 20_000) -> MapLayer:
+        """Safe/Hazardous points for one map, thinned by aggregation when there are too many,
+        with the tooltip fields of each point's frame: ``drive``, ``t`` (s), ``se``/``ve``
+        (steering/speed error), ``p`` (P(hazardous), null when unknown).
+
+        ``budget``: the paper's Fig. 3 right column — the ``budget`` most hazardous frames by the
+        learned head are human-driven (category Human-driven), so they count as Safe.
+        """
+        hand = (self.handover_mask(t_a, t_s, budget, mask) if budget
+                else np.zeros(self.n, dtype=bool))
+        layer = self.map.layer(self.flags(t_a, t_s) & ~hand, hand, mask=mask,
+                               max_points=max_points)
+        rows = layer.points["row"].to_numpy()
+        score = self.hazard_score(t_a, t_s)
+        p = np.round(score[rows], 2) if score is not None else np.full(len(rows), np.nan)
+        # short numbers (the browser formats them), no per-point strings: a small JSON
+        layer.points = layer.points.assign(
+            drive=np.asarray(self.drive_ids, dtype=object)[self.drive_codes[rows]],
+            t=np.round(self.time_s[rows], 2), se=np.round(self.steer_err_deg[rows], 1),
+            ve=np.round(self.speed_err_kmh[rows], 1),
+            p=pd.array(p, dtype="Float64"))  # NaN → null in JSON (NaN is not JSON)
+        return layer
+
+    # -- frame explorer -------------------------------------------------------------------------
+    def signals_at(self, row: int) -> dict[str, float]:
+        """Human and model steering and speed of one frame (the overlay's gauges)."""
+        return {c: float(self.frames[c].iat[row]) for c in SIGNALS}
+
+    def video_frames_of(self, rows) -> tuple[int, ...] | None:
+        """The video frame numbers of ``rows``; None when the run or one of the rows has none."""
+        if not self.has_video:
+            return None
+        vf = self.frames["video_frame"].to_numpy()[rows].astype(np.float64)
+        return tuple(int(v) for v in vf) if np.isfinite(vf).all() else None
+
+    def time_index(self, rows: np.ndarray, time_s: float | None) -> int:
+        """Index into ``rows`` (one drive) of the first frame at or after ``time_s``."""
+        t = self.time_s[rows]
+        return int(np.clip(np.searchsorted(t, (time_s or 0.0) - 1e-9), 0, len(t) - 1))
+
+    def step_time(self, drive_id: str, time_s: float | None, delta_rows: int) -> float:
+        """The time ``delta_rows`` frames from ``time_s`` in the drive (clipped to its ends)."""
+        rows = self.drive_rows(drive_id)
+        t = self.time_s[rows]
+        i = int(np.clip(np.searchsorted(t, time_s or 0.0) + delta_rows, 0, len(t) - 1))
+        return float(t[i])
+
+    def hottest_time(self, drive_id: str, t_a: float, t_s: float) -> float:
+        """The drive's most hazardous moment by the predictor (by steering error without one)."""
+        rows = self.drive_rows(drive_id)
+        score = self.hazard_score(t_a, t_s)
+        key = score[rows] if score is not None else self.steer_err_deg[rows]
+        return float(self.time_s[rows][int(np.nanargmax(key))])
+
+    def strip(self, rows: np.ndarray, i: int) -> list[tuple[int, int]]:
+        """(offset, row) of the frame strip around index ``i`` of ``rows`` (one drive): the k
+        frames the model saw, then t + 1 s and t + 2 s; offsets outside the drive left out."""
+        return [(o, int(rows[i + o])) for o in STRIP_OFFSETS if 0 <= i + o < len(rows)]
+
+    def gallery(self, t_a: float, t_s: float, mask=None) -> pd.DataFrame:
+        """The paper's Fig. 6: one frame per (predicted class × confidence).
+
+        Predicted Hazardous when P ≥ 0.5. Confidence |P − 0.5| · 2: high = the most confident
+        frame of that class, medium = the one nearest the middle of the class's range, low = the
+        one nearest the decision boundary. Rows missing from the run are left out.
+        """
+        p = self.hazard_score(t_a, t_s)
+        cols = ["verdict", "confidence", "row", "p_hazard", "drive_id", "t", "failed"]
+        if p is None:
+            return pd.DataFrame(columns=cols)
+        sel = np.isfinite(p) if mask is None else (np.isfinite(p) & mask)
+        g = self.flags(t_a, t_s)
+        picks = []
+        for verdict, cls in (("Safe", sel & (p < 0.5)), ("Hazardous", sel & (p >= 0.5))):
+            idx = np.flatnonzero(cls)
+            if not len(idx):
+                continue
+            conf = np.abs(p[idx] - 0.5) * 2
+            targets = {"high": conf.max(), "medium": (conf.max() + conf.min()) / 2,
+                       "low": conf.min()}
+            free = np.ones(len(idx), dtype=bool)  # never show one frame twice
+            for level, target in targets.items():
+                dist = np.where(free, np.abs(conf - target), np.inf)
+                j = int(np.argmin(dist))  # O(N): no sort of the class
+                free[j] = False
+                r = int(idx[j])
+                picks.append((verdict, level, r, float(p[r]), self.drive_ids[self.drive_codes[r]],
+                              float(self.time_s[r]), bool(g[r])))
+        return pd.DataFrame(picks, columns=cols)

@@ -1,0 +1,81 @@
+"""The app's plotly figures: the reduction curves (the paper's Fig. 5) and a drive's signals (Fig. 4)."""
+from __future__ import annotations
+
+import numpy as np
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+from drivefail_core.constants import FRAME_S
+
+from .present import (CURVE_STYLE, HAZARD_RGB, HUMAN_RGB, MC_RGB, METHOD_LABELS, MODEL_PLOT_RGB,
+                      css)
+
+WINDOW_S = 300.0     # plots of long drives show ±5 min around the cursor
+SIGNAL_ROWS = (("steer_deg", "steer_pred_deg"), ("speed_kmh", "speed_pred_kmh"))
+
+
+def curves_figure(curves, at: dict, budget: float) -> go.Figure:
+    """Failures removed against manual driving, one line per method, the operating point marked."""
+    fig = go.Figure()
+    for m, style in CURVE_STYLE.items():
+        if m not in curves:
+            continue
+        fig.add_trace(go.Scatter(x=curves["budget"] * 100, y=curves[m] * 100,
+                                 name=METHOD_LABELS[m], line=style,
+                                 hovertemplate="%{x:.0f} % manual → %{y:.1f} % removed"))
+        if at.get(m) == at.get(m):
+            fig.add_trace(go.Scatter(x=[budget * 100], y=[at[m] * 100], mode="markers",
+                                     marker=dict(color=style["color"], size=10,
+                                                 line=dict(color="white", width=1.5)),
+                                     showlegend=False, hoverinfo="skip"))
+    fig.add_vline(x=budget * 100, line=dict(color="black", width=1, dash="dot"),
+                  annotation_text=f"{budget:.0%}", annotation_position="top")
+    fig.update_layout(height=460, margin=dict(l=10, r=10, t=30, b=10),
+                      xaxis=dict(title="manual driving (% of frames)", range=[0, 100]),
+                      yaxis=dict(title="failures removed (%)", range=[0, 101]),
+                      legend=dict(orientation="h", y=-0.2), hovermode="x unified")
+    return fig
+
+
+def series_figure(ana, rows: np.ndarray, time_now: float, t_a: float, t_s: float) -> go.Figure:
+    """Human vs network steering and speed over one drive (``rows``), the failures at
+    [t_a, t_s] shaded, P(hazardous) below, and a cursor at ``time_now``."""
+    t = ana.time_s[rows]
+    if t[-1] - t[0] > 2 * WINDOW_S:
+        keep = np.abs(t - time_now) <= WINDOW_S
+        rows, t = rows[keep], t[keep]
+    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.04,
+                        row_heights=[0.4, 0.4, 0.2],
+                        subplot_titles=("Steering-wheel angle (°)", "Speed (km/h)",
+                                        "Hazard: P(hazardous) and actual failures"))
+    frames = ana.frames
+    for row, (true, pred) in enumerate(SIGNAL_ROWS, start=1):
+        fig.add_trace(go.Scatter(x=t, y=frames[true].to_numpy()[rows], name="Human",
+                                 line=dict(color=css(HUMAN_RGB), width=2.6), legendgroup="h",
+                                 showlegend=row == 1), row=row, col=1)
+        fig.add_trace(go.Scatter(x=t, y=frames[pred].to_numpy()[rows], name="Network",
+                                 line=dict(color=css(MODEL_PLOT_RGB), width=1.6), legendgroup="m",
+                                 showlegend=row == 1), row=row, col=1)
+    g = ana.flags(t_a, t_s)[rows]
+    fig.add_trace(go.Scatter(x=t, y=g.astype(float), name="Failure (g_t)", fill="tozeroy",
+                             mode="none", fillcolor=css(HAZARD_RGB, 0.35), line_shape="hv"),
+                  row=3, col=1)
+    score = ana.hazard_score(t_a, t_s)
+    if score is not None:
+        fig.add_trace(go.Scatter(x=t, y=score[rows], name="P(hazardous)",
+                                 line=dict(color=css(MC_RGB), width=1.4)), row=3, col=1)
+    if g.any():  # hazard shading in the signal rows: one bar per hazardous frame, one trace
+        for r, (true, pred) in enumerate(SIGNAL_ROWS, start=1):
+            y = np.r_[frames[true].to_numpy()[rows], frames[pred].to_numpy()[rows]]
+            lo, hi = float(y.min()), float(y.max())
+            fig.add_trace(go.Bar(x=t[g], y=np.full(int(g.sum()), hi - lo), base=lo,
+                                 width=FRAME_S, marker=dict(color=css(HAZARD_RGB, 0.15),
+                                                            line_width=0),
+                                 hoverinfo="skip", showlegend=False), row=r, col=1)
+    fig.add_vline(x=time_now, line=dict(color="black", width=1.5, dash="dot"))
+    fig.update_yaxes(range=[-0.05, 1.05], row=3, col=1)
+    fig.update_xaxes(title_text="time in drive (s)", row=3, col=1)
+    fig.update_layout(height=560, margin=dict(l=10, r=10, t=40, b=10), bargap=0,
+                      legend=dict(orientation="h", y=1.1, x=1, xanchor="right"),
+                      hovermode="x unified")
+    return fig

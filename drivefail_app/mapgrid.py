@@ -1,0 +1,215 @@
+"""Map geometry of a run: projected GPS, road outlines, and the points one map sends.
+
+A map layer is a table of points, each with a category code — :data:`SAFE`, :data:`HUMAN_DRIVEN`
+or :data:`HAZARDOUS` — never a colour (:mod:`.present` picks colours). A large selection is
+aggregated into square cells of the finest grid that fits the map's point budget; a cell is
+Hazardous when any of its frames is, so no hazardous frame is ever hidden. The grid of a drive
+selection does not depend on the thresholds and is built once; a threshold or budget move costs
+bincounts of the hazardous and handed-over frames only.
+
+The roads are drawn from the run's own GPS traces (:func:`road_paths`), so maps read offline.
+Vectorised: the only Python loops are over road pieces and grid sizes, never over frames.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .memo import Memo, mask_key
+
+SAFE, HUMAN_DRIVEN, HAZARDOUS = 0, 1, 2   # a point's category
+EARTH_M_PER_DEG = 111_320.0               # metres per degree of latitude
+FIRST_CELL_M = 5.0                        # the finest aggregation grid; then 10, 20, 40 m …
+# what one map sends at most (more frames are aggregated into cells): two maps side by side
+# share a smaller budget so the page opens as fast as one map
+MAX_POINTS = {("pydeck", "toggle"): 10_000, ("pydeck", "side"): 6_000,
+              ("folium", "toggle"): 3_000, ("folium", "side"): 2_000}
+
+
+def road_paths(lat, lon, segment, *, max_vertices: int = 10_000, gap_m: float = 60.0
+               ) -> list[np.ndarray]:
+    """Polylines ``[(lon, lat), …]`` along the frames, split at each new ``segment`` (drive) and
+    at GPS gaps longer than ``gap_m``; thinned to about ``max_vertices`` vertices in all (every
+    k-th frame, keeping each piece's ends). Frames are expected in (segment, time) order.
+    """
+    lat = np.asarray(lat, dtype=np.float64)
+    lon = np.asarray(lon, dtype=np.float64)
+    segment = np.asarray(segment)
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    idx = np.flatnonzero(ok)
+    if len(idx) < 2:
+        return []
+    la, lo, sg = lat[idx], lon[idx], segment[idx]
+    k = math.cos(math.radians(float(np.mean(la))))
+    step_m = np.hypot(np.diff(lo) * k, np.diff(la)) * EARTH_M_PER_DEG
+    # a new piece starts after a drive change, a long jump, or a skipped (no-GPS) frame run
+    new_piece = (sg[1:] != sg[:-1]) | (step_m > gap_m) | (np.diff(idx) > 8)
+    starts = np.concatenate(([0], np.flatnonzero(new_piece) + 1))
+    ends = np.concatenate((starts[1:] - 1, [len(idx) - 1]))
+    stride = max(1, int(math.ceil(len(idx) / max_vertices)))
+    keep = np.zeros(len(idx), dtype=bool)
+    keep[::stride] = True
+    keep[starts] = True
+    keep[ends] = True
+    kept = np.flatnonzero(keep)
+    xy = np.round(np.column_stack((lo[kept], la[kept])), 5)  # ~1 m: plenty for an outline
+    cuts = np.searchsorted(kept, starts[1:])
+    return [p for p in np.split(xy, cuts) if len(p) >= 2]
+
+
+def road_segments(paths: list[np.ndarray]) -> np.ndarray:
+    """The outlines as line segments ``(lon0, lat0, lon1, lat1)``, one row each: a map draws
+    segments at once where long paths take seconds to tessellate on a CPU-only browser."""
+    if not paths:
+        return np.zeros((0, 4))
+    return np.vstack([np.hstack((p[:-1], p[1:])) for p in paths])
+
+
+@dataclass
+class MapLayer:
+    """What one map sends to the browser.
+
+    ``points`` has ``lon``, ``lat``, ``category`` (:data:`SAFE`, :data:`HUMAN_DRIVEN`,
+    :data:`HAZARDOUS`), ``n_frames``, ``n_hazardous`` and ``row`` (the frame a click opens), plus
+    any per-frame fields the caller adds. Hazardous points come last so they are drawn on top.
+    When ``aggregated``, each point is a square cell of ``cell_m`` metres, Hazardous if *any* of
+    its frames is — hazardous frames are never dropped.
+    """
+
+    points: pd.DataFrame
+    aggregated: bool
+    cell_m: float
+    n_frames: int
+    n_hazardous: int
+    n_handed_over: int
+    n_no_gps: int
+
+    def nearest_row(self, lat: float, lon: float) -> int:
+        """The frame of the point nearest to a clicked position."""
+        pts = self.points
+        d = (pts["lat"].to_numpy() - lat) ** 2 + (pts["lon"].to_numpy() - lon) ** 2
+        return int(pts["row"].iat[int(np.argmin(d))])
+
+
+def categories(hazardous: np.ndarray, handed: np.ndarray) -> np.ndarray:
+    """Category per point: Hazardous wins over human-driven, which wins over Safe."""
+    return np.where(hazardous, HAZARDOUS, np.where(handed, HUMAN_DRIVEN, SAFE)).astype(np.int8)
+
+
+class MapGrid:
+    """The map side of one run: GPS per frame (NaN where none), in the run's frame order.
+
+    ``segment`` (one id per frame, e.g. the drive code) splits the road outlines.
+    """
+
+    def __init__(self, lat, lon, segment):
+        self.lat = np.asarray(lat, dtype=np.float64)
+        self.lon = np.asarray(lon, dtype=np.float64)
+        self.segment = np.asarray(segment)
+        self.ok = np.isfinite(self.lat) & np.isfinite(self.lon)
+        self.n = len(self.lat)
+        self.has_gps = bool(self.ok.any())
+        # equirectangular metres around the mean position (enough for city-sized runs)
+        lat0 = float(np.mean(self.lat[self.ok])) if self.has_gps else 0.0
+        lon0 = float(np.mean(self.lon[self.ok])) if self.has_gps else 0.0
+        self.x = (self.lon - lon0) * EARTH_M_PER_DEG * math.cos(math.radians(lat0))
+        self.y = (self.lat - lat0) * EARTH_M_PER_DEG
+        self._roads: list[np.ndarray] | None = None
+        self._cells = Memo(16)
+        self._grids = Memo(8)
+
+    def road_paths(self) -> list[np.ndarray]:
+        """Road outlines from all the run's GPS traces (cached; the same for every threshold)."""
+        if self._roads is None:
+            self._roads = road_paths(self.lat, self.lon, self.segment) if self.has_gps else []
+        return self._roads
+
+    def view_centre(self, mask=None, width_px: int = 900, height_px: int = 560
+                    ) -> tuple[float, float, float]:
+        """(lat, lon, zoom) that fits the selected frames' GPS into a map of that size
+        (deck.gl/MapLibre web-Mercator: 512·2^zoom pixels round the world)."""
+        sel = self.ok if mask is None else self.ok & mask
+        if not sel.any():
+            return 0.0, 0.0, 1.0
+        la, lo = self.lat[sel], self.lon[sel]
+        lat_c = float((la.min() + la.max()) / 2)
+        d_lon = max(float(np.ptp(lo)), 1e-5)
+        d_lat = max(float(np.ptp(la)), 1e-5) / math.cos(math.radians(lat_c))  # Mercator stretch
+        zoom = min(math.log2(width_px * 360 / (512 * d_lon)),
+                   math.log2(height_px * 360 / (512 * d_lat))) - 0.2  # a margin
+        return lat_c, float((lo.min() + lo.max()) / 2), float(np.clip(zoom, 1, 18))
+
+    def _cell_ids(self, cell_m: float) -> tuple[np.ndarray, int]:
+        """Per-frame cell id on a square grid of ``cell_m`` metres, and the number of cells."""
+        def make():
+            ix = np.where(self.ok, np.floor(np.nan_to_num(self.x) / cell_m), 0).astype(np.int64)
+            iy = np.where(self.ok, np.floor(np.nan_to_num(self.y) / cell_m), 0).astype(np.int64)
+            _, inverse = np.unique((ix << 32) ^ (iy & 0xFFFFFFFF), return_inverse=True)
+            return inverse.astype(np.int64).ravel(), int(inverse.max() + 1)
+        return self._cells(cell_m, make)
+
+    def grid(self, mask, max_points: int) -> dict:
+        """The selection's map grid, cached per (drives, max_points): the finest square grid with
+        at most ``max_points`` occupied cells, each frame's cell, and per cell its frame count,
+        mean position and a default representative frame. None of it depends on thresholds."""
+        return self._grids((max_points, mask_key(mask)), lambda: self._make_grid(mask, max_points))
+
+    def _make_grid(self, mask, max_points: int) -> dict:
+        sel = self.ok if mask is None else (self.ok & mask)
+        rows = np.flatnonzero(sel)
+        grid = {"sel": sel, "rows": rows, "aggregated": len(rows) > max_points, "cell_m": 0.0,
+                "n_no_gps": int((~self.ok if mask is None else (~self.ok & mask)).sum())}
+        if not grid["aggregated"]:
+            return grid
+        cell_m = FIRST_CELL_M
+        while True:
+            cell, n_cells = self._cell_ids(cell_m)
+            counts = np.bincount(cell[rows], minlength=n_cells)
+            if np.count_nonzero(counts) <= max_points or cell_m > 50_000:
+                break
+            cell_m *= 2
+        cells = np.flatnonzero(counts)
+        w = counts[cells].astype(np.float64)
+        cell_sel = cell[rows]
+        rep = np.full(n_cells, -1, dtype=np.int64)
+        rep[cell_sel] = rows  # one of each cell's frames (which duplicate wins is irrelevant)
+
+        def mean(v):
+            return np.round(np.bincount(cell_sel, weights=v[rows], minlength=n_cells)[cells] / w, 6)
+        grid.update(cell_m=cell_m, cell=cell, n_cells=n_cells, cells=cells, counts=counts[cells],
+                    rep=rep, lon=mean(self.lon), lat=mean(self.lat))
+        return grid
+
+    def layer(self, hazardous: np.ndarray, handed: np.ndarray, *, mask=None,
+              max_points: int = 20_000) -> MapLayer:
+        """The points of one map: per frame (or cell) its category from the per-frame masks
+        ``hazardous`` and ``handed`` (frames driven by the human), at most ``max_points``."""
+        grid = self.grid(mask, max_points)
+        sel, rows = grid["sel"], grid["rows"]
+        haz_rows = np.flatnonzero(hazardous & sel)
+        hand_rows = np.flatnonzero(handed & sel)
+        counts = (len(rows), len(haz_rows), len(hand_rows), grid["n_no_gps"])
+        if not grid["aggregated"]:
+            h = hazardous[rows]
+            pts = pd.DataFrame({"lon": np.round(self.lon[rows], 6),
+                                "lat": np.round(self.lat[rows], 6),
+                                "category": categories(h, handed[rows]), "n_frames": 1,
+                                "n_hazardous": h.astype(np.int64), "row": rows})
+            return MapLayer(_hazardous_last(pts), False, 0.0, *counts)
+        cell, n_cells, cells = grid["cell"], grid["n_cells"], grid["cells"]
+        haz_counts = np.bincount(cell[haz_rows], minlength=n_cells)[cells]
+        hand_counts = np.bincount(cell[hand_rows], minlength=n_cells)[cells]
+        rep = grid["rep"].copy()
+        rep[cell[haz_rows]] = haz_rows  # a cell with hazardous frames opens one of them
+        pts = pd.DataFrame({"lon": grid["lon"], "lat": grid["lat"],
+                            "category": categories(haz_counts > 0, hand_counts > 0),
+                            "n_frames": grid["counts"], "n_hazardous": haz_counts,
+                            "row": rep[cells]})
+        return MapLayer(_hazardous_last(pts), True, grid["cell_m"], *counts)
+
+
+def _hazardous_last(pts: pd.DataFrame) -> pd.DataFrame:
+    return pts.sort_values("n_hazardous", kind="stable").reset_index(drop=True)

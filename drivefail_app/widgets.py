@@ -1,0 +1,303 @@
+"""Streamlit glue for every page: widgets that return the user's choice, the shared view state,
+the per-run caches and the URL mirror. The one module of the app that imports
+Streamlit; the numbers and words come from the others.
+
+The session holds one :class:`~.state.ViewState` (``view()``); each widget here is drawn from it
+and writes its value back through its ``on_change`` (Streamlit drops a widget's own key on pages
+where that widget is not drawn, so the view state outlives it).
+"""
+from __future__ import annotations
+
+import os
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import streamlit as st
+
+from drivefail_core.constants import FPS, FRAME_S, Threshold
+from drivefail_core.errors import DrivefailError
+from drivefail_core.jobs import DemoBuild
+from drivefail_core.runs import list_runs, open_run
+
+from . import PAGE_FILES
+from .analysis import RunAnalysis
+from .present import legend_html
+from .state import (BUDGET_RANGE, ENGINES, LAYOUTS, PRESETS, STEP, T_A_RANGE, T_S_RANGE,
+                    ViewState, parse_params, preset_of)
+
+CUSTOM = "Custom"
+_VIEW, _CTX, _CHECK_DRIVES = "view", "_ctx", "_check_drives"   # session keys of this module
+
+
+def data_root() -> Path:
+    return Path(os.environ.get("DRIVEFAIL_DATA_ROOT") or "data")
+
+
+@dataclass
+class Context:
+    """What a page needs: the run, its analysis, and the current selection."""
+
+    run: object
+    ana: RunAnalysis
+    threshold: Threshold
+    drives: list[str]
+    mask: np.ndarray | None
+
+
+# -- caches -------------------------------------------------------------------------------------
+
+@st.cache_data(ttl=10, max_entries=4, show_spinner=False)
+def runs_under(root: str) -> list:
+    """The runs under the data root (id, ok, error), newest first."""
+    return [(i.run_id, i.ok, i.error) for i in list_runs(root)]
+
+
+def _stamp(path: Path) -> float:
+    """Changes when a run is rewritten (atomic swap → new run.json), so caches refresh."""
+    try:
+        return (path / "run.json").stat().st_mtime_ns
+    except OSError:
+        return 0.0
+
+
+@st.cache_resource(max_entries=3, show_spinner="Loading the run …")
+def load_run(root: str, run_id: str, stamp: float):
+    """The run and its per-run analysis (sorts done once, shared by every session)."""
+    run = open_run(run_id, data_root=root)
+    ana = RunAnalysis(run.frames, run.hazard_heads, source=str(run.path / "frames.parquet"))
+    # sorts and map grids for the first clicks, without holding up this page
+    threading.Thread(target=ana.warm, name=f"warm-{run_id}", daemon=True).start()
+    return run, ana
+
+
+@st.cache_data(max_entries=64, show_spinner=False)
+def video_frames(run_key: str, drive_id: str, video_rows: tuple, _run) -> np.ndarray | None:
+    """Decoded RGB frames of one drive (None when the drive has no video)."""
+    try:
+        return _run.read_frames(drive_id, list(video_rows))
+    except DrivefailError:
+        return None
+
+
+@st.cache_data(max_entries=4, show_spinner=False)
+def roads_json(run_key: str, _ana) -> str:
+    """The run's road outlines as the pydeck map's JSON, once per run."""
+    from .maps import roads_json
+
+    return roads_json(_ana.map.road_paths())
+
+
+@st.cache_resource(max_entries=2)
+def demo_build(root: str) -> DemoBuild:
+    """One build per data root for the whole server (a second click joins the running one)."""
+    return DemoBuild(root)
+
+
+# -- the view state -----------------------------------------------------------------------------
+
+def view() -> ViewState:
+    """This session's view state (made from the URL by :func:`sidebar` on its first run)."""
+    return st.session_state[_VIEW]
+
+
+def bound(widget, label: str, field: str, *, on_change=None, **kwargs):
+    """A widget showing ``view().<field>`` that writes the user's change back to it."""
+    key = "w_" + field
+    st.session_state[key] = getattr(view(), field)
+
+    def changed():
+        setattr(view(), field, st.session_state[key])
+        if on_change:
+            on_change()
+    return widget(label, key=key, on_change=changed, **kwargs)
+
+
+def sync_url() -> None:
+    """Mirror the state in the URL (only when it changed, to keep the browser history clean)."""
+    if _VIEW not in st.session_state:  # the data root could not be listed: no state yet
+        return
+    want = view().to_params()
+    if st.query_params.to_dict() != want:
+        st.query_params.from_dict(want)
+
+
+def set_frame(drive_id: str, time_s: float) -> None:
+    v = view()
+    v.drive, v.time_s = drive_id, float(time_s)
+
+
+def open_frame(ana: RunAnalysis, row: int) -> None:
+    """Open one frame (a row of ``ana.frames``) in the frame explorer."""
+    set_frame(ana.drive_ids[ana.drive_codes[row]], ana.time_s[row])
+    st.switch_page(PAGE_FILES["explorer"])
+
+
+def open_run_page(run_id: str) -> None:
+    if _VIEW in st.session_state:
+        view().run = run_id
+    st.switch_page(PAGE_FILES["overview"])
+
+
+def new_pick(key: str, value) -> bool:
+    """True once per new click on a chart (a chart keeps reporting its last pick)."""
+    if st.session_state.get(f"_picked_{key}") == value:
+        return False
+    st.session_state[f"_picked_{key}"] = value
+    return True
+
+
+# -- widgets ------------------------------------------------------------------------------------
+
+def run_picker(state: ViewState, ids: list[str], broken: dict, root: str) -> str:
+    if state.run not in ids:
+        state.run = ids[0]
+    bound(st.selectbox, "Run", "run", options=ids,
+          format_func=lambda r: f"{r}  (broken)" if r in broken else r,
+          help=f"Evaluated runs under {root}/runs (set DRIVEFAIL_DATA_ROOT to change)")
+    return state.run
+
+
+def threshold_picker(state: ViewState) -> Threshold:
+    """The paper's presets or free sliders; returns the thresholds."""
+    st.subheader("Failure thresholds")
+    st.session_state["w_preset"] = preset_of(state.t_a, state.t_s) or CUSTOM
+    st.radio("Preset (the paper's three)", list(PRESETS) + [CUSTOM], key="w_preset",
+             format_func=lambda n: PRESETS[n].label if n in PRESETS else CUSTOM,
+             on_change=lambda: view().set_preset(st.session_state["w_preset"]),
+             help="A frame fails when |steering error| ≥ T_a or |speed error| ≥ T_s")
+    bound(st.slider, "T_a — steering-wheel angle (°)", "t_a", min_value=T_A_RANGE[0],
+          max_value=T_A_RANGE[1], step=STEP)
+    bound(st.slider, "T_s — speed (km/h)", "t_s", min_value=T_S_RANGE[0],
+          max_value=T_S_RANGE[1], step=STEP)
+    return state.threshold
+
+
+def drive_filter(state: ViewState, drive_ids: list[str]) -> list[str]:
+    """The drives to show (empty: all)."""
+    st.subheader("Drives")
+    state.drives = [d for d in state.drives if d in drive_ids]
+    bound(st.multiselect, "Only these drives", "drives", options=drive_ids,
+          placeholder=f"all {len(drive_ids)} drives")
+    return list(state.drives)
+
+
+def budget_slider(state: ViewState, label: str) -> float:
+    """Manual driving in %; returns the budget as a fraction."""
+    bound(st.slider, label, "budget_pct", min_value=BUDGET_RANGE[0], max_value=BUDGET_RANGE[1],
+          step=1, format="%d %%")
+    return state.budget
+
+
+def engine_picker(state: ViewState) -> str:
+    bound(st.radio, "Map engine", "engine", options=list(ENGINES), horizontal=True,
+          help="pydeck: WebGL, fast for very large runs. folium: Leaflet, canvas-drawn.")
+    return state.engine
+
+
+def layout_picker(state: ViewState) -> str:
+    bound(st.radio, "Layout", "layout", options=list(LAYOUTS), horizontal=True,
+          format_func={"side": "Side by side", "toggle": "One map, toggle"}.get)
+    return state.layout
+
+
+def drive_picker(state: ViewState, drives: list[str]) -> str:
+    """The explorer's drive (a new drive starts at its most hazardous moment)."""
+    bound(st.selectbox, "Drive", "drive", options=drives,
+          on_change=lambda: setattr(view(), "time_s", None))
+    return state.drive
+
+
+def time_slider(state: ViewState, first_s: float, last_s: float) -> float:
+    bound(st.slider, "Time in drive (s)", "time_s", min_value=float(first_s),
+          max_value=float(last_s), step=FRAME_S, format="%.2f s")
+    return state.time_s
+
+
+def step_buttons(cols, ana: RunAnalysis) -> None:
+    """−1 s, −¼ s, +¼ s, +1 s in the first four of ``cols``."""
+    def step(delta_rows: int):
+        v = view()
+        v.time_s = ana.step_time(v.drive, v.time_s, delta_rows)
+    for col, (label, icon, delta) in zip(cols, (
+            ("−1 s", "fast_rewind", -FPS), ("−¼ s", "chevron_left", -1),
+            ("+¼ s", "chevron_right", 1), ("+1 s", "fast_forward", FPS))):
+        col.button(label, icon=f":material/{icon}:", on_click=step, args=(delta,),
+                   width="stretch")
+
+
+def play_toggle() -> bool:
+    """Real-time play; turned off by :func:`stop_playing` at the end of the drive."""
+    if st.session_state.pop("_play_end", False):
+        st.session_state["fx_play"] = False
+    return st.toggle("Play (real time)", key="fx_play",
+                     help=f"Steps through the drive at {FPS} frames per second of drive per second")
+
+
+def stop_playing() -> None:
+    st.session_state["_play_end"] = True
+    st.rerun()  # a full rerun turns the toggle (and the timer) off
+
+
+def legend(items) -> None:
+    st.markdown(legend_html(items), unsafe_allow_html=True)
+
+
+# -- the sidebar and the page context -----------------------------------------------------------
+
+def _init_state(runs: list[str]) -> list[str]:
+    """First run of a session: the view state from the URL (validated). Returns notes to show."""
+    if _VIEW in st.session_state:
+        return []
+    st.session_state[_VIEW], notes = parse_params(st.query_params.to_dict(), runs=runs)
+    st.session_state[_CHECK_DRIVES] = True
+    return notes
+
+
+def sidebar() -> tuple[Context | None, str | None, list[str]]:
+    """Draw the sidebar. Returns (context or None, error message or None, notes for the user)."""
+    root = str(data_root())
+    st.session_state[_CTX] = None
+    try:
+        runs = runs_under(root)
+    except DrivefailError as e:
+        return None, str(e), []
+    ids = [r[0] for r in runs]
+    notes = _init_state(ids)
+    if not runs:
+        return None, None, notes
+    state = view()
+    broken = {r[0]: r[2] for r in runs if not r[1]}
+    with st.sidebar:
+        run_id = run_picker(state, ids, broken, root)
+    if run_id in broken:
+        return None, f"Run {run_id!r} cannot be opened: {broken[run_id]}", notes
+    try:
+        run, ana = load_run(root, run_id, _stamp(Path(root) / "runs" / run_id))
+    except DrivefailError as e:
+        return None, f"Run {run_id!r} cannot be opened: {e}", notes
+    if st.session_state.pop(_CHECK_DRIVES, False):  # drives from the URL, now checkable
+        _, more = parse_params(st.query_params.to_dict(), runs=ids, drive_ids=ana.drive_ids)
+        notes += [n for n in more if "drive" in n]
+        if state.drive not in ana.drive_ids:
+            state.drive = None
+    with st.sidebar:
+        threshold = threshold_picker(state)
+        drives = drive_filter(state, ana.drive_ids)
+    ctx = Context(run, ana, threshold, drives, ana.drive_mask(drives))
+    st.session_state[_CTX] = ctx
+    return ctx, None, notes
+
+
+def has_context() -> bool:
+    return st.session_state.get(_CTX) is not None
+
+
+def context() -> Context:
+    """The context app.py made for this rerun (pages call this first)."""
+    ctx = st.session_state.get(_CTX)
+    if ctx is None:
+        st.error("No run is selected.")
+        st.stop()
+    return ctx
