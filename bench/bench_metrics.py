@@ -8,8 +8,11 @@ Prints the median of several repeats and the ratio (goal: ≤ 1.5). Run with ``n
 
     python bench/bench_metrics.py [--frames 1000000] [--repeats 7] [--run-store]
 
-``--run-store`` also times writing and opening a synthetic run of that size (25 hazard heads:
-``compute_metrics`` is most of the write).
+``--run-store`` also times writing and opening a synthetic run of that size (all synthetic hazard
+heads: ``compute_metrics`` is most of the write). ``--evidence`` times the event-level evidence
+of the three paper heads (``events.RunEvidence``: fresh onsets, top-b alarms, onset recall, false
+alarms, onset AUROC, the drive bootstrap of every reduction and onset recall) against the same
+sort-bound baseline.
 """
 from __future__ import annotations
 
@@ -22,6 +25,14 @@ from drivefail_core.metrics import failure_flags, horizon_flags, reduction_curve
 from drivefail_core.testing import synthetic_frames
 
 HEADS = ("hazard_ta5_ts2", "hazard_ta7_ts3", "hazard_ta10_ts5")
+
+
+def sort_baseline(a, ap_, s, sp, scores) -> None:
+    """The baseline: the flag expression inline, then per score an argsort and the failures
+    gathered in sort order and summed."""
+    g = (np.abs(a - ap_) >= 5.0) | (np.abs(s - sp) >= 2.0)
+    for v in scores.values():
+        np.cumsum(g[np.argsort(v)])
 
 
 def median_time(fn, repeats: int) -> float:
@@ -41,6 +52,8 @@ def main() -> None:
                     help="score dtype(s) to time (default: both; runs store heads as float32)")
     ap.add_argument("--run-store", action="store_true",
                     help="also time write_run / open_run / Run.frames on a synthetic run")
+    ap.add_argument("--evidence", action="store_true",
+                    help="also time the event metrics and drive-bootstrap intervals (3 paper heads)")
     args = ap.parse_args()
 
     df = synthetic_frames(args.frames, seed=0, grid=False, scenes=False)
@@ -50,8 +63,49 @@ def main() -> None:
     for dtype in args.dtype or ["float32", "float64"]:
         scores = {c: df[c].to_numpy().astype(dtype) for c in HEADS}
         time_one(a, ap_, s, sp, segment, scores, budgets, args)
+    if args.evidence:
+        time_evidence(df, a, ap_, s, sp, segment, args)
     if args.run_store:
         time_run_store(args.frames)
+
+
+def time_evidence(df, a, ap_, s, sp, segment, args) -> None:
+    from drivefail_core.baselines import (consecutive_segments, input_baselines, previous_errors,
+                                          threshold_baselines)
+    from drivefail_core.events import RunEvidence, Segments
+    from drivefail_core.metrics import Ranking, handover_table
+    from drivefail_core.runs import BUDGETS
+
+    budgets = np.array(BUDGETS)
+    heads = [(c, t_a, t_s) for c, (t_a, t_s) in zip(HEADS, ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0)))]
+    scores = {c: df[c].to_numpy() for c in HEADS}
+
+    def measured():
+        seg = Segments(segment, len(df))
+        past = consecutive_segments(df)
+        errors = previous_errors(df, past)
+        shared = {"mc_dropout": Ranking(df["mc_score"].to_numpy()),
+                  **{k: Ranking(v) for k, v in input_baselines(df, segment=past).items()}}
+        evidence = RunEvidence(seg, 4, shared)
+        for column, t_a, t_s in heads:
+            g = failure_flags(a, ap_, s, sp, t_a, t_s)
+            rankings = {"learned": Ranking(scores[column]), **shared,
+                        **{k: Ranking(v) for k, v in
+                           threshold_baselines(df, t_a, t_s, errors=errors).items()}}
+            table = handover_table(g, budgets, rankings)
+            evidence.threshold_entry(column, g, rankings, budgets, table)
+
+    def baseline():
+        sort_baseline(a, ap_, s, sp, scores)
+
+    measured()  # warm up
+    repeats = max(1, min(args.repeats, 3))
+    t_m = [median_time(measured, 1) for _ in range(repeats)]
+    t_b = [median_time(baseline, 1) for _ in range(repeats)]
+    m, b = float(np.median(t_m)), float(np.median(t_b))
+    print(f"evidence, 3 paper heads × 6 scores (heuristics, events, 200 drive resamples): "
+          f"{m * 1000:.0f} ms (median of {repeats})")
+    print(f"baseline (3 argsort + elementwise passes): {b * 1000:.1f} ms;  ratio {m / b:.1f}\n")
 
 
 def time_run_store(n_frames: int) -> None:
@@ -85,9 +139,7 @@ def time_one(a, ap_, s, sp, segment, scores, budgets, args) -> None:
         return reduction_curves(scores, g, budgets)
 
     def baseline():
-        g = (np.abs(a - ap_) >= 5.0) | (np.abs(s - sp) >= 2.0)
-        for v in scores.values():
-            np.cumsum(g[np.argsort(v)])
+        sort_baseline(a, ap_, s, sp, scores)
 
     measured(), baseline()  # warm up
     t_m, t_b = [], []

@@ -10,6 +10,12 @@ from .metrics import (
     Ranking, failure_flags, failure_reduction, horizon_flags, mae, reduction_curves,
     regular_interval_reduction, safety_gain, warning_metrics,
 )
+from .events import (
+    alarm_threshold_for_far, alarm_thresholds, budget_threshold, episodes, f_beta, false_alarm_curve,
+    false_alarms, false_alarms_per_hour, fresh_onsets, onset_recall, onset_reduction,
+)
+from .baselines import baseline_scores, persistence, speed_change, steer_magnitude, steer_rate
+from .bootstrap import cluster_bootstrap, onset_recall_interval, reduction_interval
 from .sources import load_dataset, load_drive, load_drives
 from .runs import Run, compute_metrics, hazard_column, list_runs, open_run, write_run
 
@@ -36,6 +42,11 @@ __all__ = [
     "DrivefailError", "FPS", "Drive", "make_drive",
     "failure_flags", "horizon_flags", "failure_reduction", "regular_interval_reduction",
     "safety_gain", "mae", "warning_metrics", "Ranking", "reduction_curves",
+    "episodes", "fresh_onsets", "onset_recall", "onset_reduction", "false_alarms",
+    "false_alarms_per_hour", "false_alarm_curve", "alarm_threshold_for_far", "alarm_thresholds",
+    "budget_threshold", "f_beta",
+    "steer_rate", "steer_magnitude", "speed_change", "persistence", "baseline_scores",
+    "cluster_bootstrap", "reduction_interval", "onset_recall_interval",
     "load_drive", "load_drives", "load_dataset",
     "open_run", "list_runs", "write_run", "compute_metrics", "hazard_column", "Run",
     *_PIPELINE, "__version__",

@@ -116,4 +116,76 @@ def format_report(run) -> str:
     if missing:
         lines += ["", "  n/a: the run has no hazard head for "
                   + ", ".join(th.label for th in missing)]
+    lines += _evidence_lines(m)
     return "\n".join(lines)
+
+
+# The report's view of the event evidence (docs/evaluation.md): budget and lead it reads.
+EVIDENCE_BUDGET, EVIDENCE_LEAD_S = 0.25, 2.0
+BASELINE_LEGEND = ("  steer_rate |A(t−1) − A(t−2)|, steer_mag |A(t−1)|, speed_change |S(t−1) − S(t−2)|,",
+                   "  persistence * g(t−1) (needs the human's signals: shadow mode only), "
+                   "mc_sigma σ_A/T_a + σ_S/T_s")
+
+
+def _with_interval(v, iv) -> str:
+    if v is None:
+        return "n/a"
+    if not iv or iv[0] is None or iv[1] is None:
+        return _pct(v, False)
+    return f"{_pct(v, False)} [{iv[0] * 100:.1f}, {iv[1] * 100:.1f}]"
+
+
+def _evidence_lines(m: dict) -> list[str]:
+    """Failures and fresh onsets removed at a 25 % budget, onset recall 2 s ahead and false alarms,
+    for the learned head beside MC dropout, the input heuristics and the score-blind handovers,
+    with 95 % drive-bootstrap intervals."""
+    entries = [(Threshold(a, s), _threshold_entry(m, a, s)) for a, s in PAPER_THRESHOLDS]
+    entries = [(th, e) for th, e in entries if e is not None and "events" in e]
+    if not entries:
+        return ["", "Fair evidence (event metrics, baselines): not in this run's metrics.json — "
+                "written before them; recompute with compute_metrics"]
+    budgets = np.asarray(m.get("budgets", []), dtype=float)
+    at = np.flatnonzero(np.isclose(budgets, EVIDENCE_BUDGET))
+    b_key, l_key = f"{EVIDENCE_BUDGET:g}", f"{EVIDENCE_LEAD_S:g}"
+    lines = ["", f"Fair evidence at a {EVIDENCE_BUDGET * 100:g} % budget: failing frames and fresh onsets "
+             f"in the handed-over frames, onset recall {EVIDENCE_LEAD_S:g} s ahead",
+             "  (95 % drive-bootstrap intervals in brackets; docs/evaluation.md defines each figure)"]
+    w = (18, 24, 24, 24, 10)
+    for th, e in entries:
+        ev, iv = e["events"], e.get("intervals", {})
+        median = ev.get("median_episode_frames")
+        median = "n/a" if median is None else f"{median:g} frame{'' if median == 1 else 's'}"
+        lines += ["", f"  {th.label}: {e['n_failures']:,} failing frames in {ev['n_episodes']:,} "
+                  f"episodes (median {median}), {ev['n_onsets']:,} fresh onsets",
+                  "    " + f"{'method':<{w[0]}}{'failures removed':<{w[1]}}"
+                  f"{'fresh onsets removed':<{w[2]}}{f'onset recall {l_key} s':<{w[3]}}{'false al./h':>{w[4]}}"]
+        blind = ("regular_interval", "random", "oracle")
+        for name in [k for k in e["reduction"] if k not in blind] + ["regular_interval", "oracle"]:
+            if name not in e["reduction"]:
+                continue
+            r = e["reduction"][name][at[0]] if len(at) else None
+            o = e.get("onset_reduction", {}).get(name, [None] * len(budgets))
+            o = o[at[0]] if len(at) else None
+            alarm = ev["by_budget"].get(b_key, {}).get(name)
+            rec = alarm["onset_recall"].get(l_key) if alarm else None
+            rec_iv = iv.get("onset_recall", {}).get("by_budget", {}).get(b_key, {}).get(name, {})
+            far = alarm.get("false_alarms_per_hour") if alarm else None
+            label = name + (" *" if name == "persistence" else "")
+            row = ("    " + f"{label:<{w[0]}}"
+                   f"{_with_interval(r, iv.get('reduction', {}).get(name, {}).get(b_key)):<{w[1]}}"
+                   f"{_with_interval(o, iv.get('onset_reduction', {}).get(name, {}).get(b_key)):<{w[2]}}")
+            if alarm:
+                row += f"{_with_interval(rec, rec_iv.get(l_key)):<{w[3]}}{_num(far, 1):>{w[4]}}"
+            lines.append(row.rstrip())
+        fixed = ev.get("at_alarm_threshold")
+        if fixed:
+            far = m.get("evidence", {}).get("far_per_hour")
+            lines.append(f"    at the alarm thresholds chosen on Dataset 2 (at most {_num(far, 1)} "
+                         "false alarms/h there):")
+            fixed_iv = iv.get("onset_recall", {}).get("at_alarm_threshold", {})
+            for name, alarm in fixed.items():
+                rec = _with_interval(alarm["onset_recall"].get(l_key), fixed_iv.get(name, {}).get(l_key))
+                lines.append("    " + f"{name:<{w[0]}}{'':<{w[1] + w[2]}}{rec:<{w[3]}}"
+                             f"{_num(alarm.get('false_alarms_per_hour'), 1):>{w[4]}}")
+    lines += ["", *BASELINE_LEGEND]
+    return lines

@@ -57,16 +57,47 @@ def _json_float(v) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def _json_tree(obj):
+    """Nested dicts / lists of numbers for JSON: NaN/inf → null, numpy scalars → Python."""
+    if isinstance(obj, dict):
+        return {str(k): _json_tree(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_json_tree(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return _json_float(obj)
+    return obj
+
+
+# Heads whose entry gets the event-level evidence (``onset_reduction``, ``events``,
+# ``intervals``): the run's own heads. Grid heads only serve the app's sliders; a run with no
+# head of these kinds gets the evidence for every head.
+EVIDENCE_KINDS = ("paper",)
+
+
 def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     """``metrics.json`` of a run from its ``frames.parquet`` table and its ``run.json`` dict.
 
     MAE (steering deg, speed km/h and m/s); for every hazard head in ``meta["hazard_heads"]``:
     failure rate, failure reduction over ``BUDGETS`` for the learned head, MC dropout
-    (``mc_score``), regular-interval and random handover (their expectation = the budget) and the
-    oracle; safety gain of learned and MC dropout over regular interval; and the warning metrics
-    of the head at each horizon in ``meta["metrics_horizons_s"]`` (default 1, 2, 3 s), labels
-    ``horizon_flags(g, m=fps·s, segment=drive_id)``, decision at 0.5. NaN/inf → null.
+    (``mc_score``), the input heuristics of ``baselines.py``, regular-interval and random handover
+    (their expectation = the budget) and the oracle; safety gain of learned, MC dropout and the
+    heuristics over regular interval; and the warning metrics of the head at each horizon in
+    ``meta["metrics_horizons_s"]`` (default 1, 2, 3 s), labels ``horizon_flags(g, m=fps·s,
+    segment=drive_id)``, decision at 0.5. Then the event-level evidence (``events.py``):
+    ``onset_reduction``, ``events`` (episodes, fresh onsets, onset recall, false alarms per
+    hour, F3, onset AUROC/AUPRC; alarms at the top-b budgets and at
+    ``meta["alarm_thresholds"]`` when given) and ``intervals`` (95 % drive bootstrap,
+    ``bootstrap.py``) for the heads of ``EVIDENCE_KINDS``; the settings in ``evidence``.
+    NaN/inf → null.
     """
+    from .baselines import (consecutive_segments, input_baselines, previous_errors,
+                            threshold_baselines)
+    from .events import RunEvidence, Segments
+
     heads = _check_heads(meta.get("hazard_heads"), RUN_JSON)
     _check_frames(frames, heads, FRAMES)
     fps = int(meta.get("fps", FPS))
@@ -76,28 +107,45 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     s, sp = frames["speed_kmh"].to_numpy(), frames["speed_pred_kmh"].to_numpy()
     segment = pd.factorize(frames["drive_id"])[0]
     mc_rank = Ranking(frames["mc_score"].to_numpy(), name="mc_score")
+    past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
+    errors = previous_errors(frames, past)
+    shared = {"mc_dropout": mc_rank, **{k: Ranking(v, name=k) for k, v in
+                                        input_baselines(frames, fps=fps, segment=past).items()}}
+    evidence = RunEvidence(Segments(segment, len(frames)), fps, shared,
+                           alarm_thresholds=meta.get("alarm_thresholds"))
 
+    kinds = {h["kind"] for h in heads}
+    evidence_kinds = set(EVIDENCE_KINDS) if kinds & set(EVIDENCE_KINDS) else kinds
     thresholds = []
     for head in heads:
         g = failure_flags(a, ap, s, sp, head["t_a"], head["t_s"])
         score = frames[head["column"]].to_numpy()
         rank = Ranking(score, name=head["column"])
-        table = handover_table(g, budgets, {"learned": rank, "mc_dropout": mc_rank})
+        rankings = {"learned": rank, **shared, **{
+            k: Ranking(v, name=k) for k, v in
+            threshold_baselines(frames, head["t_a"], head["t_s"], errors=errors).items()}}
+        table = handover_table(g, budgets, rankings)
         warning = {}
         for h in horizons_s:
             labels = horizon_flags(g, m=int(round(fps * h)), segment=segment)
             w = warning_metrics(score, labels, 0.5, ranking=rank)
             warning[f"{h:g}"] = {k: _json_float(v) for k, v in w.items()}
-        thresholds.append({
+        entry = {
             "t_a": float(head["t_a"]), "t_s": float(head["t_s"]),
             "column": head["column"], "kind": head["kind"],
             "n_failures": int(g.sum()),
             "failure_rate": _json_float(g.mean()) if len(g) else None,
             "reduction": {m: _json_list(v) for m, v in table.items()},
             "safety_gain": {m: _json_list(safety_gain(table[m], table["regular_interval"]))
-                            for m in ("learned", "mc_dropout")},
+                            for m in rankings},
             "warning": warning,
-        })
+        }
+        if head["kind"] in evidence_kinds:
+            ev = evidence.threshold_entry(head["column"], g, rankings, budgets, table)
+            entry["onset_reduction"] = {m: _json_list(v) for m, v in ev["onset_reduction"].items()}
+            entry["events"] = _json_tree(ev["events"])
+            entry["intervals"] = _json_tree(ev["intervals"])
+        thresholds.append(entry)
     speed_mae_kmh = mae(s, sp)
     return {
         "n_frames": int(len(frames)),
@@ -106,6 +154,8 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
                 "speed_ms": _json_float(speed_mae_kmh / 3.6)},
         "budgets": list(BUDGETS),
         "thresholds": thresholds,
+        "evidence": _json_tree({**evidence.config(), "methods": list(rankings),
+                                "kinds": sorted(evidence_kinds)}),
     }
 
 

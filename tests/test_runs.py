@@ -118,6 +118,14 @@ def test_metrics_json_layout_and_reproducible(tmp_path, small):
         w = warning_metrics(frames[head["column"]], labels)
         assert th["warning"]["3"] == pytest.approx(w)
         assert set(th["warning"]) == {"1", "2", "3"}
+        # the evidence beyond the paper (tests/test_events.py checks every value)
+        baselines = ["steer_rate", "steer_mag", "speed_change", "persistence"]
+        assert list(th["reduction"]) == ["learned", "mc_dropout", "regular_interval", "random",
+                                         "oracle", *baselines]
+        assert list(th["safety_gain"]) == ["learned", "mc_dropout", *baselines]
+        assert {"onset_reduction", "events", "intervals"} <= set(th)
+    assert m["evidence"]["bootstrap"] == {"n_boot": 200, "seed": 0, "level": 0.95,
+                                          "cluster": "drive", "budgets": [0.1, 0.25, 0.4]}
 
 
 def test_metrics_null_where_undefined(small):

@@ -1,0 +1,281 @@
+"""95 % percentile bootstrap intervals that resample clusters — drives, or episodes — never frames.
+
+Frames of a drive are not independent (failures come in bursts, scenes last minutes), so an
+interval from resampling frames is far too narrow. A resample draws as many clusters as there are,
+with replacement; a cluster drawn twice counts twice. Seeded: the same ``seed`` gives the same
+resamples, so every statistic of a run is scored on the same drives.
+
+:func:`cluster_bootstrap` takes any statistic (one call per resample). The fast paths score all
+resamples at once from per-cluster sums: :class:`ClusterResamples` (ratios such as onset recall,
+the regular-interval / random / oracle reductions) and :class:`RankBins` (the failure reduction
+at a budget, which re-ranks every resample: its budget is b of *its* frames). Definitions in
+``docs/evaluation.md``.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from .errors import DrivefailError
+from .metrics import Ranking, _budgets
+
+__all__ = [
+    "N_BOOT", "SEED", "LEVEL", "cluster_codes", "resample_draws", "percentile_interval",
+    "cluster_bootstrap", "ClusterResamples", "RankBins", "reduction_interval",
+    "onset_recall_interval",
+]
+
+N_BOOT = 200      # resamples: enough for 2.5 / 97.5 % percentiles at the precision we print
+SEED = 0
+LEVEL = 0.95
+# RankBins: up to EXACT_BINS tie groups every tie group is a bin and resampled reductions are
+# exact; beyond, COARSE_BINS equal-count bins plus FINE_BINS bins over ±FINE_HALF_WIDTH·N ranks
+# around each budget's cut (a tie group is never split).
+EXACT_BINS = 2048
+COARSE_BINS = 128
+FINE_BINS = 128
+FINE_HALF_WIDTH = 0.05
+
+
+def cluster_codes(clusters) -> tuple[np.ndarray, int]:
+    """Cluster ids → codes 0 … C − 1 in order of first appearance, and C."""
+    c = np.asarray(clusters)
+    if c.ndim != 1:
+        raise DrivefailError(f"clusters: expected one id per item, got shape {c.shape}")
+    if len(c) == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    _, first, inverse = np.unique(c, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    return rank[inverse.reshape(-1)], len(first)
+
+
+def resample_draws(n_clusters: int, n_boot: int = N_BOOT, seed: int = SEED) -> np.ndarray:
+    """(n_boot, n_clusters): the clusters each resample draws, with replacement."""
+    if int(n_boot) != n_boot or n_boot < 1:
+        raise DrivefailError(f"n_boot: expected a whole number ≥ 1, got {n_boot}")
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, max(int(n_clusters), 1), size=(int(n_boot), int(n_clusters)))
+
+
+def percentile_interval(samples, estimate=None, level: float = LEVEL):
+    """(lo, hi): the (1 − level)/2 and (1 + level)/2 percentiles of the resampled values (NaN ones
+    — a resample where the statistic is undefined — left out; NaN if all are).
+
+    With ``estimate`` (the statistic on the whole sample), an interval that misses it is widened
+    to reach it: when the bootstrap distribution lies to one side of the estimate, that side's
+    bound is the estimate itself. A 2-d ``samples`` (resamples × statistics) gives arrays.
+    """
+    if not 0 < level < 1:
+        raise DrivefailError(f"level: expected a coverage in (0, 1), got {level}")
+    x = np.asarray(samples, dtype=np.float64)
+    q = [50 * (1 - level), 50 * (1 + level)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: NaN, said above
+        lo, hi = np.nanpercentile(x, q, axis=0)
+    if estimate is not None:
+        est = np.asarray(estimate, dtype=np.float64)
+        ok = np.isfinite(est) & np.isfinite(lo)
+        lo = np.where(ok, np.minimum(lo, est), lo)
+        hi = np.where(ok, np.maximum(hi, est), hi)
+    if np.ndim(lo) == 0:
+        return float(lo), float(hi)
+    return np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+
+
+def cluster_bootstrap(stat_fn, clusters, n_boot: int = N_BOOT, seed: int = SEED,
+                      level: float = LEVEL):
+    """Percentile interval of any statistic, resampling clusters.
+
+    ``clusters``: one cluster id per item (frame, onset …). Each resample draws C clusters with
+    replacement and calls ``stat_fn(rows, segment)``: ``rows`` the items of the drawn clusters,
+    cluster after cluster (each in its original order), ``segment`` the draw each row belongs
+    to (so a drive drawn twice is two drives: horizons and episodes stop between the copies).
+    ``stat_fn`` returns a number or an array; NaN results are left out. The estimate
+    ``stat_fn(all rows, cluster codes)`` bounds the interval (:func:`percentile_interval`).
+    Returns ``(lo, hi)``.
+    """
+    codes, n_clusters = cluster_codes(clusters)
+    if n_clusters == 0:
+        raise DrivefailError("cluster_bootstrap: no clusters to resample")
+    order = np.argsort(codes, kind="stable")
+    bounds = np.concatenate(([0], np.cumsum(np.bincount(codes, minlength=n_clusters))))
+    members = [order[bounds[c]:bounds[c + 1]] for c in range(n_clusters)]
+    estimate = stat_fn(np.arange(len(codes)), codes)
+    samples = []
+    for draw in resample_draws(n_clusters, n_boot, seed):
+        rows = np.concatenate([members[c] for c in draw])
+        segment = np.repeat(np.arange(len(draw)), [len(members[c]) for c in draw])
+        samples.append(np.asarray(stat_fn(rows, segment), dtype=np.float64))
+    return percentile_interval(np.array(samples), estimate, level)
+
+
+class ClusterResamples:
+    """One set of cluster resamples, as weights: ``weights[r, c]`` = times resample r drew c.
+
+    Statistics that are sums over clusters (or ratios of sums) follow for every resample from
+    one matrix product; :class:`RankBins` re-ranks by score in every resample the same way.
+    """
+
+    def __init__(self, clusters, n_boot: int = N_BOOT, seed: int = SEED, level: float = LEVEL):
+        self.codes, self.n_clusters = cluster_codes(clusters)
+        if self.n_clusters == 0:
+            raise DrivefailError("ClusterResamples: no clusters to resample")
+        self.n_boot, self.seed, self.level = int(n_boot), seed, level
+        self.draws = resample_draws(self.n_clusters, n_boot, seed)
+        flat = self.draws + np.arange(self.n_boot)[:, None] * self.n_clusters
+        self.weights = np.bincount(flat.ravel(), minlength=self.n_boot * self.n_clusters
+                                   ).reshape(self.n_boot, self.n_clusters).astype(np.float64)
+        self.sizes = np.bincount(self.codes, minlength=self.n_clusters).astype(np.float64)
+
+    def interval(self, samples, estimate=None):
+        return percentile_interval(samples, estimate, self.level)
+
+    def _per_cluster(self, rows) -> np.ndarray:
+        rows = np.asarray(rows, dtype=np.int64)
+        return np.bincount(self.codes[rows], minlength=self.n_clusters).astype(np.float64)
+
+    def ratio_samples(self, values, item_codes) -> np.ndarray:
+        """(resamples, k): Σ values / number of items, over the items of each resample.
+
+        ``values``: (items,) or (items, k), e.g. one row of hit flags per onset; ``item_codes``:
+        each item's cluster code (``self.codes`` of its frame). NaN where a resample has none.
+        """
+        v = np.asarray(values, dtype=np.float64)
+        v2 = v.reshape(len(v), v.shape[1] if v.ndim == 2 else 1)
+        code = np.asarray(item_codes, dtype=np.int64)
+        num = np.zeros((self.n_clusters, v2.shape[1]))
+        for j in range(v2.shape[1]):  # a handful of columns (leads), never the items
+            num[:, j] = np.bincount(code, weights=v2[:, j], minlength=self.n_clusters)
+        den = np.bincount(code, minlength=self.n_clusters).astype(np.float64)
+        n_r, d_r = self.weights @ num, self.weights @ den
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(d_r[:, None] > 0, n_r / d_r[:, None], np.nan)
+        return out if v.ndim == 2 else out[:, 0]
+
+    def baseline_samples(self, rows, budgets, method: str) -> np.ndarray:
+        """(resamples, budgets) reductions of the score-blind handovers, positives at ``rows``:
+        ``regular_interval`` and ``random`` (the budget), ``oracle`` (min(b·N, F) / F)."""
+        b, _ = _budgets(budgets)
+        f_r = self.weights @ self._per_cluster(rows)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if method == "oracle":
+                n_r = self.weights @ self.sizes
+                out = np.minimum(b[None, :] * n_r[:, None], f_r[:, None]) / f_r[:, None]
+            elif method in ("regular_interval", "random"):
+                out = np.broadcast_to(b[None, :], (self.n_boot, len(b))).copy()
+            else:
+                raise DrivefailError(f"baseline_samples: unknown method {method!r}")
+        out[f_r <= 0] = np.nan
+        return out
+
+
+class RankBins:
+    """A score's frames in rank bins per cluster, and where every resample's budget cut falls.
+
+    Built once per score (one argsort); :meth:`reduction_samples` then costs one bincount of the
+    positive frames for any labels (another threshold, the onsets). The bins follow the ranking
+    from the highest score; a resample's b·N_r cut is interpolated inside its bin as a tie group,
+    DESIGN.md's expectation over random tie order — exact when every tie group is its own bin
+    (at most ``EXACT_BINS`` distinct scores), and otherwise off by at most the positives of the
+    one bin that holds the cut.
+    """
+
+    def __init__(self, resamples: ClusterResamples, scores, budgets):
+        ranking = scores if isinstance(scores, Ranking) else Ranking(scores)
+        s = ranking.scores
+        n = len(s)
+        if n != len(resamples.codes):
+            raise DrivefailError(f"scores: expected {len(resamples.codes)} values (one per item), got {n}")
+        self.resamples = resamples
+        self.budgets, _ = _budgets(budgets)
+        asc = ranking.sorted
+        new = asc[1:] != asc[:-1]
+        # bins are read from the top; an edge e is a rank (frames above it), always at the start
+        # of a tie group: the frames scored above value x are n − #(≤ x)
+        if n == 0 or np.count_nonzero(new) + 1 <= EXACT_BINS:
+            distinct = asc[np.concatenate(([True], new))] if n else asc
+            edges = np.append(n - np.searchsorted(asc, distinct[::-1], side="right"), n)
+        else:
+            pos = [np.linspace(0, n - 1, COARSE_BINS + 1)]
+            cuts = []
+            for b in self.budgets:
+                pos.append(np.clip(np.linspace((b - FINE_HALF_WIDTH) * n, (b + FINE_HALF_WIDTH) * n,
+                                               FINE_BINS + 1), 0, n - 1))
+                cuts.append(min(max(math.ceil(b * n) - 1, 0), n - 1))
+            value = asc[n - 1 - np.concatenate(pos).astype(np.int64)]
+            cut_value = asc[n - 1 - np.array(cuts, dtype=np.int64)]
+            # never split a tie group; each budget's cut group is a bin of its own (exact estimate)
+            edges = np.unique(np.concatenate((
+                [0, n], n - np.searchsorted(asc, value, side="right"),
+                n - np.searchsorted(asc, cut_value, side="right"),
+                n - np.searchsorted(asc, cut_value, side="left"))))
+        self.n_bins = g_bins = len(edges) - 1
+        binned = np.repeat(np.arange(g_bins, dtype=np.int64), np.diff(edges))  # from the top
+        self.bin = np.empty(n, dtype=np.int64)
+        self.bin[np.argsort(s)] = binned[::-1]  # ties share a bin: their order does not matter
+        self._key = resamples.codes * g_bins + self.bin
+        counts = np.bincount(self._key, minlength=resamples.n_clusters * g_bins)
+        cum_n = self._cumulative(counts)
+        wn = resamples.weights @ cum_n  # (resamples, bins + 1): frames above each edge
+        k = self.budgets[None, :] * wn[:, -1:]  # (resamples, budgets)
+        j = (wn[:, None, 1:] < k[:, :, None]).sum(axis=-1)
+        self.j = np.minimum(j, g_bins - 1)
+        c_lo = np.take_along_axis(wn, self.j, axis=1)
+        c_hi = np.take_along_axis(wn, self.j + 1, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.frac = np.where(c_hi > c_lo, (k - c_lo) / (c_hi - c_lo), 0.0)
+
+    def _cumulative(self, counts: np.ndarray) -> np.ndarray:
+        c = counts.reshape(self.resamples.n_clusters, self.n_bins).astype(np.float64)
+        out = np.zeros((c.shape[0], c.shape[1] + 1))
+        np.cumsum(c, axis=1, out=out[:, 1:])
+        return out
+
+    def reduction_samples(self, rows) -> np.ndarray:
+        """(resamples, budgets): fraction of the positives at frames ``rows`` in each resample's
+        top b·N_r frames (NaN where a resample has no positive)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        r = self.resamples
+        cum_f = self._cumulative(np.bincount(self._key[rows], minlength=r.n_clusters * self.n_bins))
+        w = r.weights
+        f_r = w @ cum_f[:, -1]
+        lo = np.einsum("rc,crb->rb", w, cum_f[:, self.j])
+        hi = np.einsum("rc,crb->rb", w, cum_f[:, self.j + 1])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = (lo + self.frac * (hi - lo)) / f_r[:, None]
+        out[f_r <= 0] = np.nan
+        return out
+
+
+def reduction_interval(scores, flags, clusters, budgets, n_boot: int = N_BOOT, seed: int = SEED,
+                       level: float = LEVEL):
+    """(lo, hi) per budget of :func:`~drivefail_core.metrics.failure_reduction`, resampling the
+    clusters (drives) of the frames: the fast path of :func:`cluster_bootstrap` for it."""
+    from .metrics import _flags
+
+    ranking = scores if isinstance(scores, Ranking) else Ranking(scores)
+    g = _flags(flags)
+    boot = ClusterResamples(clusters, n_boot, seed, level)
+    bins = RankBins(boot, ranking, budgets)
+    return boot.interval(bins.reduction_samples(np.flatnonzero(g)), ranking.reduction(g, budgets))
+
+
+def onset_recall_interval(alarms, onsets, segment=None, lead_frames=8, clusters=None,
+                          n_boot: int = N_BOOT, seed: int = SEED, level: float = LEVEL):
+    """(lo, hi) of :func:`~drivefail_core.events.onset_recall`, resampling ``clusters`` (one id
+    per frame; default the drives of ``segment``): the fast path of :func:`cluster_bootstrap`."""
+    from .events import Segments, _leads, onset_lead
+
+    leads, scalar = _leads(lead_frames)
+    n = len(np.asarray(alarms))
+    seg = Segments.of(segment, n)
+    boot = ClusterResamples(seg.code if clusters is None else clusters, n_boot, seed, level)
+    dist = onset_lead(alarms, onsets, seg)
+    hits = dist[:, None] <= leads[None, :]
+    rows = np.flatnonzero(np.asarray(onsets, dtype=bool))
+    est = hits.mean(axis=0) if len(rows) else np.full(len(leads), np.nan)
+    lo, hi = boot.interval(boot.ratio_samples(hits, boot.codes[rows]), est)
+    return (float(lo[0]), float(hi[0])) if scalar else (lo, hi)
