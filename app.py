@@ -1,8 +1,10 @@
 """drivefail — where and when a camera-based driving model fails (Hecker, Dai, Van Gool, IV 2018).
 
 Run with ``streamlit run app.py``. Runs are read from ``$DRIVEFAIL_DATA_ROOT`` (default ``data/``);
-with none yet, the app opens on "Build the demo". UI only: the pages are in ``app_pages/``, their
-numbers and words in ``drivefail_app`` (which draws on drivefail_core).
+with none yet, the app opens on a first-run page that builds the demo. ``DRIVEFAIL_SHARED=1`` (or
+``[drivefail] shared = true`` in ``.streamlit/secrets.toml``) makes it a shared, read-only
+deployment; an ``[auth]`` section there turns on Streamlit's own login (docs/app.md). UI only: the
+pages are in ``app_pages/``, their numbers and words in ``drivefail_app``.
 """
 import streamlit as st
 
@@ -13,6 +15,7 @@ st.set_page_config(page_title="drivefail", page_icon=app_icon(), layout="wide")
 
 from drivefail_app import widgets  # noqa: E402
 from drivefail_app import PAGE_FILES  # noqa: E402
+from drivefail_app.present import md  # noqa: E402
 from drivefail_core.errors import DrivefailError  # noqa: E402
 
 RUN_PAGES = [
@@ -23,16 +26,23 @@ RUN_PAGES = [
 ]
 BUILD_TITLE = "Build the demo"
 
+deployment = widgets.deployment()
+widgets.login_gate(deployment)  # with [auth] configured: a login button, and nothing else
+
 ctx, error, notes = widgets.sidebar()
 has_runs = ctx is not None or error is not None
-build = st.Page(PAGE_FILES["build"], title=BUILD_TITLE, icon=":material/build:",
-                default=not has_runs)  # no run yet: the build page is the only one, the default
-nav = st.navigation({"Run": RUN_PAGES, "Data": [build]} if has_runs else [build])
+build = st.Page(PAGE_FILES["build"], title="Start here" if deployment.shared else BUILD_TITLE,
+                icon=":material/build:", default=not has_runs)  # no run yet: the first-run page
+if has_runs:  # a shared deployment has no build page once it has runs
+    nav = st.navigation({"Run": RUN_PAGES} if deployment.shared else
+                        {"Run": RUN_PAGES, "Data": [build]})
+else:
+    nav = st.navigation([build])
 
-for note in notes:
-    st.warning(f"Link: {note}", icon=":material/link_off:")
-if error and nav.title != BUILD_TITLE:
-    st.error(error, icon=":material/error:")
+for note in notes:  # query values are the sender's text: shown as text, never as Markdown
+    st.warning(f"Link: {md(note)}", icon=":material/link_off:")
+if error and nav.title != build.title:
+    st.error(md(error), icon=":material/error:")
     st.info("Pick another run in the sidebar, rebuild it (`drivefail demo --force` for the demo), "
             "or remove the folder.")
 else:
@@ -41,6 +51,6 @@ else:
     try:
         nav.run()
     except DrivefailError as e:  # a user-fixable problem in the data: say what, never a traceback
-        st.error(str(e), icon=":material/error:")
+        st.error(md(e), icon=":material/error:")
 if has_runs:
     widgets.sync_url()  # and again for what the page itself set (explorer defaults, a map pick)

@@ -1,26 +1,30 @@
-"""Build the demo: generate the embedded dataset, train both models, evaluate → run `demo`.
+"""First run / Build the demo: what the app is, building the demo run, and the way to one's own.
 
 The build runs in a child process (drivefail_core.jobs), shared by every session of this server,
-so it never freezes the app; this page only polls its progress.
+so it never freezes the app; this page only polls its progress. A shared deployment is read-only:
+no build, only the words.
 """
 import streamlit as st
 
-from drivefail_app import widgets
+from drivefail_app import present, widgets
+from drivefail_core.jobs import last_build
 
 root = widgets.data_root()
+first_run = not widgets.has_context()
+read_only = widgets.shared()
 
-st.title("Build the demo")
-if not widgets.has_context():
-    st.info(f"There is no evaluated run under **{root}/runs** yet.")
-st.markdown(
-    "The demo simulates drives on real OpenStreetMap streets with a rendered camera, trains the "
-    "driving model and the failure predictor on a laptop CPU, and evaluates both — everything "
-    "offline, nothing downloaded. It writes the run `demo`.")
-st.markdown("From a terminal, the same thing:")
-st.code(f"drivefail --data-root {root} demo", language="bash")
-
-build = widgets.demo_build(str(root))
-running = build.snapshot()["running"]
+if first_run:
+    st.title("drivefail: where and when a driving model fails")
+    st.markdown(present.APP_ABOUT)
+    st.info(f"There is no evaluated run under **{present.md(root)}/runs** yet."
+            + (" This is a shared, read-only deployment: its operator adds runs." if read_only
+               else ""))
+    st.header("Build the demo")
+else:
+    st.title("Build the demo")
+st.markdown(present.BUILD_ABOUT + " " + present.build_time_text(last_build(root)))
+build = None if read_only else widgets.demo_build(str(root))
+running = build is not None and build.snapshot()["running"]
 
 
 @st.fragment(run_every=1.0 if running else None)  # poll only while a build runs
@@ -30,7 +34,8 @@ def progress_view():
         widgets.runs_under.clear()
         st.rerun()
     if snap["running"]:
-        with st.status(f"Building the demo — {snap['stage']}", state="running", expanded=True):
+        with st.status(f"Building the demo — {present.md(snap['stage'])}", state="running",
+                       expanded=True):
             st.progress(snap["fraction"], text=f"{snap['fraction']:.0%} · "
                                                f"{snap['elapsed_s'] / 60:.1f} min")
             if snap["log"]:
@@ -42,8 +47,8 @@ def progress_view():
             widgets.open_run_page("demo")
     else:
         if snap["returncode"] is not None:
-            st.error("The build stopped (exit code {}): {}".format(
-                snap["returncode"], (snap["log"] or ["no output"])[-1]))
+            st.error(present.md("The build stopped (exit code {}): {}".format(
+                snap["returncode"], (snap["log"] or ["no output"])[-1])))
             with st.expander("Log"):
                 st.code("\n".join(snap["log"]), language=None)
         if st.button("Build the demo", type="primary",
@@ -52,4 +57,13 @@ def progress_view():
             st.rerun()  # a full rerun turns the polling on
 
 
-progress_view()
+if not read_only:  # a shared deployment builds nothing
+    progress_view()
+st.markdown("From a terminal, the same thing:")
+st.code(f"drivefail --data-root {root} demo", language="bash")
+if first_run:
+    with st.container(border=True):
+        st.subheader("Evaluate your own drives")
+        st.markdown("The formats, the dataset layout and every option: "
+                    f"[{present.FORMATS_DOC}]({present.FORMATS_DOC}) in the repository.")
+        st.code(present.own_drives_commands(root), language="bash")

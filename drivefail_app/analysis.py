@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from drivefail_core.constants import FPS, HORIZON, K, PAPER_THRESHOLDS, Threshold
+from drivefail_core.constants import FPS, HORIZON, K, METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold
 from drivefail_core.errors import BadDataError, NotFoundError
-from drivefail_core.metrics import Ranking, handover_table, safety_gain
+from drivefail_core.metrics import (Ranking, handover_table, horizon_flags, safety_gain,
+                                    warning_metrics)
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
 
 from .mapgrid import MAX_POINTS, MapGrid, MapLayer
@@ -50,6 +51,37 @@ def choose_head(heads: list[dict], t_a: float, t_s: float) -> HazardChoice:
     best = min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
     th = Threshold.of(best["t_a"], best["t_s"])
     return HazardChoice(best["column"], th, th.isclose(t_a, t_s))
+
+
+def with_current(thresholds, current) -> list[Threshold]:
+    """``thresholds`` (the paper's three) and ``current`` after them when it is not among them:
+    every table of the app includes the thresholds the user is looking at."""
+    out = [Threshold._make(th) for th in thresholds]
+    current = Threshold._make(current)
+    return out + ([] if any(th.isclose(*current) for th in out) else [current])
+
+
+def head_fields(choice: HazardChoice) -> dict:
+    """Which head scored a threshold, as numbers and one word, for tables and CSVs:
+    ``head_match`` exact / nearest / none, the head's own thresholds and its column."""
+    if choice.column is None:
+        return {"head_match": "none", "head_t_a_deg": np.nan, "head_t_s_kmh": np.nan,
+                "head_column": ""}
+    return {"head_match": "exact" if choice.exact else "nearest",
+            "head_t_a_deg": float(choice.threshold.t_a_deg),
+            "head_t_s_kmh": float(choice.threshold.t_s_kmh), "head_column": choice.column}
+
+
+WARNING_KEYS = ("precision", "recall", "f1", "auroc", "auprc")
+
+
+def metrics_warning(metrics: dict, threshold) -> dict | None:
+    """metrics.json's warning metrics of ``threshold`` (horizon "1" → {precision, …}), or None."""
+    th = Threshold._make(threshold)
+    for entry in (metrics or {}).get("thresholds", []):
+        if th.isclose(entry.get("t_a", -1), entry.get("t_s", -1)):
+            return entry.get("warning") or None
+    return None
 
 
 def hazard_for_threshold(run, t_a: float, t_s: float) -> tuple[np.ndarray | None, HazardChoice]:
@@ -111,8 +143,11 @@ class RunAnalysis:
         self.map = MapGrid(frames["lat"].to_numpy() if self.has_gps else nan,
                            frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes)
         self._flags = Memo(8)
+        self._ahead = Memo(8)
         self._rankings = Memo(16)
         self._scores = Memo(64)
+        self._galleries = Memo(8)
+        self._warnings = Memo(16)
 
     def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"])
              ) -> None:
@@ -155,6 +190,30 @@ class RunAnalysis:
             g.flags.writeable = False
             return g
         return self._flags((float(t_a), float(t_s)), make)
+
+    def flags_ahead(self, t_a: float, t_s: float, m: int = HORIZON) -> np.ndarray:
+        """g_[t, t+m] per frame: a failure at t or in the next ``m`` frames of the same drive
+        (``metrics.horizon_flags``) — what a 2-s-ahead verdict is judged against."""
+        def make():
+            h = horizon_flags(self.flags(t_a, t_s), m=int(m), segment=self.drive_codes)
+            h.flags.writeable = False
+            return h
+        return self._ahead((float(t_a), float(t_s), int(m)), make)
+
+    def outcome(self, row: int, t_a: float, t_s: float, m: int = HORIZON) -> dict:
+        """What actually happened at frame ``row`` and in its ``m``-frame window (same drive):
+        ``failed_now``, ``failed_ahead`` and ``first_failure_s`` (the first failing frame's time
+        in [t, t + m], None without one)."""
+        g = self.flags(t_a, t_s)
+        rows = self.drive_rows(self.drive_ids[self.drive_codes[row]])
+        end = min(int(row) + int(m), int(rows[-1]))
+        hits = np.flatnonzero(g[int(row):end + 1])
+        return {"failed_now": bool(g[row]), "failed_ahead": bool(len(hits)),
+                "first_failure_s": float(self.time_s[int(row) + hits[0]]) if len(hits) else None}
+
+    def error_ratios(self, rows, t_a: float, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """|A − Â| / T_a and |S − Ŝ| / T_s of ``rows``: a frame fails where either is ≥ 1."""
+        return self.steer_err_deg[rows] / float(t_a), self.speed_err_kmh[rows] / float(t_s)
 
     def _selected_flags(self, t_a: float, t_s: float, mask) -> np.ndarray:
         g = self.flags(t_a, t_s)
@@ -233,17 +292,80 @@ class RunAnalysis:
             out[np.flatnonzero(ties)[:need]] = True
         return out
 
+    def gains(self, thresholds=PAPER_THRESHOLDS, budgets=PAPER_GAIN_BUDGETS,
+              methods=("learned", "mc_dropout"), mask=None) -> pd.DataFrame:
+        """Safety gains over regular intervals, one row per (threshold, method, budget), all
+        numbers (fractions): ``t_a_deg``, ``t_s_kmh``, ``label``, the head that scored it
+        (:func:`head_fields`), ``method``, ``budget``, ``reduction``, ``regular_interval``,
+        ``gain`` (NaN where the run has no such method)."""
+        budgets = np.asarray(budgets, dtype=np.float64)
+        parts = []
+        for th in map(Threshold._make, thresholds):
+            cur = self.reduction_curves(*th, budgets, mask)
+            head = head_fields(self.hazard_choice(*th))
+            for method in methods:
+                red = cur[method].to_numpy() if method in cur else np.full(len(budgets), np.nan)
+                parts.append(pd.DataFrame({
+                    "t_a_deg": float(th.t_a_deg), "t_s_kmh": float(th.t_s_kmh),
+                    "label": th.label, **head, "method": method, "budget": budgets,
+                    "reduction": red, "regular_interval": cur["regular_interval"].to_numpy(),
+                    "gain": safety_gain(red, cur["regular_interval"].to_numpy())}))
+        return pd.concat(parts, ignore_index=True)
+
     def gain_table(self, thresholds=PAPER_THRESHOLDS, budgets=PAPER_GAIN_BUDGETS,
                    method: str = "learned", mask=None) -> pd.DataFrame:
         """The paper's Table 2 layout: rows = manual-driving budget, columns = thresholds;
         values = safety gain of ``method`` over regular intervals (fractions, +0.25 = +25 %)."""
-        data = {}
+        return gain_pivot(self.gains(thresholds, budgets, (method,), mask), method)
+
+    # -- as a warning system --------------------------------------------------------------------
+    def warning_table(self, t_a: float, t_s: float, horizons_s=METRICS_HORIZONS_S,
+                      mask=None) -> pd.DataFrame | None:
+        """Precision / recall / F1 / AUROC / AUPRC of the head for [t_a, t_s] (warn at P ≥ 0.5)
+        against ``horizon_flags`` at each horizon, computed from the frames (the selected
+        drives); the same equations as metrics.json's ``warning``. None without a head.
+        Kept per (thresholds, horizons, drives): a return to a threshold costs nothing."""
+        col = self.hazard_choice(t_a, t_s).column
+        if col is None:
+            return None
+        key = (float(t_a), float(t_s), tuple(float(h) for h in horizons_s), mask_key(mask))
+        return self._warnings(key, lambda: self._warning_table(t_a, t_s, col, horizons_s, mask))
+
+    def _warning_table(self, t_a, t_s, col, horizons_s, mask) -> pd.DataFrame:
+        score, rank = self.score(col), self.ranking(col, mask)
+        rows = []
+        for h in horizons_s:
+            labels = self.flags_ahead(t_a, t_s, int(round(FPS * float(h))))
+            w = warning_metrics(score if mask is None else score[mask],
+                                labels if mask is None else labels[mask], 0.5, ranking=rank)
+            rows.append({"horizon_s": float(h), **{k: w[k] for k in WARNING_KEYS}})
+        return pd.DataFrame(rows)
+
+    def warnings(self, metrics: dict, thresholds, horizons_s=METRICS_HORIZONS_S,
+                 mask=None) -> pd.DataFrame:
+        """The warning metrics of every threshold, one row per (threshold, horizon), numbers
+        only: from ``metrics`` (the run's metrics.json) when it holds that threshold and all
+        drives are shown, else computed from the frames (:meth:`warning_table`); ``source``
+        says which, the head columns (:func:`head_fields`) which head scored it."""
+        parts = []
         for th in map(Threshold._make, thresholds):
-            cur = self.reduction_curves(*th, budgets, mask)
-            data[th.label] = (safety_gain(cur[method], cur["regular_interval"])
-                              if method in cur else np.full(len(budgets), np.nan))
-        index = pd.Index([f"{b:.1%}" for b in budgets], name="Manual driving")
-        return pd.DataFrame(data, index=index)
+            stored = metrics_warning(metrics, th) if mask is None else None
+            if stored:
+                table = pd.DataFrame([{"horizon_s": float(h), **{k: _num(v.get(k))
+                                                                  for k in WARNING_KEYS}}
+                                      for h, v in sorted(stored.items(), key=lambda kv: float(kv[0]))])
+                source = "metrics.json"
+            else:
+                table = self.warning_table(*th, horizons_s, mask)
+                source = "frames"
+            if table is None:
+                continue
+            head = head_fields(self.hazard_choice(*th))
+            parts.append(table.assign(t_a_deg=float(th.t_a_deg), t_s_kmh=float(th.t_s_kmh),
+                                      label=th.label, **head, source=source))
+        cols = ["t_a_deg", "t_s_kmh", "label", *head_fields(HazardChoice(None, None, False)),
+                "source", "horizon_s", *WARNING_KEYS]
+        return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
 
     # -- run at a glance ------------------------------------------------------------------------
     def summary(self, mask=None) -> dict:
@@ -291,6 +413,14 @@ class RunAnalysis:
         """Human and model steering and speed of one frame (the overlay's gauges)."""
         return {c: float(self.frames[c].iat[row]) for c in SIGNALS}
 
+    def video_of(self, drive_id: str) -> str | None:
+        """The drive's video path as ``frames.parquet`` names it (inside the run), or None."""
+        if not self.has_video:
+            return None
+        v = self.frames["video"].to_numpy()[self.drive_rows(drive_id)]
+        v = [str(x) for x in v if isinstance(x, str) and x]
+        return v[0] if v else None
+
     def video_frames_of(self, rows) -> tuple[int, ...] | None:
         """The video frame numbers of ``rows``; None when the run or one of the rows has none."""
         if not self.has_video:
@@ -328,13 +458,21 @@ class RunAnalysis:
         Predicted Hazardous when P ≥ 0.5. Confidence |P − 0.5| · 2: high = the most confident
         frame of that class, medium = the one nearest the middle of the class's range, low = the
         one nearest the decision boundary. Rows missing from the run are left out.
+
+        The verdict looks 2 s ahead, so it is judged against its own window: ``failed`` = a
+        failure at t … t + 2 s in the same drive (``horizon_flags``, m = HORIZON),
+        ``first_failure_s`` the first one's time (NaN without); ``failed_now`` the frame itself.
         """
+        return self._galleries((float(t_a), float(t_s), mask_key(mask)),
+                               lambda: self._gallery(t_a, t_s, mask))
+
+    def _gallery(self, t_a: float, t_s: float, mask) -> pd.DataFrame:
         p = self.hazard_score(t_a, t_s)
-        cols = ["verdict", "confidence", "row", "p_hazard", "drive_id", "t", "failed"]
+        cols = ["verdict", "confidence", "row", "p_hazard", "drive_id", "t", "failed",
+                "first_failure_s", "failed_now"]
         if p is None:
             return pd.DataFrame(columns=cols)
         sel = np.isfinite(p) if mask is None else (np.isfinite(p) & mask)
-        g = self.flags(t_a, t_s)
         picks = []
         for verdict, cls in (("Safe", sel & (p < 0.5)), ("Hazardous", sel & (p >= 0.5))):
             idx = np.flatnonzero(cls)
@@ -349,6 +487,24 @@ class RunAnalysis:
                 j = int(np.argmin(dist))  # O(N): no sort of the class
                 free[j] = False
                 r = int(idx[j])
+                out = self.outcome(r, t_a, t_s)
                 picks.append((verdict, level, r, float(p[r]), self.drive_ids[self.drive_codes[r]],
-                              float(self.time_s[r]), bool(g[r])))
+                              float(self.time_s[r]), out["failed_ahead"],
+                              np.nan if out["first_failure_s"] is None else out["first_failure_s"],
+                              out["failed_now"]))
         return pd.DataFrame(picks, columns=cols)
+
+
+def gain_pivot(gains: pd.DataFrame, method: str = "learned") -> pd.DataFrame:
+    """Rows of :meth:`RunAnalysis.gains` in the paper's Table 2 layout: rows = budget ("10.0%"),
+    columns = threshold labels (in the order given), values = gain (fractions)."""
+    g = gains[gains["method"] == method]
+    labels = list(dict.fromkeys(g["label"]))
+    table = g.pivot(index="budget", columns="label", values="gain")[labels]
+    table.index = pd.Index([f"{b:.1%}" for b in table.index], name="Manual driving")
+    table.columns.name = None
+    return table
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)

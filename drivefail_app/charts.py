@@ -1,4 +1,5 @@
-"""The app's plotly figures: the reduction curves (the paper's Fig. 5) and a drive's signals (Fig. 4)."""
+"""The app's plotly figures: the reduction curves (the paper's Fig. 5) and a drive's signals (Fig. 4)
+with its errors against the thresholds."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,10 +9,11 @@ from plotly.subplots import make_subplots
 from drivefail_core.constants import FRAME_S
 
 from .present import (CURVE_STYLE, HAZARD_RGB, HUMAN_RGB, MC_RGB, METHOD_LABELS, MODEL_PLOT_RGB,
-                      css)
+                      SPEED_ERR_RGB, STEER_ERR_RGB, css)
 
 WINDOW_S = 300.0     # plots of long drives show ±5 min around the cursor
 SIGNAL_ROWS = (("steer_deg", "steer_pred_deg"), ("speed_kmh", "speed_pred_kmh"))
+RATIO_AXIS_MAX = 3.0  # the error/threshold axis is cut here (the hover gives the exact value)
 
 
 def curves_figure(curves, at: dict, budget: float) -> go.Figure:
@@ -39,15 +41,18 @@ def curves_figure(curves, at: dict, budget: float) -> go.Figure:
 
 def series_figure(ana, rows: np.ndarray, time_now: float, t_a: float, t_s: float) -> go.Figure:
     """Human vs network steering and speed over one drive (``rows``), the failures at
-    [t_a, t_s] shaded, P(hazardous) below, and a cursor at ``time_now``."""
+    [t_a, t_s] shaded, each error divided by its threshold (a frame fails where either reaches
+    the line at 1: a 7° error is visible even on a ±500° steering axis), P(hazardous) and the
+    actual failures below, and a cursor at ``time_now``."""
     t = ana.time_s[rows]
     if t[-1] - t[0] > 2 * WINDOW_S:
         keep = np.abs(t - time_now) <= WINDOW_S
         rows, t = rows[keep], t[keep]
-    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.04,
-                        row_heights=[0.4, 0.4, 0.2],
+    fig = make_subplots(rows=4, cols=1, shared_xaxes=True, vertical_spacing=0.045,
+                        row_heights=[0.3, 0.3, 0.22, 0.18],
                         subplot_titles=("Steering-wheel angle (°)", "Speed (km/h)",
-                                        "Hazard: P(hazardous) and actual failures"))
+                                        "Error ÷ threshold: the frame fails at ≥ 1",
+                                        "Prediction P(hazardous) and actual failures"))
     frames = ana.frames
     for row, (true, pred) in enumerate(SIGNAL_ROWS, start=1):
         fig.add_trace(go.Scatter(x=t, y=frames[true].to_numpy()[rows], name="Human",
@@ -56,14 +61,26 @@ def series_figure(ana, rows: np.ndarray, time_now: float, t_a: float, t_s: float
         fig.add_trace(go.Scatter(x=t, y=frames[pred].to_numpy()[rows], name="Network",
                                  line=dict(color=css(MODEL_PLOT_RGB), width=1.6), legendgroup="m",
                                  showlegend=row == 1), row=row, col=1)
+    steer_ratio, speed_ratio = ana.error_ratios(rows, t_a, t_s)
+    for ratio, name, rgb, unit, th in (
+            (steer_ratio, f"|A − Â| / T_a (T_a = {t_a:g}°)", STEER_ERR_RGB, "°", t_a),
+            (speed_ratio, f"|S − Ŝ| / T_s (T_s = {t_s:g} km/h)", SPEED_ERR_RGB, " km/h", t_s)):
+        fig.add_trace(go.Scatter(x=t, y=ratio, name=name, line=dict(color=css(rgb), width=1.6),
+                                 customdata=ratio * th,
+                                 hovertemplate=f"%{{y:.2f}} × threshold (%{{customdata:.1f}}{unit})"),
+                      row=3, col=1)
+    fig.add_hline(y=1.0, line=dict(color=css(HAZARD_RGB), width=1.5, dash="dash"), row=3, col=1,
+                  annotation_text="threshold", annotation_position="top left")
+    top = float(max(steer_ratio.max(initial=0.0), speed_ratio.max(initial=0.0)))
+    fig.update_yaxes(range=[0, max(1.5, min(RATIO_AXIS_MAX, top * 1.05))], row=3, col=1)
     g = ana.flags(t_a, t_s)[rows]
-    fig.add_trace(go.Scatter(x=t, y=g.astype(float), name="Failure (g_t)", fill="tozeroy",
+    fig.add_trace(go.Scatter(x=t, y=g.astype(float), name="Actual failure (g_t)", fill="tozeroy",
                              mode="none", fillcolor=css(HAZARD_RGB, 0.35), line_shape="hv"),
-                  row=3, col=1)
+                  row=4, col=1)
     score = ana.hazard_score(t_a, t_s)
     if score is not None:
-        fig.add_trace(go.Scatter(x=t, y=score[rows], name="P(hazardous)",
-                                 line=dict(color=css(MC_RGB), width=1.4)), row=3, col=1)
+        fig.add_trace(go.Scatter(x=t, y=score[rows], name="Predicted P(hazardous), 2 s ahead",
+                                 line=dict(color=css(MC_RGB), width=1.4)), row=4, col=1)
     if g.any():  # hazard shading in the signal rows: one bar per hazardous frame, one trace
         for r, (true, pred) in enumerate(SIGNAL_ROWS, start=1):
             y = np.r_[frames[true].to_numpy()[rows], frames[pred].to_numpy()[rows]]
@@ -73,9 +90,9 @@ def series_figure(ana, rows: np.ndarray, time_now: float, t_a: float, t_s: float
                                                             line_width=0),
                                  hoverinfo="skip", showlegend=False), row=r, col=1)
     fig.add_vline(x=time_now, line=dict(color="black", width=1.5, dash="dot"))
-    fig.update_yaxes(range=[-0.05, 1.05], row=3, col=1)
-    fig.update_xaxes(title_text="time in drive (s)", row=3, col=1)
-    fig.update_layout(height=560, margin=dict(l=10, r=10, t=40, b=10), bargap=0,
-                      legend=dict(orientation="h", y=1.1, x=1, xanchor="right"),
+    fig.update_yaxes(range=[-0.05, 1.05], row=4, col=1)
+    fig.update_xaxes(title_text="time in drive (s)", row=4, col=1)
+    fig.update_layout(height=720, margin=dict(l=10, r=10, t=40, b=10), bargap=0,
+                      legend=dict(orientation="h", y=1.08, x=1, xanchor="right"),
                       hovermode="x unified")
     return fig

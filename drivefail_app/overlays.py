@@ -1,7 +1,9 @@
 """OpenCV overlays for the frame strip (the paper's Fig. 6 look), and the app's icon.
 
 Human (blue) versus model (green) steering as a wheel gauge, speed as two bars, the hazard
-confidence as a bar and the Safe/Hazardous verdict as a badge. RGB uint8 in, RGB uint8 out.
+confidence as a bar and the predictor's Safe/Hazardous verdict as a badge that says it is a
+prediction ("predicted Hazardous", "P 0.50"): what actually happened is the page's text, never
+the badge. RGB uint8 in, RGB uint8 out.
 """
 from __future__ import annotations
 
@@ -71,8 +73,8 @@ def draw_overlay(frame: np.ndarray, *, steer_deg: float, steer_pred_deg: float,
                  caption: str | None = None, highlight: bool = False) -> np.ndarray:
     """One frame with its gauges.
 
-    ``p_hazard``: the predictor's P(Hazardous) (verdict Hazardous when ≥ 0.5); None draws no
-    verdict. ``caption``: a line at the bottom (e.g. "t − 0.75 s"). ``highlight`` frames the
+    ``p_hazard``: the predictor's P(Hazardous) (badge "predicted Hazardous" when ≥ 0.5, else
+    "predicted Safe"); None draws no verdict. ``caption``: a line at the bottom (e.g. "t − 0.75 s"). ``highlight`` frames the
     image in white (the selected time).
     """
     img = np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
@@ -92,20 +94,20 @@ def draw_overlay(frame: np.ndarray, *, steer_deg: float, steer_pred_deg: float,
     if p_hazard is not None and p_hazard == p_hazard:
         _panel(img, 0, 0, w, int(34 * s))
         hazardous = p_hazard >= 0.5
-        label = "Hazardous" if hazardous else "Safe"
+        label = "predicted " + ("Hazardous" if hazardous else "Safe")
         (tw, th), _ = cv2.getTextSize(label, FONT, fs * 1.1, max(1, int(2 * s)))
         colour = HAZARD if hazardous else SAFE
         cv2.rectangle(img, (pad - 3, pad - 3), (pad + tw + 6, pad + th + 6), colour, -1)
         cv2.putText(img, label, (pad + 2, pad + th + 1), FONT, fs * 1.1, INK,
                     max(1, int(2 * s)), cv2.LINE_AA)
-        bx0, bx1 = pad + tw + int(20 * s), w - pad - int(48 * s)
+        bx0, bx1 = pad + tw + int(14 * s), w - pad - int(56 * s)
         by0, by1 = pad, pad + th + 3
         cv2.rectangle(img, (bx0, by0), (bx1, by1), (90, 90, 90), -1)
         cv2.rectangle(img, (bx0, by0), (bx0 + int((bx1 - bx0) * p_hazard), by1),
                       hazard_colour(p_hazard), -1)
         mid = (bx0 + bx1) // 2
         cv2.line(img, (mid, by0 - 2), (mid, by1 + 2), INK, 1)
-        _text(img, f"{p_hazard:.2f}", (bx1 + int(6 * s), by1), fs)
+        _text(img, f"P {p_hazard:.2f}", (bx1 + int(2 * s), by1), fs * 0.9)
 
     # bottom: wheel gauge, speed bars, values
     panel_h = int(78 * s)

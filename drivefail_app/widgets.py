@@ -8,6 +8,7 @@ where that widget is not drawn, so the view state outlives it).
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import threading
 from dataclasses import dataclass
@@ -17,18 +18,18 @@ import numpy as np
 import streamlit as st
 
 from drivefail_core.constants import FPS, FRAME_S, Threshold
-from drivefail_core.errors import DrivefailError
+from drivefail_core.errors import DrivefailError, NotFoundError
 from drivefail_core.jobs import DemoBuild
 from drivefail_core.runs import list_runs, open_run
 
 from . import PAGE_FILES
 from .analysis import RunAnalysis
-from .present import legend_html
-from .state import (BUDGET_RANGE, ENGINES, LAYOUTS, PRESETS, STEP, T_A_RANGE, T_S_RANGE,
-                    ViewState, parse_params, preset_of)
+from .present import legend_html, md
+from .state import (BUDGET_RANGE, ENGINES, LAYOUTS, PRESET_CHOICES, PRESETS, STEP,
+                    T_A_RANGE, T_S_RANGE, Deployment, ViewState, inside, parse_params, run_folder)
 
-CUSTOM = "Custom"
 _VIEW, _CTX, _CHECK_DRIVES = "view", "_ctx", "_check_drives"   # session keys of this module
+_SCROLL = "_scroll_to"
 
 
 def data_root() -> Path:
@@ -50,8 +51,9 @@ class Context:
 
 @st.cache_data(ttl=10, max_entries=4, show_spinner=False)
 def runs_under(root: str) -> list:
-    """The runs under the data root (id, ok, error), newest first."""
-    return [(i.run_id, i.ok, i.error) for i in list_runs(root)]
+    """The runs under the data root (folder name = run id, ok, error, created), newest first.
+    A run is its folder: a copy under a new name is listed, and opened, as itself."""
+    return [(i.path.name, i.ok, i.error, i.created) for i in list_runs(root)]
 
 
 def _stamp(path: Path) -> float:
@@ -64,7 +66,10 @@ def _stamp(path: Path) -> float:
 
 @st.cache_resource(max_entries=3, show_spinner="Loading the run …")
 def load_run(root: str, run_id: str, stamp: float):
-    """The run and its per-run analysis (sorts done once, shared by every session)."""
+    """The run and its per-run analysis (sorts done once, shared by every session). Only a
+    folder directly under ``<root>/runs`` opens (:func:`.state.run_folder`)."""
+    if run_folder(root, run_id) is None:
+        raise NotFoundError(f"run {run_id!r}: not a run folder under {Path(root) / 'runs'}")
     run = open_run(run_id, data_root=root)
     ana = RunAnalysis(run.frames, run.hazard_heads, source=str(run.path / "frames.parquet"))
     # sorts and map grids for the first clicks, without holding up this page
@@ -73,12 +78,17 @@ def load_run(root: str, run_id: str, stamp: float):
 
 
 @st.cache_data(max_entries=64, show_spinner=False)
-def video_frames(run_key: str, drive_id: str, video_rows: tuple, _run) -> np.ndarray | None:
-    """Decoded RGB frames of one drive (None when the drive has no video)."""
+def video_frames(run_key: str, drive_id: str, video_rows: tuple, _run,
+                 _ana) -> np.ndarray | None:
+    """Decoded RGB frames of one drive (None when the drive has no video, or when its video
+    path in frames.parquet leads outside the run folder)."""
+    video = _ana.video_of(drive_id)
+    if video is None or inside(_run.path, video) is None:
+        return None
     try:
         return _run.read_frames(drive_id, list(video_rows))
-    except DrivefailError:
-        return None
+    except NotFoundError:  # no video: the explorer shows the signals alone
+        return None         # (a damaged video raises BadDataError: the page says so)
 
 
 @st.cache_data(max_entries=4, show_spinner=False)
@@ -134,6 +144,27 @@ def open_frame(ana: RunAnalysis, row: int) -> None:
     st.switch_page(PAGE_FILES["explorer"])
 
 
+def scroll_here(anchor: str) -> None:
+    """Ask the next run that draws ``anchor`` to scroll it into view (:func:`scroll_to`)."""
+    st.session_state[_SCROLL] = anchor
+
+
+def scroll_to(anchor: str) -> None:
+    """Scroll the page to the element with id ``anchor`` if :func:`scroll_here` asked for it.
+    The script is a constant (an element id the app chose, a counter): no data in it."""
+    if st.session_state.get(_SCROLL) != anchor:
+        return
+    del st.session_state[_SCROLL]
+    n = st.session_state["_scrolls"] = st.session_state.get("_scrolls", 0) + 1
+    if not anchor.replace("-", "").isalnum():
+        raise ValueError(f"anchor {anchor!r}: expected letters, digits and '-'")
+    st.html(f"<script>/* {int(n)} */ setTimeout(() => {{ const e = "
+            f"window.parent.document.getElementById('{anchor}') || "
+            f"document.getElementById('{anchor}'); if (e) e.scrollIntoView("
+            "{behavior: 'instant', block: 'start'}); }, 150);</script>",
+            unsafe_allow_javascript=True)
+
+
 def open_run_page(run_id: str) -> None:
     if _VIEW in st.session_state:
         view().run = run_id
@@ -150,21 +181,29 @@ def new_pick(key: str, value) -> bool:
 
 # -- widgets ------------------------------------------------------------------------------------
 
-def run_picker(state: ViewState, ids: list[str], broken: dict, root: str) -> str:
+def run_picker(state: ViewState, runs: list, root: str) -> str:
+    """The run, by folder (``runs_under``): copies of one run are two entries, each its own."""
+    ids = [r[0] for r in runs]
+    info = {r[0]: r for r in runs}
     if state.run not in ids:
         state.run = ids[0]
-    bound(st.selectbox, "Run", "run", options=ids,
-          format_func=lambda r: f"{r}  (broken)" if r in broken else r,
-          help=f"Evaluated runs under {root}/runs (set DRIVEFAIL_DATA_ROOT to change)")
+
+    def label(r):
+        _, ok, _, created = info[r]
+        return f"{r}  (broken)" if not ok else f"{r}  · {str(created or '?')[:16].replace('T', ' ')}"
+    bound(st.selectbox, "Run", "run", options=ids, format_func=label,
+          help=md(f"Evaluated runs under {root}/runs (set DRIVEFAIL_DATA_ROOT to change)"))
+    st.caption("Folder: " + md(f"runs/{state.run}"))  # a run is its folder: say which
     return state.run
 
 
 def threshold_picker(state: ViewState) -> Threshold:
-    """The paper's presets or free sliders; returns the thresholds."""
+    """The paper's presets or free sliders; returns the thresholds. Choosing Custom keeps
+    Custom even when the sliders sit on a paper threshold (``ViewState.preset``)."""
     st.subheader("Failure thresholds")
-    st.session_state["w_preset"] = preset_of(state.t_a, state.t_s) or CUSTOM
-    st.radio("Preset (the paper's three)", list(PRESETS) + [CUSTOM], key="w_preset",
-             format_func=lambda n: PRESETS[n].label if n in PRESETS else CUSTOM,
+    st.session_state["w_preset"] = state.preset_choice
+    st.radio("Preset (the paper's three)", list(PRESET_CHOICES), key="w_preset",
+             format_func=lambda n: PRESETS[n].label if n in PRESETS else "Custom",
              on_change=lambda: view().set_preset(st.session_state["w_preset"]),
              help="A frame fails when |steering error| ≥ T_a or |speed error| ≥ T_s")
     bound(st.slider, "T_a — steering-wheel angle (°)", "t_a", min_value=T_A_RANGE[0],
@@ -270,7 +309,7 @@ def sidebar() -> tuple[Context | None, str | None, list[str]]:
     state = view()
     broken = {r[0]: r[2] for r in runs if not r[1]}
     with st.sidebar:
-        run_id = run_picker(state, ids, broken, root)
+        run_id = run_picker(state, runs, root)
     if run_id in broken:
         return None, f"Run {run_id!r} cannot be opened: {broken[run_id]}", notes
     try:
@@ -301,3 +340,48 @@ def context() -> Context:
         st.error("No run is selected.")
         st.stop()
     return ctx
+
+
+# -- the deployment: shared read-only mode, Streamlit's own login --------------------------------
+
+def _secrets() -> dict:
+    """``.streamlit/secrets.toml`` as a dict ({} without one)."""
+    try:
+        return st.secrets.to_dict() if st.secrets.load_if_toml_exists() else {}
+    except Exception:  # an unreadable secrets file: Streamlit logs it; treat as none
+        return {}
+
+
+def deployment() -> Deployment:
+    return Deployment.of(os.environ, _secrets())
+
+
+def shared() -> bool:
+    """True in a shared deployment: runs are read-only, no build page, nothing written."""
+    return deployment().shared
+
+
+def login_gate(dep: Deployment) -> None:
+    """With ``[auth]`` configured, stop here for a user who is not logged in (a login button
+    per provider, Streamlit's ``st.login``); a logged-in user gets a log-out in the sidebar."""
+    user = st.user.to_dict()
+    access = dep.access(bool(user.get("is_logged_in")),
+                        can_login=importlib.util.find_spec("authlib") is not None)
+    if access == "open":
+        if dep.auth:
+            with st.sidebar:
+                who = user.get("email") or user.get("name") or "logged in"
+                st.caption(f"Signed in as {md(who)}")
+                st.button("Log out", on_click=st.logout, key="logout")
+        return
+    st.title("drivefail")
+    if access == "unavailable":
+        st.error("This deployment asks for a login ([auth] in .streamlit/secrets.toml), but "
+                 "Streamlit's login needs Authlib: `pip install \"streamlit[auth]\"`.")
+        st.stop()
+    st.info("This drivefail deployment is for signed-in users.")
+    for provider in dep.providers:
+        if st.button("Log in" if provider is None else f"Log in with {md(provider)}",
+                     type="primary", key=f"login_{provider or ''}"):
+            st.login() if provider is None else st.login(provider)
+    st.stop()

@@ -3,6 +3,8 @@
 The build (``pipeline.build_demo``) runs in a child process, so a long CPU-bound job never
 holds the server's interpreter: every other session stays responsive. Progress comes back as
 lines ``@@progress <json>`` on the child's stdout; everything else it prints is kept as the log.
+A build that succeeds records how long it took in ``<data root>/.drivefail-last-build.json``
+(:func:`last_build`), which the app's first-run page quotes.
 """
 from __future__ import annotations
 
@@ -16,6 +18,31 @@ from collections import deque
 from pathlib import Path
 
 MARK = "@@progress "
+LAST_BUILD = ".drivefail-last-build.json"
+
+
+def last_build(data_root) -> dict | None:
+    """The last successful build's record under ``data_root`` (``elapsed_s``, ``finished``
+    (ISO time), ``cpus``), or None when none was recorded or the file is unreadable."""
+    try:
+        rec = json.loads((Path(data_root) / LAST_BUILD).read_text())
+        elapsed = float(rec["elapsed_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not (elapsed >= 0 and elapsed < 1e7):
+        return None
+    cpus = rec.get("cpus")
+    return {"elapsed_s": elapsed, "finished": str(rec.get("finished") or ""),
+            "cpus": int(cpus) if isinstance(cpus, int) and cpus > 0 else None}
+
+
+def record_build(data_root, elapsed_s: float) -> None:
+    """Write the record :func:`last_build` reads (atomically)."""
+    from .atomic import write_json
+
+    write_json(Path(data_root) / LAST_BUILD, {
+        "elapsed_s": round(float(elapsed_s), 1), "cpus": os.cpu_count(),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime())})
 
 
 class DemoBuild:
@@ -70,9 +97,15 @@ class DemoBuild:
                 with self._lock:
                     self.log.append(line)
         rc = proc.wait()
+        finished = time.time()
+        if rc == 0:  # say how long it took, for the next first-run page
+            try:
+                record_build(self.data_root, finished - self.started)
+            except OSError:
+                pass
         with self._lock:
             self.returncode = rc
-            self.finished = time.time()
+            self.finished = finished
             if rc == 0:
                 self.stage, self.fraction = "done", 1.0
 

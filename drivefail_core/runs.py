@@ -397,6 +397,10 @@ class Run:
         if videos.empty:
             raise NotFoundError(f"{self.path / FRAMES}: drive {drive_id!r} has no video")
         video = self.path / str(videos.iloc[0])
+        if not video.resolve().is_relative_to(self.path.resolve()):  # a run reads only its own media
+            raise BadDataError(f"{self.path / FRAMES}: drive {drive_id!r} names video "
+                               f"{str(videos.iloc[0])!r}, which is outside the run folder",
+                               path=self.path / FRAMES, column="video")
         return read_video_frames(video, video_frames, size=size)
 
     def __repr__(self) -> str:

@@ -12,7 +12,7 @@ from drivefail_app.analysis import RunAnalysis, hazard_for_threshold
 from drivefail_app.mapgrid import HAZARDOUS, HUMAN_DRIVEN, road_paths
 from drivefail_app.overlays import HAZARD, HUMAN, MODEL, SAFE, draw_overlay, placeholder_frame
 from drivefail_app.present import (curves_csv, describe_choice, layer_note, reading_sentence,
-                                   tooltips, warning_table)
+                                   tooltips)
 from drivefail_app.state import PARAM, ViewState, parse_params
 from drivefail_core import failure_flags, failure_reduction
 from drivefail_core.constants import GRID_T_A_DEG, GRID_T_S_KMH, PAPER_THRESHOLDS, Threshold
@@ -207,13 +207,18 @@ def test_sentence_csv_and_warning_table(ana):
                              "oracle": np.nan, "learned": np.nan}, 0.1)
     assert "no failures" in none
     csv = curves_csv(ana.reduction_curves(5, 2), Threshold(5, 2), "r1").decode().splitlines()
-    assert csv[0].startswith("run_id,t_a_deg,t_s_kmh,budget,learned") and len(csv) == 102
+    assert csv[0].startswith("run_id,drives,t_a_deg,t_s_kmh,") and len(csv) == 102
+    assert ",budget,learned," in csv[0]
     metrics = {"thresholds": [{"t_a": 5.0, "t_s": 2.0, "warning": {
         "2": {"precision": 0.5, "recall": 0.25, "f1": 1 / 3}, "1": {"precision": 1, "recall": 1,
                                                                    "f1": 1}}}]}
-    w = warning_table(metrics, Threshold(5, 2))
-    assert list(w.index) == ["1 s", "2 s"] and w.loc["2 s", "recall"] == 0.25
-    assert warning_table(metrics, Threshold(7, 3)) is None
+    from drivefail_app.present import warning_display
+    w = ana.warnings(metrics, [Threshold(5, 2), Threshold(7, 3)])
+    shown = warning_display(w, "[5°, 2 km/h]")
+    assert list(shown.index) == ["1 s", "2 s"] and shown.loc["2 s", "recall"] == 0.25
+    assert set(w.loc[w["label"] == "[5°, 2 km/h]", "source"]) == {"metrics.json"}
+    # a threshold metrics.json lacks is computed from the frames, at every horizon
+    assert list(w.loc[w["label"] == "[7°, 3 km/h]", "source"]) == ["frames"] * 3
 
 
 def test_view_state_round_trip_and_validation():
@@ -229,7 +234,7 @@ def test_view_state_round_trip_and_validation():
     snapped, _ = parse_params({"ta": "7.3", "preset": "paper-10-5"}, runs=[])
     assert (snapped.t_a, snapped.t_s) == (7.5, 5.0)  # free value wins over preset, on the 0.5 grid
     # one name per field; the URL's names are the documented query parameters
-    assert PARAM == {"run": "run", "t_a": "ta", "t_s": "ts", "drives": "drives",
+    assert PARAM == {"run": "run", "t_a": "ta", "t_s": "ts", "preset": "preset", "drives": "drives",
                      "budget_pct": "budget", "drive": "drive", "time_s": "t", "engine": "engine",
                      "layout": "layout"}
     assert ViewState().to_params() == {}
@@ -326,3 +331,227 @@ def test_app_numbers_equal_the_run_metrics_json(tmp_path):
             want = np.interp(PAPER_GAIN_BUDGETS, budgets,
                              np.asarray(th["safety_gain"]["learned"], dtype=float))
             np.testing.assert_allclose(gain[label].to_numpy(), want, rtol=1e-9)
+
+
+# -- issue 9: what is true, hostile text, custom thresholds, deployment ----------------------------
+
+def _one_drive(steer_err, p_hazard):
+    """One drive, steering errors and P(hazardous) as given, everything else calm."""
+    n = len(steer_err)
+    return RunAnalysis(pd.DataFrame({
+        "drive_id": "d", "t": np.arange(n) * 0.25, "steer_deg": np.asarray(steer_err, float),
+        "steer_pred_deg": 0.0, "speed_kmh": 30.0, "speed_pred_kmh": 30.0,
+        "hazard_ta5_ts2": np.asarray(p_hazard, float)}),
+        [{"column": "hazard_ta5_ts2", "t_a": 5.0, "t_s": 2.0}])
+
+
+def test_a_2s_verdict_is_judged_against_its_own_window():
+    """The reported case: a Hazardous verdict on a safe frame whose failure comes 1.75 s later
+    is a correct warning, not a false alarm; a failure 2.25 s later is outside its window."""
+    from drivefail_app.present import frame_line, gallery_caption
+
+    err = np.zeros(40)
+    err[[17, 39]] = 7.0                          # failures at 4.25 s and at the drive's end
+    p = np.full(40, 0.1)
+    p[10], p[20], p[30] = 0.5, 0.95, 0.7         # warnings at 2.5 s, 5.0 s, 7.5 s
+    a = _one_drive(err, p)
+    gal = a.gallery(5, 2)
+    haz = {r["confidence"]: r for _, r in gal[gal["verdict"] == "Hazardous"].iterrows()}
+    low = haz["low"]                             # P = 0.50 at 2.5 s: the failure at 4.25 s
+    assert (low["t"], bool(low["failed"]), bool(low["failed_now"])) == (2.5, True, False)
+    assert low["first_failure_s"] == 4.25
+    caption = gallery_caption(low)
+    assert "predicted Hazardous" in caption and "failed within 2 s (at 4.25 s)" in caption
+    assert "correct warning" in caption and "actually safe" not in caption
+    high = haz["high"]                           # 5.0 s: nothing until 9.75 s
+    assert not high["failed"] and "no failure within 2 s — false alarm" in gallery_caption(high)
+    assert not haz["medium"]["failed"]           # 7.5 s: the failure at 9.75 s is 2.25 s away
+    np.testing.assert_array_equal(
+        a.flags_ahead(5, 2), __import__("drivefail_core").horizon_flags(a.flags(5, 2), m=8))
+    # the frame line: actual now and within 2 s, then the prediction, in two words
+    line = frame_line("d", 2.5, a.outcome(10, 5, 2), 0.0, 0.0, Threshold(5, 2), 0.5)
+    assert "actual: :green[**Safe now**], :red[**fails at 4.25 s**]" in line
+    assert "predicted **Hazardous** for the next 2 s (P = 0.50)" in line
+    assert "no failure within 2 s" in frame_line("d", 5.0, a.outcome(20, 5, 2), 0, 0,
+                                                 Threshold(5, 2), 0.95)
+    assert a.outcome(39, 5, 2) == {"failed_now": True, "failed_ahead": True,
+                                   "first_failure_s": 9.75}
+
+
+def test_error_ratio_panel_shows_small_failures_against_the_line_at_one(ana):
+    from drivefail_app.charts import series_figure
+
+    rows = ana.drive_rows(ana.drive_ids[0])
+    steer, speed = ana.error_ratios(rows, 7, 3)
+    np.testing.assert_allclose(steer, ana.steer_err_deg[rows] / 7)
+    np.testing.assert_array_equal((steer >= 1) | (speed >= 1), ana.flags(7, 3)[rows])
+    fig = series_figure(ana, rows, float(ana.time_s[rows[5]]), 7, 3)
+    ratio = [tr for tr in fig.data if tr.name and tr.name.startswith("|A − Â| / T_a")]
+    assert len(ratio) == 1 and ratio[0].yaxis == "y3"
+    np.testing.assert_allclose(ratio[0].y, steer)
+    lines = [s for s in fig.layout.shapes if s.type == "line" and s.y0 == 1.0 and s.y1 == 1.0]
+    assert lines and lines[0].yref == "y3"
+
+
+def test_overlay_badge_says_it_is_a_prediction():
+    import cv2
+
+    frame = np.full((270, 480, 3), 128, dtype=np.uint8)
+    img = draw_overlay(frame, steer_deg=0, steer_pred_deg=0, speed_kmh=0, speed_pred_kmh=0,
+                       p_hazard=0.5)
+    (tw, _), _ = cv2.getTextSize("predicted Hazardous", cv2.FONT_HERSHEY_SIMPLEX, 0.55, 2)
+    red = np.all(img[:34] == HAZARD, axis=-1).any(axis=0)
+    assert red.sum() >= tw  # the badge is wide enough for the words, not just "Hazardous"
+
+
+def test_current_threshold_is_in_every_table_with_its_head(ana):
+    """[3°, 1 km/h] has its own (grid) head; [3.5°, 1 km/h] takes the nearest; both go into
+    the gain and warning tables and their CSVs, as numbers, with the head and drive filter."""
+    import io
+
+    from drivefail_app.analysis import gain_pivot, with_current
+    from drivefail_app.present import gain_csv, heads_note, warnings_csv
+
+    assert with_current(PAPER_THRESHOLDS, (7, 3)) == list(PAPER_THRESHOLDS)
+    for current, match in ((Threshold(3, 1), "exact"), (Threshold(3.5, 1), "nearest")):
+        ths = with_current(PAPER_THRESHOLDS, current)
+        assert ths[-1] == current
+        gains = ana.gains(ths, PAPER_GAIN_BUDGETS)
+        table = gain_pivot(gains)
+        assert list(table.columns)[-1] == current.label
+        cur = ana.reduction_curves(*current, [0.25]).iloc[0]
+        assert table.loc["25.0%", current.label] == pytest.approx(
+            (1 - cur["regular_interval"]) / (1 - cur["learned"]) - 1)
+        drives = ana.drive_ids[:2]
+        csv = pd.read_csv(io.BytesIO(gain_csv(gains, "r1", drives)))
+        mine = csv[(csv["t_a_deg"] == current.t_a_deg) & (csv["t_s_kmh"] == current.t_s_kmh)]
+        assert set(mine["head_match"]) == {match} and set(mine["method"]) == {"learned", "mc_dropout"}
+        assert mine["budget"].between(0, 1).all() and mine["gain"].dtype == float
+        assert set(csv["drives"]) == {'["' + '", "'.join(drives) + '"]'}
+        assert not any("%" in str(v) for v in csv.to_numpy().ravel())
+        note = heads_note(ana, ths)
+        assert f"{current.label} " + ("own head" if match == "exact" else "nearest head") in note
+        w = ana.warnings({}, ths)
+        assert set(w["label"]) == {th.label for th in ths} and set(w["source"]) == {"frames"}
+        wcsv = pd.read_csv(io.BytesIO(warnings_csv(w, "r1")))
+        assert set(wcsv["drives"]) == {"all"} and wcsv["recall"].dtype == float
+    near = ana.hazard_choice(3.5, 1)
+    row = pd.read_csv(io.BytesIO(curves_csv(ana.reduction_curves(3.5, 1), Threshold(3.5, 1),
+                                            "r1", head=__import__("drivefail_app.analysis")
+                                            .analysis.head_fields(near)))).iloc[0]
+    assert (row["head_match"], row["head_t_a_deg"], row["head_t_s_kmh"]) == (
+        "nearest", near.threshold.t_a_deg, near.threshold.t_s_kmh)
+
+
+def test_warnings_from_frames_equal_metrics_json(tmp_path):
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "r", n_frames=2400, n_drives=3, seed=6)
+    a = RunAnalysis(run.frames, run.hazard_heads)
+    for entry in run.metrics["thresholds"][:4]:
+        mine = a.warning_table(entry["t_a"], entry["t_s"])
+        for _, r in mine.iterrows():
+            want = entry["warning"][f"{r['horizon_s']:g}"]
+            for k in ("precision", "recall", "f1", "auroc", "auprc"):
+                assert r[k] == pytest.approx(np.nan if want[k] is None else want[k], nan_ok=True)
+    # a drive filter: computed from the selected frames, never metrics.json's all-drives value
+    mask = a.drive_mask(a.drive_ids[:1])
+    w = a.warnings(run.metrics, PAPER_THRESHOLDS, mask=mask)
+    assert set(w["source"]) == {"frames"}
+
+
+HOSTILE = ['[x](http://evil.invalid/a) ![i](http://evil.invalid/i.png) <img src=x onerror=1>',
+           "**bold** _it_ `code` $x^2$ :red[red] # head\n> quote\n| a | b |", "www.evil.invalid",
+           "\\[already\\] \\\\ escaped", "=HYPERLINK(\"http://evil.invalid\")"]
+
+
+@pytest.mark.parametrize("text", HOSTILE)
+def test_markdown_escape_leaves_no_markup(text):
+    """Outside code spans every punctuation character is escaped; what GFM would link after
+    parsing (URLs, www., e-mail) is in a code span; the shown text is the text."""
+    import re
+
+    from drivefail_app.present import md, md_plain
+
+    out = md(text)
+    assert "\n" not in out and "\r" not in out
+    outside = re.sub(r"(?<!\\)(`+).+?(?<!`)\1(?!`)", " ", out)
+    assert not re.search(r"(?<!\\)(?:\\\\)*[!-/:-@\[-`{-~]", re.sub(r"\\[!-/:-@\[-`{-~]", "", outside))
+    assert not re.search(r"https?://|www\.|@\w", outside, re.IGNORECASE)
+    assert md_plain(out) == " ".join(text.splitlines())
+
+
+def test_tables_and_file_names_from_data_are_text():
+    from drivefail_app.present import md, md_table, run_caption, run_facts, safe_filename
+
+    facts = md_table(run_facts({"source": HOSTILE[0], "config": {"preset": "**p**"}}, []))
+    cells = " ".join(map(str, facts.to_numpy().ravel())) + " ".join(facts.index)
+    assert md(HOSTILE[0]) in cells and "\\*\\*p\\*\\*" in cells
+    cap = run_caption({"source": HOSTILE[0], "run_id": "demo"}, 0, 2, "demo-copy")
+    assert md(HOSTILE[0]) in cap and "written as run “demo”" in cap
+    assert safe_filename('../<img src=x>"; rm') == "img_src_x_rm"
+
+
+def test_custom_preset_is_kept_in_the_view_state():
+    from drivefail_app.state import CUSTOM
+
+    vs = ViewState()
+    assert vs.preset_choice == "paper-5-2"
+    vs.set_preset(CUSTOM)
+    assert vs.preset_choice == CUSTOM and vs.threshold == (5, 2)  # the sliders stay
+    assert vs.to_params() == {"preset": CUSTOM}
+    back, notes = parse_params(vs.to_params(), runs=[])
+    assert back.preset_choice == CUSTOM and notes == []
+    vs.set_preset("paper-7-3")
+    assert (vs.preset, vs.preset_choice, vs.threshold) == (None, "paper-7-3", (7, 3))
+    vs.t_a = 8.0
+    assert vs.preset_choice == CUSTOM
+
+
+def test_names_from_links_and_data_stay_under_the_data_root(tmp_path):
+    from drivefail_app.state import inside, run_folder
+
+    (tmp_path / "runs" / "demo").mkdir(parents=True)
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "runs" / "link").symlink_to(tmp_path / "outside")
+    assert run_folder(tmp_path, "demo") == (tmp_path / "runs" / "demo").resolve()
+    for bad in ("../..", "..", ".", "", None, "demo/../..", "/etc", "../outside", "link",
+                ".hidden", "a\\b"):
+        assert run_folder(tmp_path, bad) is None, bad
+    run = tmp_path / "runs" / "demo"
+    assert inside(run, "media/d.mp4") == (run / "media" / "d.mp4").resolve()
+    for bad in ("../../outside/x.mp4", "/etc/passwd", "", "media/../../x"):
+        assert inside(run, bad) is None, bad
+
+
+def test_deployment_modes_and_login_branches():
+    from drivefail_app.state import Deployment
+
+    assert Deployment.of({}, {}) == Deployment()
+    assert Deployment.of({"DRIVEFAIL_SHARED": "1"}, {}).shared
+    assert Deployment.of({"DRIVEFAIL_SHARED": "0"}, {}).shared is False
+    assert Deployment.of({}, {"drivefail": {"shared": True}}).shared
+    auth = {"redirect_uri": "http://localhost:8501/oauth2callback", "cookie_secret": "s",
+            "client_id": "c", "client_secret": "x", "server_metadata_url": "https://idp/.well-known"}
+    one = Deployment.of({}, {"auth": auth})
+    assert one.auth and one.providers == (None,) and not one.shared
+    named = Deployment.of({}, {"auth": {"redirect_uri": "r", "cookie_secret": "s",
+                                        "google": {"client_id": "c"}, "okta": {"client_id": "d"}}})
+    assert named.providers == ("google", "okta")
+    assert Deployment().access(logged_in=False) == "open"          # no [auth]: no login
+    assert one.access(logged_in=False) == "login"
+    assert one.access(logged_in=True) == "open"
+    assert one.access(logged_in=False, can_login=False) == "unavailable"  # fail closed
+
+
+def test_a_build_records_how_long_it_took(tmp_path):
+    from drivefail_core.jobs import LAST_BUILD, last_build
+
+    assert last_build(tmp_path) is None
+    job = DemoBuild(tmp_path, command=[sys.executable, "-c", "print('ok')"])
+    job.start()
+    assert job.wait(30) == 0
+    rec = last_build(tmp_path)
+    assert rec is not None and 0 <= rec["elapsed_s"] < 30 and rec["finished"]
+    (tmp_path / LAST_BUILD).write_text("{not json")
+    assert last_build(tmp_path) is None

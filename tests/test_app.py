@@ -13,6 +13,8 @@ from streamlit.testing.v1 import AppTest
 
 from drivefail_app.analysis import RunAnalysis
 from drivefail_app import PAGE_FILES
+from drivefail_app.present import md_plain as shown
+from drivefail_app.state import CUSTOM
 from drivefail_core.testing import write_synthetic_run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,12 +70,14 @@ def test_pages_hold_ui_only():
 
 
 def test_view_modules_import_without_streamlit():
-    code = ("import sys; " + "; ".join(f"import drivefail_app.{m}" for m in VIEW_MODULES)
+    """Every module of drivefail_app but widgets (the view modules, and the test tooling beside
+    them) imports without Streamlit or torch."""
+    listed = {p.stem for p in (REPO / "drivefail_app").glob("*.py")} - {"__init__", "widgets"}
+    assert set(VIEW_MODULES) <= listed
+    code = ("import sys; " + "; ".join(f"import drivefail_app.{m}" for m in sorted(listed))
             + "; print('streamlit' in sys.modules, 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
-    listed = {p.stem for p in (REPO / "drivefail_app").glob("*.py")} - {"__init__", "widgets"}
-    assert listed == set(VIEW_MODULES)
 
 
 def test_core_never_imports_the_app():
@@ -105,7 +109,7 @@ def test_preset_sets_both_sliders_and_the_url(monkeypatch, root):
 def test_slider_off_preset_reads_custom(monkeypatch, root):
     at = app(monkeypatch, root)
     at.slider(key="w_t_a").set_value(8.5).run()
-    assert at.radio(key="w_preset").value == "Custom"
+    assert at.radio(key="w_preset").value == CUSTOM
     assert at.query_params["ta"] == "8.5"
     # the failure-rate table follows: the current threshold is added to the paper's three
     table = at.dataframe[0].value
@@ -144,7 +148,7 @@ def test_query_params_round_trip(monkeypatch, root):
 def test_bad_query_params_fall_back_with_a_note(monkeypatch, root):
     at = app(monkeypatch, root, run="nope", ta="abc", ts="99", budget="-3", drives="ghost")
     assert_clean(at)
-    notes = " ".join(w.value for w in at.warning)
+    notes = shown(" ".join(w.value for w in at.warning))
     for part in ("'nope'", "ta='abc'", "ts='99'", "budget='-3'", "ghost"):
         assert part in notes
     assert at.slider(key="w_t_a").value == 5.0 and at.slider(key="w_t_s").value == 2.0
@@ -152,12 +156,25 @@ def test_bad_query_params_fall_back_with_a_note(monkeypatch, root):
     assert "ta" not in at.query_params
 
 
-def test_empty_data_root_opens_the_build_page(monkeypatch, tmp_path):
+def test_empty_data_root_opens_the_first_run_page(monkeypatch, tmp_path):
+    """What the app is, what the build does and how long it takes, how to bring one's drives."""
     at = app(monkeypatch, tmp_path)
     assert_clean(at)
-    assert at.title[0].value == "Build the demo"
-    assert any("drivefail --data-root" in c.value and "demo" in c.value for c in at.code)
+    assert "drivefail" in at.title[0].value
+    text = " ".join(m.value for m in at.markdown)
+    assert "driving model" in text and "failure predictor" in text  # what the app is
+    assert "6 drives of 10 minutes" in text and "about 2 minutes on 2 idle CPU cores" in text
+    assert "docs/formats.md" in text
+    codes = " ".join(c.value for c in at.code)
+    assert "drivefail --data-root" in codes and "demo" in codes
+    for cmd in ("drivefail validate", "drivefail generate", "drivefail train", "evaluate"):
+        assert cmd in codes
     assert at.button[0].label == "Build the demo"
+    # a recorded build is quoted instead of the documented figure
+    from drivefail_core.jobs import record_build
+    record_build(tmp_path, 150.0)
+    at = app(monkeypatch, tmp_path)
+    assert "The last build here took 2.5 min" in " ".join(m.value for m in at.markdown)
 
 
 def test_broken_run_is_an_error_not_a_traceback(monkeypatch, tmp_path):
@@ -166,7 +183,7 @@ def test_broken_run_is_an_error_not_a_traceback(monkeypatch, tmp_path):
     at = app(monkeypatch, tmp_path)
     assert_clean(at)
     assert at.error, "expected st.error"
-    msg = at.error[0].value
+    msg = shown(at.error[0].value)
     assert "broken" in msg and "frames.parquet" in msg and "Parquet" in msg
     # the sidebar still offers the run picker, so another run can be chosen
     assert at.selectbox(key="w_run").value == "broken"
@@ -257,3 +274,160 @@ def test_play_stops_at_the_end_of_the_drive(monkeypatch, root):
     at.toggle(key="fx_play").set_value(True).run()
     assert_clean(at)
     assert at.toggle(key="fx_play").value is False and at.slider(key="w_time_s").value == end
+
+
+# -- issue 9 ------------------------------------------------------------------------------------
+
+def test_custom_stays_custom_on_a_paper_threshold(monkeypatch, root):
+    """Choosing Custom while the sliders sit on [5°, 2 km/h] keeps Custom, in the URL too."""
+    at = app(monkeypatch, root)
+    at.radio(key="w_preset").set_value(CUSTOM).run()
+    assert_clean(at)
+    assert at.radio(key="w_preset").value == CUSTOM
+    assert (at.slider(key="w_t_a").value, at.slider(key="w_t_s").value) == (5.0, 2.0)
+    assert at.query_params["preset"] == CUSTOM
+    at.slider(key="w_t_a").set_value(7.0).run()
+    at.slider(key="w_t_s").set_value(3.0).run()  # onto another paper threshold: still Custom
+    assert at.radio(key="w_preset").value == CUSTOM
+    assert app_like(at, OVERVIEW).radio(key="w_preset").value == CUSTOM  # the link keeps it
+    at.radio(key="w_preset").set_value("paper-10-5").run()
+    assert at.slider(key="w_t_a").value == 10.0 and "preset" not in at.query_params
+
+
+@pytest.mark.parametrize("ta, ts, head", [("3", "1", "own head"), ("3.5", "1", "nearest head")])
+def test_budget_tables_include_the_current_threshold(monkeypatch, root, ta, ts, head):
+    at = app(monkeypatch, root, ta=ta, ts=ts)
+    at.switch_page(BUDGET).run()
+    assert_clean(at)
+    label = f"[{ta}°, {ts} km/h]"
+    gain = at.table[0].value
+    assert f"{label}  ← current" in list(gain.columns)
+    assert gain[f"{label}  ← current"].str.match(r"[+−-]?[\d.]+%|∞|n/a").all()
+    captions = " ".join(c.value for c in at.caption)
+    assert f"{label} {head}" in captions
+    bold = [m.value for m in at.markdown]
+    assert f"**{label}  ← current**" in bold  # a warning table of its own
+    assert "computed from the frames" in captions
+
+
+def test_hostile_run_values_and_links_are_text(monkeypatch, tmp_path):
+    """Markup in drive ids, run.json and query values is escaped wherever it reaches Markdown."""
+    from drivefail_app.present import md
+
+    drives = ["[d](http://evil.invalid/d) <img src=x>", "**b** `c` $x$"]
+    source = "![t](http://evil.invalid/t.png) [s](http://evil.invalid/s)"
+    write_synthetic_run(tmp_path, "h", n_frames=800, n_drives=2, with_video=True,
+                        drive_names=drives, meta={"source": source})
+    at = app(monkeypatch, tmp_path, run="h", drive=drives[0], t="20",
+             budget="[b](http://evil.invalid/b)")
+    assert_clean(at)
+    assert md(source) in at.caption[0].value
+    assert "budget='[b](http://evil.invalid/b)':" in shown(at.warning[0].value)
+    assert "`http://evil.invalid/b)':`" in at.warning[0].value  # verbatim, not a link
+    facts = at.table[-1].value
+    assert md(source) in " ".join(map(str, facts.to_numpy().ravel()))
+    at.switch_page(EXPLORER).run()
+    assert_clean(at)
+    assert at.selectbox(key="w_drive").value == drives[0]
+    line = next(m.value for m in at.markdown if "actual:" in m.value)
+    assert f"**{md(drives[0])}**" in line
+    assert any(md(drives[0]) in c.value for c in at.caption)  # the gallery names it as text
+
+
+def test_links_cannot_leave_the_data_root(monkeypatch, root):
+    at = app(monkeypatch, root, run="../..")
+    assert_clean(at)
+    assert "no run '../..'" in shown(at.warning[0].value)
+    assert at.title[0].value == "Run synthetic"
+    from drivefail_app.widgets import load_run
+    from drivefail_core.errors import NotFoundError
+    with pytest.raises(NotFoundError):
+        load_run.__wrapped__(str(root), "../..", 0.0)
+
+
+def test_a_copied_run_folder_is_its_own_run(monkeypatch, tmp_path):
+    """A copy under a new name (its run.json still says run_id "demo") is listed beside the
+    original and opens as itself."""
+    import json
+    import shutil
+
+    write_synthetic_run(tmp_path, "demo", n_frames=600, n_drives=2, meta={"source": "original"})
+    copy = tmp_path / "runs" / "demo-copy"
+    shutil.copytree(tmp_path / "runs" / "demo", copy)
+    meta = json.loads((copy / "run.json").read_text())
+    assert meta["run_id"] == "demo"
+    meta["source"] = "the copy"
+    (copy / "run.json").write_text(json.dumps(meta))
+    at = app(monkeypatch, tmp_path, run="demo-copy")
+    assert_clean(at)
+    picker = at.selectbox(key="w_run")
+    assert sorted(picker.options, key=len)[0].startswith("demo  ·")
+    assert any(o.startswith("demo-copy  ·") for o in picker.options) and len(picker.options) == 2
+    assert at.title[0].value == "Run demo\\-copy"
+    assert "the copy" in at.caption[0].value and "written as run “demo”" in at.caption[0].value
+    picker.set_value("demo").run()
+    assert at.title[0].value == "Run demo" and "original" in at.caption[0].value
+
+
+def test_shared_deployment_is_read_only(monkeypatch, root, tmp_path):
+    monkeypatch.setenv("DRIVEFAIL_SHARED", "1")
+    at = app(monkeypatch, root)
+    assert_clean(at)
+    with pytest.raises(ValueError, match="navigation page"):  # no build page to go to
+        at.switch_page(PAGE_FILES["build"])
+    empty = app(monkeypatch, tmp_path)  # no run: the first-run words, no build button
+    assert_clean(empty)
+    assert not [b for b in empty.button if b.label == "Build the demo"]
+    assert "read-only" in empty.info[0].value
+    assert not (tmp_path / "runs").exists()
+
+
+AUTH = {"redirect_uri": "http://localhost:8501/oauth2callback", "cookie_secret": "not-a-secret",
+        "client_id": "drivefail", "client_secret": "x",
+        "server_metadata_url": "https://idp.invalid/.well-known/openid-configuration"}
+
+
+def test_login_is_required_when_auth_is_configured(monkeypatch, root):
+    """[auth] in the secrets: a logged-out user gets the login (or, without Authlib, the reason
+    it cannot run) and nothing of the runs; a logged-in user gets the app and a log-out."""
+    import importlib.util
+
+    monkeypatch.setenv("DRIVEFAIL_DATA_ROOT", str(root))
+    at = AppTest.from_file(APP, default_timeout=60)
+    at.secrets["auth"] = AUTH
+    at.user = {"is_logged_in": False}
+    at.run()
+    assert_clean(at)
+    assert at.title[0].value == "drivefail" and not at.metric and not at.selectbox
+    if importlib.util.find_spec("authlib"):
+        assert [b.label for b in at.button] == ["Log in"]
+    else:
+        assert "Authlib" in at.error[0].value and not at.button
+    at.user = {"is_logged_in": True, "email": "ana@example.org"}
+    at.run()
+    assert_clean(at)
+    assert at.title[0].value == "Run synthetic"
+    assert any(b.label == "Log out" for b in at.button)
+    assert any("ana" in c.value for c in at.caption)
+
+
+def test_xsrf_protection_stays_on():
+    import tomllib
+
+    cfg = tomllib.loads((REPO / ".streamlit" / "config.toml").read_text())
+    assert cfg["server"]["enableXsrfProtection"] is True
+    assert cfg["server"].get("enableCORS", True) is True
+
+
+def test_gallery_open_shows_the_frame_in_view(monkeypatch, root):
+    """The gallery is in the explorer's fragment, under the frame view; "Open" asks the page to
+    scroll the frame view into sight (one constant script, no data in it)."""
+    at = app(monkeypatch, root)
+    at.switch_page(EXPLORER).run()
+    heads = [h.value for h in at.subheader]
+    assert "Frame" in heads
+    at.button(key="open_Hazardous_low").click().run()
+    assert_clean(at)
+    scripts = [e for e in at.get("html")]
+    assert scripts and "scrollIntoView" in scripts[-1].proto.body
+    assert "frame-view" in scripts[-1].proto.body
