@@ -25,6 +25,7 @@ import pandas as pd
 
 from . import atomic
 from .atomic import OLD_PREFIX, TMP_PREFIX  # noqa: F401 - part of the run store's layout
+from .sources._io import read_json, readable
 from .errors import DrivefailError, BadDataError, IncompleteError, NotFoundError
 from .constants import FPS, HORIZON, METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold
 from .metrics import (
@@ -324,13 +325,7 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
 def _load_json(path: Path) -> dict:
     if not path.is_file():
         raise IncompleteError(f"{path}: missing (not a complete run)")
-    try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise BadDataError(f"{path}: not valid JSON ({e})", path=path) from None
-    if not isinstance(obj, dict):
-        raise BadDataError(f"{path}: expected a JSON object, got {type(obj).__name__}", path=path)
-    return obj
+    return read_json(path)
 
 
 class Run:
@@ -356,10 +351,8 @@ class Run:
         p = self.path / FRAMES
         if not p.is_file():
             raise IncompleteError(f"{p}: missing (not a complete run)")
-        try:
+        with readable(p):
             meta = pq.read_metadata(p)
-        except Exception as e:  # pyarrow raises several types for a corrupt file
-            raise BadDataError(f"{p}: not a readable Parquet file ({e})", path=p) from None
         names = set(meta.schema.names)
         missing = [c for c in FRAME_COLUMNS if c not in names]
         missing += [h["column"] for h in self.hazard_heads if h["column"] not in names]

@@ -267,7 +267,7 @@ def stored(tmp_path, small):
 
 def test_open_missing_and_bad_files(tmp_path, stored):
     (stored / "metrics.json").write_text("{not json")
-    with pytest.raises(DrivefailError, match=r"metrics\.json.*not valid JSON"):
+    with pytest.raises(DrivefailError, match=r"metrics\.json.*not readable JSON"):
         open_run("r1", data_root=tmp_path)
     (stored / "metrics.json").unlink()
     with pytest.raises(DrivefailError, match=r"metrics\.json.*missing"):
@@ -315,7 +315,7 @@ def test_list_runs_skips_temps_and_reports_broken(tmp_path, small):
     assert [i.run_id for i in infos if i.ok] == ["b", "a"]  # newest first
     assert {i.run_id for i in infos} == {"a", "b", "broken"}
     broken = next(i for i in infos if i.run_id == "broken")
-    assert "not valid JSON" in broken.error and broken.summary_line().startswith("broken  BROKEN:")
+    assert "not readable JSON" in broken.error and broken.summary_line().startswith("broken  BROKEN:")
     line = next(i for i in infos if i.run_id == "b").summary_line()
     assert "300 frames" in line and "2 drives" in line and "source=test" in line
     assert "MAE" in line and "[5°, 2 km/h]" in line

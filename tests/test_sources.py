@@ -581,7 +581,7 @@ def test_missing_path_and_unknown_format(tmp_path):
     (tmp_path / "notes.txt").write_text("hello")
     raises(lambda: load_drive(tmp_path / "notes.txt"), "notes.txt", "unknown drive format")
     raises(lambda: load_drive(tmp_path), "unknown drive format")
-    raises(lambda: load_drive(tmp_path / "notes.txt", format="kitti"), "unknown format 'kitti'")
+    raises(lambda: load_drive(tmp_path / "notes.txt", format="kitti"), "unknown format 'kitti'; expected one of auto,")
 
 
 def dataset(tmp_path, splits):

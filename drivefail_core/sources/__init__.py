@@ -13,7 +13,7 @@ from pathlib import Path
 from ..drive import Drive
 from ..errors import BadDataError, DrivefailError, NotFoundError
 from . import comma2k19, drive360, native, udacity
-from ._io import read_json
+from ._io import check_choice, read_json
 
 FORMATS = {
     "native": native,
@@ -28,14 +28,10 @@ def detect_format(path) -> str:
     path = Path(path)
     if not path.exists():
         raise NotFoundError(f"{path}: no such file or folder")
-    if native.is_native(path):
-        return "native"
-    if comma2k19.is_comma2k19(path):
-        return "comma2k19"
-    if udacity.is_udacity(path):
-        return "udacity"
-    if drive360.is_drive360(path):
-        return "drive360"
+    for name, looks_like in (("native", native.is_native), ("comma2k19", comma2k19.is_comma2k19),
+                             ("udacity", udacity.is_udacity), ("drive360", drive360.is_drive360)):
+        if looks_like(path):
+            return name
     if path.is_file() and path.suffix.lower() == ".csv":
         from ._io import header_fields
 
@@ -50,9 +46,8 @@ def detect_format(path) -> str:
 def _module(path, format: str):
     if format == "auto":
         format = detect_format(path)
-    elif format not in FORMATS:
-        raise BadDataError(f"unknown format {format!r}; expected auto, "
-                           + ", ".join(FORMATS))
+    else:
+        check_choice("format", format, ("auto", *FORMATS))
     if not Path(path).exists():
         raise NotFoundError(f"{path}: no such file or folder")
     return FORMATS[format]

@@ -1,6 +1,7 @@
 """Small readers shared by the loaders: tables and JSON with errors that name the file."""
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -34,11 +35,24 @@ def read_csv(path: Path, **kw) -> pd.DataFrame:
     return df
 
 
-def read_parquet(path: Path) -> pd.DataFrame:
+@contextlib.contextmanager
+def readable(path, what: str = "Parquet file"):
+    """Any error reading ``path`` becomes one BadDataError naming it (pyarrow raises many types)."""
     try:
+        yield
+    except Exception as e:  # noqa: BLE001
+        raise BadDataError(f"{path}: not a readable {what} ({_first_line(e)})", path=path) from None
+
+
+def check_choice(what: str, value, allowed) -> None:
+    """A user's option must be one of ``allowed``."""
+    if value not in allowed:
+        raise BadDataError(f"unknown {what} {value!r}; expected one of {', '.join(allowed)}")
+
+
+def read_parquet(path: Path) -> pd.DataFrame:
+    with readable(path):
         df = pd.read_parquet(path)
-    except Exception as e:  # pyarrow raises several types for a damaged file
-        raise BadDataError(f"{path}: not a readable Parquet file ({_first_line(e)})", path=path) from None
     return df.reset_index(drop=True)
 
 
@@ -98,6 +112,15 @@ def _raw_header(path: Path) -> list[str]:
 def _first_line(e: Exception) -> str:
     s = str(e).strip().splitlines()
     return s[0] if s else type(e).__name__
+
+
+def attach_images(out: pd.DataFrame, meta: dict, resolved: tuple) -> None:
+    """Put :func:`resolve_images`' result on a drive: the ``image`` column, or why there is none."""
+    paths, note = resolved
+    if paths is not None:
+        out["image"] = paths
+    else:
+        meta["frames_note"] = note
 
 
 def resolve_images(rel: pd.Series, root: Path, where, row_label: str = "line",

@@ -20,7 +20,7 @@ import pandas as pd
 
 from ..drive import Drive, make_drive, numeric_column
 from ..errors import BadDataError, DrivefailError, NotFoundError
-from ._io import header_fields, read_csv, resolve_images
+from ._io import attach_images, check_choice, header_fields, read_csv, resolve_images
 
 REQUIRED = ("chapter", "canSteering", "canSpeed")
 CAMERAS = ("cameraFront", "cameraRear", "cameraLeft", "cameraRight", "tomtom")
@@ -51,9 +51,7 @@ def is_drive360(path: Path) -> bool:
 
 def _read(path: Path, speed_unit: str):
     csv = _csv_of(path)
-    if speed_unit not in SPEED_UNITS:
-        raise BadDataError(f"speed_unit {speed_unit!r} not known; expected one of "
-                           + ", ".join(SPEED_UNITS))
+    check_choice("speed_unit", speed_unit, SPEED_UNITS)
     df = read_csv(csv, low_memory=False)
     dup = df.columns[df.columns.duplicated()].unique().tolist()
     missing = [c for c in REQUIRED if c not in df.columns]
@@ -136,12 +134,8 @@ def _chapter(csv: Path, part: pd.DataFrame, chapter, speed_unit, camera, data_ro
         else:
             root = Path(data_root) if data_root is not None else csv.parent
             # the starter kit joins data_dir + path, so a path may start with "/"
-            paths, note = resolve_images(part[camera], root, csv,
-                                         candidates=part[camera].astype(str).str.lstrip("/\\"))
-            if paths is not None:
-                out["image"] = paths
-            else:
-                meta["frames_note"] = note
+            attach_images(out, meta, resolve_images(
+                part[camera], root, csv, candidates=part[camera].astype(str).str.lstrip("/\\")))
     try:
         drive = make_drive(out, drive_id=f"{csv.stem}_chapter{chapter}", source="drive360",
                            file=f"{csv} (chapter {chapter})", meta=meta, row_label="line")

@@ -21,7 +21,7 @@ import pandas as pd
 
 from ..drive import Drive, make_drive, numeric_column
 from ..errors import BadDataError, DrivefailError
-from ._io import header_fields, read_csv, resolve_images
+from ._io import attach_images, header_fields, read_csv, resolve_images
 
 CHALLENGE_FILE = "interpolated.csv"
 SIM_FILE = "driving_log.csv"
@@ -43,20 +43,25 @@ def _kind(path: Path) -> str | None:
     return None
 
 
+def _csv_in(folder: Path) -> Path | None:
+    """The Udacity CSV of a folder, if it has one."""
+    return next((folder / n for n in (CHALLENGE_FILE, SIM_FILE) if (folder / n).is_file()), None)
+
+
 def _csv_of(path: Path) -> Path:
     path = Path(path)
-    if path.is_dir():
-        for name in (CHALLENGE_FILE, SIM_FILE):
-            if (path / name).is_file():
-                return path / name
+    if not path.is_dir():
+        return path
+    csv = _csv_in(path)
+    if csv is None:
         raise BadDataError(f"{path}: no {CHALLENGE_FILE} or {SIM_FILE} in this folder", path=path)
-    return path
+    return csv
 
 
 def is_udacity(path: Path) -> bool:
     path = Path(path)
     if path.is_dir():
-        return (path / CHALLENGE_FILE).is_file() or (path / SIM_FILE).is_file()
+        return _csv_in(path) is not None
     return path.suffix.lower() == ".csv" and _kind(path) is not None
 
 
@@ -114,11 +119,7 @@ def _challenge(csv: Path, camera: str, did: str) -> Drive:
     if "lat" in values and "long" in values:
         out["lat"], out["lon"] = values["lat"], values["long"]
     meta = {"udacity": "challenge2", "camera": camera, "t0_ns": int(ts_int[0])}
-    paths, note = resolve_images(part["filename"], csv.parent, csv)
-    if paths is not None:
-        out["image"] = paths
-    else:
-        meta["frames_note"] = note
+    attach_images(out, meta, resolve_images(part["filename"], csv.parent, csv))
     return _make(out, did, csv, meta, {"steer_deg": "angle", "speed_kmh": "speed"})
 
 
@@ -146,11 +147,7 @@ def _sim(csv: Path, camera: str, steer_scale_deg: float, rate_hz, did: str) -> D
     }, index=df.index)
     meta = {"udacity": "simulator", "camera": camera, "steer_scale_deg": float(steer_scale_deg)}
     images.name = camera
-    paths, note = resolve_images(images, csv.parent, csv, candidates="IMG/" + names)
-    if paths is not None:
-        out["image"] = paths
-    else:
-        meta["frames_note"] = note
+    attach_images(out, meta, resolve_images(images, csv.parent, csv, candidates="IMG/" + names))
     return _make(out, did, csv, meta, {"steer_deg": "steering", "speed_kmh": "speed"})
 
 
