@@ -21,10 +21,11 @@ import time
 
 import numpy as np
 
+from drivefail_core.constants import HORIZON, PAPER_THRESHOLDS
 from drivefail_core.metrics import failure_flags, horizon_flags, reduction_curves
 from drivefail_core.testing import synthetic_frames
 
-HEADS = ("hazard_ta5_ts2", "hazard_ta7_ts3", "hazard_ta10_ts5")
+HEADS = tuple(th.column for th in PAPER_THRESHOLDS)
 
 
 def sort_baseline(a, ap_, s, sp, scores) -> None:
@@ -77,7 +78,7 @@ def time_evidence(df, a, ap_, s, sp, segment, args) -> None:
     from drivefail_core.runs import BUDGETS
 
     budgets = np.array(BUDGETS)
-    heads = [(c, t_a, t_s) for c, (t_a, t_s) in zip(HEADS, ((5.0, 2.0), (7.0, 3.0), (10.0, 5.0)))]
+    heads = [(th.column, *th) for th in PAPER_THRESHOLDS]
     scores = {c: df[c].to_numpy() for c in HEADS}
 
     def measured():
@@ -135,7 +136,7 @@ def time_one(a, ap_, s, sp, segment, scores, budgets, args) -> None:
 
     def measured():
         g = failure_flags(a, ap_, s, sp, 5.0, 2.0)
-        horizon_flags(g, m=8, segment=segment)
+        horizon_flags(g, m=HORIZON, segment=segment)
         return reduction_curves(scores, g, budgets)
 
     def baseline():

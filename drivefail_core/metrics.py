@@ -13,6 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from .constants import HORIZON
 from .errors import DrivefailError
 
 __all__ = [
@@ -108,7 +109,7 @@ def _segment_ends(segment, n: int) -> np.ndarray:
     return np.repeat(ends, np.diff(ends, prepend=-1))
 
 
-def horizon_flags(flags, m: int = 8, segment=None) -> np.ndarray:
+def horizon_flags(flags, m: int = HORIZON, segment=None) -> np.ndarray:
     """g_[t,t+m] = g_t or … or g_{t+m}, the window cut at the end of its segment.
 
     ``segment``: one id per frame (drive or chapter); each run of equal ids is its own segment,
