@@ -6,7 +6,7 @@
 Also prints a baseline measured in the same run on one core — the mp4v encoder alone on frames
 already rendered — so the render+simulate cost can be read as a ratio on a noisy machine, and
 the percentiles of |steer_deg| and speed_kmh and the GPS distance to the road centrelines.
-Target (issue 3): the demo size in ≤ 60 s on 2 cores (≥ 240 frames/s).
+Target (issues 3 and 11): the demo size in ≤ 60 s on 2 cores (≥ 240 frames/s).
 """
 from __future__ import annotations
 
@@ -95,9 +95,15 @@ def main() -> None:
     print(f"stopped (< 1 km/h): {100 * (v < 1).mean():.1f} % of frames; following a lead "
           f"vehicle < 50 m: {100 * (sig['scene_lead_dist_m'] < 50).mean():.1f} %; "
           f"pedestrian in view: {100 * sig['scene_pedestrian'].mean():.1f} %")
-    for col in ("scene_light", "scene_weather", "scene_turn"):
+    for col in ("scene_light", "scene_weather", "scene_turn", "scene_hazard"):
         share = sig[col].value_counts(normalize=True)
         print(f"{col}: " + ", ".join(f"{k} {100 * x:.0f} %" for k, x in share.items()))
+    import json
+
+    info = json.loads((out / "dataset.json").read_text())
+    print(f"route choice: {100 * sig['scene_route_choice'].mean():.1f} % of frames; Dataset 3 "
+          f"drives {info['overlap']['dataset3_road_km']} km of road, "
+          f"{100 * info['overlap']['share']:.0f} % of it also in Datasets 1/2")
     seg = net.centreline_segments()
     p = net.to_local(sig["lat"].to_numpy()[::7], sig["lon"].to_numpy()[::7])
     a_, b_ = seg[:, 0], seg[:, 1]

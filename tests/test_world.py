@@ -1,4 +1,5 @@
-"""The embedded world: network, driver, camera and the dataset writer (issue 3).
+"""The embedded world: network, driver, hazards, recording, camera and the dataset writer
+(issues 3 and 11).
 
 Small on purpose: one 3 × 0.5 min dataset (rendered once per module), driver statistics from
 simulation only (no rendering), single-frame camera checks.
@@ -63,6 +64,18 @@ def sims(net):
     return [_sim(net, s) for s in range(4)]
 
 
+@pytest.fixture(scope="module")
+def busy(cache):
+    """Nine drives × 5 min as the generator would simulate them (signals only, regions too)."""
+    from drivefail_core.world.generate import simulate_dataset
+
+    tables, splits = simulate_dataset(9, 5.0, seed=3)
+    return tables, splits
+
+
+COMMA_FIXTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "comma2k19"
+
+
 def _dist_to_segments(p, seg):
     a, b = seg[:, 0], seg[:, 1]
     d = b - a
@@ -93,11 +106,13 @@ def test_network_is_helsinki_and_cached(cache, net):
 def test_bad_osm_paths_are_user_errors(cache, tmp_path):
     from drivefail_core.world.network import load_network
 
-    with pytest.raises(DrivefailError, match="not found"):
+    from drivefail_core.errors import BadDataError, NotFoundError
+
+    with pytest.raises(NotFoundError, match="not found"):
         load_network(tmp_path / "missing.osm.pbf")
     junk = tmp_path / "junk.osm.pbf"
     junk.write_bytes(b"this is not a protobuf" * 20)
-    with pytest.raises(DrivefailError, match="junk.osm.pbf"):
+    with pytest.raises(BadDataError, match="junk.osm.pbf"):
         load_network(junk)
 
 
@@ -161,13 +176,23 @@ def test_same_seed_same_drive_other_seed_other_drive(net, sims):
 
 
 def test_scene_truth(sims):
-    from drivefail_core.world.driver import LEAD_NONE_M
+    from drivefail_core.world.driver import HAZARDS, LEAD_NONE_M, OBSTACLE_NONE_M
 
     t = pd.concat([pd.DataFrame(f.table) for _, f in sims])
     assert (t["scene_dist_to_intersection_m"] >= 0).all()
     assert set(t["scene_turn"]) == {"left", "straight", "right"}
     assert set(t["scene_light"]) <= {"day", "dusk", "night"} and t["scene_light"].nunique() >= 2
-    assert set(t["scene_weather"]) <= {"clear", "rain", "glare"}
+    assert set(t["scene_weather"]) <= {"clear", "rain", "fog", "glare"}
+    assert set(t["scene_hazard"]) <= {"none", *HAZARDS}
+    assert set(t["scene_signal"]) <= {"none", "green", "amber", "red"}
+    for c in ("scene_route_choice", "scene_cut_in", "scene_lead_brake", "scene_cross_traffic",
+              "scene_pedestrian_on_road"):
+        assert t[c].dtype == bool, c
+    for c in ("scene_daylight", "scene_rain", "scene_fog", "scene_glare"):
+        assert t[c].between(0, 1).all(), c
+    ob = t["scene_obstacle_m"]
+    assert np.isfinite(ob).all() and (ob >= 0).all() and (ob <= OBSTACLE_NONE_M).all()
+    assert np.isfinite(t.select_dtypes("number")).all().all()
     assert t["scene_pedestrian"].dtype == bool and 0.01 < t["scene_pedestrian"].mean() < 0.6
     lead = t["scene_lead_dist_m"]
     assert np.isfinite(lead).all() and (lead > 0).all()
@@ -175,6 +200,94 @@ def test_scene_truth(sims):
     assert 0.05 < following.mean() < 0.8
     # with a car close ahead the driver is slower than when the road is free
     assert t.loc[lead < 15, "speed_kmh"].mean() < t.loc[~following, "speed_kmh"].mean()
+
+
+def test_conditions_change_smoothly(sims):
+    """Rain, fog and light fade in and out over tens of seconds, never from one frame to the next."""
+    for _, f in sims:
+        for c in ("scene_daylight", "scene_rain", "scene_fog"):
+            assert np.abs(np.diff(f.table[c])).max() < 0.03, c
+
+
+@pytest.mark.skipif(not COMMA_FIXTURE.is_dir(), reason="shared comma2k19 fixture not present")
+def test_noise_floor_matches_the_real_comma2k19_segment(busy):
+    """On straight stretches the 4 Hz changes of steering and speed have the spread of a real log."""
+    from drivefail_core import load_drive
+    from drivefail_core.world.recording import straight_changes
+
+    (folder,) = sorted(COMMA_FIXTURE.glob("Example_1/*/40"))
+    real_a, real_s = straight_changes(load_drive(folder).signals)
+    assert len(real_a) > 200
+    tables, _ = busy
+    got = [straight_changes(t) for t in tables.values()]
+    sim_a, sim_s = np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
+    assert len(sim_a) > 300
+    for sim, real in ((sim_a, real_a), (sim_s, real_s)):
+        assert 0.5 < sim.std() / real.std() < 2.0, (sim.std(), real.std())
+    # quantised like a CAN log: steering in 0.1° steps before resampling, so many changes are 0
+    assert (np.abs(sim_a) < 1e-9).mean() > 0.02
+
+
+def test_drivers_differ(busy):
+    """Two humans never take the same street the same way: styles and sensors differ per drive."""
+    tables, _ = busy
+    speeds = [t.loc[t["speed_kmh"] > 5, "speed_kmh"].median() for t in tables.values()]
+    assert np.ptp(speeds) > 2.0
+
+
+def _stand_in(t):
+    """A lagged human as the driving model: Â = low-passed A(t−1), Ŝ = S(t−1)."""
+    a, s = t["steer_deg"].to_numpy(), t["speed_kmh"].to_numpy()
+    ema = pd.Series(a).ewm(alpha=0.5, adjust=False).mean().to_numpy()
+    return a, np.concatenate([a[:1], ema[:-1]]), s, np.concatenate([s[:1], s[:-1]])
+
+
+def test_hazards_are_played_out_and_labelled(busy):
+    from drivefail_core import failure_flags, failure_reduction
+
+    tables, _ = busy
+    t = pd.concat(tables.values(), ignore_index=True)
+    kinds = set(t["scene_hazard"])
+    assert {"cut_in", "lead_brake", "cross_traffic", "pedestrian", "amber", "roadworks", "parked",
+            "red_light", "traffic", "none"} <= kinds, kinds
+    hz = t["scene_hazard"]
+    # the human steers around parked cars and road works, and slows for road works
+    assert t.loc[hz.isin(["parked", "roadworks"]), "scene_lane_shift_m"].max() > 1.5
+    assert (t.loc[hz == "none", "scene_lane_shift_m"].abs() < 0.05).mean() > 0.9
+    assert t.loc[(hz == "roadworks") & (t["scene_obstacle_m"] == 0), "speed_kmh"].median() < 30
+    # and brakes harder for what steps, pulls or drives in front than on a free road
+    acc = pd.concat([t_["speed_kmh"].diff().fillna(0) / 3.6 * 4 for t_ in tables.values()],
+                    ignore_index=True)
+    for kind in ("pedestrian", "cut_in", "lead_brake", "cross_traffic"):
+        assert acc[hz == kind].quantile(0.02) < acc[hz == "none"].quantile(0.02) - 0.5, kind
+    # a lagged-human stand-in for the driving model fails often, and where the scene shows why
+    g_all, onset_all, rate_all = [], [], []
+    for t_ in tables.values():
+        a, a_hat, s, s_hat = _stand_in(t_)
+        g = failure_flags(a, a_hat, s, s_hat, 5.0, 2.0)
+        before = pd.Series(g).rolling(8, min_periods=1).sum().shift(1).fillna(1).to_numpy()
+        onset_all.append(g & (before == 0))
+        rate_all.append(np.concatenate([[0, 0], np.abs(a[1:-1] - a[:-2])]))
+        g_all.append(g)
+    g, onset, rate = map(np.concatenate, (g_all, onset_all, rate_all))
+    assert g.mean() >= 0.08
+    scene = ~hz.isin(["none", "red_light", "traffic", "weather"]).to_numpy()
+    assert g[scene].mean() > g[(hz == "none").to_numpy()].mean()
+    assert onset.sum() > 100 and onset[scene].sum() > 0.4 * onset.sum()
+    # the steering wheel alone no longer foresees most failures (issue 11: it caught 61-94 %)
+    assert failure_reduction(rate, onset, 0.25) < 0.5
+
+
+def test_route_choice_marks_the_turns_the_camera_cannot_show(busy):
+    tables, _ = busy
+    t = pd.concat(tables.values(), ignore_index=True)
+    rc = t["scene_route_choice"]
+    assert 0.01 < rc.mean() < 0.3
+    assert (t.loc[rc, "scene_turn"] != "straight").all()
+    soon = np.maximum(15, t.loc[rc, "speed_kmh"])  # 3 s at the current speed, or 15 m
+    assert (t.loc[rc, "scene_dist_to_intersection_m"] <= soon).all()
+    big = t["steer_deg"].abs() > 150
+    assert rc[big].mean() > 0.3  # many big turns are route choices (the rest: forced turns)
 
 
 # --- camera -------------------------------------------------------------------------------------
@@ -250,6 +363,60 @@ def test_dataset_layout(dataset):
         assert int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == 270
 
 
+def test_each_split_drives_its_own_streets(dataset):
+    info = json.loads((dataset / "dataset.json").read_text())
+    splits = json.loads((dataset / "splits.json").read_text())
+    assert info["splits"] == {"1": 1, "2": 1, "3": 1}
+    part = info["partition"]
+    assert part["split"] is True and part["regions"] == 3 and min(part["region_road_km"]) > 2
+    assert sorted(part["region_of_split"].values()) == [0, 1, 2]
+    assert info["overlap"]["share"] == 0.0 and info["overlap"]["dataset3_road_km"] > 0
+    for k, ids in splits.items():
+        for d in ids:
+            meta = json.loads((dataset / d / "drive.json").read_text())
+            assert meta["split"] == k and meta["region"] == part["region_of_split"][k]
+            assert meta["driven_edges"] and "driver" in meta and "sensors" in meta
+
+
+def test_partition_falls_back_on_a_small_network(net):
+    import networkx as nx
+
+    from drivefail_core.world.regions import partition
+
+    g = net.graph()
+    nodes = sorted(max(nx.strongly_connected_components(g), key=len))
+    centre = net.node_xy[nodes].mean(axis=0)
+    small = [n for n in nodes if np.abs(net.node_xy[n] - centre).max() < 220]
+    got = partition(net, g, small, seed=0)
+    assert got.split is False and "too small" in got.note and len(got.nodes) == 3
+    assert all(list(n) == list(small) for n in got.nodes)
+    big = partition(net, g, nodes, seed=0)
+    assert big.split is True
+    assert not set(big.nodes[0]) & set(big.nodes[1]) and not set(big.nodes[1]) & set(big.nodes[2])
+    again = partition(net, g, nodes, seed=0)
+    assert [list(n) for n in again.nodes] == [list(n) for n in big.nodes]
+
+
+def test_splits_of_any_size_and_any_extract(cache, tmp_path):
+    """--splits sizes the datasets (a larger Dataset 3); another .osm.pbf works the same way."""
+    import pyrosm
+
+    from drivefail_core.world.generate import generate_dataset
+
+    out = generate_dataset(tmp_path / "sized", splits=(1, 1, 2), minutes=0.05, seed=4, workers=2,
+                           progress=False, osm=pyrosm.get_data("test_pbf"))
+    splits = json.loads((out / "splits.json").read_text())
+    assert [len(splits[k]) for k in "123"] == [1, 1, 2]
+    info = json.loads((out / "dataset.json").read_text())
+    assert info["osm"] == "test.osm.pbf" and info["drives"] == 4
+    assert info["partition"]["split"] and info["overlap"]["share"] == 0.0
+    for bad in ((1, 0, 2), (1, 1), ("a", 1, 1), (1.5, 1, 1)):
+        with pytest.raises(DrivefailError, match="--splits"):
+            generate_dataset(tmp_path / "bad", splits=bad, minutes=0.05)
+    with pytest.raises(DrivefailError, match="add up to 4"):
+        generate_dataset(tmp_path / "bad", drives=6, splits=(1, 1, 2), minutes=0.05)
+
+
 def test_every_generated_drive_loads(dataset):
     from drivefail_core.sources import load_dataset, load_drive
 
@@ -277,6 +444,11 @@ def test_generate_is_deterministic_whatever_the_workers(dataset, tmp_path):
         pd.testing.assert_frame_equal(a[k], b[k])
     assert json.loads((dataset / "splits.json").read_text()) == \
         json.loads((again / "splits.json").read_text())
+    stable = lambda p: {k: v for k, v in json.loads(p.read_text()).items()  # noqa: E731
+                        if k not in ("generate_s", "workers")}
+    assert stable(dataset / "dataset.json") == stable(again / "dataset.json")
+    for d in a:
+        assert (dataset / d / "drive.json").read_text() == (again / d / "drive.json").read_text()
 
 
 def test_generate_rejects_bad_arguments(cache, dataset, tmp_path):
@@ -308,6 +480,12 @@ def test_cli_generate_then_validate(cache, tmp_path, capsys):
     assert "helsinki-s2-000" in capsys.readouterr().out
     assert main(["generate", str(out), "--drives", "5"]) == 1
     assert "multiple of 3" in capsys.readouterr().err
+    sized = tmp_path / "sized"
+    assert main(["generate", str(sized), "--splits", "1,1,2", "--minutes", "0.05", "--workers",
+                 "1"]) == 0
+    assert "1 / 1 / 2 drives" in capsys.readouterr().out
+    assert main(["generate", str(tmp_path / "x"), "--splits", "1,x,2"]) == 1
+    assert "--splits" in capsys.readouterr().err
 
 
 def test_generate_from_a_script_without_main_guard(cache, tmp_path):

@@ -3,10 +3,13 @@
 Ground layers (sidewalks, roads, markings, zebra crossings) are flat polygons from the network,
 culled by distance, clipped at the near plane and filled in one ``cv2.fillPoly`` call per layer.
 Everything standing up — building walls (extruded OSM footprints, split into short pieces),
-vehicles, pedestrians, traffic lights — is a set of vertical quads, projected together with numpy
-and painted far to near. Light and weather act on the whole frame afterwards: dusk tints, night
-darkens outside the headlight cone and lights up lamps, rain streaks and washes out contrast, a
-low sun blooms and blinds. All of it is deterministic for a frame index.
+vehicles (with brake lights and blinkers), pedestrians, traffic lights, parked cars, cones,
+barriers and road-works signs — is a set of vertical quads, projected together with numpy and
+painted far to near. Light and weather are continuous (``conditions.py``) and act on the frame:
+daylight blends day, dusk and night (darkness outside the headlight cone, lamps lit), fog fades
+the ground by distance row by row and every object by its depth, rain washes out contrast,
+blurs and streaks in proportion to its intensity, a low sun blooms and blinds. All of it is
+deterministic for a frame index.
 """
 from __future__ import annotations
 
@@ -40,6 +43,27 @@ SKY = {"day": ((225, 180, 120), (240, 222, 205)), "dusk": ((120, 70, 60), (80, 1
        "night": ((22, 12, 8), (45, 32, 26))}
 HAZE = {"day": np.array([232, 218, 205.0]), "dusk": np.array([90, 140, 210.0]),
         "night": np.array([30, 25, 22.0])}
+
+
+LIGHT_LEVEL = {"day": 1.0, "dusk": 0.45, "night": 0.0}
+FOG_COLOR = np.array([205, 205, 200.0])  # BGR: a bright grey, dimmed with the light
+CONE, WHITE, BARRIER_RED = (20, 110, 245), (235, 235, 235), (40, 40, 200)
+SIGN_COLOR = (20, 170, 245)
+AMBER_LAMP = (0, 165, 255)
+
+
+def _mix(table: dict, level: float) -> np.ndarray:
+    """A per-light value at a daylight level: night (0) → dusk (0.45) → day (1)."""
+    if level >= 0.45:
+        w, a, b = (level - 0.45) / 0.55, "dusk", "day"
+    else:
+        w, a, b = level / 0.45, "night", "dusk"
+    return np.asarray(table[a], float) * (1 - w) + np.asarray(table[b], float) * w
+
+
+def fog_visibility_m(fog: float) -> float:
+    """Meteorological visibility the camera renders (5 % contrast left at this distance)."""
+    return 35.0 + 2000.0 * (1 - fog) ** 3
 
 
 def _gradient(top, bottom, rows: int) -> np.ndarray:
@@ -88,14 +112,9 @@ class Camera:
         if self.lamp_xy is None:
             self.lamp_xy = np.zeros((0, 2))
         self.wall_mid = self.wall_ab.mean(axis=1)
-        self.bg = {}
-        for light, (top, horizon) in SKY.items():
-            bg = np.empty((H, W, 3), np.float64)
-            hz = int(CY)
-            bg[:hz] = _gradient(top, horizon, hz)[:, None, :]
-            ground = np.asarray(GROUND, float) * TINT[light]
-            bg[hz:] = _gradient(HAZE[light] * 0.5 + ground * 0.5, ground * 0.92, H - hz)[:, None, :]
-            self.bg[light] = np.clip(bg, 0, 255).astype(np.uint8)
+        self._light = {}   # quantised daylight -> background, tint, haze, night mask
+        self._fog = {}     # quantised fog -> per-row weights of the ground and sky
+        self._rain = {}    # quantised rain -> streak layers at that intensity
         u = np.arange(W)[None, :] - CX
         v = np.arange(H)[:, None] - CY
         # night: street lighting is dim; the headlight cone lights the road ahead
@@ -103,7 +122,7 @@ class Camera:
         # the beams reach a little above the horizon: people and cars ahead are lit, not roofs
         cone = np.exp(-(u / (60 + 300 * below)) ** 2) * np.clip((v + 25) / 70.0, 0, 1) ** 0.7
         mask = 0.27 + 0.9 * cone * (0.45 + 0.55 * below)
-        self.night_mask = (np.clip(mask, 0, 1)[..., None].repeat(3, 2) * 255).astype(np.uint8)
+        self.night_dim = 1 - np.clip(mask, 0, 1)[..., None].repeat(3, 2)  # 0 lit … 1 dark
         rng = np.random.default_rng(seed + 7919)
         import cv2
 
@@ -122,9 +141,54 @@ class Camera:
         bloom = 255 * (np.exp(-(r / 28.0) ** 2) + 0.55 * np.exp(-(r / 150.0) ** 2))
         self.bloom = np.clip(bloom, 0, 255)[..., None] * np.array([0.85, 0.97, 1.0])
         self._bloom_levels = {}
-        self.haze_img = {k: np.full((H, W, 3), v, np.uint8) for k, v in HAZE.items()}
+        self.haze_img = {"day": np.full((H, W, 3), HAZE["day"], np.uint8)}
         self.rain_gray = np.full((H, W, 3), 150, np.uint8)
         self._cand = None
+
+    # --- light and weather, quantised and cached -------------------------------------------------
+
+    def _light_at(self, level: float) -> dict:
+        q = int(round(float(np.clip(level, 0, 1)) * 20))
+        if q not in self._light:
+            lv = q / 20
+            top, horizon = _mix({k: v[0] for k, v in SKY.items()}, lv), \
+                _mix({k: v[1] for k, v in SKY.items()}, lv)
+            tint, haze = _mix(TINT, lv), _mix(HAZE, lv)
+            bg = np.empty((H, W, 3), np.float64)
+            hz = int(CY)
+            bg[:hz] = _gradient(top, horizon, hz)[:, None, :]
+            ground = np.asarray(GROUND, float) * tint
+            bg[hz:] = _gradient(haze * 0.5 + ground * 0.5, ground * 0.92, H - hz)[:, None, :]
+            dark = float(np.clip((0.45 - lv) / 0.45, 0, 1))
+            mask = None
+            if dark > 0.02:
+                mask = np.clip(255 * (1 - dark * self.night_dim), 0, 255).astype(np.uint8)
+            self._light[q] = {"bg": np.clip(bg, 0, 255).astype(np.uint8), "tint": tint,
+                              "haze": haze, "mask": mask, "lamps_lit": lv < 0.35,
+                              "night": lv < 0.2, "headlights": lv < 0.6,
+                              "fog_color": FOG_COLOR * (0.25 + 0.75 * round(lv * 5) / 5),
+                              "fog_key": round(lv * 5)}
+        return self._light[q]
+
+    def _fog_at(self, fog: float, light: dict):
+        """(1 − weight) and weight × fog colour images for the ground and sky, at a fog level."""
+        q = int(round(float(np.clip(fog, 0, 1)) * 10))
+        key = (q, light["fog_key"])
+        if key not in self._fog:
+            vis = fog_visibility_m(q / 10)
+            v = np.arange(H) - CY
+            z = np.where(v > 0.5, F_PX * CAM_H_M / np.maximum(v, 0.5), 600.0)
+            a = (1 - np.exp(-3 * z / vis))[:, None, None] * np.ones((1, W, 3))
+            self._fog[key] = (np.round(255 * (1 - a)).astype(np.uint8),
+                              np.round(a * light["fog_color"]).astype(np.uint8), vis)
+        return self._fog[key]
+
+    def _rain_at(self, rain: float, frame_index: int):
+        q = int(round(float(np.clip(rain, 0, 1)) * 4))
+        if q not in self._rain:
+            self._rain[q] = [np.round(layer * (q / 4)).astype(np.uint8) for layer in self.rain_layers]
+        layers = self._rain[q]
+        return layers[frame_index % len(layers)]
 
     # --- geometry -------------------------------------------------------------------------------
 
@@ -196,12 +260,21 @@ class Camera:
         return depth[onscreen], np.round(poly[onscreen] * _S).astype(np.int32), col[onscreen]
 
     def render(self, pose, objects=(), light="day", rain=False, glare=0.0, sun_rel_rad=0.0,
-               frame_index=0) -> np.ndarray:
+               frame_index=0, fog=0.0) -> np.ndarray:
+        """A BGR frame. ``light``: "day" / "dusk" / "night" or a daylight level 0..1; ``rain``,
+        ``fog`` and ``glare``: intensities 0..1 (``rain=True`` is 1)."""
         import cv2
 
-        tint = TINT[light]
-        img = self.bg[light].copy()
+        lt = self._light_at(LIGHT_LEVEL[light] if isinstance(light, str) else float(light))
+        rain, fog = float(rain), float(fog)
+        tint = lt["tint"]
+        img = lt["bg"].copy()
         self._ground_layers(img, pose, tint)
+        vis = None
+        if fog > 0.02:
+            keep, add, vis = self._fog_at(fog, lt)
+            cv2.multiply(img, keep, dst=img, scale=1 / 255.0)
+            cv2.add(img, add, dst=img)
 
         lamps, shadows = [], []
         x, y, h = pose
@@ -212,9 +285,9 @@ class Camera:
         fwd = (mid[:, 0] - x) * np.cos(h) + (mid[:, 1] - y) * np.sin(h)
         wi = wi[(d2 < WALL_FAR_M ** 2) & (fwd > -8)]
         parts = [(self.wall_ab[wi], self.wall_z0[wi], self.wall_z1[wi], self.wall_col[wi])]
-        parts.append(self._lamp_posts(pose, cand["lamps"], lamps, light == "night"))
+        parts.append(self._lamp_posts(pose, cand["lamps"], lamps, lt["lamps_lit"]))
         if objects:
-            parts.append(_object_quads(objects, lamps, shadows))
+            parts.append(_object_quads(objects, lamps, shadows, lt["headlights"]))
         if shadows:
             self._shadows(img, shadows, pose, tint)
         parts = [p for p in parts if p is not None and len(p[0])]
@@ -223,18 +296,23 @@ class Camera:
             depth, polys, cols = got
             cols = cols * tint
             a = np.clip(depth / FAR_M, 0, 1)[:, None] ** 1.3 * 0.75  # aerial perspective
-            cols = (cols * (1 - a) + HAZE[light] * a).tolist()
+            cols = cols * (1 - a) + lt["haze"] * a
+            if vis is not None:
+                f = (1 - np.exp(-3 * depth / vis))[:, None]
+                cols = cols * (1 - f) + lt["fog_color"] * f
+            cols = cols.tolist()
             for i in np.argsort(-depth, kind="stable"):
                 cv2.fillConvexPoly(img, polys[i], cols[i], lineType=cv2.LINE_8, shift=_SHIFT)
 
-        if light == "night":
-            cv2.multiply(img, self.night_mask, dst=img, scale=1 / 255.0)
-        if rain:
-            cv2.addWeighted(img, 0.68, self.rain_gray, 0.32, 0, dst=img)
-            img = cv2.blur(img, (3, 3))
-        self._lamps(img, lamps, pose, light)
-        if rain:
-            cv2.add(img, self.rain_layers[frame_index % len(self.rain_layers)], dst=img)
+        if lt["mask"] is not None:
+            cv2.multiply(img, lt["mask"], dst=img, scale=1 / 255.0)
+        if rain > 0.02:
+            cv2.addWeighted(img, 1 - 0.32 * rain, self.rain_gray, 0.32 * rain, 0, dst=img)
+            if rain > 0.3:
+                img = cv2.blur(img, (3, 3))
+        self._lamps(img, lamps, pose, lt["night"], vis)
+        if rain > 0.1:
+            cv2.add(img, self._rain_at(rain, frame_index), dst=img)
         if glare > 0.02 and abs(sun_rel_rad) < 1.3:
             self._glare(img, glare, sun_rel_rad)
         return img
@@ -291,8 +369,8 @@ class Camera:
         cv2.fillPoly(img, list(np.round(uv * _S).astype(np.int32)), tuple(float(q) for q in 38 * tint),
                      lineType=cv2.LINE_8, shift=_SHIFT)
 
-    def _lamps(self, img, lamps, pose, light):
-        """Emissive points: tail/brake lights, headlights, traffic-light lamps."""
+    def _lamps(self, img, lamps, pose, night: bool, vis=None):
+        """Emissive points: tail/brake lights, blinkers, headlights, traffic-light lamps."""
         import cv2
 
         if not lamps:
@@ -300,7 +378,6 @@ class Camera:
         arr = np.asarray([lp[:3] for lp in lamps], float)
         xr, zf = self._to_cam(arr[:, :2], pose)
         ok = zf > 1.5
-        night = light == "night"
         for i in np.flatnonzero(ok):
             z = zf[i]
             u = CX + F_PX * xr[i] / z
@@ -309,8 +386,14 @@ class Camera:
                 continue
             color, size_m, glow = lamps[i][3], lamps[i][4], lamps[i][5]
             r = min(7.0, max(1.0, F_PX * size_m / z))
+            if vis is not None:  # fog dims a lamp with distance and spreads its halo
+                keep = float(np.exp(-3 * z / vis))
+                if keep < 0.05:
+                    continue
+                color = tuple(c * (0.3 + 0.7 * keep) for c in color)
+                glow = glow or night
             if glow or night:
-                g = r * (2.4 if night else 1.8)
+                g = r * (2.4 if night else 1.8) * (1.0 if vis is None else 1.5)
                 cv2.circle(img, (int(u * 4), int(v * 4)), int(g * 4),
                            tuple(0.45 * c for c in color), -1, cv2.LINE_AA, _SHIFT)
             cv2.circle(img, (int(u * 4), int(v * 4)), int(r * 4), color, -1, cv2.LINE_AA, _SHIFT)
@@ -372,8 +455,14 @@ def _box(cx, cy, h, length, width):
     return np.array([[a, b], [b, c2], [c2, d], [d, a]])
 
 
-def _object_quads(objects, lamps: list, shadows: list):
-    """Vertical quads of vehicles, pedestrians and traffic lights; fills ``lamps``/``shadows``."""
+def _object_quads(objects, lamps: list, shadows: list, headlights: bool = False):
+    """Vertical quads of every object; fills ``lamps`` and ``shadows``.
+
+    Objects are ``(kind, x, y, heading, flag, colour)``. Vehicles (``car`` ahead, ``parked``,
+    ``oncoming``, ``xcar`` crossing): flag bit 1 brakes, bit 2 / 4 left / right blinker lit.
+    ``ped``: flag = crossing. ``signal``: flag = lamp lit. ``cone``, ``sign``; ``barrier``: flag =
+    its width across the lane (m).
+    """
     ab, z0, z1, col = [], [], [], []
 
     def box(cx, cy, h, length, width, lo, hi, color, shade=(0.62, 0.85, 0.55, 1.0)):
@@ -387,22 +476,30 @@ def _object_quads(objects, lamps: list, shadows: list):
         c, s = np.cos(h), np.sin(h)
         fwd, left = np.array([c, s]), np.array([-s, c])
         p = np.array([x, y])
-        if kind in ("car", "oncoming"):
+        if kind in ("car", "oncoming", "parked", "xcar"):
             body = CAR_COLORS[ci]
             box(x, y, h, 4.5, 1.8, 0.25, 0.95, body, shade=(0.7, 0.9, 0.7, 0.8))
             cab = p - 0.35 * fwd
             box(cab[0], cab[1], h, 2.4, 1.62, 0.95, 1.45, body * 0.35 + 20)
-            sh = _box(x, y, h, 4.8, 2.0)[:, 0]
-            shadows.append(sh)
-            if kind == "car":  # rear lamps; brighter and glowing when braking
+            shadows.append(_box(x, y, h, 4.8, 2.0)[:, 0])
+            flag = int(flag)
+            if kind != "oncoming":  # rear lamps; brighter and glowing when braking
+                braking = bool(flag & 1)
+                lit = braking or (headlights and kind != "parked")
                 for side in (-0.7, 0.7):
                     q = p - 2.26 * fwd + side * left
-                    lamps.append((q[0], q[1], 0.8, (40, 40, 255) if flag else (30, 30, 150),
-                                  0.11 if flag else 0.08, bool(flag)))
-            else:
+                    lamps.append((q[0], q[1], 0.8, (40, 40, 255) if braking else
+                                  (30, 30, 150) if lit else (30, 30, 90), 0.11 if braking else 0.08,
+                                  braking))
+            if kind in ("oncoming", "xcar"):  # headlights
                 for side in (-0.65, 0.65):
                     q = p + 2.26 * fwd + side * left
                     lamps.append((q[0], q[1], 0.7, (200, 240, 250), 0.09, False))
+            for bit, side in ((2, 0.8), (4, -0.8)):  # blinkers, front and rear corners
+                if flag & bit:
+                    for end in (-2.2, 2.2):
+                        q = p + end * fwd + side * left
+                        lamps.append((q[0], q[1], 0.75, AMBER_LAMP, 0.1, True))
         elif kind == "ped":
             # y is across the street; walking across it, so the body faces sideways
             box(x, y, h, 0.32, 0.3, 0.0, 0.85, (60, 50, 45))
@@ -416,4 +513,22 @@ def _object_quads(objects, lamps: list, shadows: list):
             z = {"red": 2.95, "amber": 2.68, "green": 2.4}[flag]
             color = {"red": (40, 40, 255), "amber": (30, 190, 255), "green": (130, 255, 60)}[flag]
             lamps.append((q[0], q[1], z, color, 0.1, True))
+        elif kind == "cone":
+            box(x, y, h, 0.36, 0.36, 0.0, 0.3, CONE)
+            box(x, y, h, 0.28, 0.28, 0.3, 0.45, WHITE)
+            box(x, y, h, 0.2, 0.2, 0.45, 0.72, CONE)
+        elif kind == "barrier":
+            width = float(flag)
+            k = max(2, int(round(width / 0.45)))
+            for j in range(k):  # red and white stripes across the lane
+                q = p + left * width * ((j + 0.5) / k - 0.5)
+                box(q[0], q[1], h, 0.12, width / k, 0.55, 0.95, BARRIER_RED if j % 2 else WHITE)
+            for side in (-0.5, 0.5):
+                q = p + left * width * side * 0.9
+                box(q[0], q[1], h, 0.1, 0.1, 0.0, 0.55, (60, 60, 60))
+            q = p + left * width * 0.45
+            lamps.append((q[0], q[1], 1.1, AMBER_LAMP, 0.1, True))
+        elif kind == "sign":
+            box(x, y, h, 0.08, 0.08, 0.0, 1.5, (120, 120, 120))
+            box(x, y, h, 0.06, 0.75, 1.5, 2.2, SIGN_COLOR)
     return (np.concatenate(ab), np.concatenate(z0), np.concatenate(z1), np.concatenate(col))

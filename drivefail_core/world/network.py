@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import atomic
-from ..errors import DrivefailError
+from ..errors import BadDataError, NotFoundError
 
 EARTH_RADIUS_M = 6_371_008.8
 NETWORK_VERSION = 6  # bump when the cached arrays change meaning
@@ -103,7 +103,7 @@ def load_network(osm: str | os.PathLike | None = None) -> RoadNetwork:
     """The network of an ``.osm.pbf`` extract (default: pyrosm's bundled central Helsinki)."""
     path = Path(osm) if osm else default_osm()
     if not path.is_file():
-        raise DrivefailError(f"{path}: OSM extract not found (expected an .osm.pbf file)")
+        raise NotFoundError(f"{path}: OSM extract not found (expected an .osm.pbf file)")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:20]
     cache = _cache_dir() / f"network-v{NETWORK_VERSION}-{digest}.pkl"
     if cache.is_file():
@@ -137,15 +137,17 @@ def _num(value, default: float) -> float:
 
 
 def _parse(path: Path) -> RoadNetwork:
+    import pandas as pd
     import pyrosm
 
     try:
         osm = pyrosm.OSM(str(path))
         got = osm.get_network(network_type="driving", nodes=True)
     except Exception as e:  # pyrosm raises many types on a bad file
-        raise DrivefailError(f"{path}: could not read as an OSM .osm.pbf extract ({e})") from e
+        raise BadDataError(f"{path}: could not read as an OSM .osm.pbf extract ({e})",
+                           path=path) from e
     if got is None or got[1] is None or len(got[1]) == 0:
-        raise DrivefailError(f"{path}: the extract has no drivable roads (highway=* ways)")
+        raise BadDataError(f"{path}: the extract has no drivable roads (highway=* ways)", path=path)
     nodes, edges = got
     edges = edges[edges.geometry.geom_type == "LineString"].reset_index(drop=True)
 
@@ -177,18 +179,21 @@ def _parse(path: Path) -> RoadNetwork:
     eu = np.array([index[int(u)] for u in edges["u"]])
     ev = np.array([index[int(v)] for v in edges["v"]])
     coords = [project(g.coords) for g in edges.geometry]
-    highway = edges["highway"].astype(str).to_numpy()
-    oneway_tag = edges["oneway"].astype(str).str.lower().to_numpy()
+    def tag(name):  # a tag no way in the extract carries is not a column at all
+        return edges[name] if name in edges else pd.Series([None] * len(edges))
+
+    highway = tag("highway").astype(str).to_numpy()
+    oneway_tag = tag("oneway").astype(str).str.lower().to_numpy()
     oneway = np.isin(oneway_tag, ["yes", "true", "1", "-1"])
     for k in np.flatnonzero(oneway_tag == "-1"):  # drawn against the traffic direction
         coords[k] = coords[k][::-1].copy()
         eu[k], ev[k] = ev[k], eu[k]
-    lanes = np.array([_num(x, 1.0 if o else 2.0) for x, o in zip(edges["lanes"], oneway)])
+    lanes = np.array([_num(x, 1.0 if o else 2.0) for x, o in zip(tag("lanes"), oneway)])
     lanes = np.clip(np.round(lanes), 1, 6)
-    width = np.array([_num(w, 0.0) for w in edges["width"]])
+    width = np.array([_num(w, 0.0) for w in tag("width")])
     width = np.where(width >= 2.5, width, lanes * LANE_WIDTH_M)
     maxspeed = np.array([_num(m, DEFAULT_MAXSPEED_KMH.get(h.replace("_link", ""), 40))
-                         for m, h in zip(edges["maxspeed"], highway)])
+                         for m, h in zip(tag("maxspeed"), highway)])
     maxspeed = np.clip(maxspeed, 10, 130)
 
     arcs = []

@@ -1,0 +1,148 @@
+"""Failures of a "lagged human" stand-in driving model on a generated dataset, per scene hazard.
+
+The stand-in sees only the past signals: Â(t) = exponential low-pass (α = 0.5) of A up to t−1,
+Ŝ(t) = S(t−1). It fails (``failure_flags``, the paper's ≥) where the human does something the
+past signals do not show. Printed as markdown, per paper threshold: the failure share per
+``scene_hazard`` kind (turns with ``scene_route_choice`` apart), the fresh onsets (g = 1 after
+≥ 8 failure-free frames in the same drive) in all drives and in Dataset 3, and the share of
+fresh onsets the steering-rate heuristic |A(t−1) − A(t−2)| ranks in its top 25 % of frames.
+
+    python docs/world_hazards.py DATASET            # a folder written by `drivefail generate`
+    python docs/world_hazards.py --simulate 6x10    # simulate (signals only, no video), seed 0
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from drivefail_core import failure_flags, failure_reduction  # noqa: E402
+from drivefail_core.constants import FIRST_T, HORIZON, PAPER_THRESHOLDS  # noqa: E402
+
+ALPHA = 0.5
+BUDGET = 0.25
+
+
+def stand_in(steer: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Â(t) = low-pass of A(≤ t−1), Ŝ(t) = S(t−1), for one drive (row 0 predicts itself)."""
+    ema = np.empty_like(steer)
+    ema[0] = steer[0]
+    for i in range(1, len(steer)):
+        ema[i] = ALPHA * steer[i] + (1 - ALPHA) * ema[i - 1]
+    a_hat = np.concatenate([steer[:1], ema[:-1]])
+    s_hat = np.concatenate([speed[:1], speed[:-1]])
+    return a_hat, s_hat
+
+
+def fresh_onsets(g: np.ndarray, quiet: int = HORIZON) -> np.ndarray:
+    """g = 1 with g = 0 on the ``quiet`` frames before it (one drive; the first frames never)."""
+    c = np.concatenate([[0], np.cumsum(g)])
+    i = np.arange(len(g))
+    before = c[i] - c[np.maximum(i - quiet, 0)]
+    return g & (i >= quiet) & (before == 0)
+
+
+def analyse(tables: dict[str, pd.DataFrame], d3: set[str]) -> str:
+    rows = []
+    for drive_id, t in tables.items():
+        a, s = t["steer_deg"].to_numpy(float), t["speed_kmh"].to_numpy(float)
+        a_hat, s_hat = stand_in(a, s)
+        rate = np.concatenate([[0, 0], np.abs(a[1:-1] - a[:-2])])  # |A(t−1) − A(t−2)|
+        none = pd.Series("none", index=t.index)
+        df = pd.DataFrame({"drive": drive_id, "d3": drive_id in d3, "rate": rate,
+                           "hazard": t.get("scene_hazard", none).astype(str),
+                           "route": t.get("scene_route_choice", none == "").astype(bool)})
+        for th in PAPER_THRESHOLDS:
+            g = failure_flags(a, a_hat, s, s_hat, th.t_a_deg, th.t_s_kmh)
+            df[f"g{th.label}"] = g
+            df[f"o{th.label}"] = fresh_onsets(g)
+        rows.append(df.iloc[FIRST_T:])
+    f = pd.concat(rows, ignore_index=True)
+    kind = np.where((f["hazard"] == "none") & f["route"], "none, route choice", f["hazard"])
+    f["kind"] = kind
+    out = [f"{len(tables)} drives, {len(f)} evaluated frames ({f['d3'].sum()} in Dataset 3)\n"]
+    head = "| scene_hazard | frames | " + " | ".join(
+        f"fail {th.label} | onsets" for th in PAPER_THRESHOLDS) + " |"
+    out += [head, "|---|---|" + "---|---|" * len(PAPER_THRESHOLDS)]
+    # the steering-rate heuristic's alarm: its top 25 % of frames, ties shared in expectation
+    rate = f["rate"].to_numpy()
+    cut = np.sort(rate)[::-1][int(BUDGET * len(rate))]
+    above, tied = (rate > cut).sum(), (rate == cut).sum()
+    share_tied = (BUDGET * len(rate) - above) / tied
+    f["alarm"] = np.where(rate > cut, 1.0, np.where(rate == cut, share_tied, 0.0))
+    order = f["kind"].value_counts().index
+    for k in order:
+        sel = f[f["kind"] == k]
+        cells = [f"{100 * sel[f'g{th.label}'].mean():.1f} % | {int(sel[f'o{th.label}'].sum())}"
+                 for th in PAPER_THRESHOLDS]
+        out.append(f"| {k} | {100 * len(sel) / len(f):.1f} % | " + " | ".join(cells) + " |")
+    cells = [f"{100 * f[f'g{th.label}'].mean():.1f} % | {int(f[f'o{th.label}'].sum())}"
+             for th in PAPER_THRESHOLDS]
+    out.append("| **all** | 100 % | " + " | ".join(cells) + " |")
+    out.append("")
+    out.append("Fresh onsets per kind and the share of them in the steering-rate heuristic's "
+               f"top {BUDGET:.0%}:\n")
+    out.append("| scene_hazard | " + " | ".join(th.label for th in PAPER_THRESHOLDS) + " |")
+    out.append("|---|" + "---|" * len(PAPER_THRESHOLDS))
+    for k in order:
+        sel = f[f["kind"] == k]
+        cells = []
+        for th in PAPER_THRESHOLDS:
+            on = sel[f"o{th.label}"].to_numpy()
+            cells.append(f"{on.sum()} ({100 * sel['alarm'].to_numpy()[on].mean():.0f} %)"
+                         if on.any() else "0")
+        out.append(f"| {k} | " + " | ".join(cells) + " |")
+    out.append("")
+    out.append("| | " + " | ".join(th.label for th in PAPER_THRESHOLDS) + " |")
+    out.append("|---|" + "---|" * len(PAPER_THRESHOLDS))
+    for name, sel in (("all drives", np.ones(len(f), bool)), ("Dataset 3", f["d3"].to_numpy())):
+        sub = f[sel]
+        if not len(sub):
+            continue
+        n_on = [int(sub[f"o{th.label}"].sum()) for th in PAPER_THRESHOLDS]
+        caught = [failure_reduction(sub["rate"].to_numpy(), sub[f"o{th.label}"].to_numpy(), BUDGET)
+                  for th in PAPER_THRESHOLDS]
+        quiet = ["none", "none, route choice"]
+        hazard_share = [sub.loc[sub[f"o{th.label}"], "kind"].isin(quiet).mean()
+                        for th in PAPER_THRESHOLDS]
+        out.append(f"| fresh onsets, {name} | " + " | ".join(map(str, n_on)) + " |")
+        out.append(f"| … caught by steering rate in its top {BUDGET:.0%}, {name} | "
+                   + " | ".join(f"{100 * c:.0f} %" for c in caught) + " |")
+        out.append(f"| … during a scene hazard, {name} | "
+                   + " | ".join(f"{100 * (1 - h):.0f} %" for h in hazard_share) + " |")
+    return "\n".join(out)
+
+
+def _from_folder(folder: Path):
+    splits = json.loads((folder / "splits.json").read_text())
+    tables = {p.parent.name: pd.read_parquet(p) for p in sorted(folder.glob("*/signals.parquet"))}
+    return tables, set(splits["3"])
+
+
+def _simulated(spec: str, seed: int):
+    drives, minutes = spec.lower().split("x")
+    from drivefail_core.world.generate import simulate_dataset
+
+    tables, splits = simulate_dataset(int(drives), float(minutes), seed)
+    return tables, set(splits["3"])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("dataset", nargs="?")
+    ap.add_argument("--simulate", help="DRIVESxMINUTES, signals only (no rendering)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    tables, d3 = _simulated(args.simulate, args.seed) if args.simulate else \
+        _from_folder(Path(args.dataset))
+    print(analyse(tables, d3))
+
+
+if __name__ == "__main__":
+    main()
