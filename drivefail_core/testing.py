@@ -9,15 +9,16 @@ small real video per drive). Nothing here is a result: it is test material.
 """
 from __future__ import annotations
 
+import json
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .constants import FPS, GRID_T_A_DEG, GRID_T_S_KMH, HORIZON, PAPER_THRESHOLDS, Threshold
 from .errors import DrivefailError
 from .metrics import failure_flags
-from .constants import FPS, GRID_T_A_DEG, GRID_T_S_KMH, HORIZON, PAPER_THRESHOLDS, Threshold
 from .runs import open_run, write_run
 
 HELSINKI = (60.1699, 24.9384)
@@ -208,3 +209,157 @@ def write_synthetic_run(data_root, run_id: str = "synthetic", n_frames: int = 20
                                                    rows["speed_kmh"].to_numpy(), video_size)
         path = write_run(data_root, run_id, frames, meta, media=media)
     return open_run(path)
+
+
+# --- source fixtures: each format's exact layout, for loader and CLI tests ---------------------
+# Frames spell their own index in 8 binary bands, so a test can tell which frame a reader gave.
+
+COMMA_FIXTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "comma2k19"
+W, H = 64, 48
+BITS = 8
+
+
+def save_array(path: Path, a):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:  # np.save(path) would add ".npy"; the dataset has no extension
+        np.save(f, np.asarray(a))
+
+
+def coded_frame(i: int) -> np.ndarray:
+    """BGR image whose 8 vertical bands spell ``i`` in binary (white = 1)."""
+    img = np.zeros((H, W, 3), np.uint8)
+    for b in range(BITS):
+        if (i >> b) & 1:
+            img[:, b * 8:(b + 1) * 8] = 255
+    return img
+
+
+def decode(frames: np.ndarray) -> list[int]:
+    """Frame indices from RGB frames of any size (bands are 1/8 of the width)."""
+    w = frames.shape[2]
+    xs = ((np.arange(BITS) + 0.5) * w / BITS).astype(int)
+    bits = frames[:, frames.shape[1] // 2, xs, 0] > 128
+    return (bits * (1 << np.arange(BITS))).sum(axis=1).tolist()
+
+
+def write_mp4(path: Path, n: int, fps: float = 10.0) -> Path:
+    import cv2
+
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (W, H))
+    if not vw.isOpened():
+        raise DrivefailError(f"{path}: OpenCV cannot write an mp4v video here")
+    for i in range(n):
+        vw.write(coded_frame(i))
+    vw.release()
+    return path
+
+
+def write_image(path: Path, i: int) -> str:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), coded_frame(i)):
+        raise DrivefailError(f"{path}: OpenCV cannot write this image")
+    return str(path)
+
+
+def signals(n=100, rate=10.0, gps=True):
+    t = np.arange(n) / rate
+    df = pd.DataFrame({"t": t, "steer_deg": 20 * np.sin(t / 2), "speed_kmh": 40 + t})
+    if gps:
+        df["lat"] = 47.37 + 1e-5 * t
+        df["lon"] = 8.54 + 1e-5 * t
+    return df
+
+
+def native_folder(tmp_path, name="drv", fmt="csv", gps=True, n=100, **meta) -> Path:
+    folder = tmp_path / name
+    folder.mkdir()
+    df = signals(n=n, gps=gps)
+    if fmt == "csv":
+        df.to_csv(folder / "signals.csv", index=False)
+    else:
+        df.to_parquet(folder / "signals.parquet", index=False)
+    if meta:
+        (folder / "drive.json").write_text(json.dumps(meta))
+    return folder
+
+
+def drive360_csv(tmp_path, chapters=(3, 7), n=40, images=True, name="drive360_train.csv"):
+    rows = []
+    for c in chapters:
+        for i in range(n):
+            rows.append({
+                "cameraFront": f"Sample1/{c}/cameraFront/img{i:05d}.jpg",
+                "cameraRear": f"Sample1/{c}/cameraRear/img{i:05d}.jpg",
+                "canSpeed": 10.0 + i / 10 + c,
+                "canSteering": -5.0 + i / 4,
+                "hereMmLatitude": 47.4 + i * 1e-5,
+                "hereMmLongitude": 8.5 + i * 1e-5,
+                "chapter": c,
+                "hereSpeedLimit": 50,
+            })
+            if images:
+                write_image(tmp_path / rows[-1]["cameraFront"], c * 10 + i % 10)
+    path = tmp_path / name
+    pd.DataFrame(rows).to_csv(path, index=False)
+    return path
+
+
+def comma_segment(tmp_path, route="deadbeef12345678|2018-07-01--10-00-00", seg="4", n=600,
+                  gnss=True):
+    folder = tmp_path / route / seg
+    t0 = 5000.0
+    t_can = t0 + np.arange(n) / 100.0
+    save_array(folder / "processed_log/CAN/speed/t", t_can)
+    save_array(folder / "processed_log/CAN/speed/value", (10 + t_can - t0)[:, None])
+    save_array(folder / "processed_log/CAN/steering_angle/t", t_can + 0.003)
+    save_array(folder / "processed_log/CAN/steering_angle/value", np.full(n, -3.5))
+    if gnss:
+        t_g = t0 + 0.05 + np.arange(n // 10) / 10.0
+        v = np.zeros((len(t_g), 6))
+        v[:, 0], v[:, 1] = 37.7 + (t_g - t0) * 1e-4, -122.4
+        save_array(folder / "processed_log/GNSS/live_gnss_ublox/t", t_g)
+        save_array(folder / "processed_log/GNSS/live_gnss_ublox/value", v)
+    save_array(folder / "global_pose/frame_times", t0 + 0.005 + np.arange(n // 5) / 20.0)
+    return folder
+
+
+def udacity_challenge(tmp_path, zeros=3, n=30, images=True):
+    folder = tmp_path / "HMB_1"
+    folder.mkdir()
+    rows = []
+    ts0 = 1479424215880976321
+    k = 0
+    for i in range(zeros + n):
+        for cam in ("left", "center", "right"):
+            ts = ts0 + i * 50_000_000 + {"left": 1, "center": 2, "right": 3}[cam] * 1000
+            live = i >= zeros
+            fname = f"{cam}/{ts}.jpg"
+            rows.append(dict(index=k, timestamp=ts, width=W, height=H, frame_id=f"{cam}_camera",
+                             filename=fname, angle=0.1 * (i - zeros) if live else 0.0,
+                             torque=0.5 if live else 0.0, speed=(10.0 + i) if live else 0.0,
+                             lat=37.4 if live else 0.0, long=-122.1 if live else 0.0,
+                             alt=-30.0 if live else 0.0))
+            k += 1
+            if images and cam == "center":
+                write_image(folder / fname, i)
+    pd.DataFrame(rows).to_csv(folder / "interpolated.csv", index=False)
+    return folder
+
+
+def udacity_sim(tmp_path, n=40, header=False, windows=True):
+    folder = tmp_path / "track1"
+    (folder / "IMG").mkdir(parents=True)
+    lines = []
+    for i in range(n):
+        ms = 100 * i
+        stamp = f"2016_12_01_13_{30 + ms // 60000:02d}_{(ms // 1000) % 60:02d}_{ms % 1000:03d}"
+        names = [f"{cam}_{stamp}.jpg" for cam in ("center", "left", "right")]
+        write_image(folder / "IMG" / names[0], i)
+        root = "C:\\Users\\me\\Desktop\\IMG\\" if windows else "/home/me/sim/IMG/"
+        lines.append(", ".join(root + nm for nm in names)
+                     + f", {0.02 * i - 0.4:.4f}, 0.5, 0, {10 + i * 0.1:.4f}")
+    text = ("center,left,right,steering,throttle,brake,speed\n" if header else "") + "\n".join(lines)
+    (folder / "driving_log.csv").write_text(text + "\n")
+    return folder

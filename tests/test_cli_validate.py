@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from test_sources import (COMMA_FIXTURE, comma_segment, drive360_csv, native_folder, signals,
-                          udacity_challenge, udacity_sim, write_mp4)
+from drivefail_core.testing import (COMMA_FIXTURE, comma_segment, drive360_csv, native_folder, signals,
+                                    udacity_challenge, udacity_sim, write_mp4)
 
 REPO = Path(__file__).resolve().parents[1]
 
