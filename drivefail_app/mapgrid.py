@@ -22,18 +22,23 @@ from .memo import Memo, mask_key
 
 SAFE, HUMAN_DRIVEN, HAZARDOUS = 0, 1, 2   # a point's category
 EARTH_M_PER_DEG = 111_320.0               # metres per degree of latitude
+ROAD_TOL_M = 1.5                          # how far a road outline may stray from the frames
 FIRST_CELL_M = 5.0                        # the finest aggregation grid; then 10, 20, 40 m …
-# what one map sends at most (more frames are aggregated into cells): two maps side by side
-# share a smaller budget so the page opens as fast as one map
-MAX_POINTS = {("pydeck", "toggle"): 10_000, ("pydeck", "side"): 6_000,
-              ("folium", "toggle"): 3_000, ("folium", "side"): 2_000}
+# what one map sends at most (more frames are aggregated into cells), by page layout: two maps
+# side by side share a smaller budget so the page opens about as fast as one map. The same for
+# both engines, so pydeck and folium draw the same points (keyed (engine, layout) for callers)
+LAYOUT_POINTS = {"toggle": 8_000, "side": 5_000}
+MAX_POINTS = {(engine, layout): n for engine in ("pydeck", "folium")
+              for layout, n in LAYOUT_POINTS.items()}
 
 
-def road_paths(lat, lon, segment, *, max_vertices: int = 10_000, gap_m: float = 60.0
-               ) -> list[np.ndarray]:
+def road_paths(lat, lon, segment, *, max_vertices: int = 10_000, gap_m: float = 60.0,
+               tol_m: float | None = None) -> list[np.ndarray]:
     """Polylines ``[(lon, lat), …]`` along the frames, split at each new ``segment`` (drive) and
-    at GPS gaps longer than ``gap_m``; thinned to about ``max_vertices`` vertices in all (every
-    k-th frame, keeping each piece's ends). Frames are expected in (segment, time) order.
+    at GPS gaps longer than ``gap_m``; with ``tol_m``, simplified so that no frame is further
+    than ``tol_m`` metres from its piece (:func:`simplify`); then thinned to about
+    ``max_vertices`` vertices in all (every k-th vertex, keeping each piece's ends). Frames are
+    expected in (segment, time) order.
     """
     lat = np.asarray(lat, dtype=np.float64)
     lon = np.asarray(lon, dtype=np.float64)
@@ -49,15 +54,61 @@ def road_paths(lat, lon, segment, *, max_vertices: int = 10_000, gap_m: float = 
     new_piece = (sg[1:] != sg[:-1]) | (step_m > gap_m) | (np.diff(idx) > 8)
     starts = np.concatenate(([0], np.flatnonzero(new_piece) + 1))
     ends = np.concatenate((starts[1:] - 1, [len(idx) - 1]))
-    stride = max(1, int(math.ceil(len(idx) / max_vertices)))
+    ends_mask = np.zeros(len(idx), dtype=bool)
+    ends_mask[starts] = True
+    ends_mask[ends] = True
+    kept = np.arange(len(idx))
+    if tol_m is not None:  # a frame every few metres: straight stretches need two vertices
+        pre = max(1, len(idx) // (4 * max_vertices))  # a long run: every pre-th frame first
+        if pre > 1:
+            pre_keep = np.zeros(len(idx), dtype=bool)
+            pre_keep[::pre] = True
+            kept = np.flatnonzero(pre_keep | ends_mask)
+        kept = kept[simplify(lo[kept] * k * EARTH_M_PER_DEG, la[kept] * EARTH_M_PER_DEG,
+                             ends_mask[kept], tol_m)]
+    stride = max(1, int(math.ceil(len(kept) / max_vertices)))
     keep = np.zeros(len(idx), dtype=bool)
-    keep[::stride] = True
-    keep[starts] = True
-    keep[ends] = True
+    keep[kept[::stride]] = True
+    keep |= ends_mask
     kept = np.flatnonzero(keep)
     xy = np.round(np.column_stack((lo[kept], la[kept])), 5)  # ~1 m: plenty for an outline
     cuts = np.searchsorted(kept, starts[1:])
     return [p for p in np.split(xy, cuts) if len(p) >= 2]
+
+
+def simplify(x, y, fixed, tol_m: float, max_rounds: int = 64) -> np.ndarray:
+    """Which vertices of the polyline ``(x, y)`` (metres) to keep so that every vertex dropped
+    is within ``tol_m`` of the kept line; ``fixed`` vertices (piece ends) are always kept.
+
+    Rounds of halving, vectorised: each round offers every other kept vertex for removal and
+    drops it when all original vertices between its kept neighbours lie within ``tol_m`` of the
+    chord joining them (so the bound holds for the final line, not only per round)."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    keep = np.ones(len(x), dtype=bool)
+    for _ in range(max_rounds):
+        kept = np.flatnonzero(keep)
+        pos = np.arange(1, len(kept) - 1, 2)
+        pos = pos[~fixed[kept[pos]]]
+        if not len(pos):
+            break
+        a, b, cand = kept[pos - 1], kept[pos + 1], kept[pos]
+        lens = b - a - 1
+        owner = np.repeat(np.arange(len(cand)), lens)
+        inner = a[owner] + 1 + (np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens, lens))
+        ax, ay = x[a][owner], y[a][owner]
+        dx, dy = x[b][owner] - ax, y[b][owner] - ay
+        px, py = x[inner] - ax, y[inner] - ay
+        seg2 = dx * dx + dy * dy
+        t = np.clip(np.divide(px * dx + py * dy, seg2, out=np.zeros_like(seg2), where=seg2 > 0),
+                    0.0, 1.0)
+        dist = np.hypot(px - t * dx, py - t * dy)
+        worst = np.zeros(len(cand))
+        np.maximum.at(worst, owner, dist)
+        drop = worst <= tol_m
+        if not drop.any():
+            break
+        keep[cand[drop]] = False
+    return keep
 
 
 def road_segments(paths: list[np.ndarray]) -> np.ndarray:
@@ -124,7 +175,8 @@ class MapGrid:
     def road_paths(self) -> list[np.ndarray]:
         """Road outlines from all the run's GPS traces (cached; the same for every threshold)."""
         if self._roads is None:
-            self._roads = road_paths(self.lat, self.lon, self.segment) if self.has_gps else []
+            self._roads = (road_paths(self.lat, self.lon, self.segment, tol_m=ROAD_TOL_M)
+                           if self.has_gps else [])
         return self._roads
 
     def view_centre(self, mask=None, width_px: int = 900, height_px: int = 560

@@ -214,16 +214,17 @@ def current_mark(label: str, current: Threshold) -> str:
 
 # -- maps -----------------------------------------------------------------------------------------
 TOOLTIP_FIELDS = ("verdict", "drive", "t", "se", "ve", "p")
-TOOLTIP_HTML = ("<b>{verdict}</b> · {drive} · t = {t} s<br/>steer error {se}° · speed error "
+TOOLTIP_HTML = ("<b>{verdict}</b> · t = {t} s<br/>steer error {se}° · speed error "
                 "{ve} km/h<br/>P(hazardous) {p}")
 CELL_TOOLTIP_HTML = "<br/>{n_frames} frame(s) here, {n_hazardous} hazardous"
+DRIVE_TOOLTIP_HTML = "<br/>drive {drive}"  # last: no placeholder is filled in after a drive id
 
 
 def tooltip_html(aggregated: bool) -> str:
     """The tooltip template of both map engines: the browser fills in each point's fields and
-    shows the result as HTML, so every field's text is HTML-escaped on the server first
-    (``maps.map_points``)."""
-    return TOOLTIP_HTML + (CELL_TOOLTIP_HTML if aggregated else "")
+    shows the result as HTML, so every field's text is HTML-escaped (``maps.map_points``; on
+    the server, or by Streamlit's pydeck chart where it does that itself)."""
+    return TOOLTIP_HTML + (CELL_TOOLTIP_HTML if aggregated else "") + DRIVE_TOOLTIP_HTML
 
 
 def html_text(text) -> str:
