@@ -24,7 +24,7 @@ from drivefail_core.training import driving_loss, get_preset, predict  # noqa: E
 
 
 def rate(model, data, preset, steps, device, naive, amp) -> float:
-    opt = torch.optim.Adam(model.parameters(), lr=preset.lr)
+    opt = torch.optim.Adam(model.parameters(), lr=preset.lr, fused=True)  # as training.fit
     batches = data.epoch_batches(preset.batch_size, preset.run_length, 0, 0)
     scaler = torch.amp.GradScaler(enabled=amp and device.type == "cuda")
     n, seconds = 0, 0.0

@@ -13,6 +13,12 @@ from pathlib import Path
 
 from .errors import DrivefailError
 
+# OpenMP threads that wait for work spin by default; on a machine shared with other jobs the
+# spinning takes the cores the working threads need (training ran 10-30x slower at a load of
+# 2-3x the cores). Passive waiting yields them. Read when torch loads, which is later: commands
+# import it on first use. Set OMP_WAIT_POLICY yourself to override.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 
 def _data_root(args) -> Path:
     return Path(args.data_root or os.environ.get("DRIVEFAIL_DATA_ROOT") or "data")
@@ -69,23 +75,36 @@ def cmd_generate(args) -> int:
 
 # --- models (issue: models, training, evaluation) -----------------------------------------------
 
+def _seed_folders(path, seeds: int) -> list[Path]:
+    """``path`` itself for one seed; ``<path>-s0``, ``<path>-s1``, … for ``--seeds N`` > 1."""
+    if seeds < 1:
+        raise DrivefailError(f"--seeds {seeds}: expected at least 1")
+    return [Path(path)] if seeds == 1 else [Path(f"{path}-s{k}") for k in range(seeds)]
+
+
 def cmd_train(args) -> int:
     from .sources import load_dataset
     from .training import get_preset, read_history, train_driving, train_failure
 
     drives, splits = load_dataset(args.dataset)
-    preset = get_preset(args.preset)
-    if args.stage in ("driving", "both"):
-        train_driving(drives, splits, args.out, preset=preset, epochs=args.epochs, seed=args.seed,
-                      pretrained=args.pretrained, resume=args.resume)
-    if args.stage in ("failure", "both"):
-        train_failure(drives, splits, args.out, preset=preset, epochs=args.epochs, seed=args.seed,
-                      resume=args.resume)
-    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one summary
-        for task, h in read_history(args.out).items():
-            last = h["epochs"][-1] if h["epochs"] else {}
-            print(f"{task}: {len(h['epochs'])} epochs, last loss {last.get('loss', math.nan):.4f}, "
-                  f"{last.get('samples_per_s', math.nan):.1f} samples/s → {Path(args.out)}")
+    preset = get_preset(args.preset, ensemble=args.ensemble)
+    for k, out in enumerate(_seed_folders(args.out, args.seeds)):
+        seed = args.seed + k
+        if args.stage in ("driving", "both"):
+            for member in range(preset.ensemble):
+                train_driving(drives, splits, out, preset=preset, epochs=args.epochs, seed=seed,
+                              pretrained=args.pretrained, resume=args.resume, member=member)
+        if args.stage in ("failure", "both"):
+            for camera in (True, False):  # the failure predictor and its signals-only ablation
+                train_failure(drives, splits, out, preset=preset, epochs=args.epochs, seed=seed,
+                              resume=args.resume, camera=camera)
+        if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one summary
+            for task, h in read_history(out).items():
+                last = h["epochs"][-1] if h["epochs"] else {}
+                best = f", best epoch {h['best_epoch']}" if h.get("best_epoch") else ""
+                print(f"{task}: {len(h['epochs'])} epochs{best}, last loss "
+                      f"{last.get('loss', math.nan):.4f}, "
+                      f"{last.get('samples_per_s', math.nan):.1f} samples/s → {out}")
     return 0
 
 
@@ -94,13 +113,42 @@ def _pct(v, digits: int = 0) -> str:
 
 
 def cmd_evaluate(args) -> int:
+    from . import atomic
     from .constants import Threshold
-    from .evaluation import evaluate
+    from .evaluation import seed_summary
     from .sources import load_dataset
 
     drives, splits = load_dataset(args.dataset)
     run_id = args.run_id or Path(args.dataset).resolve().name
-    path = evaluate(drives, splits, args.models, _data_root(args), run_id=run_id,
+    folders = _seed_folders(args.models, args.seeds)
+    ids = [run_id] if len(folders) == 1 else [f"{run_id}-s{k}" for k in range(len(folders))]
+    paths = [_evaluate_one(args, drives, splits, folder, rid) for folder, rid in zip(folders, ids)]
+    if len(paths) > 1:
+        summary = seed_summary(paths)
+        out = _data_root(args) / "runs" / f"{run_id}-seeds.json"
+        atomic.write_json(out, summary)
+        print(f"{len(paths)} seeds → {out} (mean ± std [min, max])")
+        for th in summary["thresholds"]:
+            label = Threshold.of(th["t_a"], th["t_s"]).label
+            for key, name in (("reduction", "frames"), ("onset_reduction", "onsets")):
+                row = "; ".join(
+                    f"{m} " + ", ".join(f"{b}: {_spread(v)}" for b, v in by_budget.items())
+                    for m, by_budget in th[key].items())
+                print(f"  {label} {name}: {row}")
+    return 0
+
+
+def _spread(s: dict) -> str:
+    if s["mean"] is None:
+        return "n/a"
+    return f"{s['mean']:.0%} ± {s['std']:.0%} [{s['min']:.0%}, {s['max']:.0%}]"
+
+
+def _evaluate_one(args, drives, splits, models, run_id) -> Path:
+    from .constants import Threshold
+    from .evaluation import evaluate
+
+    path = evaluate(drives, splits, models, _data_root(args), run_id=run_id,
                     source=str(Path(args.dataset).resolve()),
                     **({} if args.mc_passes is None else {"mc_passes": args.mc_passes}))
     metrics = json.loads((path / "metrics.json").read_text())
@@ -117,7 +165,7 @@ def cmd_evaluate(args) -> int:
                         f"{_pct(red['mc_dropout'][i])}" for i in at)
         print(f"  {Threshold.of(th['t_a'], th['t_s']).label} failures "
               f"{_pct(th['failure_rate'], 1)}; removed at {row}")
-    return 0
+    return path
 
 
 def cmd_demo(args) -> int:
@@ -125,6 +173,15 @@ def cmd_demo(args) -> int:
 
     build_demo(data_root=_data_root(args), force=args.force)
     return 0
+
+
+def _dataset_command(sub, name: str, help: str, folder: str, folder_help: str, seeds_help: str):
+    """A subcommand on a dataset folder with a models folder and ``--seeds``."""
+    s = sub.add_parser(name, help=help)
+    s.add_argument("dataset")
+    s.add_argument(folder, required=True, help=folder_help)
+    s.add_argument("--seeds", type=int, default=1, help=seeds_help)
+    return s
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -158,20 +215,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=None)
     s.set_defaults(func=cmd_generate)
 
-    s = sub.add_parser("train", help="train the driving model and the failure predictor")
-    s.add_argument("dataset")
-    s.add_argument("--out", required=True, help="folder for checkpoints")
+    s = _dataset_command(sub, "train", "train the driving model and the failure predictors",
+                         "--out", "folder for checkpoints",
+                         "train N seeds (seed, seed+1, …) into OUT-s0, OUT-s1, …")
     s.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
     s.add_argument("--stage", default="both", choices=["driving", "failure", "both"])
     s.add_argument("--epochs", type=int, default=None)
     s.add_argument("--pretrained", default=None, help="torchvision ResNet state dict (.pth)")
     s.add_argument("--resume", action="store_true")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--ensemble", type=int, default=None,
+                   help="driving models for the deep-ensemble score (default: the preset's; "
+                        "1 = none)")
     s.set_defaults(func=cmd_train)
 
-    s = sub.add_parser("evaluate", help="evaluate trained models on Dataset 3 and write a run")
-    s.add_argument("dataset")
-    s.add_argument("--models", required=True, help="folder written by `drivefail train`")
+    s = _dataset_command(sub, "evaluate", "evaluate trained models on Dataset 3 and write a run",
+                         "--models", "folder written by `drivefail train`",
+                         "evaluate MODELS-s0 … MODELS-s<N-1> into runs ID-s0 …, and write "
+                         "runs/ID-seeds.json (mean and spread over the seeds)")
     s.add_argument("--run-id", default=None)
     s.add_argument("--mc-passes", type=int, default=None,
                    help="MC-dropout passes (default 20)")

@@ -1,12 +1,16 @@
 """Evaluation on Dataset 3 (paper §IV-B): the driving model's predictions, its MC-dropout
-uncertainty and the failure predictor's hazard probabilities, per frame, written as a run.
+uncertainty and the failure predictor's hazard probabilities, per frame, written as a run —
+with the baselines a fair comparison needs: the signals-only failure predictor (camera
+ablation), MC dropout per channel, and a deep ensemble's disagreement when one was trained.
 
 Each frame is encoded once per model; the T MC-dropout passes reuse the driving model's encoder
 features (dropout sits only in the FC layers and heads). Frames t < 4 of each drive have no
-window (eq. 1 needs 4 past samples) and are not in the run.
+window (eq. 1 needs 4 past samples) and are not in the run. Alarm thresholds are chosen on the
+validation part of Dataset 2 (the part the failure predictors did not train on), never on 3.
 """
 from __future__ import annotations
 
+import math
 import tempfile
 from pathlib import Path
 from typing import Callable
@@ -21,10 +25,15 @@ from .drive import Drive
 from .errors import DrivefailError
 from .frames import load_frames
 from .models import RCNetConfig
-from .training import (Norm, driving_predictions, load_checkpoint, model_from_checkpoint,
-                       predict_drive, read_history, save_checkpoint, split_drives)
+from .training import (Norm, Windows, load_checkpoint, model_from_checkpoint, predict,
+                       read_history, save_checkpoint, split_drives)
+from .training.stages import FAILURE_NAMES, ensemble_members
 
 DEFAULT_MC_PASSES = 20
+SIGNALS_PREFIX = "signals_"  # the signals-only predictor's column of head c: signals_ + c
+NOW_PREFIX = "now_"  # a "now" head's column (a failure at t itself): now_ + c, signals_now_ + c
+ALARM_FAR_PER_HOUR = (1.0, 5.0, 10.0)  # false alarms per hour the alarm thresholds are set at
+PRIMARY_FAR_PER_HOUR = 5.0  # the one metrics.json applies (alarm_thresholds["heads"])
 
 
 def _heads(config: RCNetConfig) -> tuple[list[dict], list[tuple[str, str, tuple]]]:
@@ -72,11 +81,170 @@ def _slim(state: dict) -> dict:
     return {k: v for k, v in state.items() if k not in ("optimizer", "acc", "rng")}
 
 
+class _Models:
+    """The trained models of a folder, and every per-frame score column they give for the rows
+    ``start`` … n−1 of a drive (``start`` ≥ FIRST_T; each window looks only at rows before it)."""
+
+    def __init__(self, folder: Path, mc_passes: int, device):
+        self.mc_passes, self.device = mc_passes, device
+        self.driving = load_checkpoint(folder / "driving.pt", complete=True)
+        self.failure = load_checkpoint(folder / "failure.pt", complete=True)
+        signals = folder / f"{FAILURE_NAMES[False]}.pt"
+        self.signals = load_checkpoint(signals, complete=True) if signals.is_file() else None
+        self.members = [load_checkpoint(p, complete=True) for p in ensemble_members(folder)]
+        self.norm = Norm(**self.driving["norm"])
+        self.crop = self.driving["config"]["crop"]
+        self.driving_model = model_from_checkpoint(self.driving)
+        self.member_models = [model_from_checkpoint(m) for m in self.members]
+        self.fmodel = model_from_checkpoint(self.failure)
+        self.smodel = model_from_checkpoint(self.signals) if self.signals else None
+        self.heads, self.sources = _heads(self.fmodel.config)
+        self.paper = [h for h in self.heads if h["kind"] == "paper"]
+
+    @property
+    def baseline_heads(self) -> list[dict]:
+        """run.json ``baseline_heads``: the signals-only predictor's columns."""
+        if self.smodel is None:
+            return []
+        return [{**h, "column": SIGNALS_PREFIX + h["column"], "kind": "signals_only"}
+                for h in self.paper]
+
+    @property
+    def now_heads(self) -> list[dict]:
+        """run.json ``now_heads``: the columns of the heads for a failure at t itself (horizon
+        0), of the failure predictor (kind ``now``) and of the signals-only one."""
+        out = []
+        for model, prefix, kind in ((self.fmodel, "", "now"),
+                                    (self.smodel, SIGNALS_PREFIX, "signals_only_now")):
+            if model is not None and model.config.now_heads:
+                out += [{**h, "column": prefix + NOW_PREFIX + h["column"], "kind": kind,
+                         "horizon": 0} for h in self.paper]
+        return out
+
+    def _run(self, model, drive: Drive, frames, start: int, **kw) -> dict[str, np.ndarray]:
+        w = Windows([drive], None, self.norm)
+        lo = start - FIRST_T  # the window of row ``start`` begins FIRST_T rows earlier
+        fr = None if frames is None or not model.config.camera else frames[lo:]
+        return predict(model, fr, w.steer[0][lo:], w.speed[0][lo:], self.crop,
+                       device=self.device, **kw)
+
+    def columns(self, drive: Drive, frames, start: int = FIRST_T) -> dict[str, np.ndarray]:
+        n = self.norm
+        r = self._run(self.driving_model, drive, frames, start, mc_passes=self.mc_passes)
+        steer, speed = r["steer"] * n.steer_std + n.steer_mean, r["speed"] * n.speed_std + n.speed_mean
+        cols = {"steer_pred_deg": steer, "speed_pred_kmh": speed,
+                "mc_score": r["mc_steer_std"] + r["mc_speed_std"],
+                "mc_sigma_steer_deg": r["mc_steer_std"] * n.steer_std,
+                "mc_sigma_speed_kmh": r["mc_speed_std"] * n.speed_std}
+        if self.member_models:  # deep ensemble: spread of the members' predictions
+            outs = [r] + [self._run(m, drive, frames, start) for m in self.member_models]
+            cols["ensemble_score"] = (np.std([o["steer"] for o in outs], axis=0)
+                                      + np.std([o["speed"] for o in outs], axis=0))
+        f = self._run(self.fmodel, drive, frames, start)
+        for col, kind, ij in self.sources:
+            cols[col] = f["paper_prob"][:, ij[0]] if kind == "paper" else \
+                f["grid_prob"][:, ij[0], ij[1]]
+        outputs = [("", f)]
+        if self.smodel is not None:
+            outputs.append((SIGNALS_PREFIX, self._run(self.smodel, drive, None, start)))
+        for prefix, out in outputs:
+            for i, h in enumerate(self.paper):
+                if prefix:
+                    cols[prefix + h["column"]] = out["paper_prob"][:, i]
+                if "now_prob" in out:
+                    cols[prefix + NOW_PREFIX + h["column"]] = out["now_prob"][:, i]
+        return {k: np.asarray(v, np.float64) for k, v in cols.items()}
+
+
+# the learned scores of a paper threshold: method name, prefix of its column to the head's
+LEARNED_COLUMNS = (("learned", ""), ("signals_only", SIGNALS_PREFIX), ("learned_now", NOW_PREFIX),
+                   ("signals_only_now", SIGNALS_PREFIX + NOW_PREFIX))
+
+
+def learned_scores(frames: pd.DataFrame, column: str) -> dict[str, np.ndarray]:
+    """The learned scores for paper head ``column`` that a frames table has, by method name:
+    ``learned`` (the head), ``signals_only``, ``learned_now``, ``signals_only_now``."""
+    return {name: frames[prefix + column].to_numpy() for name, prefix in LEARNED_COLUMNS
+            if prefix + column in frames.columns}
+
+
+def _signal_columns(drive: Drive, start: int) -> dict:
+    sig = drive.signals.iloc[start:]
+    cols = {"drive_id": drive.drive_id, "frame": np.arange(start, len(drive)),
+            "t": sig["t"].to_numpy(np.float64), "lat": sig["lat"].to_numpy(np.float64),
+            "lon": sig["lon"].to_numpy(np.float64),
+            "steer_deg": sig["steer_deg"].to_numpy(np.float64),
+            "speed_kmh": sig["speed_kmh"].to_numpy(np.float64)}
+    cols.update({c: sig[c].to_numpy() for c in sig.columns if c.startswith("scene_")})
+    return cols
+
+
+def _score_columns(models: _Models, val: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Every threshold-free score an alarm can be raised on, for the table ``val``."""
+    from .baselines import input_baselines
+
+    out = {"mc_dropout": val["mc_score"].to_numpy()}
+    if "ensemble_score" in val.columns:
+        out["ensemble"] = val["ensemble_score"].to_numpy()
+    out.update(input_baselines(val, fps=FPS))
+    return out
+
+
+def alarm_thresholds(models: _Models, val: pd.DataFrame,
+                     fars=ALARM_FAR_PER_HOUR, primary: float = PRIMARY_FAR_PER_HOUR) -> dict:
+    """run.json ``alarm_thresholds``, chosen on ``val`` (the validation part of Dataset 2):
+    for every paper head and method, the lowest threshold with at most ``far`` false alarms per
+    hour there (``events.alarm_threshold_for_far``); None = never alarm (even the top score
+    alone gives too many). ``heads`` holds them at ``primary``, ``by_far`` at every rate."""
+    from .baselines import mc_sigma_score
+    from .events import alarm_threshold_for_far, failure_free_hours
+    from .metrics import failure_flags
+
+    segment = pd.factorize(val["drive_id"])[0]
+    shared = _score_columns(models, val)
+    by_far = {f"{far:g}": {} for far in fars}
+    hours = {}
+    for h in models.paper:
+        col, t_a, t_s = h["column"], h["t_a"], h["t_s"]
+        g = failure_flags(val["steer_deg"], val["steer_pred_deg"], val["speed_kmh"],
+                          val["speed_pred_kmh"], t_a, t_s)
+        scores = {**learned_scores(val, col), **shared,
+                  "mc_sigma": mc_sigma_score(val["mc_sigma_steer_deg"], val["mc_sigma_speed_kmh"],
+                                             t_a, t_s)}
+        hours[col] = failure_free_hours(g, FPS)
+        for far in fars:
+            chosen = {}
+            for name, s in scores.items():
+                v = alarm_threshold_for_far(s, g, segment, far, HORIZON, FPS)
+                chosen[name] = v if math.isfinite(v) else None
+            by_far[f"{far:g}"][col] = chosen
+    return {"far_per_hour": float(primary), "dataset": "2", "part": "validation",
+            "failure_free_hours": hours, "heads": by_far[f"{primary:g}"], "by_far": by_far}
+
+
+def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict, folder: Path,
+                      resize: int) -> pd.DataFrame | None:
+    """The frames table of Dataset 2's validation part (rows the failure predictor held out);
+    None for models trained before there was one."""
+    rows = (models.failure.get("validation") or {}).get("rows") or {}
+    set2 = [d for d in split_drives(drives, splits, "2") if d.drive_id in rows
+            and rows[d.drive_id][1] > rows[d.drive_id][0]]
+    if not set2:
+        return None
+    frames = load_frames(set2, resize, folder / "cache", desc="frames (Dataset 2, validation)")
+    tables = []
+    for d, fr in zip(set2, frames):
+        start = max(FIRST_T, rows[d.drive_id][0])
+        tables.append(pd.DataFrame({**_signal_columns(d, start), **models.columns(d, fr, start)}))
+    return pd.concat(tables, ignore_index=True)
+
+
 def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, run_id: str,
              source: str, mc_passes: int = DEFAULT_MC_PASSES, device: str | None = None,
              config_extra: dict | None = None, progress: Callable[[str, float], None] | None = None) -> Path:
-    """Evaluate ``<models_dir>/driving.pt`` and ``failure.pt`` on Dataset 3; write run ``run_id``
-    under ``<data_root>/runs/`` and return its folder."""
+    """Evaluate the models of ``<models_dir>`` (``driving.pt``, ``failure.pt``, and
+    ``failure-signals.pt`` and ``driving-e<k>.pt`` where trained) on Dataset 3; write run
+    ``run_id`` under ``<data_root>/runs/`` and return its folder."""
     from .runs import write_run
 
     if mc_passes < 2:
@@ -84,58 +252,127 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
     models_dir = Path(models_dir)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     tell = progress or (lambda stage, f: None)
-    driving = load_checkpoint(models_dir / "driving.pt", complete=True)
-    failure = load_checkpoint(models_dir / "failure.pt", complete=True)
+    models = _Models(models_dir, mc_passes, device)
+    cfg = models.driving["config"]
     set3 = split_drives(drives, splits, "3")
-    cfg = driving["config"]
     tell("frames of Dataset 3", 0.0)
     frames = load_frames(set3, cfg["resize"], models_dir / "cache", desc="frames (Dataset 3)")
-    tell("driving model + MC dropout", 0.2)
-    preds = driving_predictions(driving, set3, frames, mc_passes=mc_passes, device=device,
-                                desc=f"driving model + {mc_passes} MC passes")
-    tell("failure predictor", 0.6)
-    fmodel = model_from_checkpoint(failure)
-    norm = Norm(**failure["norm"])
-    fcfg = fmodel.config
-    heads, sources = _heads(fcfg)
     tables, media = [], {}
     with tempfile.TemporaryDirectory(prefix="drivefail-eval-") as tmp:
         tmp = Path(tmp)
-        for d, fr, p in zip(set3, frames, preds):
-            r = predict_drive(fmodel, d, fr, norm, failure["config"]["crop"], device=device)
-            sig = d.signals.iloc[FIRST_T:]
+        for i, (d, fr) in enumerate(zip(set3, frames)):
+            tell(f"models on Dataset 3 ({mc_passes} MC passes)", 0.1 + 0.6 * i / len(set3))
             video, vframe = _video_for(d, tmp)
             rel = f"media/{d.drive_id}.mp4"
             media[rel] = video
-            cols = {"drive_id": d.drive_id, "frame": np.arange(FIRST_T, len(d)),
-                    "t": sig["t"].to_numpy(np.float64), "lat": sig["lat"].to_numpy(np.float64),
-                    "lon": sig["lon"].to_numpy(np.float64),
-                    "steer_deg": sig["steer_deg"].to_numpy(np.float64),
-                    "steer_pred_deg": p["steer_pred_deg"].astype(np.float64),
-                    "speed_kmh": sig["speed_kmh"].to_numpy(np.float64),
-                    "speed_pred_kmh": p["speed_pred_kmh"].astype(np.float64),
-                    "mc_score": p["mc_score"].astype(np.float64)}
-            for col, kind, ij in sources:
-                prob = r["paper_prob"][:, ij[0]] if kind == "paper" else r["grid_prob"][:, ij[0], ij[1]]
-                cols[col] = prob.astype(np.float64)
-            for c in sig.columns:
-                if c.startswith("scene_"):
-                    cols[c] = sig[c].to_numpy()
+            cols = {**_signal_columns(d, FIRST_T), **models.columns(d, fr)}
             cols["video"] = rel
             cols["video_frame"] = vframe[FIRST_T:]
             tables.append(pd.DataFrame(cols))
+        tell("alarm thresholds on Dataset 2 (validation part)", 0.7)
+        val = _validation_table(models, drives, splits, models_dir, cfg["resize"])
         tell("writing the run", 0.9)
         history = read_history(models_dir)
-        for name, st in (("driving.pt", driving), ("failure.pt", failure)):
+        states = {"driving.pt": models.driving, "failure.pt": models.failure}
+        if models.signals is not None:
+            states[f"{FAILURE_NAMES[False]}.pt"] = models.signals
+        for name, st in states.items():
             save_checkpoint(tmp / name, _slim(st))
             media[f"models/{name}"] = tmp / name
+        fcfg = models.fmodel.config
         meta = {"source": source, "splits": {k: list(v) for k, v in splits.items()},
-                "config": {"preset": cfg["name"], "driving": cfg, "failure": failure["config"],
+                "config": {"preset": cfg["name"], "driving": cfg, "failure": models.failure["config"],
                            "k": K, "evaluated_from_row": FIRST_T, "device": str(device),
-                           "dataset2_labels": failure.get("labels", {}), **(config_extra or {})},
+                           "dataset2_labels": models.failure.get("labels", {}),
+                           "validation": {"driving": models.driving.get("validation"),
+                                          "failure": models.failure.get("validation")},
+                           "ensemble_members": 1 + len(models.members),
+                           **(config_extra or {})},
                 "fps": FPS, "horizon": HORIZON, "mc_passes": int(mc_passes),
-                "hazard_heads": heads, "history": history,
+                "hazard_heads": models.heads, "baseline_heads": models.baseline_heads,
+                "now_heads": models.now_heads,
+                "history": history,
                 "grid": {"t_a": list(fcfg.grid_t_a), "t_s": list(fcfg.grid_t_s)}}
+        if val is not None:
+            meta["alarm_thresholds"] = alarm_thresholds(models, val)
         path = write_run(data_root, run_id, pd.concat(tables, ignore_index=True), meta, media)
     tell("done", 1.0)
     return path
+
+
+# --- the figures of a run, and their spread over seeds ---------------------------------------------
+
+SUMMARY_BUDGETS = (0.10, 0.25, 0.40)
+
+
+def run_summary(run, budgets=SUMMARY_BUDGETS) -> dict:
+    """A run's headline figures from its ``frames.parquet`` with the public API: MAE, and per
+    paper threshold the failure rate and the share of failures (``reduction``) and of fresh
+    onsets (``onset_reduction``) removed at ``budgets`` by the learned predictor, the
+    signals-only one, MC dropout, the ensemble (where the run has them) and the steering rate."""
+    from .baselines import consecutive_segments, steer_rate
+    from .events import onset_reduction
+    from .metrics import failure_flags, failure_reduction, mae
+
+    f = run.frames
+    a, ap = f["steer_deg"].to_numpy(), f["steer_pred_deg"].to_numpy()
+    s, sp = f["speed_kmh"].to_numpy(), f["speed_pred_kmh"].to_numpy()
+    segment = pd.factorize(f["drive_id"])[0]
+    shared = {"mc_dropout": f["mc_score"].to_numpy(),
+              "steer_rate": steer_rate(a, consecutive_segments(f))}
+    if "ensemble_score" in f.columns:
+        shared["ensemble"] = f["ensemble_score"].to_numpy()
+    keys = [f"{b:g}" for b in budgets]
+    out = {"run_id": run.run_id, "mae": {"steer_deg": mae(a, ap), "speed_kmh": mae(s, sp)},
+           "thresholds": []}
+    for h in (h for h in run.hazard_heads if h["kind"] == "paper"):
+        g = failure_flags(a, ap, s, sp, h["t_a"], h["t_s"])
+        scores = {**learned_scores(f, h["column"]), **shared}
+        out["thresholds"].append({
+            "t_a": h["t_a"], "t_s": h["t_s"], "column": h["column"], "failure_rate": g.mean(),
+            "reduction": {m: dict(zip(keys, map(float, failure_reduction(v, g, list(budgets)))))
+                          for m, v in scores.items()},
+            "onset_reduction": {m: dict(zip(keys, map(float, onset_reduction(
+                v, g, list(budgets), segment)))) for m, v in scores.items()}})
+    return out
+
+
+def seed_summary(runs) -> dict:
+    """Mean, std (n − 1), min and max over runs (one per seed) of :func:`run_summary`'s figures,
+    and each run's own; ``runs``: run folders or ``Run`` objects."""
+    from .runs import open_run
+
+    each = [run_summary(r if hasattr(r, "frames") else open_run(r)) for r in runs]
+
+    def spread(values):  # over the seeds where it is defined (a threshold may have no failure)
+        v = np.asarray(values, np.float64)
+        v = v[np.isfinite(v)]
+        if not len(v):
+            return {"mean": None, "std": None, "min": None, "max": None}
+        return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
+                "min": float(v.min()), "max": float(v.max())}
+
+    first = each[0]
+    thresholds = []
+    for i, th in enumerate(first["thresholds"]):
+        entry = {k: th[k] for k in ("t_a", "t_s", "column")}
+        entry["failure_rate"] = spread([e["thresholds"][i]["failure_rate"] for e in each])
+        for key in ("reduction", "onset_reduction"):
+            entry[key] = {m: {b: spread([e["thresholds"][i][key][m][b] for e in each])
+                              for b in by_budget} for m, by_budget in th[key].items()
+                          if all(m in e["thresholds"][i][key] for e in each)}
+        thresholds.append(entry)
+    return _json_safe({"n_seeds": len(each), "runs": [e["run_id"] for e in each],
+                       "mae": {k: spread([e["mae"][k] for e in each]) for k in first["mae"]},
+                       "thresholds": thresholds, "per_run": each})
+
+
+def _json_safe(obj):
+    """NaN and infinities → None, numpy scalars → floats (strict JSON)."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj

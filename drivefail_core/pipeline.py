@@ -1,5 +1,6 @@
-"""The demo, end to end and offline: generate the embedded dataset, train the driving model and
-the failure predictor (``cpu`` preset), evaluate on Dataset 3, write the run ``demo``.
+"""The demo, end to end and offline: generate the embedded dataset, train the driving model (and
+the ensemble members the preset asks for), the failure predictor and its signals-only ablation
+(``cpu`` preset), evaluate on Dataset 3, write the run ``demo``.
 
 Idempotent: each step is skipped when its output exists, is complete and was made from the
 current input (a stamp chain: dataset → models → run); ``force=True`` rebuilds everything.
@@ -22,10 +23,11 @@ from .errors import DrivefailError, IncompleteError, NotFoundError
 RUN_ID = "demo"
 DEMO_DATASET = {"drives": 6, "minutes": 10.0, "seed": 0}  # ≈ 14,400 frames at 4 Hz
 DEMO_PRESET = "cpu"
-DEMO_MC_PASSES = 10
+DEMO_MC_PASSES = 20
 STAMP = ".drivefail-demo.json"
 # share of the total time each stage takes on a laptop CPU: drives the overall progress bar
-STAGES = (("generate", 0.25), ("driving", 0.3), ("failure", 0.3), ("evaluate", 0.15))
+STAGES = (("generate", 0.1), ("driving", 0.25), ("ensemble", 0.3), ("failure", 0.15),
+          ("signals", 0.05), ("evaluate", 0.15))
 
 Progress = Callable[[str, float], None]
 
@@ -126,10 +128,23 @@ def _dataset(root: Path, force: bool, st: _Stages) -> dict:
     return {**stamp, "drives": drives, "splits": splits}
 
 
-def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
-    from .training import load_checkpoint, train_driving, train_failure
+def _models_want(dataset_stamp: str, seed: int) -> dict:
+    """What the demo's models are made from: the dataset, every setting of the preset, the seed."""
+    from dataclasses import asdict
 
-    want = {"dataset": ds["stamp"], "preset": str(DEMO_PRESET), "seed": seed}
+    from .training import get_preset
+
+    return {"dataset": dataset_stamp, "preset": _stamp_of(asdict(get_preset(DEMO_PRESET))),
+            "seed": seed}
+
+
+def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
+    from functools import partial
+
+    from .training import (ensemble_names, get_preset, load_checkpoint, train_driving,
+                           train_failure)
+
+    want = _models_want(ds["stamp"], seed)
     have = _read_stamp(folder) or {}
     if force or {k: have.get(k) for k in want} != want:
         shutil.rmtree(folder, ignore_errors=True)  # stale: made from another dataset/preset
@@ -144,17 +159,29 @@ def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
         except DrivefailError as e:
             raise _damaged(e) from e
 
-    for stage, name, fn in (("driving", "driving.pt", train_driving),
-                            ("failure", "failure.pt", train_failure)):
-        label = "training the driving model (Dataset 1)" if stage == "driving" else \
-            "training the failure predictor (Dataset 2)"
+    members = ensemble_names(get_preset(DEMO_PRESET).ensemble)
+    jobs = [("driving", "driving.pt", train_driving, "training the driving model (Dataset 1)")]
+    jobs += [("ensemble", f"{name}.pt", partial(train_driving, member=k),
+              f"training ensemble member {k} of {len(members) - 1} (Dataset 1)")
+             for k, name in enumerate(members) if k]
+    jobs += [("failure", "failure.pt", train_failure,
+              "training the failure predictor (Dataset 2)"),
+             ("signals", "failure-signals.pt", partial(train_failure, camera=False),
+              "training the signals-only failure predictor (Dataset 2)")]
+    n_ensemble = len(members) - 1
+    for i, (stage, name, fn, label) in enumerate(jobs):
+        k = i - 1 if stage == "ensemble" else 0  # ensemble members share their stage's bar
+
+        def tell(f, s=stage, lab=label, k=k):
+            st(s, lab, (k + f) / n_ensemble if s == "ensemble" else f)
+
         if done(name):
             st.say(f"{stage}: {folder / name} is complete, skipped")
         else:
             st.say(label)
             fn(ds["drives"], ds["splits"], folder, preset=DEMO_PRESET, seed=seed, resume=True,
-               progress=lambda f, s=stage, lab=label: st(s, lab, f))
-        st(stage, label, 1.0)
+               progress=tell)
+        tell(1.0)
     stamp = _stamp_of([want, (folder / "history.json").read_text()])
     _write_stamp(folder, {**want, "complete": True, "stamp": stamp})
     return stamp

@@ -1,81 +1,44 @@
-"""Models: torchvision-compatible ResNet state dicts, RCNet shapes, the monotone grid head."""
+"""Models: torchvision-compatible ResNet state dicts, RCNet shapes, the monotone grid head, the
+options beyond the paper (signal features, the signals-only ablation) and causality."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
 from drivefail_core.errors import DrivefailError
-from drivefail_core.models import (GRID_T_A, GRID_T_S, PAPER_THRESHOLDS, RCNet, hazard_probabilities,
-                                   load_torchvision_weights, monotone_grid, resnet18, resnet34,
-                                   small_resnet)
+from drivefail_core.models import (GRID_T_A, GRID_T_S, PAPER_THRESHOLDS, RCNet, RCNetConfig,
+                                   hazard_probabilities, load_torchvision_weights, monotone_grid,
+                                   resnet18, resnet34, small_resnet)
+from drivefail_core.training import predict, sigmoid64
 
-# torchvision.models.resnet34().state_dict().keys(), in order (torchvision is not installable
-# here, so the list is written out: it is what a downloaded resnet34-b627a593.pth contains).
-TORCHVISION_RESNET34_KEYS = """
-    conv1.weight bn1.weight bn1.bias bn1.running_mean bn1.running_var bn1.num_batches_tracked
-    layer1.0.conv1.weight layer1.0.bn1.weight layer1.0.bn1.bias layer1.0.bn1.running_mean
-    layer1.0.bn1.running_var layer1.0.bn1.num_batches_tracked layer1.0.conv2.weight
-    layer1.0.bn2.weight layer1.0.bn2.bias layer1.0.bn2.running_mean layer1.0.bn2.running_var
-    layer1.0.bn2.num_batches_tracked layer1.1.conv1.weight layer1.1.bn1.weight layer1.1.bn1.bias
-    layer1.1.bn1.running_mean layer1.1.bn1.running_var layer1.1.bn1.num_batches_tracked
-    layer1.1.conv2.weight layer1.1.bn2.weight layer1.1.bn2.bias layer1.1.bn2.running_mean
-    layer1.1.bn2.running_var layer1.1.bn2.num_batches_tracked layer1.2.conv1.weight
-    layer1.2.bn1.weight layer1.2.bn1.bias layer1.2.bn1.running_mean layer1.2.bn1.running_var
-    layer1.2.bn1.num_batches_tracked layer1.2.conv2.weight layer1.2.bn2.weight layer1.2.bn2.bias
-    layer1.2.bn2.running_mean layer1.2.bn2.running_var layer1.2.bn2.num_batches_tracked
-    layer2.0.conv1.weight layer2.0.bn1.weight layer2.0.bn1.bias layer2.0.bn1.running_mean
-    layer2.0.bn1.running_var layer2.0.bn1.num_batches_tracked layer2.0.conv2.weight
-    layer2.0.bn2.weight layer2.0.bn2.bias layer2.0.bn2.running_mean layer2.0.bn2.running_var
-    layer2.0.bn2.num_batches_tracked layer2.0.downsample.0.weight layer2.0.downsample.1.weight
-    layer2.0.downsample.1.bias layer2.0.downsample.1.running_mean
-    layer2.0.downsample.1.running_var layer2.0.downsample.1.num_batches_tracked
-    layer2.1.conv1.weight layer2.1.bn1.weight layer2.1.bn1.bias layer2.1.bn1.running_mean
-    layer2.1.bn1.running_var layer2.1.bn1.num_batches_tracked layer2.1.conv2.weight
-    layer2.1.bn2.weight layer2.1.bn2.bias layer2.1.bn2.running_mean layer2.1.bn2.running_var
-    layer2.1.bn2.num_batches_tracked layer2.2.conv1.weight layer2.2.bn1.weight layer2.2.bn1.bias
-    layer2.2.bn1.running_mean layer2.2.bn1.running_var layer2.2.bn1.num_batches_tracked
-    layer2.2.conv2.weight layer2.2.bn2.weight layer2.2.bn2.bias layer2.2.bn2.running_mean
-    layer2.2.bn2.running_var layer2.2.bn2.num_batches_tracked layer2.3.conv1.weight
-    layer2.3.bn1.weight layer2.3.bn1.bias layer2.3.bn1.running_mean layer2.3.bn1.running_var
-    layer2.3.bn1.num_batches_tracked layer2.3.conv2.weight layer2.3.bn2.weight layer2.3.bn2.bias
-    layer2.3.bn2.running_mean layer2.3.bn2.running_var layer2.3.bn2.num_batches_tracked
-    layer3.0.conv1.weight layer3.0.bn1.weight layer3.0.bn1.bias layer3.0.bn1.running_mean
-    layer3.0.bn1.running_var layer3.0.bn1.num_batches_tracked layer3.0.conv2.weight
-    layer3.0.bn2.weight layer3.0.bn2.bias layer3.0.bn2.running_mean layer3.0.bn2.running_var
-    layer3.0.bn2.num_batches_tracked layer3.0.downsample.0.weight layer3.0.downsample.1.weight
-    layer3.0.downsample.1.bias layer3.0.downsample.1.running_mean
-    layer3.0.downsample.1.running_var layer3.0.downsample.1.num_batches_tracked
-    layer3.1.conv1.weight layer3.1.bn1.weight layer3.1.bn1.bias layer3.1.bn1.running_mean
-    layer3.1.bn1.running_var layer3.1.bn1.num_batches_tracked layer3.1.conv2.weight
-    layer3.1.bn2.weight layer3.1.bn2.bias layer3.1.bn2.running_mean layer3.1.bn2.running_var
-    layer3.1.bn2.num_batches_tracked layer3.2.conv1.weight layer3.2.bn1.weight layer3.2.bn1.bias
-    layer3.2.bn1.running_mean layer3.2.bn1.running_var layer3.2.bn1.num_batches_tracked
-    layer3.2.conv2.weight layer3.2.bn2.weight layer3.2.bn2.bias layer3.2.bn2.running_mean
-    layer3.2.bn2.running_var layer3.2.bn2.num_batches_tracked layer3.3.conv1.weight
-    layer3.3.bn1.weight layer3.3.bn1.bias layer3.3.bn1.running_mean layer3.3.bn1.running_var
-    layer3.3.bn1.num_batches_tracked layer3.3.conv2.weight layer3.3.bn2.weight layer3.3.bn2.bias
-    layer3.3.bn2.running_mean layer3.3.bn2.running_var layer3.3.bn2.num_batches_tracked
-    layer3.4.conv1.weight layer3.4.bn1.weight layer3.4.bn1.bias layer3.4.bn1.running_mean
-    layer3.4.bn1.running_var layer3.4.bn1.num_batches_tracked layer3.4.conv2.weight
-    layer3.4.bn2.weight layer3.4.bn2.bias layer3.4.bn2.running_mean layer3.4.bn2.running_var
-    layer3.4.bn2.num_batches_tracked layer3.5.conv1.weight layer3.5.bn1.weight layer3.5.bn1.bias
-    layer3.5.bn1.running_mean layer3.5.bn1.running_var layer3.5.bn1.num_batches_tracked
-    layer3.5.conv2.weight layer3.5.bn2.weight layer3.5.bn2.bias layer3.5.bn2.running_mean
-    layer3.5.bn2.running_var layer3.5.bn2.num_batches_tracked layer4.0.conv1.weight
-    layer4.0.bn1.weight layer4.0.bn1.bias layer4.0.bn1.running_mean layer4.0.bn1.running_var
-    layer4.0.bn1.num_batches_tracked layer4.0.conv2.weight layer4.0.bn2.weight layer4.0.bn2.bias
-    layer4.0.bn2.running_mean layer4.0.bn2.running_var layer4.0.bn2.num_batches_tracked
-    layer4.0.downsample.0.weight layer4.0.downsample.1.weight layer4.0.downsample.1.bias
-    layer4.0.downsample.1.running_mean layer4.0.downsample.1.running_var
-    layer4.0.downsample.1.num_batches_tracked layer4.1.conv1.weight layer4.1.bn1.weight
-    layer4.1.bn1.bias layer4.1.bn1.running_mean layer4.1.bn1.running_var
-    layer4.1.bn1.num_batches_tracked layer4.1.conv2.weight layer4.1.bn2.weight layer4.1.bn2.bias
-    layer4.1.bn2.running_mean layer4.1.bn2.running_var layer4.1.bn2.num_batches_tracked
-    layer4.2.conv1.weight layer4.2.bn1.weight layer4.2.bn1.bias layer4.2.bn1.running_mean
-    layer4.2.bn1.running_var layer4.2.bn1.num_batches_tracked layer4.2.conv2.weight
-    layer4.2.bn2.weight layer4.2.bn2.bias layer4.2.bn2.running_mean layer4.2.bn2.running_var
-    layer4.2.bn2.num_batches_tracked fc.weight fc.bias
-""".split()
+def torchvision_resnet_keys(layers=(3, 4, 6, 3)) -> list[str]:
+    """``torchvision.models.resnet34().state_dict().keys()`` in order (what a downloaded
+    resnet34-b627a593.pth contains), written from torchvision's naming since torchvision is not
+    installable here: the stem, then per BasicBlock conv1, bn1, conv2, bn2 and, in the first
+    block of layers 2-4, a downsample (1×1 conv + BN), then fc."""
+    def bn(p):
+        return [f"{p}.{k}" for k in ("weight", "bias", "running_mean", "running_var",
+                                     "num_batches_tracked")]
+    keys = ["conv1.weight", *bn("bn1")]
+    for i, blocks in enumerate(layers, start=1):
+        for j in range(blocks):
+            p = f"layer{i}.{j}"
+            keys += [f"{p}.conv1.weight", *bn(f"{p}.bn1"), f"{p}.conv2.weight", *bn(f"{p}.bn2")]
+            if j == 0 and i > 1:
+                keys += [f"{p}.downsample.0.weight", *bn(f"{p}.downsample.1")]
+    return keys + ["fc.weight", "fc.bias"]
+
+
+TORCHVISION_RESNET34_KEYS = torchvision_resnet_keys()
+# spot checks of the list against torchvision's printed state dict
+assert TORCHVISION_RESNET34_KEYS[:8] == [
+    "conv1.weight", "bn1.weight", "bn1.bias", "bn1.running_mean", "bn1.running_var",
+    "bn1.num_batches_tracked", "layer1.0.conv1.weight", "layer1.0.bn1.weight"]
+assert TORCHVISION_RESNET34_KEYS[TORCHVISION_RESNET34_KEYS.index("layer2.0.bn2.num_batches_tracked")
+                                 + 1] == "layer2.0.downsample.0.weight"
+assert TORCHVISION_RESNET34_KEYS[-4:] == ["layer4.2.bn2.running_var",
+                                          "layer4.2.bn2.num_batches_tracked", "fc.weight", "fc.bias"]
 
 
 def test_resnet34_keys_match_torchvision_exactly():
@@ -180,3 +143,75 @@ def test_dropout_only_after_the_encoder():
     model = RCNet("small", "driving")
     assert not any(isinstance(m, torch.nn.Dropout) for m in model.encoder.modules())
     assert len(model.dropout_modules()) >= 3
+
+
+# --- options beyond the paper: signal features, the signals-only ablation; causality -------------
+
+
+def test_rates_features_show_small_steps_beside_large_turns():
+    from drivefail_core.models.rcnet import SignalFeatures
+
+    f = SignalFeatures("rates", mean=0.0, std=200.0, value_unit=10.0, step_unit=1.0)
+    deg = torch.tensor([[300.0, 302.0, 302.0, 0.0]])
+    x = f(deg / 200.0)
+    assert x.shape == (1, 4, 3)
+    torch.testing.assert_close(x[0, :, 0], deg[0] / 200.0)  # the paper's input is kept
+    step = x[0, :, 2]
+    assert step[0] == 0 and step[2] == 0  # no step before the first sample, none when constant
+    assert step[1] == pytest.approx(float(torch.asinh(torch.tensor(2.0))))  # 2° is ≈ 1.44, not 0.01
+    assert SignalFeatures("plain", 0.0, 1.0, 1.0, 1.0)(deg).shape == (1, 4, 1)
+
+
+def test_signals_only_model_has_no_camera_branch_and_needs_no_frames():
+    torch.manual_seed(0)
+    model = RCNet(RCNetConfig(task="failure", camera=False, signal_features="rates",
+                              signal_norm=(0.0, 50.0, 30.0, 10.0))).eval()
+    names = list(model.state_dict())
+    assert not any(n.startswith(("encoder", "visual_fc", "lstm_visual")) for n in names)
+    assert model.lstm_steer.input_size == 3
+    out = model(None, None, torch.randn(5, 4), torch.randn(5, 4))
+    assert out["paper_logits"].shape == (5, len(PAPER_THRESHOLDS), 2)
+    with pytest.raises(ValueError, match="signal_features"):
+        RCNetConfig(signal_features="log")
+    now = RCNet(RCNetConfig(task="failure", camera=False, now_heads=True)).eval()
+    out = now(None, None, torch.randn(5, 4), torch.randn(5, 4))
+    assert out["now_logits"].shape == out["paper_logits"].shape
+    assert "now_heads.0.0.weight" not in now.trunk_state_dict()
+
+
+def test_probabilities_keep_the_order_of_large_logits():
+    p = sigmoid64(np.array([17.0, 20.0, 30.0, -30.0]))
+    assert p.dtype == np.float64 and len(np.unique(p)) == 4 and (np.diff(p[:3]) > 0).all()
+    assert torch.sigmoid(torch.tensor([17.0, 20.0])).unique().numel() == 1  # float32 ties them
+
+
+CAUSAL_MODELS = {
+    "driving (camera)": RCNetConfig(task="driving", residual=True),
+    "failure (camera, rates, now heads)": RCNetConfig(task="failure", signal_features="rates",
+                                                      signal_norm=(0.0, 30.0, 30.0, 10.0),
+                                                      now_heads=True),
+    "failure (signals only, rates)": RCNetConfig(task="failure", camera=False,
+                                                 signal_features="rates",
+                                                 signal_norm=(0.0, 30.0, 30.0, 10.0)),
+    "failure (signals only, plain)": RCNetConfig(task="failure", camera=False),
+}
+
+
+@pytest.mark.parametrize("name", list(CAUSAL_MODELS))
+def test_outputs_at_t_do_not_depend_on_anything_after_t(name):
+    """Frames after t and signals from t on (the target) may change: every output at t stays."""
+    torch.manual_seed(0)
+    model = RCNet(CAUSAL_MODELS[name]).eval()
+    rng = np.random.default_rng(0)
+    n, t = 40, 21  # row t is window index t − 4; chunks of 8 windows cross it
+    frames = rng.integers(0, 256, (n, 3, 32, 32), dtype=np.uint8)
+    steer, speed = rng.normal(size=n).astype(np.float32), rng.normal(size=n).astype(np.float32)
+    before = predict(model, frames, steer, speed, 32, chunk=8)
+    frames2, steer2, speed2 = frames.copy(), steer.copy(), speed.copy()
+    frames2[t + 1:] = 255 - frames2[t + 1:]
+    steer2[t:] += 3.0
+    speed2[t:] -= 2.0
+    after = predict(model, frames2, steer2, speed2, 32, chunk=8)
+    for key, v in before.items():
+        np.testing.assert_array_equal(v[:t - 4 + 1], after[key][:t - 4 + 1], err_msg=key)
+        assert not np.array_equal(v[t - 4 + 1:], after[key][t - 4 + 1:]), key  # it does see t + 1

@@ -9,7 +9,7 @@ import pytest
 
 from drivefail_core import cli, pipeline, training
 from drivefail_core.evaluation import evaluate
-from drivefail_core.runs import compute_metrics, hazard_column, open_run
+from drivefail_core.runs import compute_metrics, hazard_column, list_runs, open_run
 from drivefail_core.sources import load_dataset
 
 from test_training import make_tiny_dataset, tiny_preset
@@ -20,8 +20,11 @@ def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("e2e")
     ds = make_tiny_dataset(root / "ds", n_drives=3, n=48)
     drives, splits = load_dataset(ds)
-    training.train_driving(drives, splits, root / "models", preset=tiny_preset())
-    training.train_failure(drives, splits, root / "models", preset=tiny_preset())
+    for member in (0, 1):  # an ensemble of two driving models
+        training.train_driving(drives, splits, root / "models", preset=tiny_preset(), member=member)
+    preset = training.get_preset(tiny_preset(), now_heads=True, failure_signals="rates")
+    for camera in (True, False):
+        training.train_failure(drives, splits, root / "models", preset=preset, camera=camera)
     return root, ds, drives, splits
 
 
@@ -63,6 +66,62 @@ def test_evaluation_writes_a_complete_run(trained):
     img = run.read_frames(d3.drive_id, f["video_frame"].to_numpy()[:3])
     assert img.shape[0] == 3 and img.dtype == np.uint8
     assert (path / "models" / "driving.pt").is_file()
+    assert (path / "models" / "failure-signals.pt").is_file()
+
+
+def test_evaluation_writes_the_baselines_and_alarm_thresholds(trained):
+    from drivefail_core.events import alarm_threshold_for_far
+    from drivefail_core.metrics import failure_flags
+
+    root, ds, drives, splits = trained
+    evaluate(drives, splits, root / "models", root / "data", run_id="base", source=str(ds),
+             mc_passes=3)
+    run = open_run("base", data_root=root / "data")
+    f, meta = run.frames, run.meta
+    paper = [h for h in meta["hazard_heads"] if h["kind"] == "paper"]
+    # the signals-only predictor: one column per paper head, listed in baseline_heads
+    assert meta["baseline_heads"] == [{**h, "column": "signals_" + h["column"],
+                                       "kind": "signals_only"} for h in paper]
+    for h in meta["baseline_heads"]:
+        assert ((f[h["column"]] >= 0) & (f[h["column"]] <= 1)).all()
+        assert not np.allclose(f[h["column"]], f[h["column"].removeprefix("signals_")])
+    # the heads for a failure at t itself, of both predictors
+    assert [h["column"] for h in meta["now_heads"]] == (
+        ["now_" + h["column"] for h in paper] + ["signals_now_" + h["column"] for h in paper])
+    assert {h["kind"] for h in meta["now_heads"]} == {"now", "signals_only_now"}
+    for h in meta["now_heads"]:
+        assert h["horizon"] == 0 and ((f[h["column"]] >= 0) & (f[h["column"]] <= 1)).all()
+    # MC dropout per channel (deg, km/h), and the ensemble's spread
+    for c in ("mc_sigma_steer_deg", "mc_sigma_speed_kmh", "ensemble_score"):
+        assert (f[c] > 0).all(), c
+    norm = training.load_checkpoint(root / "models" / "driving.pt")["norm"]
+    np.testing.assert_allclose(f["mc_score"], f["mc_sigma_steer_deg"] / norm["steer_std"]
+                               + f["mc_sigma_speed_kmh"] / norm["speed_std"], rtol=1e-5)
+    assert meta["config"]["ensemble_members"] == 2
+    # alarm thresholds: chosen on the validation part of Dataset 2, at 1, 5 and 10 per hour
+    alarms = meta["alarm_thresholds"]
+    assert alarms["dataset"] == "2" and alarms["part"] == "validation"
+    assert set(alarms["by_far"]) == {"1", "5", "10"} and alarms["heads"] == alarms["by_far"]["5"]
+    for h in paper:
+        chosen = alarms["by_far"]["10"][h["column"]]
+        assert {"learned", "signals_only", "learned_now", "signals_only_now", "mc_dropout",
+                "ensemble", "steer_rate"} <= set(chosen)
+    # … and reproduce from the validation rows the failure predictor recorded
+    fail = training.load_checkpoint(root / "models" / "failure.pt")
+    d2 = drives[splits["2"][0]]
+    v0, v1 = fail["validation"]["rows"][d2.drive_id]
+    assert v1 == len(d2) and v0 > len(d2) * 0.7
+    from drivefail_core.evaluation import _Models, _validation_table
+
+    models = _Models(root / "models", 3, "cpu")
+    val = _validation_table(models, drives, splits, root / "models", 20)
+    assert len(val) == v1 - v0 and (val["frame"].to_numpy() == np.arange(v0, v1)).all()
+    col = paper[0]["column"]
+    g = failure_flags(val["steer_deg"], val["steer_pred_deg"], val["speed_kmh"],
+                      val["speed_pred_kmh"], paper[0]["t_a"], paper[0]["t_s"])
+    want = alarm_threshold_for_far(val[col].to_numpy(), g, val["drive_id"].to_numpy(), 1.0)
+    got = alarms["by_far"]["1"][col]["learned"]
+    assert (got is None and not np.isfinite(want)) or got == pytest.approx(want)
 
 
 def test_build_demo_is_idempotent_and_force_rebuilds(tmp_path, monkeypatch):
@@ -103,7 +162,7 @@ def test_build_demo_does_not_retrain_over_a_damaged_checkpoint(tmp_path):
 
     folder = tmp_path / "demo-models"
     folder.mkdir()
-    want = {"dataset": "abc", "preset": str(pipeline.DEMO_PRESET), "seed": 0}
+    want = pipeline._models_want("abc", 0)
     pipeline._write_stamp(folder, {**want, "complete": True})
     (folder / "driving.pt").write_bytes(b"damaged")
     ds = {"stamp": "abc", "drives": {}, "splits": {}}
@@ -124,3 +183,25 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     # a user error is one line, exit 1
     assert cli.main(["evaluate", str(ds), "--models", str(tmp_path / "nothing")]) == 1
     assert "checkpoint not found" in capsys.readouterr().err
+
+
+def test_cli_seeds_train_and_evaluate_each_seed_and_summarise(tmp_path, capsys):
+    ds = make_tiny_dataset(tmp_path / "ds", n_drives=3, n=40)
+    assert cli.main(["train", str(ds), "--out", str(tmp_path / "m"), "--epochs", "1",
+                     "--seeds", "2", "--seed", "5"]) == 0
+    seeds = [training.load_checkpoint(tmp_path / f"m-s{k}" / "driving.pt")["config"]["seed"]
+             for k in (0, 1)]
+    assert seeds == [5, 6] and (tmp_path / "m-s1" / "failure-signals.pt").is_file()
+    data = tmp_path / "data"
+    assert cli.main(["--data-root", str(data), "evaluate", str(ds), "--models",
+                     str(tmp_path / "m"), "--run-id", "x", "--mc-passes", "2",
+                     "--seeds", "2"]) == 0
+    assert "2 seeds" in capsys.readouterr().out
+    summary = json.loads((data / "runs" / "x-seeds.json").read_text())
+    assert summary["runs"] == ["x-s0", "x-s1"] and summary["n_seeds"] == 2
+    th = summary["thresholds"][0]
+    each = [r["thresholds"][0]["reduction"]["learned"]["0.25"] for r in summary["per_run"]]
+    s = th["reduction"]["learned"]["0.25"]
+    assert s["mean"] == pytest.approx(np.mean(each)) and s["min"] == min(each)
+    assert {"learned", "signals_only", "mc_dropout", "steer_rate"} <= set(th["onset_reduction"])
+    assert [r.run_id for r in list_runs(data)] and {r.run_id for r in list_runs(data)} == {"x-s0", "x-s1"}

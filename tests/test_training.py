@@ -71,10 +71,15 @@ def _train(tiny: Path, out: Path, **kw) -> dict:
     return training.load_checkpoint(out / "driving.pt")
 
 
-def test_batches_share_frames_and_match_the_naive_layout(tiny):
+def _first_drive(tiny: Path, dataset: str):
+    """The first drive of Dataset ``dataset`` and its frames at 20 px."""
     drives, splits = load_dataset(tiny)
-    d = drives[splits["1"][0]]
-    frames = training.drive_frames(d, 20, None)
+    d = drives[splits[dataset][0]]
+    return d, training.drive_frames(d, 20, None)
+
+
+def test_batches_share_frames_and_match_the_naive_layout(tiny):
+    d, frames = _first_drive(tiny, "1")
     data = Windows([d], [frames], training.Norm.fit([d]))
     runs = [(0, 4, 8), (0, 30, 5)]
     shared = data.batch(runs, 16, train=False)
@@ -108,13 +113,14 @@ def test_killed_and_resumed_training_ends_with_the_same_weights(tiny, tmp_path):
         pass
 
     def kill(step):
-        if step == 5:  # after the step-3 checkpoint, mid-epoch
+        if step == 7:  # in epoch 2 (4 steps each), after the step-6 checkpoint
             raise Killed
 
     with pytest.raises(Killed):
         _train(tiny, tmp_path / "killed", on_step=kill)
     partial = training.load_checkpoint(tmp_path / "killed" / "driving.pt")
-    assert not partial["complete"] and partial["global_step"] == 3
+    assert not partial["complete"] and partial["global_step"] == 6
+    assert partial["step_in_epoch"] == 2 and partial["best"]["epoch"] == 1  # mid-epoch
     resumed = _train(tiny, tmp_path / "killed", resume=True)
     assert resumed["complete"] and resumed["global_step"] == whole["global_step"]
     for k, v in whole["model"].items():
@@ -221,7 +227,8 @@ def test_ddp_two_cpu_processes_over_gloo(tiny, tmp_path):
     assert all(torch.equal(v, r1[k]) for k, v in r0.items())
     # each rank took half of the batches: the history counts both ranks' samples
     drives, splits = load_dataset(tiny)
-    n_windows = sum(len(drives[i]) - K for i in splits["1"])
+    spans, _ = training.validation_split([len(drives[i]) for i in splits["1"]])
+    n_windows = sum(b - a for a, b in spans)
     assert 0.5 * n_windows <= state["history"][0]["samples"] <= n_windows
 
 
@@ -246,6 +253,9 @@ def test_failure_labels_are_the_paper_horizon_of_the_failures(tiny):
     from drivefail_core.models import GRID_T_A, GRID_T_S
     np.testing.assert_array_equal(lab["grid"][:, GRID_T_A.index(5.0), GRID_T_S.index(2.0)],
                                   lab["paper"][:, 0])
+    # the "now" labels: the failure at t itself
+    np.testing.assert_array_equal(lab["now"][K:, 0], failure_flags(a, pred_a, s, pred_s, 5, 2))
+    assert lab["now"][K:, 0].sum() == 2 and not lab["now"][:K].any()
 
 
 def test_cli_pretrained_weights_reach_the_encoder(tiny, tmp_path):
@@ -264,3 +274,101 @@ def test_cli_pretrained_weights_reach_the_encoder(tiny, tmp_path):
     assert (w - 0.01).abs().max() < 0.05  # started from the given weights (1 epoch moved it little)
     assert cli.main(["train", str(tiny), "--out", str(out), "--pretrained",
                      str(tmp_path / "nope.pth")]) == 1
+
+
+# --- validation, early stopping, the failure predictors' options ----------------------------------
+
+def test_validation_part_shares_no_row_with_training():
+    from drivefail_core.constants import HORIZON
+
+    lengths = [48, 200, 2401]
+    train, val = training.validation_split(lengths)
+    for n, (a, b), (v0, v1) in zip(lengths, train, val):
+        assert v1 == n and a == K and v1 - v0 == int(np.ceil(0.15 * (n - K)))
+        # a training window t reads rows t-4 … t-1 and its label rows t … t+8; a validation
+        # window v reads rows v-4 … v
+        assert (b - 1) + HORIZON < v0 - K
+        assert b == v0 - training.VAL_GAP
+    assert training.validation_split([48], 0.0) == ([(K, 48)], [(48, 48)])
+
+
+def test_early_stopping_keeps_the_best_epoch(tiny, tmp_path):
+    drives, splits = load_dataset(tiny)
+    preset = get_preset(tiny_preset(), epochs=6, patience=1, lr=3e-2)  # a large step overfits
+    training.train_driving(drives, splits, tmp_path, preset=preset)
+    state = training.load_checkpoint(tmp_path / "driving.pt", complete=True)
+    hist = state["history"]
+    assert all("val_loss" in h for h in hist)
+    best = min(range(len(hist)), key=lambda i: hist[i]["val_loss"])
+    assert state["best"]["epoch"] == best + 1 and "model" not in state["best"]
+    assert len(hist) == min(6, best + 2)  # stopped one epoch after the best (patience 1)
+    # the checkpoint holds the best epoch's weights: its validation loss is the best one
+    model = training.model_from_checkpoint(state)
+    train = [drives[i] for i in splits["1"]]
+    _, val_spans = training.validation_split([len(d) for d in train])
+    data = Windows(train, [training.drive_frames(d, 20, None) for d in train],
+                   training.Norm(**state["norm"]), spans=val_spans)
+    got = training.validation_loss(model, data, training.driving_loss, 16, "cpu")["val_loss"]
+    assert got == pytest.approx(hist[best]["val_loss"], rel=1e-5)
+    saved = json.loads((tmp_path / "history.json").read_text())["driving"]
+    assert saved["best_epoch"] == best + 1
+
+
+def test_failure_predictors_camera_frozen_and_signals_only(tiny, tmp_path):
+    drives, splits = load_dataset(tiny)
+    preset = get_preset(tiny_preset(), failure_signals="rates", pos_weight=True,
+                        frozen_encoder=True, feature_crops=2, failure_epochs=2)
+    training.train_driving(drives, splits, tmp_path, preset=preset)
+    training.train_failure(drives, splits, tmp_path, preset=preset)
+    training.train_failure(drives, splits, tmp_path, preset=preset, camera=False)
+    driving = training.load_checkpoint(tmp_path / "driving.pt")
+    fail = training.load_checkpoint(tmp_path / "failure.pt", complete=True)
+    sig = training.load_checkpoint(tmp_path / "failure-signals.pt", complete=True)
+    cfg = training.model_from_checkpoint(fail).config
+    assert cfg.signal_features == "rates" and cfg.camera
+    norm = driving["norm"]
+    assert cfg.signal_norm == (norm["steer_mean"], norm["steer_std"], norm["speed_mean"],
+                               norm["speed_std"])
+    # the frozen encoder is the driving model's, unchanged
+    enc = {k: v for k, v in fail["model"].items() if k.startswith("encoder.")}
+    assert enc and all(torch.equal(v, driving["model"][k]) for k, v in enc.items())
+    assert not any(k.startswith("encoder.") for k in sig["model"])
+    assert not training.model_from_checkpoint(sig).config.camera
+    assert sig["config"]["camera"] is False and fail["validation"]["rows"]
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert {"driving", "failure", "failure-signals"} <= set(hist)
+
+
+def test_cached_features_are_the_encoder_outputs_of_the_crops(tiny):
+    d, frames = _first_drive(tiny, "2")
+    torch.manual_seed(0)
+    model = RCNet("small", "failure").eval()
+    feats = training.encoder_features(model, [frames], 16, 2, seed=0)[0]
+    assert feats.shape == (3, len(d), model.encoder.feature_dim)
+    centre = model.encode(training.crop_frames(torch.from_numpy(np.array(frames[:5])), 16, False))
+    torch.testing.assert_close(torch.from_numpy(feats[0, :5]), centre)
+    assert not np.allclose(feats[1], feats[0])  # random crops differ from the centre
+    data = Windows([d], None, training.Norm.fit([d]), features=[feats])
+    b = data.batch([(0, 4, 6)], 16, train=False)
+    assert "frames" not in b and b["features"].shape == (9, model.encoder.feature_dim)
+    torch.testing.assert_close(b["features"], torch.from_numpy(feats[0, 1:10]))
+
+
+def test_positive_weights_balance_the_classes():
+    y = {"paper": torch.tensor([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 1.0]]),
+         "grid": torch.zeros(4, 1, 1)}
+    w = training.positive_weights(y)
+    torch.testing.assert_close(w["paper"], torch.tensor([3.0, 3.0]))
+    assert w["grid"].item() == 50.0  # no positive: capped
+
+
+def test_ensemble_members_have_their_own_seed(tiny, tmp_path):
+    drives, splits = load_dataset(tiny)
+    preset = get_preset(tiny_preset(), epochs=1)
+    training.train_driving(drives, splits, tmp_path, preset=preset, seed=3)
+    training.train_driving(drives, splits, tmp_path, preset=preset, seed=3, member=1)
+    a = training.load_checkpoint(tmp_path / "driving.pt")
+    b = training.load_checkpoint(tmp_path / "driving-e1.pt")
+    assert (a["config"]["seed"], b["config"]["seed"]) == (3, 4)
+    assert training.ensemble_members(tmp_path) == [tmp_path / "driving-e1.pt"]
+    assert not torch.equal(a["model"]["visual_fc1.weight"], b["model"]["visual_fc1.weight"])

@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from ..errors import DrivefailError
+from ..constants import HORIZON
+from .data import VAL_FRACTION
 
 
 @dataclass(frozen=True)
@@ -22,15 +24,40 @@ class Preset:
     weight_decay: float = 0.0
     checkpoint_steps: int = 200
     threads: int | None = None  # CPU threads (fixed, for reproducibility); None = all cores
+    # validation (never Dataset 3): the last part of every drive of Datasets 1 and 2; the epoch
+    # with the lowest validation loss is kept, and training stops after ``patience`` epochs
+    # without a better one (0: runs all epochs)
+    val_fraction: float = VAL_FRACTION
+    patience: int = 0
+    # the failure predictors (camera and signals-only)
+    failure_signals: str = "plain"  # their RCNetConfig.signal_features ("plain" | "rates")
+    failure_horizon: int = HORIZON  # their labels: a failure within this many frames (paper: 8)
+    now_heads: bool = False  # RCNetConfig.now_heads: also heads for a failure at t itself
+    # what picks their best epoch: "val_loss" (all heads) or "val_now" (the now heads' CE: the
+    # 2 s heads stop improving after a few epochs, the now heads after tens)
+    failure_val_key: str = "val_loss"
+    pos_weight: bool = False  # class-balanced losses: a positive weighs negatives / positives
+    failure_batch_size: int | None = None  # their batches (None: batch_size, run_length)
+    failure_run_length: int | None = None
+    failure_lr: float | None = None  # their Adam step (None: lr)
+    frozen_encoder: bool = False  # keep the driving model's CNN and cache its features
+    feature_crops: int = 4  # random crops cached per frame (+ the centred one) when frozen
+    signals_epochs: int | None = None  # the signals-only predictor (None: failure_epochs)
+    ensemble: int = 1  # driving models (seeds seed, seed + 1, …): ensemble_score when ≥ 2
 
 
 PRESETS = {
     # the paper's settings (§III-C): ResNet34 at 224 px, Adam 1e-5, batch 32, 10 epochs. For a GPU.
     "paper": Preset("paper", "resnet34", 240, 224, 32, 8, 1e-5, 10, 10, 0.5,
                     checkpoint_steps=1000),
-    # the demo on a laptop CPU: ResNet at width/4, 64 px, a larger step size to learn in minutes
-    "cpu": Preset("cpu", "small", 72, 64, 32, 16, 1e-3, 3, 3, 0.3, residual=True,
-                  checkpoint_steps=100),
+    # the demo on a laptop CPU: ResNet at width/4, 64 px, a larger step size to learn in minutes;
+    # the failure predictors read steering and speed as rates, also predict a failure at t
+    # itself (picked on that head's validation loss), keep the driving model's CNN (its
+    # features cached) and train longer on larger batches (see docs/models.md: the A/B figures)
+    "cpu": Preset("cpu", "small", 72, 64, 32, 16, 1e-3, 3, 10, 0.3, residual=True,
+                  checkpoint_steps=100, patience=3, failure_signals="rates", now_heads=True,
+                  failure_val_key="val_now", failure_batch_size=64, failure_run_length=32,
+                  failure_lr=3e-3, frozen_encoder=True, signals_epochs=15),
 }
 
 

@@ -4,6 +4,9 @@ the paper's Datasets 1/2/3.
 A window at row t is the frames t-3 … t and the signals t-4 … t-1 (k = 4); rows t < FIRST_T have
 none. Batches are built from *contiguous runs* of windows, so B windows share about B + 3 frames
 per run, each encoded once (``RCNet`` takes unique frames + an index).
+
+No choice is made on Dataset 3: :func:`validation_split` holds out the last part of every drive
+of Datasets 1 and 2 (epochs, early stopping, alarm thresholds are chosen there).
 """
 from __future__ import annotations
 
@@ -16,6 +19,28 @@ from ..constants import FIRST_T, GRID_T_A_DEG, GRID_T_S_KMH, HORIZON, K, PAPER_T
 from ..drive import Drive
 from ..errors import BadDataError
 from ..metrics import failure_flags, horizon_flags
+
+VAL_FRACTION = 0.15  # the last 15 % of each drive's windows validate
+# between the last training window and the first validation window: a training label looks 8
+# frames ahead and a validation window 4 frames back, so no row is shared
+VAL_GAP = HORIZON + K
+
+
+def validation_split(lengths: list[int], fraction: float = VAL_FRACTION,
+                     gap: int = VAL_GAP) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """(training spans, validation spans): per drive of ``lengths`` rows, the windows
+    [t_lo, t_hi) of each part. The last ``fraction`` of the windows (at least one) validate; the
+    training windows stop ``gap`` rows before them. ``fraction`` 0: no validation part."""
+    train, val = [], []
+    for n in lengths:
+        if fraction <= 0:
+            train.append((FIRST_T, n))
+            val.append((n, n))
+            continue
+        v0 = n - max(1, int(np.ceil(fraction * (n - FIRST_T))))
+        train.append((FIRST_T, max(FIRST_T, v0 - gap)))
+        val.append((v0, n))
+    return train, val
 
 
 @dataclass
@@ -35,73 +60,107 @@ class Norm:
 
 
 class Windows:
-    """The windows t = 4 … n−1 of some drives, their frames and (for the failure predictor)
-    labels. ``batch(runs)`` builds one batch from runs (drive index, first t, length)."""
+    """The windows of some drives (t = 4 … n−1, or the ``spans`` [t_lo, t_hi) per drive), their
+    frames and (for the failure predictor) labels. ``batch(runs)`` builds one batch from runs
+    (drive index, first t, length).
 
-    def __init__(self, drives: list[Drive], frames: list[np.ndarray], norm: Norm,
-                 labels: list[dict[str, np.ndarray]] | None = None):
+    ``frames`` per drive: uint8 (n, 3, H, W); or None for a signals-only model; or ``features``
+    instead: a frozen encoder's outputs (C, n, D) for C crops of every frame (crop 0 centred,
+    the others random, one drawn per frame in training)."""
+
+    def __init__(self, drives: list[Drive], frames: list[np.ndarray] | None, norm: Norm,
+                 labels: list[dict[str, np.ndarray]] | None = None,
+                 spans: list[tuple[int, int]] | None = None,
+                 features: list[np.ndarray] | None = None):
         short = [d.drive_id for d in drives if len(d) <= FIRST_T]
         if short:
             raise BadDataError(f"drives {short}: need more than {FIRST_T} samples (1 s) each")
         self.drives, self.frames, self.norm, self.labels = drives, frames, norm, labels
+        self.features = features
         self.steer = [((d.signals["steer_deg"].to_numpy(np.float32) - norm.steer_mean)
                        / norm.steer_std).astype(np.float32) for d in drives]
         self.speed = [((d.signals["speed_kmh"].to_numpy(np.float32) - norm.speed_mean)
                        / norm.speed_std).astype(np.float32) for d in drives]
         self.lengths = [len(d) for d in drives]
+        self.spans = spans or [(FIRST_T, n) for n in self.lengths]
+
+    def part(self, spans: list[tuple[int, int]]) -> "Windows":
+        """The same drives, frames and labels, with only the windows of ``spans``."""
+        w = Windows.__new__(Windows)
+        w.__dict__.update(self.__dict__, spans=list(spans))
+        return w
 
     @property
     def n_windows(self) -> int:
-        return sum(n - FIRST_T for n in self.lengths)
+        return sum(max(0, b - a) for a, b in self.spans)
 
     def epoch_batches(self, batch_size: int, run_length: int, seed: int, epoch: int):
         """Runs of ``run_length`` consecutive windows at a random phase, shuffled, grouped into
         batches of about ``batch_size`` windows. A pure function of (seed, epoch)."""
         rng = np.random.default_rng([seed, epoch])
         runs = []
-        for di, n in enumerate(self.lengths):
-            cut = FIRST_T + int(rng.integers(run_length))
-            edges = np.unique(np.r_[FIRST_T, np.arange(cut, n, run_length), n])
+        for di, (lo, hi) in enumerate(self.spans):
+            cut = lo + int(rng.integers(run_length))
+            edges = np.unique(np.r_[lo, np.arange(cut, hi, run_length), hi]) if hi > lo else []
             runs += [(di, int(a), int(b - a)) for a, b in zip(edges[:-1], edges[1:])]
         runs = [runs[i] for i in rng.permutation(len(runs))]
         per = max(1, batch_size // run_length)
         return [runs[i:i + per] for i in range(0, len(runs), per)]
 
+    def eval_batches(self, batch_size: int):
+        """Every window once, in order: one run per batch of up to ``batch_size`` windows."""
+        return [[(di, a, min(batch_size, hi - a))] for di, (lo, hi) in enumerate(self.spans)
+                for a in range(lo, hi, batch_size)]
+
     def batch(self, runs, crop: int, train: bool, naive: bool = False) -> dict[str, torch.Tensor]:
-        """Unique frames of the runs + index (B, 4); ``naive`` repeats frames 4× (for bench)."""
+        """Unique frames of the runs + index (B, 4); ``naive`` repeats frames 4× (for bench).
+        With cached ``features``, their rows instead of frames; neither without frames."""
         imgs, idx, steer, speed, ts, dis = [], [], [], [], [], []
         offset = 0
+        source = self.frames if self.features is None else self.features
         for di, t0, length in runs:
             t = np.arange(t0, t0 + length)
             win = t[:, None] + np.arange(-K + 1, 1)  # frames t-3 … t
             past = t[:, None] + np.arange(-K, 0)  # signals t-4 … t-1
-            if naive:
-                imgs.append(self.frames[di][win.ravel()])
-                idx.append(offset + np.arange(length * K).reshape(length, K))
-                offset += length * K
-            else:
-                imgs.append(self.frames[di][t0 - K + 1:t0 + length])
-                idx.append(offset + win - (t0 - K + 1))
-                offset += length + K - 1
+            if source is not None:  # the run's frames t0-3 … t0+length-1 (4 per window if naive)
+                rows = win.ravel() if naive else np.arange(t0 - K + 1, t0 + length)
+                imgs.append(self._rows(source[di], rows, train))
+                idx.append(offset + (np.arange(length * K).reshape(length, K) if naive
+                                     else win - (t0 - K + 1)))
+                offset += len(rows)
             steer.append(self.steer[di][past])
             speed.append(self.speed[di][past])
             ts.append(t)
             dis.append(np.full(length, di))
-        frames = torch.from_numpy(np.concatenate(imgs))
-        out = {"frames": crop_frames(frames, crop, train),
-               "idx": torch.from_numpy(np.concatenate(idx)),
-               "steer_past": torch.from_numpy(np.concatenate(steer)),
+        out = {"steer_past": torch.from_numpy(np.concatenate(steer)),
                "speed_past": torch.from_numpy(np.concatenate(speed))}
+        if source is not None:
+            rows = torch.from_numpy(np.concatenate(imgs))
+            if self.features is None:
+                out["frames"] = crop_frames(rows, crop, train)
+            else:
+                out["features"] = rows
+            out["idx"] = torch.from_numpy(np.concatenate(idx))
         t, di = np.concatenate(ts), np.concatenate(dis)
         out["steer"] = torch.from_numpy(np.concatenate([self.steer[d][tt] for d, tt in
                                                         _groups(di, t)]))
         out["speed"] = torch.from_numpy(np.concatenate([self.speed[d][tt] for d, tt in
                                                         _groups(di, t)]))
         if self.labels is not None:
-            for key in ("paper", "grid"):
+            for key in self.labels[0]:
                 out[key] = torch.from_numpy(np.concatenate(
                     [self.labels[d][key][tt] for d, tt in _groups(di, t)]).astype(np.float32))
         return out
+
+    def _rows(self, source: np.ndarray, rows: np.ndarray, train: bool) -> np.ndarray:
+        """Frames ``rows`` of one drive; from cached features, a random crop's (torch RNG) in
+        training and the centred crop's otherwise."""
+        if self.features is None:
+            return source[rows]
+        if not train or len(source) == 1:
+            return source[0, rows]
+        pick = torch.randint(1, len(source), (len(rows),)).numpy()
+        return source[pick, rows]
 
 
 def _groups(di: np.ndarray, t: np.ndarray):
@@ -110,15 +169,16 @@ def _groups(di: np.ndarray, t: np.ndarray):
     return [(int(d[0]), tt) for d, tt in zip(np.split(di, cuts), np.split(t, cuts))]
 
 
-def crop_frames(frames: torch.Tensor, crop: int, train: bool) -> torch.Tensor:
-    """Random crop per frame in training (torch RNG), centre crop otherwise."""
+def crop_frames(frames: torch.Tensor, crop: int, train: bool,
+                generator: torch.Generator | None = None) -> torch.Tensor:
+    """Random crop per frame in training (torch RNG, or ``generator``), centre crop otherwise."""
     size = frames.shape[-1]
     if crop >= size:
         return frames
     if not train:
         o = (size - crop) // 2
         return frames[..., o:o + crop, o:o + crop].contiguous()
-    oy, ox = torch.randint(0, size - crop + 1, (2, frames.shape[0])).tolist()
+    oy, ox = torch.randint(0, size - crop + 1, (2, frames.shape[0]), generator=generator).tolist()
     return torch.stack([f[:, y:y + crop, x:x + crop] for f, y, x in zip(frames, oy, ox)])
 
 
@@ -126,17 +186,19 @@ def failure_labels(drive: Drive, steer_pred_deg: np.ndarray, speed_pred_kmh: np.
                    paper_thresholds=PAPER_THRESHOLDS, grid_t_a=GRID_T_A_DEG,
                    grid_t_s=GRID_T_S_KMH, m: int = HORIZON) -> dict[str, np.ndarray]:
     """Labels per signal row (rows < FIRST_T are padding): g_[t,t+m] for each paper threshold
-    ``paper`` (n, P) and each grid cell ``grid`` (n, n_a, n_s), cut at the end of the drive."""
+    ``paper`` (n, P) and each grid cell ``grid`` (n, n_a, n_s), cut at the end of the drive; and
+    g_t itself per paper threshold, ``now`` (n, P), for the "now" heads."""
     sig = drive.signals.iloc[FIRST_T:]
     a, s = sig["steer_deg"].to_numpy(), sig["speed_kmh"].to_numpy()
 
-    def h(ta, ts):
+    def h(ta, ts, horizon=m):
         g = failure_flags(a, steer_pred_deg, s, speed_pred_kmh, ta, ts)
-        return np.r_[np.zeros(FIRST_T, bool), horizon_flags(g, m)]
+        return np.r_[np.zeros(FIRST_T, bool), horizon_flags(g, horizon)]
 
     paper = np.stack([h(ta, ts) for ta, ts in paper_thresholds], axis=1)
     grid = np.stack([np.stack([h(ta, ts) for ts in grid_t_s], axis=1) for ta in grid_t_a], axis=1)
-    return {"paper": paper, "grid": grid}
+    now = np.stack([h(ta, ts, 0) for ta, ts in paper_thresholds], axis=1)
+    return {"paper": paper, "grid": grid, "now": now}
 
 
 def split_drives(drives: dict[str, Drive], splits: dict, key: str) -> list[Drive]:

@@ -3,6 +3,10 @@
 Robustness: a checkpoint is written atomically every ``checkpoint_steps`` and at every epoch end,
 with the optimizer state; the random state is a pure function of (seed, rank, step), so
 ``resume=True`` after a kill ends with the same weights as a run left alone.
+
+Validation: with a validation part (``val``), every epoch ends with its loss there; the weights of
+the best epoch are what the finished checkpoint holds, and ``preset.patience`` epochs without a
+better one stop the training early.
 ``torchrun --nproc_per_node N -m drivefail_core.cli train ...`` trains with DDP (gloo on CPU,
 NCCL on GPUs); each rank takes an equal share of the batches.
 """
@@ -36,11 +40,36 @@ def driving_loss(out, batch, lam: float = 1.0):
     return ls + lam * lv, {"steer": ls.item(), "speed": lv.item()}
 
 
-def failure_loss(out, batch):
-    pl = out["paper_logits"]
-    ce = F.cross_entropy(pl.reshape(-1, 2), batch["paper"].reshape(-1).long())
-    bce = F.binary_cross_entropy_with_logits(out["grid_logits"], batch["grid"])
-    return ce + bce, {"ce": ce.item(), "bce": bce.item()}
+def _head_ce(logits, y, pos_weight=None):
+    ce = F.cross_entropy(logits.reshape(-1, 2), y.reshape(-1).long(), reduction="none").view_as(y)
+    if pos_weight is not None:
+        ce = ce * (1 + y * (pos_weight - 1))
+    return ce.mean()
+
+
+def failure_loss(out, batch, pos_weight: dict | None = None):
+    """CE per paper head + BCE over the grid cells (+ CE per "now" head, when the model has
+    them). ``pos_weight`` {"paper": (P,), "grid": (n_a, n_s), "now": (P,)} multiplies the loss of
+    each positive (class-balanced: negatives / positives)."""
+    pw = pos_weight or {}
+    ce = _head_ce(out["paper_logits"], batch["paper"], pw.get("paper"))
+    bce = F.binary_cross_entropy_with_logits(out["grid_logits"], batch["grid"],
+                                             pos_weight=pw.get("grid"))
+    parts = {"ce": ce.item(), "bce": bce.item()}
+    loss = ce + bce
+    if "now_logits" in out:
+        now = _head_ce(out["now_logits"], batch["now"], pw.get("now"))
+        loss, parts["now"] = loss + now, now.item()
+    return loss, parts
+
+
+def positive_weights(labels: dict[str, torch.Tensor], cap: float = 50.0) -> dict:
+    """Class-balancing weights from training labels {"paper": (N, P), "grid": (N, n_a, n_s),
+    …}: negatives / positives per head and cell, between 1 and ``cap``."""
+    def w(y):
+        pos = y.float().mean(0)
+        return ((1 - pos) / pos.clamp_min(1e-6)).clamp(1.0, cap)
+    return {k: w(v) for k, v in labels.items()}
 
 
 LOSSES = {"driving": driving_loss, "failure": failure_loss}
@@ -143,40 +172,73 @@ def _new_acc() -> dict:
     return {"loss": 0.0, "n": 0, "parts": {}, "seconds": 0.0}
 
 
+def _forward(net, b: dict):
+    """The model on a batch: frames, cached encoder features, or (signals only) neither."""
+    return net(b.get("frames"), b.get("idx"), b["steer_past"], b["speed_past"],
+               features=b.get("features"))
+
+
+@torch.no_grad()
+def validation_loss(model: RCNet, val: Windows, loss_fn, crop: int, device) -> dict:
+    """The mean loss (and its parts) over every window of ``val``, in evaluation mode."""
+    was_training = model.training
+    model.eval()
+    total, n, parts = 0.0, 0, {}
+    for runs in val.eval_batches(256):
+        b = {k: v.to(device) for k, v in val.batch(runs, crop, train=False).items()}
+        loss, p = loss_fn(_forward(model, b), b)
+        m = len(b["steer_past"])
+        total, n = total + loss.item() * m, n + m
+        for k, v in p.items():
+            parts[k] = parts.get(k, 0.0) + v * m
+    model.train(was_training)
+    return {"val_loss": total / max(n, 1), **{f"val_{k}": v / max(n, 1) for k, v in parts.items()}}
+
+
 def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, seed: int,
-        ckpt: Path, config: dict, resume: bool, extra_state: dict,
+        ckpt: Path, config: dict, resume: bool, extra_state: dict, val: Windows | None = None,
+        val_key: str = "val_loss", loss: Callable | None = None,
         on_step: Callable[[int], None] | None = None,
         progress: Callable[[float], None] | None = None, dist: Dist | None = None) -> list:
-    """Adam on ``data``; returns the per-epoch history. Checkpoints go to ``ckpt``."""
+    """Adam on ``data`` (the parameters that require grad); returns the per-epoch history.
+    Checkpoints go to ``ckpt``; with ``val``, the weights of the epoch with the lowest
+    ``val_key`` (``val_loss`` or ``val_<part>`` of the loss) are kept (see above)."""
     dist = dist or Dist()
     model.to(dist.device)
     net = model
     if dist.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
         net = DDP(model, device_ids=[dist.device.index] if dist.device.type == "cuda" else None)
-    opt = torch.optim.Adam(model.parameters(), lr=preset.lr, weight_decay=preset.weight_decay)
-    loss_fn = LOSSES[task]
+    # fused: one kernel for all parameters (on a CPU the step costs a fifth of the loop's)
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=preset.lr,
+                           weight_decay=preset.weight_decay, fused=True)
+    loss_fn = loss or LOSSES[task]
+    validate = val is not None and val.n_windows > 0
 
     # start from scratch, or where the last checkpoint left off
     start_epoch, start_step, global_step, history, acc = 0, 0, 0, [], _new_acc()
+    best = None  # {"epoch", "val_loss", "key", "model"}: the best epoch so far
     if resume and ckpt.is_file():
         state = load_checkpoint(ckpt)
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         start_epoch, start_step = state["epoch"], state["step_in_epoch"]
         global_step, history, acc = state["global_step"], state["history"], state["acc"]
+        best = state.get("best")
         if state.get("complete"):
             return history
 
     def checkpoint(epoch, step_in_epoch, complete=False):
         if dist.main:
+            kept = best if not complete or best is None else \
+                {k: v for k, v in best.items() if k != "model"}  # "model" holds it by then
             save_checkpoint(ckpt, {"version": CHECKPOINT_VERSION, "task": task,
                                    "model_config": asdict(model.config),
                                    "model": model.state_dict(), "optimizer": opt.state_dict(),
                                    "epoch": epoch, "step_in_epoch": step_in_epoch,
                                    "global_step": global_step, "history": history, "acc": acc,
-                                   "config": config, "complete": complete, **extra_state,
-                                   "rng": torch.get_rng_state()})
+                                   "config": config, "complete": complete, "best": kept,
+                                   **extra_state, "rng": torch.get_rng_state()})
         _barrier(dist)
 
     if start_epoch >= epochs:  # nothing left to do (resumed at the very end)
@@ -195,14 +257,13 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
             torch.manual_seed(_step_seed(seed, dist.rank, global_step))  # crops and dropout
             b = data.batch(batches[i], preset.crop, train=True)
             b = {k: v.to(dist.device, non_blocking=True) for k, v in b.items()}
-            out = net(b["frames"], b["idx"], b["steer_past"], b["speed_past"])
-            loss, parts = loss_fn(out, b)
+            loss, parts = loss_fn(_forward(net, b), b)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             global_step += 1
 
-            n = len(b["idx"])
+            n = len(b["steer_past"])
             acc["loss"] += loss.item() * n
             acc["n"] += n
             for k, v in parts.items():
@@ -219,9 +280,21 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
             if on_step is not None:
                 on_step(global_step)
         bar.close()
-        history.append(_epoch_record(epoch, acc, global_step, preset.lr, dist))
+        record = _epoch_record(epoch, acc, global_step, preset.lr, dist)
+        if validate:  # every rank computes the same numbers: they stop together
+            record.update(validation_loss(model, val, loss_fn, preset.crop, dist.device))
+            if best is None or record[val_key] < best["val_loss"]:
+                best = {"epoch": epoch + 1, "val_loss": record[val_key], "key": val_key,
+                        "model": {k: v.detach().clone() for k, v in model.state_dict().items()}}
+        history.append(record)
         acc = _new_acc()
-        checkpoint(epoch + 1, 0, complete=epoch + 1 == epochs)
+        stop = epoch + 1 == epochs or bool(
+            best and preset.patience and epoch + 1 - best["epoch"] >= preset.patience)
+        if stop and best is not None:
+            model.load_state_dict(best["model"])
+        checkpoint(epoch + 1, 0, complete=stop)
+        if stop:
+            break
     return history
 
 

@@ -1,9 +1,12 @@
 """The paper's two trainings (§IV-A): the driving model on Dataset 1; then its errors on
 Dataset 2 give the failure labels, and the failure predictor (same RCNet, trunk initialised from
-the driving model) trains on Dataset 2.
+the driving model) trains on Dataset 2. Beside them, for the evidence: the signals-only failure
+predictor (``camera=False``, the camera ablation) and more driving models with other seeds (a
+deep ensemble).
 
-Each writes ``<out>/<task>.pt`` and its part of ``<out>/history.json``; every frame is decoded
-once into ``<out>/cache/`` (``frames.load_frames``).
+Each writes ``<out>/<name>.pt`` and its part of ``<out>/history.json``; every frame is decoded
+once into ``<out>/cache/`` (``frames.load_frames``). The last part of every drive validates
+(``data.validation_split``): Dataset 3 decides nothing.
 """
 from __future__ import annotations
 
@@ -12,17 +15,21 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from ..constants import FIRST_T, HORIZON, K
 from ..drive import Drive
+from ..errors import BadDataError
 from ..frames import load_frames
 from ..metrics import mae
 from ..models import RCNet, RCNetConfig, load_torchvision_weights
 from .config import Preset, get_preset
-from .data import Norm, Windows, failure_labels, split_drives
+from .data import VAL_GAP, Norm, Windows, crop_frames, failure_labels, split_drives, validation_split
 from .inference import driving_predictions, model_from_checkpoint
-from .loop import (Dist, fit, load_checkpoint, set_deterministic, setup_distributed,
-                   update_history)
+from .loop import (Dist, failure_loss, fit, load_checkpoint, positive_weights, set_deterministic,
+                   setup_distributed, update_history)
+
+FAILURE_NAMES = {True: "failure", False: "failure-signals"}  # camera → checkpoint name
 
 
 def _start(preset: str | Preset, out) -> tuple[Preset, Path, Dist]:
@@ -40,16 +47,47 @@ def _config(preset: Preset, seed: int, epochs: int, pretrained) -> dict:
             "pretrained": str(pretrained) if pretrained else None, "k": K, "horizon": HORIZON}
 
 
+def _validation(drives: list[Drive], preset: Preset) -> tuple[list, list, dict]:
+    """Training and validation spans of ``drives`` and what the checkpoint says about them."""
+    gap = max(VAL_GAP, preset.failure_horizon + K)  # a longer label horizon needs a longer gap
+    train, val = validation_split([len(d) for d in drives], preset.val_fraction, gap)
+    if not sum(b - a for a, b in train):
+        raise BadDataError(f"drives {[d.drive_id for d in drives]}: too short to hold out "
+                           f"{preset.val_fraction:.0%} for validation with a {gap}-frame gap")
+    info = {"fraction": preset.val_fraction, "gap": gap,
+            "rows": {d.drive_id: [int(a), int(b)] for d, (a, b) in zip(drives, val)}}
+    return train, val, info
+
+
+def ensemble_names(members: int) -> list[str]:
+    """Checkpoint names of an ensemble of driving models: ``driving`` (the one the failure
+    labels come from), then ``driving-e1``, ``driving-e2``, …"""
+    return ["driving"] + [f"driving-e{k}" for k in range(1, members)]
+
+
+def ensemble_members(folder) -> list[Path]:
+    """The ensemble members beside ``driving.pt`` in ``folder`` (``driving-e1.pt``, … up to the
+    first one missing)."""
+    out, k = [], 1
+    while (Path(folder) / f"driving-e{k}.pt").is_file():
+        out.append(Path(folder) / f"driving-e{k}.pt")
+        k += 1
+    return out
+
+
 def train_driving(drives: dict[str, Drive], splits: dict, out, *, preset: str | Preset = "cpu",
                   epochs: int | None = None, seed: int = 0, pretrained=None, resume: bool = False,
-                  on_step=None, progress=None) -> Path:
-    """Train the driving model on Dataset 1; writes ``<out>/driving.pt`` and history.json."""
+                  member: int = 0, on_step=None, progress=None) -> Path:
+    """Train the driving model on Dataset 1; writes ``<out>/driving.pt`` and history.json.
+    ``member`` k ≥ 1: ensemble member ``driving-e<k>.pt``, seed ``seed + k``."""
     preset, out, dist = _start(preset, out)
     epochs = epochs or preset.epochs
+    name, seed = ensemble_names(member + 1)[member], seed + member
     train = split_drives(drives, splits, "1")
     frames = load_frames(train, preset.resize, out / "cache", desc="frames (Dataset 1)")
     norm = Norm.fit(train)
-    data = Windows(train, frames, norm)
+    spans, val_spans, val_info = _validation(train, preset)
+    data = Windows(train, frames, norm, spans=spans)
 
     torch.manual_seed(seed)
     model = RCNet(RCNetConfig(encoder=preset.encoder, task="driving", dropout=preset.dropout,
@@ -57,26 +95,37 @@ def train_driving(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     if pretrained:
         load_torchvision_weights(model.encoder, pretrained)
 
-    ckpt = out / "driving.pt"
+    ckpt = out / f"{name}.pt"
     config = _config(preset, seed, epochs, pretrained)
     history = fit(model, data, task="driving", preset=preset, epochs=epochs, seed=seed, ckpt=ckpt,
                   config=config, resume=resume, on_step=on_step, progress=progress, dist=dist,
-                  extra_state={"norm": asdict(norm), "train_drives": [d.drive_id for d in train]})
+                  val=data.part(val_spans),
+                  extra_state={"norm": asdict(norm), "train_drives": [d.drive_id for d in train],
+                               "validation": val_info})
     if dist.main:
-        update_history(out, "driving", history, {"config": config})
+        update_history(out, name, history, {"config": config, **_best(ckpt)})
     return ckpt
 
 
+def _best(ckpt: Path) -> dict:
+    best = load_checkpoint(ckpt).get("best") or {}
+    return {"best_epoch": best.get("epoch"), "best_val_loss": best.get("val_loss")}
+
+
 def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | Preset = "cpu",
-                  epochs: int | None = None, seed: int = 0, resume: bool = False, on_step=None,
-                  progress=None) -> Path:
+                  epochs: int | None = None, seed: int = 0, resume: bool = False,
+                  camera: bool = True, on_step=None, progress=None) -> Path:
     """Label Dataset 2 with the driving model's failures, train the failure predictor on it
-    (trunk from the driving model); writes ``<out>/failure.pt``."""
+    (trunk from the driving model); writes ``<out>/failure.pt``. ``camera=False``: the
+    signals-only predictor (no CNN, visual FC or visual LSTM), ``<out>/failure-signals.pt``."""
     preset, out, dist = _start(preset, out)
-    epochs = epochs or preset.failure_epochs
+    epochs = epochs or (preset.failure_epochs if camera else
+                        preset.signals_epochs or preset.failure_epochs)
+    name = FAILURE_NAMES[camera]
     driving = load_checkpoint(out / "driving.pt", complete=True)
     driving_model = model_from_checkpoint(driving)
     dcfg = driving["config"]
+    norm = Norm(**driving["norm"])
 
     # the labels: where the driving model fails on Dataset 2, over the next HORIZON frames
     set2 = split_drives(drives, splits, "2")
@@ -86,28 +135,80 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     torch.manual_seed(seed + 1)
     # the same network with failure heads; its trunk starts from the driving model's
     model = RCNet(replace(driving_model.config, task="failure", dropout=preset.dropout,
-                          residual=False))
-    model.load_state_dict(driving_model.trunk_state_dict(), strict=False)
+                          residual=False, camera=camera, signal_features=preset.failure_signals,
+                          now_heads=preset.now_heads,
+                          signal_norm=(norm.steer_mean, norm.steer_std, norm.speed_mean,
+                                       norm.speed_std)))
+    own = model.state_dict()
+    model.load_state_dict({k: v for k, v in driving_model.trunk_state_dict().items()
+                           if k in own and own[k].shape == v.shape}, strict=False)
     mc = model.config
     labels = [failure_labels(d, p["steer_pred_deg"], p["speed_pred_kmh"], mc.paper_thresholds,
-                             mc.grid_t_a, mc.grid_t_s) for d, p in zip(set2, preds)]
-    data = Windows(set2, frames, Norm(**driving["norm"]), labels)
+                             mc.grid_t_a, mc.grid_t_s, m=preset.failure_horizon)
+              for d, p in zip(set2, preds)]
+    spans, val_spans, val_info = _validation(set2, preset)
+    features = None
+    if camera and preset.frozen_encoder:
+        for p in model.encoder.parameters():
+            p.requires_grad_(False)
+        features = encoder_features(model, frames, dcfg["crop"], preset.feature_crops, seed,
+                                    dist.device)
+    data = Windows(set2, frames if camera and features is None else None, norm, labels,
+                   spans=spans, features=features)
 
-    ckpt = out / "failure.pt"
+    loss = None
+    if preset.pos_weight:
+        train_labels = {k: torch.from_numpy(np.concatenate(
+            [lab[k][a:b] for lab, (a, b) in zip(labels, spans)])) for k in labels[0]}
+        weights = {k: v.to(dist.device) for k, v in positive_weights(train_labels).items()}
+
+        def loss(out_, batch):
+            return failure_loss(out_, batch, weights)
+
+    ckpt = out / f"{name}.pt"
     label_info = _label_info(set2, preds, labels, mc.paper_thresholds)
     config = {**_config(preset, seed, epochs, dcfg.get("pretrained")),
-              "encoder": dcfg["encoder"], "resize": dcfg["resize"], "crop": dcfg["crop"]}
-    history = fit(model, data, task="failure", preset=replace(preset, crop=config["crop"]),
+              "encoder": dcfg["encoder"], "resize": dcfg["resize"], "crop": dcfg["crop"],
+              "camera": camera}
+    steps = replace(preset, crop=config["crop"], lr=preset.failure_lr or preset.lr,
+                    batch_size=preset.failure_batch_size or preset.batch_size,
+                    run_length=preset.failure_run_length or preset.run_length)
+    history = fit(model, data, task="failure", preset=steps,
                   epochs=epochs, seed=seed + 1, ckpt=ckpt, config=config, resume=resume,
-                  on_step=on_step, progress=progress, dist=dist,
+                  on_step=on_step, progress=progress, dist=dist, val=data.part(val_spans),
+                  val_key=preset.failure_val_key if mc.now_heads else "val_loss", loss=loss,
                   extra_state={"norm": driving["norm"], "labels": label_info,
+                               "validation": val_info,
                                # also in model_config; kept for readers of the older layout
                                "paper_thresholds": [list(t) for t in mc.paper_thresholds],
                                "grid_t_a": list(mc.grid_t_a), "grid_t_s": list(mc.grid_t_s),
                                "train_drives": [d.drive_id for d in set2]})
     if dist.main:
-        update_history(out, "failure", history, {"config": config, **label_info})
+        update_history(out, name, history, {"config": config, **label_info, **_best(ckpt)})
     return ckpt
+
+
+@torch.no_grad()
+def encoder_features(model: RCNet, frames: list[np.ndarray], crop: int, n_crops: int, seed: int,
+                     device="cpu", chunk: int = 512) -> list[np.ndarray]:
+    """A frozen encoder's outputs per drive, (1 + n_crops, n, D) float32: the centred crop, then
+    ``n_crops`` random crops of every frame (a pure function of ``seed``)."""
+    was_training = model.training
+    model.eval().to(device)
+    gen = torch.Generator().manual_seed(seed)
+    out = []
+    for fr in tqdm(frames, desc="encoder features", unit="drive", leave=False):
+        views = []
+        for c in range(1 + n_crops):
+            feats = []
+            for a in range(0, len(fr), chunk):
+                x = torch.from_numpy(np.array(fr[a:a + chunk]))
+                x = crop_frames(x, crop, train=c > 0, generator=gen)
+                feats.append(model.encode(x.to(device)).float().cpu())
+            views.append(torch.cat(feats))
+        out.append(torch.stack(views).numpy())
+    model.train(was_training)
+    return out
 
 
 def _label_info(set2: list[Drive], preds: list[dict], labels: list[dict], thresholds) -> dict:
