@@ -9,36 +9,26 @@ from __future__ import annotations
 import math
 import os
 import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from browser_util import CHROMIUM, browser, exceptions, streamlit_server, visit, wait_ready  # noqa: E402
+from test_map_view import hostile_run  # noqa: E402
 
-pytestmark = [pytest.mark.browser,
-              pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),
-                                 reason=f"{CHROMIUM} missing (apt-get install chromium)")]
+NO_CHROMIUM = not os.path.exists(CHROMIUM) and not os.environ.get("CI")  # CI: must be there
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(NO_CHROMIUM, reason=f"no {CHROMIUM}")]
 
 HOSTILE = ["<img src=x onerror=window.__pwned=1>", "<svg onload=window.__pwned=2> **b** {t}"]
 FOLIUM = "iframe[title*='streamlit_folium']"
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    from drivefail_core.testing import write_synthetic_run
-
-    root = tmp_path_factory.mktemp("data")
-    write_synthetic_run(root, "h", n_frames=1600, n_drives=2, with_video=True,
-                        drive_names=HOSTILE, meta={"source": "<img src=x onerror=window.__pwned=3>"})
-    with streamlit_server(root) as url:
-        yield url, root
-
-
-@pytest.fixture(scope="module")
-def page():
-    with browser() as b:
-        yield b.new_page(viewport={"width": 1500, "height": 1000})
+def app(tmp_path_factory):
+    """(url, data root, page): the app on run "h" with hostile drive ids, one Chromium page."""
+    root = hostile_run(tmp_path_factory.mktemp("data"), HOSTILE, video=True)
+    with streamlit_server(root) as url, browser() as b:
+        yield url, root, b.new_page(viewport={"width": 1500, "height": 1000})
 
 
 def pwned(page) -> list:
@@ -72,29 +62,28 @@ def folium_view(page) -> list[tuple[float, float, float]]:
             for f in folium_frames(page)]
 
 
-def test_hostile_drive_ids_stay_text_in_both_maps(server, page):
-    from drivefail_app.analysis import RunAnalysis
+def deck_pixel(page, ana, row: int) -> tuple[float, float]:
+    """Page position of frame ``row`` on the one-map pydeck map: web-Mercator pixels (deck.gl:
+    512·2^zoom round the world) from the map's centre, which is the canvas's centre."""
     from drivefail_app.maps import HEIGHT_PX, WIDTH_PX
+
+    lat0, lon0, zoom = ana.map.view_centre(None, width_px=WIDTH_PX["toggle"], height_px=HEIGHT_PX)
+    k = 256 * 2 ** zoom / math.pi
+    lat, lon = float(ana.frames["lat"].iat[row]), float(ana.frames["lon"].iat[row])
+    north = [math.log(math.tan(math.pi / 4 + math.radians(v) / 2)) for v in (lat, lat0)]
+    box = page.wait_for_selector("[data-testid='stDeckGlJsonChart'] canvas").bounding_box()
+    return (box["x"] + box["width"] / 2 + k * math.radians(lon - lon0),
+            box["y"] + box["height"] / 2 - k * (north[0] - north[1]))
+
+
+def test_hostile_drive_ids_stay_text_in_both_maps(app):
+    from drivefail_app.analysis import RunAnalysis
     from drivefail_core.runs import open_run
 
-    url, root = server
+    url, root, page = app
     ana = RunAnalysis(open_run("h", data_root=root).frames)
-    # pydeck: hover one frame's pixel (web-Mercator from the map's centre and zoom)
-    lat0, lon0, zoom = ana.map.view_centre(None, width_px=WIDTH_PX["toggle"], height_px=HEIGHT_PX)
-
-    def world(lat, lon):
-        size = 512 * 2 ** zoom
-        y = math.log(math.tan(math.pi / 4 + math.radians(lat) / 2))
-        return size * (lon + 180) / 360, size * (1 - y / math.pi) / 2
-
-    assert visit(page, f"{url}/failure_map?run=h", settle_ms=200) == []
-    canvas = page.wait_for_selector("[data-testid='stDeckGlJsonChart'] canvas")
-    page.wait_for_timeout(1500)
-    box = canvas.bounding_box()
-    row = ana.n // 4
-    wx, wy = world(float(ana.frames["lat"].iat[row]), float(ana.frames["lon"].iat[row]))
-    cx, cy = world(lat0, lon0)
-    page.mouse.move(box["x"] + box["width"] / 2 + wx - cx, box["y"] + box["height"] / 2 + wy - cy)
+    assert visit(page, f"{url}/failure_map?run=h", settle_ms=1500) == []
+    page.mouse.move(*deck_pixel(page, ana, ana.n // 4))
     tip = page.wait_for_selector(".deck-tooltip", state="visible", timeout=10_000)
     assert any(name in tip.inner_text() for name in HOSTILE), (tip.inner_text(), tip.inner_html())
     assert not page.query_selector_all(".deck-tooltip img, .deck-tooltip svg")
@@ -110,8 +99,8 @@ def test_hostile_drive_ids_stay_text_in_both_maps(server, page):
     assert pwned(page) == [None] * len(page.frames)
 
 
-def test_side_by_side_folium_maps_move_together(server, page):
-    url, _ = server
+def test_side_by_side_folium_maps_move_together(app):
+    url, _, page = app
     assert visit(page, f"{url}/failure_map?run=h&engine=folium&layout=side", settle_ms=500) == []
     assert len(folium_frames(page)) == 2
     first, _ = folium_view(page)
@@ -137,8 +126,8 @@ def test_side_by_side_folium_maps_move_together(server, page):
     assert exceptions(page) == []
 
 
-def test_clicking_a_folium_point_opens_it_in_the_explorer(server, page):
-    url, _ = server
+def test_clicking_a_folium_point_opens_it_in_the_explorer(app):
+    url, _, page = app
     assert visit(page, f"{url}/failure_map?run=h&engine=folium", settle_ms=500) == []
     page.mouse.click(*folium_marker(page, 0, at=0.3))
     page.wait_for_url("**/frame_explorer?**", timeout=30_000)

@@ -38,12 +38,16 @@ def ana():
     return RunAnalysis(frames, synthetic_heads())
 
 
+def hostile_run(root, names=HOSTILE, video: bool = False):
+    """A run "h" of two drives named ``names`` (markup, templates) under ``root``; returns root."""
+    write_synthetic_run(root, "h", n_frames=1600, n_drives=2, with_video=video,
+                        drive_names=list(names), meta={"source": "<img src=x onerror=alert(1)>"})
+    return root
+
+
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    write_synthetic_run(root, "h", n_frames=1600, n_drives=2, drive_names=HOSTILE,
-                        meta={"source": "<b>x</b>"})
-    return root
+    return hostile_run(tmp_path_factory.mktemp("data"))
 
 
 def _view(ana, **kw):
@@ -147,12 +151,11 @@ def test_shared_view_follows_the_map_that_moved():
 
 
 def _app(monkeypatch, root, **params) -> AppTest:
+    """The map page of run "h" in a fresh session, opened from a link with ``params``."""
     monkeypatch.setenv("DRIVEFAIL_DATA_ROOT", str(root))
     at = AppTest.from_file(APP, default_timeout=60)
-    for k, v in params.items():
-        at.query_params[k] = v
-    at.run()
-    return at.switch_page(MAP).run()
+    at.query_params.update(run="h", **params)
+    return at.run().switch_page(MAP).run()
 
 
 UNESCAPED = re.compile(r"(?<!\\)[\[\]*_`<>$]")
