@@ -96,7 +96,7 @@ def hazard_for_threshold(run, t_a: float, t_s: float) -> tuple[np.ndarray | None
 class RunAnalysis:
     """Per-run precomputation behind every interactive view.
 
-    ``frames`` has the ``frames.parquet`` columns of DESIGN.md; ``hazard_heads`` is
+    ``frames`` has the ``frames.parquet`` columns of docs/design.md; ``hazard_heads`` is
     ``run.json["hazard_heads"]``. The frames are sorted by (drive, time) once, here; ``row``
     numbers in results refer to that order (``self.frames``). Threshold parameters are ``t_a``
     (steering, °) and ``t_s`` (speed, km/h); times are ``time_s``.
@@ -184,7 +184,7 @@ class RunAnalysis:
 
     # -- thresholds -----------------------------------------------------------------------------
     def flags(self, t_a: float, t_s: float) -> np.ndarray:
-        """g_t = (|A − Â| ≥ T_a) OR (|S − Ŝ| ≥ T_s) per frame (≥, as DESIGN.md says)."""
+        """g_t = (|A − Â| ≥ T_a) OR (|S − Ŝ| ≥ T_s) per frame (≥, as docs/design.md says)."""
         def make():
             g = (self.steer_err_deg >= float(t_a)) | (self.speed_err_kmh >= float(t_s))
             g.flags.writeable = False

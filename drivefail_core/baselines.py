@@ -16,7 +16,7 @@ history it is given:
 
 Rows whose past is missing — the first row(s) of a drive, or the row after a gap in ``t`` —
 get :data:`MISSING_SCORE` (−1), below every real value (all scores are ≥ 0): they rank last.
-Exact definitions in ``docs/evaluation.md``; the causality test is in ``tests/test_events.py``.
+Exact definitions in ``docs/evaluation.md``; the causality test is in ``tests/core/test_events.py``.
 """
 from __future__ import annotations
 

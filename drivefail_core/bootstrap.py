@@ -178,7 +178,7 @@ class RankBins:
     Built once per score (one argsort); :meth:`reduction_samples` then costs one bincount of the
     positive frames for any labels (another threshold, the onsets). The bins follow the ranking
     from the highest score; a resample's b·N_r cut is interpolated inside its bin as a tie group,
-    DESIGN.md's expectation over random tie order — exact when every tie group is its own bin
+    docs/design.md's expectation over random tie order — exact when every tie group is its own bin
     (at most ``EXACT_BINS`` distinct scores), and otherwise off by at most the positives of the
     one bin that holds the cut.
     """

@@ -4,7 +4,7 @@ Counting frames rewards flagging a failure that is already under way: failures c
 a score that repeats "the last frame failed" removes many failing frames. The misbehaviour
 predictors of SelfOracle (ICSE 2020), ThirdEye (ASE 2022) and Grewal, Tonella and Stocco
 (ICST 2024) are scored on events instead, and so are ours here. Definitions, with the exact
-formulas, are in ``docs/evaluation.md``; brute-force references are in ``tests/test_events.py``.
+formulas, are in ``docs/evaluation.md``; brute-force references are in ``tests/core/test_events.py``.
 
 Numpy in, numpy out. Per frame arrays are in time order; ``segment`` holds one id per frame (the
 drive) and each run of equal ids is one drive, as in :func:`drivefail_core.metrics.horizon_flags`:

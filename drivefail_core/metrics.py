@@ -1,7 +1,7 @@
 """The paper's equations (Hecker, Dai, Van Gool, IV 2018), MAE and the peers' warning metrics.
 
 Numpy in, numpy out, vectorised: nothing here loops over frames. The exact definitions are in
-DESIGN.md ("Exact definitions"); the brute-force references are in ``tests/test_metrics.py``.
+docs/design.md ("Definitions"); the brute-force references are in ``tests/core/test_metrics.py``.
 
 Ranking a score (one sort) is the only O(N log N) step. :class:`Ranking` keeps that sort so that
 any number of flag arrays (one per failure threshold, one per horizon) can be scored against it
@@ -161,7 +161,7 @@ class Ranking:
     def reduction(self, flags, budgets):
         """Fraction of failures in the top b·N frames, expectation over random tie order.
 
-        DESIGN.md's interpolation through the tie-group points (c_j, f_j), evaluated only in
+        docs/design.md's interpolation through the tie-group points (c_j, f_j), evaluated only in
         the tie group that holds rank b·N: the group of the ⌈b·N⌉-th highest score.
         """
         pos = self._positives(flags, "flags")

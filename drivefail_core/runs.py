@@ -270,7 +270,7 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
               media: dict | None = None) -> Path:
     """Write run ``run_id`` under ``<data_root>/runs/``, replacing an existing one atomically.
 
-    ``frames``: the frames table (DESIGN.md's columns + one column per hazard head);
+    ``frames``: the frames table (docs/design.md's columns + one column per hazard head);
     ``meta``: run.json (must have ``hazard_heads``; ``run_id``, ``created``,
     ``drivefail_version``, ``fps`` 4, ``horizon`` 8, ``metrics_horizons_s`` [1, 2, 3] are
     filled in when absent); ``media``: ``{relative path in the run: source file}`` to copy in

@@ -90,7 +90,7 @@ def synthetic_frames(n_frames: int, n_drives: int | None = None, seed: int = 0, 
                      grid: bool = True, scenes: bool = True, video: bool = False) -> pd.DataFrame:
     """A plausible ``frames.parquet`` table of ``n_frames`` rows over ``n_drives`` drives.
 
-    Columns: DESIGN.md's run-store columns, a hazard column per :func:`synthetic_heads`
+    Columns: docs/design.md's run-store columns, a hazard column per :func:`synthetic_heads`
     (rising before that threshold's failures), ``mc_score``, ``scene_weather``,
     ``scene_traffic`` and ``scene_curvature_1pm`` when ``scenes``, and ``video`` /
     ``video_frame`` (``media/<drive_id>.mp4``) when ``video``. Same seed, same table.
@@ -363,3 +363,51 @@ def udacity_sim(tmp_path, n=40, header=False, windows=True):
     text = ("center,left,right,steering,throttle,brake,speed\n" if header else "") + "\n".join(lines)
     (folder / "driving_log.csv").write_text(text + "\n")
     return folder
+
+
+# --- a tiny trainable dataset ---------------------------------------------------------------
+
+# a training preset that runs in seconds, and a dataset it can learn something from
+TINY = dict(resize=20, crop=16, batch_size=8, run_length=4, epochs=2, failure_epochs=1,
+            checkpoint_steps=3, lr=1e-3, threads=1)
+
+
+def make_tiny_dataset(root: Path, n_drives: int = 3, n: int = 48, seed: int = 0) -> Path:
+    """Native drives whose 48×27 video shows a bar where the steering points, so there is
+    something to learn; splits 1/2/3 one drive each (more drives go round robin)."""
+    import cv2
+
+    from .sources.native import write_native_drive
+
+    root.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    ids = []
+    for i in range(n_drives):
+        did = f"tiny{i}"
+        t = np.arange(n) * 0.25
+        steer = 30 * np.sin(t / 2 + i) + rng.normal(0, 2, n)
+        speed = 30 + 10 * np.cos(t / 3 + i)
+        tmp = root / f"_{did}.mp4"
+        vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), 4.0, (48, 27))
+        for a, s in zip(steer, speed):
+            img = np.full((27, 48, 3), 40, np.uint8)
+            x = int(np.clip(24 + a / 3, 12, 36))
+            img[:, x - 2:x + 2] = (255, int(s * 4) % 255, 80)
+            vw.write(img)
+        vw.release()
+        df = pd.DataFrame({"t": t, "steer_deg": steer, "speed_kmh": speed,
+                           "lat": 60.17 + t * 1e-5, "lon": 24.94 + t * 1e-5,
+                           "frame": np.arange(n), "scene_road": ["urban"] * n})
+        write_native_drive(root / did, df, {"drive_id": did, "fps": 4.0, "source": "native"},
+                           video_src=tmp, move_video=True)
+        ids.append(did)
+    splits = {str(k + 1): ids[k::3] for k in range(3)}
+    (root / "splits.json").write_text(json.dumps(splits))
+    return root
+
+
+def tiny_preset():
+    """The ``cpu`` preset shrunk to seconds of training (tests only)."""
+    from .training import get_preset
+
+    return get_preset("cpu", **TINY)

@@ -1,4 +1,4 @@
-"""The native drive folder (DESIGN.md): signals.parquet | signals.csv, video.mp4, drive.json.
+"""The native drive folder (docs/design.md): signals.parquet | signals.csv, video.mp4, drive.json.
 
 Frames are aligned to the signals by the ``frame`` column when there is one, else by time:
 video frame i is at ``video_t0 + i / fps`` on the signals' clock (``video_t0`` from drive.json,

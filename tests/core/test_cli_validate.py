@@ -13,7 +13,7 @@ import pytest
 from drivefail_core.testing import (COMMA_FIXTURE, comma_segment, drive360_csv, native_folder, signals,
                                     udacity_challenge, udacity_sim, write_mp4)
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def validate(*args):

@@ -17,7 +17,7 @@ from drivefail_app.present import md_plain as shown
 from drivefail_app.state import CUSTOM
 from drivefail_core.testing import write_synthetic_run
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 APP = str(REPO / "app.py")
 PAGES = list(PAGE_FILES.values())
 OVERVIEW, MAP, EXPLORER, BUDGET = (PAGE_FILES[k] for k in ("overview", "map", "explorer", "budget"))

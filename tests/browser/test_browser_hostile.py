@@ -3,20 +3,18 @@ query values that carry markup, script and external links. Fails on any executed
 rendered payload element (an <img>, <script> or link that came from data) and any request that
 leaves the machine, on every page and in the maps' iframes.
 
-Run: pytest -m browser tests/test_browser_hostile.py
+Run: pytest -m browser tests/browser/test_browser_hostile.py
 """
 from __future__ import annotations
 
 import os
 import shutil
-import sys
 import urllib.parse
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from browser_util import CHROMIUM, browser, exceptions, streamlit_server, visit  # noqa: E402
+from drivefail_app.browser import CHROMIUM, browser, exceptions, streamlit_server, visit  # noqa: E402
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),

@@ -1,18 +1,16 @@
 """End to end: every page of the real app in headless Chromium, no exception box, one screenshot
 per page. Screenshots go to $DRIVEFAIL_SCREENSHOTS (e.g. docs/screenshots) or a temp folder.
 
-Run: pytest -m browser tests/test_browser.py  (needs /usr/bin/chromium; `.ci/run` installs it)
+Run: pytest -m browser tests/browser/test_browser.py  (needs /usr/bin/chromium; `.ci/run` installs it)
 """
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from browser_util import CHROMIUM, PAGES, browser, exceptions, streamlit_server, visit, wait_ready  # noqa: E402
+from drivefail_app.browser import CHROMIUM, PAGES, browser, exceptions, streamlit_server, visit, wait_ready  # noqa: E402
 
 # Skipped only on a developer machine without chromium; in CI (.ci/run installs it) a missing
 # browser is a failure, never a silent skip.

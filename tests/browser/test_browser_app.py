@@ -2,20 +2,18 @@
 its frame in view, the first-run page says what the app is and how to start, and data and link
 text shows as text (no link, image, formula or request from it).
 
-Same set-up as tests/test_browser.py (Debian's Chromium through tests/browser_util.py); in CI a
-missing browser fails, never skips. Run: pytest -m browser tests/test_browser_app.py
+Same set-up as tests/browser/test_browser.py (Debian's Chromium through drivefail_app/browser.py); in CI a
+missing browser fails, never skips. Run: pytest -m browser tests/browser/test_browser_app.py
 """
 from __future__ import annotations
 
 import os
-import sys
 import urllib.parse
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-import browser_util as bu  # noqa: E402
+from drivefail_app import browser as bu
 
 NO_BROWSER = not (Path(bu.CHROMIUM).exists() or os.environ.get("CI"))
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(NO_BROWSER, reason=f"no {bu.CHROMIUM}")]

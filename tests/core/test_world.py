@@ -73,7 +73,7 @@ def busy(cache):
     return tables, splits
 
 
-COMMA_FIXTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "comma2k19"
+from drivefail_core.testing import COMMA_FIXTURE  # noqa: E402
 
 
 def _dist_to_segments(p, seg):

@@ -22,7 +22,7 @@ from drivefail_core.constants import GRID_T_A_DEG, GRID_T_S_KMH
 from drivefail_core.runs import BUDGETS, hazard_column
 from drivefail_core.testing import frame_marker, synthetic_frames, synthetic_heads, write_synthetic_run
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_metrics_json_layout_and_reproducible(tmp_path, small):
         w = warning_metrics(frames[head["column"]], labels)
         assert th["warning"]["3"] == pytest.approx(w)
         assert set(th["warning"]) == {"1", "2", "3"}
-        # the evidence beyond the paper (tests/test_events.py checks every value)
+        # the evidence beyond the paper (tests/core/test_events.py checks every value)
         baselines = ["steer_rate", "steer_mag", "speed_change", "persistence"]
         assert list(th["reduction"]) == ["learned", "mc_dropout", "regular_interval", "random",
                                          "oracle", *baselines]

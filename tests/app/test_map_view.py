@@ -26,7 +26,7 @@ from drivefail_app.present import (html_text, legend_html, map_rule, tooltip_htm
 from drivefail_core.testing import synthetic_frames, synthetic_heads, write_synthetic_run
 
 MAP = PAGE_FILES["map"]
-APP = str(Path(__file__).resolve().parents[1] / "app.py")
+APP = str(Path(__file__).resolve().parents[2] / "app.py")
 HOSTILE = ["<img src=x onerror=window.__pwned=1>", "{{ 'ji' ~ 'nja' }} **b** [l](javascript:x) {t}"]
 KEY = ["lon", "lat", "c", "row"]
 

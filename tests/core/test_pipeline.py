@@ -12,7 +12,7 @@ from drivefail_core.evaluation import evaluate
 from drivefail_core.runs import compute_metrics, hazard_column, list_runs, open_run
 from drivefail_core.sources import load_dataset
 
-from test_training import make_tiny_dataset, tiny_preset
+from drivefail_core.testing import make_tiny_dataset, tiny_preset
 
 
 @pytest.fixture(scope="module")

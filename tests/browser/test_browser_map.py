@@ -2,19 +2,17 @@
 (no script runs, in the page or in folium's iframe), folium's side-by-side maps move together,
 and a click on a folium point opens it in the frame explorer.
 
-Run: pytest -m browser tests/test_browser_map.py  (needs /usr/bin/chromium; `.ci/run` installs it)
+Run: pytest -m browser tests/browser/test_browser_map.py  (needs /usr/bin/chromium; `.ci/run` installs it)
 """
 from __future__ import annotations
 
 import math
 import os
-import sys
 
 import pytest
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from browser_util import CHROMIUM, browser, exceptions, streamlit_server, visit, wait_ready  # noqa: E402
-from test_map_view import hostile_run  # noqa: E402
+from drivefail_app.browser import CHROMIUM, browser, exceptions, streamlit_server, visit, wait_ready
+from drivefail_core.testing import write_synthetic_run
 
 NO_CHROMIUM = not os.path.exists(CHROMIUM) and not os.environ.get("CI")  # CI: must be there
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(NO_CHROMIUM, reason=f"no {CHROMIUM}")]
@@ -26,7 +24,8 @@ FOLIUM = "iframe[title*='streamlit_folium']"
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
     """(url, data root, page): the app on run "h" with hostile drive ids, one Chromium page."""
-    root = hostile_run(tmp_path_factory.mktemp("data"), HOSTILE, video=True)
+    root = tmp_path_factory.mktemp("data")
+    write_synthetic_run(root, "h", 1600, 2, with_video=True, drive_names=HOSTILE)
     with streamlit_server(root) as url, browser() as b:
         yield url, root, b.new_page(viewport={"width": 1500, "height": 1000})
 

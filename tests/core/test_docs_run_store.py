@@ -6,7 +6,7 @@ from pathlib import Path
 
 from drivefail_core.testing import write_synthetic_run
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "run-store.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "run-store.md"
 
 
 def _block_after(heading: str) -> str:
