@@ -19,10 +19,13 @@ if not ana.has_gps:
     st.stop()
 
 choice = ana.hazard_choice(*ctx.threshold)
+# always one element here, so that the note coming and going with the thresholds does not move
+# the maps below it in the page's tree: a moved map is a new WebGL map (~0.7 s on a CPU browser)
+head_note = st.empty()
 if choice.column is None:
-    st.warning("This run has no failure predictor, so (b) cannot be drawn.")
+    head_note.warning("This run has no failure predictor, so (b) cannot be drawn.")
 elif not choice.exact:
-    st.caption(present.md(f"ℹ️ {present.describe_choice(choice)}."))
+    head_note.caption(present.md(f"ℹ️ {present.describe_choice(choice)}."))
 
 
 @st.fragment
@@ -50,9 +53,12 @@ def map_panel() -> None:
     titles = present.map_titles(ctx.threshold, budget)
     view_key = (run_key, str(ctx.drives))
 
-    def draw(which: str, key: str):
-        layer = maps.map_layer(ana, run_key, ctx.threshold, budget if which == "b" else None,
-                               ctx.mask, max_points)
+    def layer_of(which: str):
+        return maps.map_layer(ana, run_key, ctx.threshold, budget if which == "b" else None,
+                              ctx.mask, max_points)
+
+    def draw(which: str, key: str) -> None:
+        layer = layer_of(which)
         with st.container(border=True):
             if engine == "pydeck":
                 maps.show_pydeck(maps.deck_for(ana, run_key, ctx.threshold,
@@ -65,7 +71,6 @@ def map_panel() -> None:
                                  key=key, height=HEIGHT_PX, view_key=view_key,
                                  initial=maps.leaflet_view(view), share=layout == "side")
         st.caption(present.md(present.layer_note(layer)))
-        return layer
 
     widgets.legend(present.legend_items(show_human))
     # the same column tree in both layouts (one map: a hair-thin second column), so the first
@@ -78,12 +83,14 @@ def map_panel() -> None:
             which = "a"
         else:
             which = maps.which_picker(titles)
-        layer = draw(which, f"{engine}_a")  # one key: the map keeps its view from (a) to (b)
+        draw(which, f"{engine}_a")  # one key: the map keeps its view from (a) to (b)
     if side and choice.column is not None:
         with right:
             st.markdown(f"**{present.md(titles['b'])}**")
             draw("b", f"{engine}_b")
-    st.caption(present.md(present.map_rule(layer)))
+    # under the maps (above them, they would start below a laptop's fold): the rule both
+    # engines draw by, and what side-by-side maps share
+    st.caption(present.md(present.map_rule(layer_of("a"))))
     note = present.view_note(engine, layout)
     if note:
         st.caption(present.md(note))

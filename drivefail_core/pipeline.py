@@ -20,6 +20,11 @@ from typing import Callable
 from . import atomic
 from .errors import DrivefailError, IncompleteError, NotFoundError
 
+# as the `drivefail` command does (cli.py): waiting OpenMP threads yield their core instead of
+# spinning, or training on a shared machine runs 10-30x slower. Read when torch loads, which
+# this module does only inside build_demo: in the app too, unless torch was loaded before.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 RUN_ID = "demo"
 DEMO_DATASET = {"drives": 6, "minutes": 10.0, "seed": 0}  # ≈ 14,400 frames at 4 Hz
 DEMO_PRESET = "cpu"

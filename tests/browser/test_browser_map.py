@@ -44,7 +44,9 @@ def folium_marker(page, which: int = 0, at: float = 0.5) -> tuple[float, float]:
     frame = folium_frames(page)[which]
     frame.wait_for_function("() => window.map && Object.values(window.map._layers)"
                             ".some(l => l instanceof L.CircleMarker)", timeout=30_000)
-    box = page.query_selector_all(FOLIUM)[which].bounding_box()
+    iframe = page.query_selector_all(FOLIUM)[which]
+    iframe.scroll_into_view_if_needed()  # else a click's focus scrolls the page under the mouse
+    box = iframe.bounding_box()
     x, y = frame.evaluate("""(at) => {
         const b = window.map.getBounds().pad(-0.15);
         const ms = Object.values(window.map._layers)

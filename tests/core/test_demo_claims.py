@@ -7,12 +7,15 @@ reproduces exactly from `frames.parquet` through the public API.
 """
 import json
 import math
+import os
 
-import numpy as np
-import pytest
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as `drivefail demo` does, if torch is not loaded yet
 
-import drivefail_core as dfc
-from drivefail_core.pipeline import build_demo
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import drivefail_core as dfc  # noqa: E402
+from drivefail_core.pipeline import build_demo  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
