@@ -118,11 +118,19 @@ def cmd_evaluate(args) -> int:
     from .evaluation import seed_summary
     from .sources import load_dataset
 
+    if (args.models is None) == (args.predictions is None):
+        raise DrivefailError("evaluate: give --models (trained by `drivefail train`) or "
+                             "--predictions (another driving model's tables), one of them")
     drives, splits = load_dataset(args.dataset)
     run_id = args.run_id or Path(args.dataset).resolve().name
-    folders = _seed_folders(args.models, args.seeds)
+    if args.predictions is not None:
+        folders = [None] * args.seeds
+        _seed_folders(args.predictions, args.seeds)  # the same check of --seeds
+    else:
+        folders = _seed_folders(args.models, args.seeds)
     ids = [run_id] if len(folders) == 1 else [f"{run_id}-s{k}" for k in range(len(folders))]
-    paths = [_evaluate_one(args, drives, splits, folder, rid) for folder, rid in zip(folders, ids)]
+    paths = [_evaluate_one(args, drives, splits, folder, rid, k)
+             for k, (folder, rid) in enumerate(zip(folders, ids))]
     if len(paths) > 1:
         summary = seed_summary(paths)
         out = _data_root(args) / "runs" / f"{run_id}-seeds.json"
@@ -144,25 +152,36 @@ def _spread(s: dict) -> str:
     return f"{s['mean']:.0%} ± {s['std']:.0%} [{s['min']:.0%}, {s['max']:.0%}]"
 
 
-def _evaluate_one(args, drives, splits, models, run_id) -> Path:
+def _evaluate_one(args, drives, splits, models, run_id, k: int = 0) -> Path:
     from .constants import Threshold
     from .evaluation import evaluate
 
-    path = evaluate(drives, splits, models, _data_root(args), run_id=run_id,
-                    source=str(Path(args.dataset).resolve()),
-                    **({} if args.mc_passes is None else {"mc_passes": args.mc_passes}))
+    source = str(Path(args.dataset).resolve())
+    if models is None:  # imported predictions: a failure predictor is trained on them first
+        from .imported import evaluate_imported
+        from .training import get_preset
+
+        path = evaluate_imported(drives, splits, args.predictions, _data_root(args),
+                                 run_id=run_id, source=source, seed=args.seed + k,
+                                 preset=get_preset(args.preset), epochs=args.epochs,
+                                 pretrained=args.pretrained)
+    else:
+        path = evaluate(drives, splits, models, _data_root(args), run_id=run_id, source=source,
+                        **({} if args.mc_passes is None else {"mc_passes": args.mc_passes}))
     metrics = json.loads((path / "metrics.json").read_text())
+    inputs = json.loads((path / "run.json").read_text())["config"].get("failure_inputs")
     m = metrics["mae"]
     print(f"run {run_id} → {path}\n  MAE steering {m['steer_deg']:.2f} deg, speed "
-          f"{m['speed_kmh']:.2f} km/h ({m['speed_ms']:.3f} m/s) on {metrics['n_frames']} frames")
+          f"{m['speed_kmh']:.2f} km/h ({m['speed_ms']:.3f} m/s) on {metrics['n_frames']} frames"
+          f"; failure predictor: {inputs or 'camera'}-based")
     budgets = metrics["budgets"]
     at = [budgets.index(b) for b in (0.1, 0.25, 0.4) if b in budgets]
     for th in metrics["thresholds"]:
         if th["kind"] != "paper":
             continue
         red = th["reduction"]
-        row = ", ".join(f"{budgets[i]:.0%}: learned {_pct(red['learned'][i])} / MC "
-                        f"{_pct(red['mc_dropout'][i])}" for i in at)
+        row = ", ".join(f"{budgets[i]:.0%}: learned {_pct(red['learned'][i])}" + (
+            f" / MC {_pct(red['mc_dropout'][i])}" if "mc_dropout" in red else "") for i in at)
         print(f"  {Threshold.of(th['t_a'], th['t_s']).label} failures "
               f"{_pct(th['failure_rate'], 1)}; removed at {row}")
     return path
@@ -229,13 +248,26 @@ def build_parser() -> argparse.ArgumentParser:
                         "1 = none)")
     s.set_defaults(func=cmd_train)
 
-    s = _dataset_command(sub, "evaluate", "evaluate trained models on Dataset 3 and write a run",
-                         "--models", "folder written by `drivefail train`",
-                         "evaluate MODELS-s0 … MODELS-s<N-1> into runs ID-s0 …, and write "
-                         "runs/ID-seeds.json (mean and spread over the seeds)")
+    s = sub.add_parser("evaluate", help="evaluate trained models, or another driving model's "
+                       "predictions, on Dataset 3 and write a run")
+    s.add_argument("dataset")
+    s.add_argument("--models", default=None, help="folder written by `drivefail train`")
+    s.add_argument("--predictions", default=None, metavar="DIR",
+                   help="another driving model's predictions, one table per drive "
+                        "(docs/formats.md): a failure predictor is trained on Dataset 2 first")
+    s.add_argument("--seeds", type=int, default=1,
+                   help="evaluate MODELS-s0 … MODELS-s<N-1> (with --predictions: train N "
+                        "failure predictors, seeds SEED …) into runs ID-s0 …, and write "
+                        "runs/ID-seeds.json (mean and spread over the seeds)")
     s.add_argument("--run-id", default=None)
     s.add_argument("--mc-passes", type=int, default=None,
-                   help="MC-dropout passes (default 20)")
+                   help="MC-dropout passes (default 20; --models only)")
+    s.add_argument("--preset", default="cpu", choices=["cpu", "paper"],
+                   help="--predictions: the failure predictor's training preset")
+    s.add_argument("--epochs", type=int, default=None, help="--predictions: its epochs")
+    s.add_argument("--seed", type=int, default=0, help="--predictions: its seed")
+    s.add_argument("--pretrained", default=None,
+                   help="--predictions: torchvision ResNet state dict (.pth) for its CNN")
     s.set_defaults(func=cmd_evaluate)
 
     s = sub.add_parser("demo", help="generate the embedded dataset, train, evaluate: run `demo`")

@@ -58,6 +58,17 @@ class Drive:
     def __len__(self) -> int:
         return len(self.signals)
 
+    def block(self, start_row: int, end_row: int, drive_id: str) -> "Drive":
+        """Rows [start_row, end_row) as a drive of their own (a block of a long recording, see
+        ``splitting.py``): ``t`` from 0 again, frames and video shared with this drive;
+        ``meta`` gains ``block_of`` (this drive's id) and ``block_rows``."""
+        sig = self.signals.iloc[start_row:end_row].reset_index(drop=True)
+        sig["t"] = np.arange(len(sig)) * STEP_S
+        meta = {**self.meta, "t0": self.meta.get("t0", 0.0) + start_row * STEP_S,
+                "block_of": self.drive_id, "block_rows": [int(start_row), int(end_row)]}
+        return Drive(drive_id=drive_id, signals=sig, source=self.source, path=self.path,
+                     video_path=self.video_path, meta=meta)
+
     def read_frames(self, rows=None, size: tuple[int, int] | None = None) -> np.ndarray:
         """RGB uint8 frames (n, H, W, 3) for the given signal rows (all rows by default).
 
@@ -66,6 +77,30 @@ class Drive:
         from .frames import read_frames_for_drive
 
         return read_frames_for_drive(self, rows, size)
+
+
+# --- blocks: part of a recording, named in splits.json as ``<drive_id>@<start_s>-<end_s>`` ------
+
+BLOCK_SEP = "@"
+
+
+def block_id(drive_id: str, start_row: int, end_row: int) -> str:
+    """The splits.json name of rows [start_row, end_row) of a drive: ``seg@12.5-30``, its
+    times in seconds on the drive's 4 Hz clock, end exclusive."""
+    return f"{drive_id}{BLOCK_SEP}{start_row * STEP_S:g}-{end_row * STEP_S:g}"
+
+
+def parse_block_id(name: str) -> tuple[str, int, int] | None:
+    """(drive id, start row, end row) of a block name; None when ``name`` is not one."""
+    parent, sep, span = str(name).rpartition(BLOCK_SEP)
+    start, dash, end = span.partition("-")
+    if not sep or not parent or not dash:
+        return None
+    try:
+        a, b = float(start), float(end)
+    except ValueError:
+        return None
+    return parent, int(round(a / STEP_S)), int(round(b / STEP_S))
 
 
 # --- make_drive ---------------------------------------------------------------------------------
@@ -123,33 +158,10 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
                                f"{row(bad[0])}; expected an image path per row", path=where, column='image')
 
     t = cols["t"]
-    bad = np.flatnonzero(np.isnan(t))
-    if bad.size:
-        raise BadDataError(f"{where}: column 't' is empty at {row_label} {row(bad[0])}; "
-                           "every sample needs a time", path=where, column='t')
+    check_time(t, where, row, row_label)
     dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0)
-    if bad.size:
-        i = bad[0] + 1
-        what = "repeats" if dt[bad[0]] == 0 else "goes backwards"
-        raise BadDataError(f"{where}: time {what} at {row_label} {row(i)} "
-                           f"(t = {t[i]:g} s after {t[i - 1]:g} s); "
-                           "'t' must be strictly increasing", path=where)
-    big = np.flatnonzero(dt > MAX_GAP_S)
-    if big.size:
-        i = big[0] + 1
-        raise BadDataError(f"{where}: no samples from t = {t[i - 1]:g} s to {t[i]:g} s "
-                           f"({dt[big[0]]:.2f} s, before {row_label} {row(i)}); "
-                           f"gaps up to {MAX_GAP_S:g} s can be filled", path=where)
 
-    for c, (lo, hi) in RANGES.items():
-        if c not in cols:
-            continue
-        x = cols[c]
-        bad = np.flatnonzero((x < lo) | (x > hi))
-        if bad.size:
-            raise BadDataError(f"{where}: column {c!r} is {x[bad[0]]:g} at {row_label} "
-                               f"{row(bad[0])}; expected {lo:g} to {hi:g}", path=where, column=c)
+    check_ranges(cols, where, row, row_label)
 
     if ("lat" in cols) != ("lon" in cols):
         raise BadDataError(f"{where}: has {'lat' if 'lat' in cols else 'lon'} without "
@@ -212,6 +224,42 @@ def make_drive(df: pd.DataFrame, *, drive_id: str, source: str, file, video_path
     return Drive(drive_id=str(drive_id), signals=signals, source=source,
                  path=Path(file) if file is not None else None,
                  video_path=Path(video_path) if video_path is not None else None, meta=m)
+
+
+def check_time(t: np.ndarray, where: str, row, row_label: str) -> None:
+    """A time column must be set everywhere, strictly increasing, without jumps over 1 s."""
+    bad = np.flatnonzero(np.isnan(t))
+    if bad.size:
+        raise BadDataError(f"{where}: column 't' is empty at {row_label} {row(bad[0])}; "
+                           "every sample needs a time", path=where, column='t')
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = bad[0] + 1
+        what = "repeats" if dt[bad[0]] == 0 else "goes backwards"
+        raise BadDataError(f"{where}: time {what} at {row_label} {row(i)} "
+                           f"(t = {t[i]:g} s after {t[i - 1]:g} s); "
+                           "'t' must be strictly increasing", path=where)
+    big = np.flatnonzero(dt > MAX_GAP_S)
+    if big.size:
+        i = big[0] + 1
+        raise BadDataError(f"{where}: no samples from t = {t[i - 1]:g} s to {t[i]:g} s "
+                           f"({dt[big[0]]:.2f} s, before {row_label} {row(i)}); "
+                           f"gaps up to {MAX_GAP_S:g} s can be filled", path=where)
+
+
+def check_ranges(cols: dict, where: str, row, row_label: str, names: dict | None = None) -> None:
+    """Every value of the ``RANGES`` columns in ``cols`` within its range (NaN is a gap, not
+    out of range). ``names`` maps a RANGES column to the one ``cols`` holds it under."""
+    for c, (lo, hi) in RANGES.items():
+        c = (names or {}).get(c, c)
+        if c not in cols:
+            continue
+        x = cols[c]
+        bad = np.flatnonzero((x < lo) | (x > hi))
+        if bad.size:
+            raise BadDataError(f"{where}: column {c!r} is {x[bad[0]]:g} at {row_label} "
+                               f"{row(bad[0])}; expected {lo:g} to {hi:g}", path=where, column=c)
 
 
 _BLANKS = ["", "nan", "na", "n/a", "null", "none"]  # spellings of "missing", not text

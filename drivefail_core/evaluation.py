@@ -85,16 +85,22 @@ class _Models:
     """The trained models of a folder, and every per-frame score column they give for the rows
     ``start`` … n−1 of a drive (``start`` ≥ FIRST_T; each window looks only at rows before it)."""
 
-    def __init__(self, folder: Path, mc_passes: int, device):
+    def __init__(self, folder: Path, mc_passes: int, device, predictions: dict | None = None):
         self.mc_passes, self.device = mc_passes, device
-        self.driving = load_checkpoint(folder / "driving.pt", complete=True)
+        # another driving model's predictions per drive (predictions.py) instead of driving.pt
+        self.predictions = predictions
         self.failure = load_checkpoint(folder / "failure.pt", complete=True)
         signals = folder / f"{FAILURE_NAMES[False]}.pt"
         self.signals = load_checkpoint(signals, complete=True) if signals.is_file() else None
-        self.members = [load_checkpoint(p, complete=True) for p in ensemble_members(folder)]
-        self.norm = Norm(**self.driving["norm"])
-        self.crop = self.driving["config"]["crop"]
-        self.driving_model = model_from_checkpoint(self.driving)
+        if predictions is None:
+            self.driving = load_checkpoint(folder / "driving.pt", complete=True)
+            self.members = [load_checkpoint(p, complete=True) for p in ensemble_members(folder)]
+        else:
+            self.driving, self.members = None, []
+        self.norm = Norm(**(self.driving or self.failure)["norm"])
+        self.config = (self.driving or self.failure)["config"]
+        self.crop = self.config["crop"]
+        self.driving_model = None if self.driving is None else model_from_checkpoint(self.driving)
         self.member_models = [model_from_checkpoint(m) for m in self.members]
         self.fmodel = model_from_checkpoint(self.failure)
         self.smodel = model_from_checkpoint(self.signals) if self.signals else None
@@ -128,14 +134,32 @@ class _Models:
         return predict(model, fr, w.steer[0][lo:], w.speed[0][lo:], self.crop,
                        device=self.device, **kw)
 
-    def columns(self, drive: Drive, frames, start: int = FIRST_T) -> dict[str, np.ndarray]:
+    @property
+    def needs_frames(self) -> bool:
+        """Whether any model here reads the camera (an imported driving model's do not)."""
+        return self.driving_model is not None or self.fmodel.config.camera
+
+    def frames(self, drives: list[Drive], cache: Path, desc: str) -> list:
+        """The drives' frame caches, or None per drive where no model reads them."""
+        if not self.needs_frames:
+            return [None] * len(drives)
+        return load_frames(drives, self.config["resize"], cache, desc=desc)
+
+    def _driving_columns(self, drive: Drive, frames, start: int) -> tuple[dict, dict | None]:
+        """The driving model's columns, and its raw outputs (None for imported predictions)."""
+        if self.predictions is not None:  # imported: no dropout, so no MC score
+            return {c: v[start - FIRST_T:] for c, v in
+                    self.predictions[drive.drive_id].items()}, None
         n = self.norm
         r = self._run(self.driving_model, drive, frames, start, mc_passes=self.mc_passes)
         steer, speed = r["steer"] * n.steer_std + n.steer_mean, r["speed"] * n.speed_std + n.speed_mean
-        cols = {"steer_pred_deg": steer, "speed_pred_kmh": speed,
+        return {"steer_pred_deg": steer, "speed_pred_kmh": speed,
                 "mc_score": r["mc_steer_std"] + r["mc_speed_std"],
                 "mc_sigma_steer_deg": r["mc_steer_std"] * n.steer_std,
-                "mc_sigma_speed_kmh": r["mc_speed_std"] * n.speed_std}
+                "mc_sigma_speed_kmh": r["mc_speed_std"] * n.speed_std}, r
+
+    def columns(self, drive: Drive, frames, start: int = FIRST_T) -> dict[str, np.ndarray]:
+        cols, r = self._driving_columns(drive, frames, start)
         if self.member_models:  # deep ensemble: spread of the members' predictions
             outs = [r] + [self._run(m, drive, frames, start) for m in self.member_models]
             cols["ensemble_score"] = (np.std([o["steer"] for o in outs], axis=0)
@@ -183,7 +207,7 @@ def _score_columns(models: _Models, val: pd.DataFrame) -> dict[str, np.ndarray]:
     """Every threshold-free score an alarm can be raised on, for the table ``val``."""
     from .baselines import input_baselines
 
-    out = {"mc_dropout": val["mc_score"].to_numpy()}
+    out = {"mc_dropout": val["mc_score"].to_numpy()} if "mc_score" in val.columns else {}
     if "ensemble_score" in val.columns:
         out["ensemble"] = val["ensemble_score"].to_numpy()
     out.update(input_baselines(val, fps=FPS))
@@ -208,22 +232,25 @@ def alarm_thresholds(models: _Models, val: pd.DataFrame,
         col, t_a, t_s = h["column"], h["t_a"], h["t_s"]
         g = failure_flags(val["steer_deg"], val["steer_pred_deg"], val["speed_kmh"],
                           val["speed_pred_kmh"], t_a, t_s)
-        scores = {**learned_scores(val, col), **shared,
-                  "mc_sigma": mc_sigma_score(val["mc_sigma_steer_deg"], val["mc_sigma_speed_kmh"],
-                                             t_a, t_s)}
+        scores = {**learned_scores(val, col), **shared}
+        if "mc_sigma_steer_deg" in val.columns:
+            scores["mc_sigma"] = mc_sigma_score(val["mc_sigma_steer_deg"],
+                                                val["mc_sigma_speed_kmh"], t_a, t_s)
         hours[col] = failure_free_hours(g, FPS)
         for far in fars:
             chosen = {}
             for name, s in scores.items():
-                v = alarm_threshold_for_far(s, g, segment, far, HORIZON, FPS)
+                # no failure-free driving there: no false-alarm rate, so no alarm is set
+                v = alarm_threshold_for_far(s, g, segment, far, HORIZON, FPS) \
+                    if not g.all() else math.nan
                 chosen[name] = v if math.isfinite(v) else None
             by_far[f"{far:g}"][col] = chosen
     return {"far_per_hour": float(primary), "dataset": "2", "part": "validation",
             "failure_free_hours": hours, "heads": by_far[f"{primary:g}"], "by_far": by_far}
 
 
-def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict, folder: Path,
-                      resize: int) -> pd.DataFrame | None:
+def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict,
+                      folder: Path) -> pd.DataFrame | None:
     """The frames table of Dataset 2's validation part (rows the failure predictor held out);
     None for models trained before there was one."""
     rows = (models.failure.get("validation") or {}).get("rows") or {}
@@ -231,7 +258,7 @@ def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict, f
             and rows[d.drive_id][1] > rows[d.drive_id][0]]
     if not set2:
         return None
-    frames = load_frames(set2, resize, folder / "cache", desc="frames (Dataset 2, validation)")
+    frames = models.frames(set2, folder / "cache", desc="frames (Dataset 2, validation)")
     tables = []
     for d, fr in zip(set2, frames):
         start = max(FIRST_T, rows[d.drive_id][0])
@@ -241,10 +268,13 @@ def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict, f
 
 def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, run_id: str,
              source: str, mc_passes: int = DEFAULT_MC_PASSES, device: str | None = None,
-             config_extra: dict | None = None, progress: Callable[[str, float], None] | None = None) -> Path:
+             config_extra: dict | None = None, progress: Callable[[str, float], None] | None = None,
+             predictions: dict[str, dict] | None = None) -> Path:
     """Evaluate the models of ``<models_dir>`` (``driving.pt``, ``failure.pt``, and
     ``failure-signals.pt`` and ``driving-e<k>.pt`` where trained) on Dataset 3; write run
-    ``run_id`` under ``<data_root>/runs/`` and return its folder."""
+    ``run_id`` under ``<data_root>/runs/`` and return its folder. ``predictions``: another
+    driving model's per drive of Datasets 2 and 3 (``predictions.py``) in place of
+    ``driving.pt``; the run then has no ``mc_score``. Drives without frames get no ``video``."""
     from .runs import write_run
 
     if mc_passes < 2:
@@ -252,28 +282,31 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
     models_dir = Path(models_dir)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     tell = progress or (lambda stage, f: None)
-    models = _Models(models_dir, mc_passes, device)
-    cfg = models.driving["config"]
+    models = _Models(models_dir, mc_passes, device, predictions)
+    cfg = models.config
     set3 = split_drives(drives, splits, "3")
     tell("frames of Dataset 3", 0.0)
-    frames = load_frames(set3, cfg["resize"], models_dir / "cache", desc="frames (Dataset 3)")
+    frames = models.frames(set3, models_dir / "cache", desc="frames (Dataset 3)")
     tables, media = [], {}
     with tempfile.TemporaryDirectory(prefix="drivefail-eval-") as tmp:
         tmp = Path(tmp)
         for i, (d, fr) in enumerate(zip(set3, frames)):
             tell(f"models on Dataset 3 ({mc_passes} MC passes)", 0.1 + 0.6 * i / len(set3))
-            video, vframe = _video_for(d, tmp)
-            rel = f"media/{d.drive_id}.mp4"
-            media[rel] = video
             cols = {**_signal_columns(d, FIRST_T), **models.columns(d, fr)}
-            cols["video"] = rel
-            cols["video_frame"] = vframe[FIRST_T:]
+            if d.has_frames:  # without, the app shows the signals alone
+                video, vframe = _video_for(d, tmp)
+                rel = f"media/{d.drive_id}.mp4"
+                media[rel] = video
+                cols["video"] = rel
+                cols["video_frame"] = vframe[FIRST_T:]
             tables.append(pd.DataFrame(cols))
         tell("alarm thresholds on Dataset 2 (validation part)", 0.7)
-        val = _validation_table(models, drives, splits, models_dir, cfg["resize"])
+        val = _validation_table(models, drives, splits, models_dir)
         tell("writing the run", 0.9)
         history = read_history(models_dir)
-        states = {"driving.pt": models.driving, "failure.pt": models.failure}
+        states = {"failure.pt": models.failure}
+        if models.driving is not None:
+            states["driving.pt"] = models.driving
         if models.signals is not None:
             states[f"{FAILURE_NAMES[False]}.pt"] = models.signals
         for name, st in states.items():
@@ -281,14 +314,20 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
             media[f"models/{name}"] = tmp / name
         fcfg = models.fmodel.config
         meta = {"source": source, "splits": {k: list(v) for k, v in splits.items()},
-                "config": {"preset": cfg["name"], "driving": cfg, "failure": models.failure["config"],
+                "config": {"preset": cfg["name"],
+                           "driving": cfg if models.driving is not None else None,
+                           "driving_model": "own" if predictions is None else "imported",
+                           "failure": models.failure["config"],
+                           # what the failure predictor reads: the camera or the signals alone
+                           "failure_inputs": "camera" if fcfg.camera else "signals",
                            "k": K, "evaluated_from_row": FIRST_T, "device": str(device),
                            "dataset2_labels": models.failure.get("labels", {}),
-                           "validation": {"driving": models.driving.get("validation"),
+                           "validation": {"driving": (models.driving or {}).get("validation"),
                                           "failure": models.failure.get("validation")},
                            "ensemble_members": 1 + len(models.members),
                            **(config_extra or {})},
-                "fps": FPS, "horizon": HORIZON, "mc_passes": int(mc_passes),
+                "fps": FPS, "horizon": HORIZON,
+                "mc_passes": int(mc_passes) if predictions is None else 0,
                 "hazard_heads": models.heads, "baseline_heads": models.baseline_heads,
                 "now_heads": models.now_heads,
                 "history": history,

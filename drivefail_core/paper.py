@@ -109,7 +109,7 @@ def format_report(run) -> str:
             lines.append(f"  {label:<20}  no hazard head for this threshold in the run")
             continue
         r = th["reduction"]
-        pick = (lambda k: r[k][at[0]]) if len(at) else (lambda k: None)
+        pick = (lambda k: r[k][at[0]] if k in r else None) if len(at) else (lambda k: None)
         lines.append(f"  {label:<20}{_pct(th['failure_rate'], False):>10}" + "".join(
             f"{_pct(pick(k), False):>10}" for k in ("learned", "mc_dropout", "regular_interval", "oracle")))
     missing = [th for th in PAPER_THRESHOLDS if _threshold_entry(m, *th) is None]

@@ -36,7 +36,9 @@ RUN_JSON, FRAMES, METRICS = "run.json", "frames.parquet", "metrics.json"
 # Budgets of metrics.json: 0, 5, …, 100 % (the gain table reads 10 … 40 %).
 BUDGETS = tuple(round(0.05 * i, 2) for i in range(21))
 FRAME_COLUMNS = ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "steer_pred_deg",
-                 "speed_kmh", "speed_pred_kmh", "mc_score")
+                 "speed_kmh", "speed_pred_kmh")
+# MC dropout needs a driving model with dropout: runs of imported predictions have no mc_score
+OPTIONAL_COLUMNS = ("mc_score",)
 FINITE_COLUMNS = ("t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh", "mc_score")
 _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
@@ -107,11 +109,12 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     a, ap = frames["steer_deg"].to_numpy(), frames["steer_pred_deg"].to_numpy()
     s, sp = frames["speed_kmh"].to_numpy(), frames["speed_pred_kmh"].to_numpy()
     segment = pd.factorize(frames["drive_id"])[0]
-    mc_rank = Ranking(frames["mc_score"].to_numpy(), name="mc_score")
     past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
     errors = previous_errors(frames, past)
-    shared = {"mc_dropout": mc_rank, **{k: Ranking(v, name=k) for k, v in
-                                        input_baselines(frames, fps=fps, segment=past).items()}}
+    shared = {"mc_dropout": Ranking(frames["mc_score"].to_numpy(), name="mc_score")} \
+        if "mc_score" in frames.columns else {}
+    shared.update({k: Ranking(v, name=k) for k, v in
+                   input_baselines(frames, fps=fps, segment=past).items()})
     evidence = RunEvidence(Segments(segment, len(frames)), fps, shared,
                            alarm_thresholds=meta.get("alarm_thresholds"))
 
@@ -198,11 +201,12 @@ def _check_frames(frames: pd.DataFrame, heads: list[dict], where) -> None:
         raise BadDataError(f"{where}: no rows (expected one row per evaluated frame)", path=where)
     if frames["drive_id"].isna().any():
         raise BadDataError(f"{where}: column drive_id: empty at row {int(np.flatnonzero(frames['drive_id'].isna())[0])}", path=where)
-    numeric = [c for c in FRAME_COLUMNS if c != "drive_id"] + [h["column"] for h in heads]
+    numeric = [c for c in FRAME_COLUMNS + OPTIONAL_COLUMNS if c != "drive_id" and
+               c in frames.columns] + [h["column"] for h in heads]
     for c in numeric:
         if not pd.api.types.is_numeric_dtype(frames[c]) or pd.api.types.is_bool_dtype(frames[c]):
             raise BadDataError(f"{where}: column {c}: expected numbers, got {frames[c].dtype}", path=where)
-    for c in FINITE_COLUMNS:
+    for c in (c for c in FINITE_COLUMNS if c in frames.columns):
         v = frames[c].to_numpy(dtype=np.float64)
         bad = ~np.isfinite(v)
         if bad.any():

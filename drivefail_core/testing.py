@@ -411,3 +411,36 @@ def tiny_preset():
     from .training import get_preset
 
     return get_preset("cpu", **TINY)
+
+
+# --- an external driving model for the "bring your own model" example ---------------------------
+
+def lagged_predictions(drive, lag_s: float = 0.25, smooth_s: float = 0.5,
+                       rate_hz: float = 10.0) -> pd.DataFrame:
+    """A stand-in for another team's driving model: the human's steering and speed, late by
+    ``lag_s`` and low-passed over ``smooth_s`` (a moving average), logged at ``rate_hz`` on the
+    drive's clock (``t`` from 0), as a prediction table (docs/formats.md)."""
+    sig = drive.signals
+    t4 = sig["t"].to_numpy(np.float64)
+    t = np.arange(0.0, t4[-1] + 1e-9, 1.0 / rate_hz)
+    width = max(1, int(round(smooth_s * FPS)))
+    out = {"t": t}
+    for src, col in (("steer_deg", "steer_pred_deg"), ("speed_kmh", "speed_pred_kmh")):
+        x = pd.Series(sig[src].to_numpy(np.float64)).rolling(width, min_periods=1).mean()
+        out[col] = np.interp(t - lag_s, t4, x.to_numpy())  # the start holds the first value
+    return pd.DataFrame(out)
+
+
+def write_lagged_predictions(dataset, out, **kw) -> Path:
+    """:func:`lagged_predictions` for every recording of ``dataset`` into ``out``, one CSV each
+    (a block's recording once)."""
+    from .atomic import write_text
+    from .sources import load_dataset
+
+    drives, _ = load_dataset(dataset)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for d in drives.values():
+        if "block_of" not in d.meta:
+            write_text(out / f"{d.drive_id}.csv", lagged_predictions(d, **kw).to_csv(index=False))
+    return out

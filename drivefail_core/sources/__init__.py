@@ -10,7 +10,8 @@ from __future__ import annotations
 import inspect
 from pathlib import Path
 
-from ..drive import Drive
+from ..constants import FRAME_S
+from ..drive import Drive, parse_block_id
 from ..errors import BadDataError, DrivefailError, NotFoundError
 from . import comma2k19, drive360, native, udacity
 from ._io import check_choice, read_json
@@ -119,6 +120,7 @@ def _check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[s
                            "(train driving model / train failure predictor / evaluate)", path=where)
     splits: dict[str, list[str]] = {}
     seen: dict[str, str] = {}
+    blocks: dict[str, list[tuple[int, int, str]]] = {}  # parent id → its blocks' rows
     for k in ("1", "2", "3"):
         ids = raw[k]
         if not isinstance(ids, list) or not ids or not all(isinstance(i, str) for i in ids):
@@ -127,6 +129,8 @@ def _check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[s
             if i in seen:
                 raise BadDataError(f"{where}: drive {i!r} is in split {seen[i]!r} and {k!r}; "
                                    "the splits must be disjoint", path=where)
+            if i not in drives and parse_block_id(i) is not None:
+                _add_block(i, drives, blocks, where)
             if i not in drives and i in unknown:
                 raise unknown[i]  # a folder of that name exists: say what is wrong with it
             if i not in drives:
@@ -134,7 +138,29 @@ def _check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[s
                                     f"{where.parent} (found: {', '.join(sorted(drives))})")
             seen[i] = k
         splits[k] = list(ids)
+    whole = sorted(set(blocks) & set(seen))
+    if whole:
+        raise BadDataError(f"{where}: drive {whole[0]!r} is named whole and in blocks "
+                           f"({blocks[whole[0]][0][2]!r}); the splits must be disjoint", path=where)
     return splits
+
+
+def _add_block(name: str, drives: dict, blocks: dict, where: Path) -> None:
+    """Put block ``name`` (``<drive_id>@<start_s>-<end_s>``, written by ``drivefail split
+    --by time|area``) into ``drives``; its rows must lie in the drive and overlap no other block."""
+    parent, a, b = parse_block_id(name)
+    if parent not in drives:
+        return  # not a block of a known drive: reported as an unknown drive
+    n = len(drives[parent])
+    if not 0 <= a < b <= n:
+        raise BadDataError(f"{where}: block {name!r} spans rows {a}-{b}; drive {parent!r} has "
+                           f"rows 0-{n} (t = 0 to {n * FRAME_S:g} s, end exclusive)", path=where)
+    for lo, hi, other in blocks.get(parent, []):
+        if a < hi and lo < b:
+            raise BadDataError(f"{where}: blocks {other!r} and {name!r} share rows of drive "
+                               f"{parent!r}; the splits must be disjoint", path=where)
+    blocks.setdefault(parent, []).append((a, b, name))
+    drives[name] = drives[parent].block(a, b, name)
 
 
 def summarize_drive(drive: Drive) -> str:

@@ -114,34 +114,52 @@ def _best(ckpt: Path) -> dict:
 
 def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | Preset = "cpu",
                   epochs: int | None = None, seed: int = 0, resume: bool = False,
-                  camera: bool = True, on_step=None, progress=None) -> Path:
+                  camera: bool = True, on_step=None, progress=None,
+                  predictions: dict[str, dict] | None = None, pretrained=None) -> Path:
     """Label Dataset 2 with the driving model's failures, train the failure predictor on it
     (trunk from the driving model); writes ``<out>/failure.pt``. ``camera=False``: the
-    signals-only predictor (no CNN, visual FC or visual LSTM), ``<out>/failure-signals.pt``."""
+    signals-only predictor (no CNN, visual FC or visual LSTM), ``<out>/failure-signals.pt``.
+
+    ``predictions``: another driving model's, per drive of Dataset 2 (``predictions.py``), in
+    place of ``<out>/driving.pt``: the signals are normalised on Dataset 1 and the network starts
+    from scratch (its CNN from ``pretrained`` ImageNet weights when given; trained, never
+    frozen, without them)."""
     preset, out, dist = _start(preset, out)
     epochs = epochs or (preset.failure_epochs if camera else
                         preset.signals_epochs or preset.failure_epochs)
     name = FAILURE_NAMES[camera]
-    driving = load_checkpoint(out / "driving.pt", complete=True)
-    driving_model = model_from_checkpoint(driving)
-    dcfg = driving["config"]
-    norm = Norm(**driving["norm"])
-
-    # the labels: where the driving model fails on Dataset 2, over the next HORIZON frames
     set2 = split_drives(drives, splits, "2")
-    frames = load_frames(set2, preset.resize, out / "cache", desc="frames (Dataset 2)")
-    preds = driving_predictions(driving, set2, frames, device=dist.device,
-                                desc="driving model on Dataset 2")
+    frames = load_frames(set2, preset.resize, out / "cache", desc="frames (Dataset 2)") \
+        if camera or predictions is None else [None] * len(set2)
+    if predictions is None:
+        driving = load_checkpoint(out / "driving.pt", complete=True)
+        driving_model = model_from_checkpoint(driving)
+        dcfg, norm_state = driving["config"], driving["norm"]
+        # the labels: where the driving model fails on Dataset 2, over the next HORIZON frames
+        preds = driving_predictions(driving, set2, frames, device=dist.device,
+                                    desc="driving model on Dataset 2")
+        base, trunk = driving_model.config, driving_model.trunk_state_dict()
+    else:
+        norm_state = asdict(Norm.fit(split_drives(drives, splits, "1")))
+        preds = [predictions[d.drive_id] for d in set2]
+        dcfg = {"encoder": preset.encoder, "resize": preset.resize, "crop": preset.crop,
+                "pretrained": str(pretrained) if pretrained else None}
+        base, trunk = RCNetConfig(encoder=preset.encoder), {}
+        if not pretrained:  # a random CNN's features are no input to freeze
+            preset = replace(preset, frozen_encoder=False)
+    norm = Norm(**norm_state)
     torch.manual_seed(seed + 1)
     # the same network with failure heads; its trunk starts from the driving model's
-    model = RCNet(replace(driving_model.config, task="failure", dropout=preset.dropout,
+    model = RCNet(replace(base, task="failure", dropout=preset.dropout,
                           residual=False, camera=camera, signal_features=preset.failure_signals,
                           now_heads=preset.now_heads,
                           signal_norm=(norm.steer_mean, norm.steer_std, norm.speed_mean,
                                        norm.speed_std)))
     own = model.state_dict()
-    model.load_state_dict({k: v for k, v in driving_model.trunk_state_dict().items()
+    model.load_state_dict({k: v for k, v in trunk.items()
                            if k in own and own[k].shape == v.shape}, strict=False)
+    if predictions is not None and pretrained and camera:
+        load_torchvision_weights(model.encoder, pretrained)
     mc = model.config
     labels = [failure_labels(d, p["steer_pred_deg"], p["speed_pred_kmh"], mc.paper_thresholds,
                              mc.grid_t_a, mc.grid_t_s, m=preset.failure_horizon)
@@ -169,7 +187,7 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     label_info = _label_info(set2, preds, labels, mc.paper_thresholds)
     config = {**_config(preset, seed, epochs, dcfg.get("pretrained")),
               "encoder": dcfg["encoder"], "resize": dcfg["resize"], "crop": dcfg["crop"],
-              "camera": camera}
+              "camera": camera, "driving_model": "own" if predictions is None else "imported"}
     steps = replace(preset, crop=config["crop"], lr=preset.failure_lr or preset.lr,
                     batch_size=preset.failure_batch_size or preset.batch_size,
                     run_length=preset.failure_run_length or preset.run_length)
@@ -177,7 +195,7 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
                   epochs=epochs, seed=seed + 1, ckpt=ckpt, config=config, resume=resume,
                   on_step=on_step, progress=progress, dist=dist, val=data.part(val_spans),
                   val_key=preset.failure_val_key if mc.now_heads else "val_loss", loss=loss,
-                  extra_state={"norm": driving["norm"], "labels": label_info,
+                  extra_state={"norm": norm_state, "labels": label_info,
                                "validation": val_info,
                                # also in model_config; kept for readers of the older layout
                                "paper_thresholds": [list(t) for t in mc.paper_thresholds],
