@@ -55,6 +55,15 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_split(args) -> int:
+    from .splitting import split_dataset, summary_line
+
+    result = split_dataset(args.dataset, args.by, args.seed, block_s=args.block_s,
+                           force=args.force)
+    print(summary_line(args.by, args.seed, result))
+    return 0
+
+
 # --- world (issue: embedded world) --------------------------------------------------------------
 
 def cmd_generate(args) -> int:
@@ -222,6 +231,18 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("report", help="a run's MAE and gain table next to the paper's")
     s.add_argument("run", help="run id (under the data root) or a run folder")
     s.set_defaults(func=cmd_report)
+
+    s = sub.add_parser("split", help="write a dataset's splits.json: Datasets 1, 2, 3 in "
+                       "equal thirds, by drive, time or area; prints Dataset 3's overlap")
+    s.add_argument("dataset")
+    s.add_argument("--by", required=True, choices=["drive", "time", "area"],
+                   help="drive: whole drives; time: blocks of every recording, 3 s apart; "
+                        "area: GPS strips, so Dataset 3 drives places 1 and 2 do not")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--block-s", type=float, default=120.0,
+                   help="--by time: the blocks' length to aim at (s; default 120)")
+    s.add_argument("--force", action="store_true", help="replace an existing splits.json")
+    s.set_defaults(func=cmd_split)
 
     s = sub.add_parser("generate", help="simulate drives on OSM streets with a rendered camera")
     s.add_argument("out")

@@ -95,6 +95,17 @@ def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[st
         raise NotFoundError(f"{split_file}: missing; a dataset needs a split manifest "
                             '{"1": [drive ids], "2": [...], "3": [...]}')
     raw = read_json(split_file)
+    drives, unknown = load_drive_folders(folder, **options)
+    return drives, check_splits(raw, split_file, drives, unknown)
+
+
+def load_drive_folders(folder, **options) -> tuple[dict[str, Drive], dict[str, DrivefailError]]:
+    """The drives of a dataset folder, one sub-folder each (any format), without its
+    ``splits.json``; and the sub-folders in no known format with the error that says why.
+    Drive ids must be unique."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise NotFoundError(f"{folder}: no such dataset folder")
     drives: dict[str, Drive] = {}
     unknown: dict[str, DrivefailError] = {}  # sub-folders that are no drive (yet): see below
     for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
@@ -110,10 +121,10 @@ def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[st
             drives[d.drive_id] = d
     if not drives:
         raise BadDataError(f"{folder}: no drive folders in this dataset", path=folder)
-    return drives, _check_splits(raw, split_file, drives, unknown)
+    return drives, unknown
 
 
-def _check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[str, list[str]]:
+def check_splits(raw: dict, where: Path, drives: dict, unknown: dict) -> dict[str, list[str]]:
     keys = sorted(map(str, raw))
     if keys != ["1", "2", "3"]:
         raise BadDataError(f"{where}: keys are {keys}; expected exactly \"1\", \"2\", \"3\" "
@@ -180,4 +191,5 @@ def summarize_drive(drive: Drive) -> str:
 
 
 __all__ = ["FORMATS", "detect_format", "load_drive", "load_drives", "load_dataset",
+           "load_drive_folders",
            "summarize_drive"]
