@@ -462,6 +462,23 @@ def model_line(cfg: dict) -> str:
     return " · ".join(parts) or str(cfg.get("model") or cfg.get("generator") or "?")
 
 
+FAILURE_INPUTS = {"camera": "camera-based (frames and signals)",
+                  "signals": "signals-only (the drives have no video)"}
+
+
+def driving_model_line(cfg: dict) -> str:
+    """Whose driving model the run scores: ours (``model_line``) or imported predictions."""
+    if cfg.get("driving_model") == "imported":
+        return f"imported predictions ({cfg.get('predictions', '?')})"
+    return model_line(cfg)
+
+
+def failure_predictor_line(cfg: dict) -> str:
+    """What the failure predictor reads; runs from before ``failure_inputs`` read the camera."""
+    inputs = cfg.get("failure_inputs", "camera")
+    return FAILURE_INPUTS.get(inputs, str(inputs))
+
+
 def run_facts(meta: dict, heads: list[dict]) -> pd.DataFrame:
     """Which data, model and settings made the run (from run.json), as a two-column table."""
     cfg = meta.get("config") or {}
@@ -471,9 +488,11 @@ def run_facts(meta: dict, heads: list[dict]) -> pd.DataFrame:
         "Data": meta.get("source", "?"),
         "Splits (drives)": " · ".join(f"Dataset {k}: {len(v)}"
                                       for k, v in sorted(splits.items())) or "?",
-        "Model": model_line(cfg),
+        "Model": driving_model_line(cfg),
+        "Failure predictor": failure_predictor_line(cfg),
         "Frame rate / horizon": f"{meta.get('fps', FPS)} Hz · m = {meta.get('horizon', HORIZON)} frames",
-        "MC-dropout passes": meta.get("mc_passes", "?"),
+        "MC-dropout passes": meta.get("mc_passes", "?") if meta.get("mc_passes") != 0
+        else "none (no dropout in imported predictions)",
         "Hazard heads": ", ".join(Threshold.of(h["t_a"], h["t_s"]).label for h in heads
                                   if h.get("kind", "paper") == "paper")
                         + (f" + {n_grid} grid heads" if n_grid else ""),
