@@ -444,3 +444,35 @@ def write_lagged_predictions(dataset, out, **kw) -> Path:
         if "block_of" not in d.meta:
             write_text(out / f"{d.drive_id}.csv", lagged_predictions(d, **kw).to_csv(index=False))
     return out
+
+
+COMMA2K19_SEGMENT = Path("comma2k19/Example_1/b0c9d2329ad1606b_2018-08-02--08-34-47/40")
+
+
+def imported_example(root, fixtures=None) -> dict[str, Path]:
+    """The "bring your own driving model" example at test size, under ``root``: the lagged
+    model's predictions on tiny world drives (with video: a camera-based failure predictor),
+    evaluated as run ``byom-world``; and, when ``fixtures`` (the shared fixtures folder) holds
+    the comma2k19 segment, the same on that real recording cut ``--by time`` into blocks
+    (no video: signals-only), run ``byom-comma``. Returns the run folders by name."""
+    from .imported import evaluate_imported
+    from .sources import load_dataset
+    from .splitting import split_dataset
+
+    root = Path(root)
+    world = make_tiny_dataset(root / "world")
+    datasets = {"byom-world": world}
+    segment = Path(fixtures) / COMMA2K19_SEGMENT if fixtures is not None else None
+    if segment is not None and segment.is_dir():
+        comma = root / "comma"
+        comma.mkdir(parents=True, exist_ok=True)
+        (comma / "seg40").symlink_to(segment.resolve())
+        split_dataset(comma, "time", seed=0, block_s=20)
+        datasets["byom-comma"] = comma
+    out = {}
+    for run_id, ds in datasets.items():
+        preds = write_lagged_predictions(ds, root / f"{run_id}-predictions")
+        drives, splits = load_dataset(ds)
+        out[run_id] = evaluate_imported(drives, splits, preds, root / "data", run_id=run_id,
+                                        source=str(ds), preset=tiny_preset())
+    return out

@@ -17,9 +17,9 @@ from drivefail_core.errors import BadDataError, DrivefailError
 from drivefail_core.sources import load_dataset
 from drivefail_core.sources.native import write_native_drive
 from drivefail_core.splitting import gps_overlap, split_dataset
+from drivefail_core.testing import COMMA2K19_SEGMENT
 
-COMMA = Path("/work/shared/fixtures/comma2k19/Example_1/"
-             "b0c9d2329ad1606b_2018-08-02--08-34-47/40")
+COMMA = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / COMMA2K19_SEGMENT
 
 
 def lines_dataset(root: Path, n_drives: int = 6, seconds: float = 200.0) -> Path:
