@@ -431,3 +431,34 @@ def test_gallery_open_shows_the_frame_in_view(monkeypatch, root):
     scripts = [e for e in at.get("html")]
     assert scripts and "scrollIntoView" in scripts[-1].proto.body
     assert "frame-view" in scripts[-1].proto.body
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    """Runs of an imported driving model (drivefail_core.testing.imported_example): the world's
+    with video and a camera-based predictor, comma2k19's blocks without video, signals-only."""
+    from drivefail_core.testing import imported_example
+
+    root = tmp_path_factory.mktemp("byom")
+    runs = imported_example(root, REPO.parent / "shared" / "fixtures")
+    return root / "data", runs
+
+
+@pytest.mark.parametrize("run_id, inputs", [("byom-world", "camera-based"),
+                                            ("byom-comma", "signals-only")])
+def test_imported_runs_open_on_every_page(monkeypatch, imported, run_id, inputs):
+    data, runs = imported
+    if run_id not in runs:
+        pytest.skip("the comma2k19 fixture segment is not on this machine")
+    at = app(monkeypatch, data, run=run_id)
+    assert_clean(at)
+    facts = shown(" ".join(str(t.value) for t in at.table))
+    assert inputs in facts and "imported predictions" in facts
+    visit_every_page(at)
+    at.switch_page(EXPLORER).run()
+    assert_clean(at)
+    note = " ".join(m.value for m in at.markdown)
+    video = run_id == "byom-world"
+    assert ("this run has no video, gauges only" in note) is not video
+    assert len(at.get("plotly_chart")) >= 1  # the signals and errors, frames or not
+    assert len(at.get("image")) >= 6  # the strip: camera frames or placeholders with gauges
