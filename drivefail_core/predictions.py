@@ -20,7 +20,7 @@ import pandas as pd
 from .constants import FIRST_T, FRAME_S
 from .drive import BLOCK_SEP, MAX_GAP_S, Drive, _check_gaps, _linear, _numeric, check_ranges, check_time
 from .errors import BadDataError, NotFoundError
-from .sources._io import read_csv, read_parquet
+from .sources._io import existing_folder, read_csv, read_parquet
 
 PRED_COLUMNS = ("steer_pred_deg", "speed_pred_kmh")
 SUFFIXES = (".csv", ".parquet")
@@ -110,9 +110,7 @@ def load_predictions(folder, drives: dict[str, Drive], ids: list[str]) -> dict[s
     ``training.driving_predictions``), from the tables in ``folder``. Every table named for a
     drive is read and checked, a table for a drive the dataset lacks is an error, and nothing is
     returned until all are good."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise NotFoundError(f"{folder}: no such predictions folder")
+    folder = existing_folder(folder, "predictions")
     stray = sorted(p.name for p in folder.iterdir() if p.suffix.lower() in SUFFIXES
                    and not p.name.startswith(".") and p.stem not in drives)
     if stray:

@@ -14,7 +14,7 @@ from ..constants import FRAME_S
 from ..drive import Drive, parse_block_id
 from ..errors import BadDataError, DrivefailError, NotFoundError
 from . import comma2k19, drive360, native, udacity
-from ._io import check_choice, read_json
+from ._io import check_choice, existing_folder, read_json
 
 FORMATS = {
     "native": native,
@@ -87,9 +87,7 @@ def load_dataset(folder, **options) -> tuple[dict[str, Drive], dict[str, list[st
 
     Returns ``({drive_id: Drive}, {"1": [ids], "2": [ids], "3": [ids]})``.
     """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise NotFoundError(f"{folder}: no such dataset folder")
+    folder = existing_folder(folder, "dataset")
     split_file = folder / "splits.json"
     if not split_file.is_file():
         raise NotFoundError(f"{split_file}: missing; a dataset needs a split manifest "
@@ -103,9 +101,7 @@ def load_drive_folders(folder, **options) -> tuple[dict[str, Drive], dict[str, D
     """The drives of a dataset folder, one sub-folder each (any format), without its
     ``splits.json``; and the sub-folders in no known format with the error that says why.
     Drive ids must be unique."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise NotFoundError(f"{folder}: no such dataset folder")
+    folder = existing_folder(folder, "dataset")
     drives: dict[str, Drive] = {}
     unknown: dict[str, DrivefailError] = {}  # sub-folders that are no drive (yet): see below
     for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):

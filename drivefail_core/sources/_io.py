@@ -44,6 +44,14 @@ def readable(path, what: str = "Parquet file"):
         raise BadDataError(f"{path}: not a readable {what} ({_first_line(e)})", path=path) from None
 
 
+def existing_folder(path, what: str) -> Path:
+    """``path`` as a Path; NotFoundError naming it when it is no folder."""
+    path = Path(path)
+    if not path.is_dir():
+        raise NotFoundError(f"{path}: no such {what} folder")
+    return path
+
+
 def check_choice(what: str, value, allowed) -> None:
     """A user's option must be one of ``allowed``."""
     if value not in allowed:

@@ -114,7 +114,7 @@ def test_evaluation_writes_the_baselines_and_alarm_thresholds(trained):
     from drivefail_core.evaluation import _Models, _validation_table
 
     models = _Models(root / "models", 3, "cpu")
-    val = _validation_table(models, drives, splits, root / "models", 20)
+    val = _validation_table(models, drives, splits, root / "models")
     assert len(val) == v1 - v0 and (val["frame"].to_numpy() == np.arange(v0, v1)).all()
     col = paper[0]["column"]
     g = failure_flags(val["steer_deg"], val["steer_pred_deg"], val["speed_kmh"],
