@@ -130,6 +130,9 @@ def cmd_evaluate(args) -> int:
     if (args.models is None) == (args.predictions is None):
         raise DrivefailError("evaluate: give --models (trained by `drivefail train`) or "
                              "--predictions (another driving model's tables), one of them")
+    if args.predictions is not None and args.mc_passes is not None:
+        raise DrivefailError("--mc-passes: imported predictions have no dropout to sample; "
+                             "it applies to --models only")
     drives, splits = load_dataset(args.dataset)
     run_id = args.run_id or Path(args.dataset).resolve().name
     if args.predictions is not None:
@@ -164,6 +167,7 @@ def _spread(s: dict) -> str:
 def _evaluate_one(args, drives, splits, models, run_id, k: int = 0) -> Path:
     from .constants import Threshold
     from .evaluation import evaluate
+    from .imported import INPUT_NAMES
 
     source = str(Path(args.dataset).resolve())
     if models is None:  # imported predictions: a failure predictor is trained on them first
@@ -182,7 +186,7 @@ def _evaluate_one(args, drives, splits, models, run_id, k: int = 0) -> Path:
     m = metrics["mae"]
     print(f"run {run_id} → {path}\n  MAE steering {m['steer_deg']:.2f} deg, speed "
           f"{m['speed_kmh']:.2f} km/h ({m['speed_ms']:.3f} m/s) on {metrics['n_frames']} frames"
-          f"; failure predictor: {inputs or 'camera'}-based")
+          f"; failure predictor: {INPUT_NAMES.get(inputs or 'camera', inputs)}")
     budgets = metrics["budgets"]
     at = [budgets.index(b) for b in (0.1, 0.25, 0.4) if b in budgets]
     for th in metrics["thresholds"]:

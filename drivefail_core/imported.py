@@ -17,6 +17,9 @@ from .predictions import load_predictions
 from .training import split_drives
 
 
+INPUT_NAMES = {"camera": "camera-based", "signals": "signals-only"}  # run.json failure_inputs
+
+
 def failure_inputs(drives: list[Drive]) -> str:
     """``camera`` when every drive has frames, else ``signals``."""
     return "camera" if all(d.has_frames for d in drives) else "signals"

@@ -128,3 +128,24 @@ def test_maps_work_offline(server, page):
     frame = next(f for f in page.frames if "streamlit_folium" in f.url)
     frame.wait_for_selector(".leaflet-container path, .leaflet-container canvas", timeout=30_000)
     assert remote == []
+
+
+def test_imported_runs_open_on_every_page(tmp_path, page):
+    """The README's "bring your own driving model" example at test size: the world's run (video,
+    camera-based) and comma2k19's blocks (no video, signals-only) in the real app."""
+    from drivefail_core.testing import imported_example
+
+    runs = imported_example(tmp_path, Path(__file__).resolve().parents[2].parent / "shared" / "fixtures")
+    with streamlit_server(tmp_path / "data") as url:
+        for run_id in runs:
+            for path in PAGES:
+                assert visit(page, f"{url}/{path}?run={run_id}", settle_ms=300) == [], (run_id, path)
+            visit(page, f"{url}/?run={run_id}", settle_ms=300)
+            text = page.inner_text("[data-testid='stMain']")
+            assert "imported predictions" in text
+            assert ("signals-only" if run_id == "byom-comma" else "camera-based") in text
+            visit(page, f"{url}/frame_explorer?run={run_id}", settle_ms=800)
+            text = page.inner_text("[data-testid='stMain']")
+            assert ("this run has no video, gauges only" in text) == (run_id == "byom-comma")
+            assert len(page.query_selector_all("[data-testid='stImage'] img")) >= 6
+            assert page.query_selector_all(".js-plotly-plot"), "no signals chart"

@@ -98,3 +98,19 @@ def test_cli_example_from_the_readme(tmp_path, capsys):
     assert "run mine" in out and "failure predictor: camera-based" in out and "MC" not in out
     assert main(["--data-root", str(root), "report", "mine"]) == 0
     assert "n/a" in capsys.readouterr().out  # no MC dropout for an imported model
+
+
+def test_cli_comma2k19_flow_from_the_readme(tmp_path, capsys):
+    """The README's signals-only commands: the real segment, split by time, evaluated."""
+    segment = FIXTURES / "comma2k19/Example_1/b0c9d2329ad1606b_2018-08-02--08-34-47/40"
+    if not segment.is_dir():
+        pytest.skip("the comma2k19 fixture segment is not on this machine")
+    (tmp_path / "comma").mkdir()
+    (tmp_path / "comma" / "seg40").symlink_to(segment)
+    assert main(["split", str(tmp_path / "comma"), "--by", "time", "--block-s", "20"]) == 0
+    assert "no row shared" in capsys.readouterr().out
+    preds = write_lagged_predictions(tmp_path / "comma", tmp_path / "preds")
+    assert main(["--data-root", str(tmp_path / "root"), "evaluate", str(tmp_path / "comma"),
+                 "--predictions", str(preds), "--run-id", "comma"]) == 0
+    assert "failure predictor: signals-only" in capsys.readouterr().out
+    assert open_run("comma", data_root=tmp_path / "root").meta["config"]["failure_inputs"] == "signals"

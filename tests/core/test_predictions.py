@@ -154,9 +154,13 @@ def test_cli_bad_table_exits_1_with_one_line_and_writes_nothing(tiny, preds, tmp
     assert not root.exists()
 
 
-def test_cli_wants_models_or_predictions(tiny, capsys):
+def test_cli_wants_models_or_predictions(tiny, preds, capsys):
     assert main(["evaluate", str(tiny)]) == 1
     assert "--models" in capsys.readouterr().err
+    assert main(["evaluate", str(tiny), "--models", "m", "--predictions", str(preds)]) == 1
+    assert "one of them" in capsys.readouterr().err
+    assert main(["evaluate", str(tiny), "--predictions", str(preds), "--mc-passes", "5"]) == 1
+    assert "no dropout" in capsys.readouterr().err
 
 
 def test_the_example_model_is_lagged_and_smoothed(dataset):
