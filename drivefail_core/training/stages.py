@@ -128,11 +128,11 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     epochs = epochs or (preset.failure_epochs if camera else
                         preset.signals_epochs or preset.failure_epochs)
     name = FAILURE_NAMES[camera]
+    driving = load_checkpoint(out / "driving.pt", complete=True) if predictions is None else None
     set2 = split_drives(drives, splits, "2")
     frames = load_frames(set2, preset.resize, out / "cache", desc="frames (Dataset 2)") \
         if camera or predictions is None else [None] * len(set2)
-    if predictions is None:
-        driving = load_checkpoint(out / "driving.pt", complete=True)
+    if driving is not None:
         driving_model = model_from_checkpoint(driving)
         dcfg, norm_state = driving["config"], driving["norm"]
         # the labels: where the driving model fails on Dataset 2, over the next HORIZON frames
