@@ -26,6 +26,9 @@ _PIPELINE = {
     "train_driving": "drivefail_core.training",
     "train_failure": "drivefail_core.training",
     "evaluate": "drivefail_core.evaluation",
+    "evaluate_imported": "drivefail_core.imported",
+    "load_predictions": "drivefail_core.predictions",
+    "split_dataset": "drivefail_core.splitting",
     "build_demo": "drivefail_core.pipeline",
 }
 

@@ -555,7 +555,8 @@ def alarm_thresholds(frames, heads, far_per_hour: float, *, fps: int = FPS) -> d
     from .metrics import failure_flags
 
     segment = pd.factorize(frames["drive_id"])[0]
-    shared = {"mc_dropout": frames["mc_score"].to_numpy(), **input_baselines(frames, fps=fps)}
+    shared = {"mc_dropout": frames["mc_score"].to_numpy()} if "mc_score" in frames.columns else {}
+    shared.update(input_baselines(frames, fps=fps))  # imported predictions have no mc_score
     out = {}
     for head in heads:
         t_a, t_s = float(head["t_a"]), float(head["t_s"])
