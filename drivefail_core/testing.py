@@ -446,14 +446,26 @@ def write_lagged_predictions(dataset, out, **kw) -> Path:
     return out
 
 
-COMMA2K19_SEGMENT = Path("comma2k19/Example_1/b0c9d2329ad1606b_2018-08-02--08-34-47/40")
+COMMA_SEGMENT = COMMA_FIXTURE / "Example_1" / "b0c9d2329ad1606b_2018-08-02--08-34-47" / "40"
 
 
-def imported_example(root, fixtures=None) -> dict[str, Path]:
+def comma_dataset(root, segment=COMMA_SEGMENT) -> Path | None:
+    """A dataset folder at ``root`` holding the real comma2k19 ``segment`` of the shared
+    fixtures (linked, no splits.json yet); None when the segment is not there."""
+    segment = Path(segment)
+    if not segment.is_dir():
+        return None
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "seg40").symlink_to(segment.resolve())
+    return root
+
+
+def imported_example(root, comma: bool = True) -> dict[str, Path]:
     """The "bring your own driving model" example at test size, under ``root``: the lagged
     model's predictions on tiny world drives (with video: a camera-based failure predictor),
-    evaluated as run ``byom-world``; and, when ``fixtures`` (the shared fixtures folder) holds
-    the comma2k19 segment, the same on that real recording cut ``--by time`` into blocks
+    evaluated as run ``byom-world``; and with ``comma``, where the shared fixtures hold the
+    comma2k19 segment, the same on that real recording cut ``--by time`` into blocks
     (no video: signals-only), run ``byom-comma``. Returns the run folders by name."""
     from .imported import evaluate_imported
     from .sources import load_dataset
@@ -462,13 +474,10 @@ def imported_example(root, fixtures=None) -> dict[str, Path]:
     root = Path(root)
     world = make_tiny_dataset(root / "world")
     datasets = {"byom-world": world}
-    segment = Path(fixtures) / COMMA2K19_SEGMENT if fixtures is not None else None
-    if segment is not None and segment.is_dir():
-        comma = root / "comma"
-        comma.mkdir(parents=True, exist_ok=True)
-        (comma / "seg40").symlink_to(segment.resolve())
-        split_dataset(comma, "time", seed=0, block_s=20)
-        datasets["byom-comma"] = comma
+    folder = comma_dataset(root / "comma") if comma else None
+    if folder is not None:
+        split_dataset(folder, "time", seed=0, block_s=20)
+        datasets["byom-comma"] = folder
     out = {}
     for run_id, ds in datasets.items():
         preds = write_lagged_predictions(ds, root / f"{run_id}-predictions")

@@ -440,7 +440,7 @@ def imported(tmp_path_factory):
     from drivefail_core.testing import imported_example
 
     root = tmp_path_factory.mktemp("byom")
-    runs = imported_example(root, REPO.parent / "shared" / "fixtures")
+    runs = imported_example(root)
     return root / "data", runs
 
 

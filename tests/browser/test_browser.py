@@ -135,7 +135,7 @@ def test_imported_runs_open_on_every_page(tmp_path, page):
     camera-based) and comma2k19's blocks (no video, signals-only) in the real app."""
     from drivefail_core.testing import imported_example
 
-    runs = imported_example(tmp_path, Path(__file__).resolve().parents[2].parent / "shared" / "fixtures")
+    runs = imported_example(tmp_path)
     with streamlit_server(tmp_path / "data") as url:
         for run_id in runs:
             for path in PAGES:

@@ -19,13 +19,10 @@ from drivefail_core.runs import compute_metrics, open_run
 from drivefail_core.sources import load_dataset
 from drivefail_core.testing import imported_example, write_lagged_predictions
 
-FIXTURES = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures"
-
-
 @pytest.fixture(scope="module")
 def example(tmp_path_factory):
     root = tmp_path_factory.mktemp("byom")
-    return root, imported_example(root, FIXTURES)
+    return root, imported_example(root)
 
 
 def _table_on_grid(path: Path, drive) -> dict:
@@ -100,17 +97,23 @@ def test_cli_example_from_the_readme(tmp_path, capsys):
     assert "n/a" in capsys.readouterr().out  # no MC dropout for an imported model
 
 
-def test_cli_comma2k19_flow_from_the_readme(tmp_path, capsys):
+def test_cli_comma2k19_flow_from_the_readme(comma, tmp_path, capsys):
     """The README's signals-only commands: the real segment, split by time, evaluated."""
-    segment = FIXTURES / "comma2k19/Example_1/b0c9d2329ad1606b_2018-08-02--08-34-47/40"
-    if not segment.is_dir():
-        pytest.skip("the comma2k19 fixture segment is not on this machine")
-    (tmp_path / "comma").mkdir()
-    (tmp_path / "comma" / "seg40").symlink_to(segment)
-    assert main(["split", str(tmp_path / "comma"), "--by", "time", "--block-s", "20"]) == 0
+    assert main(["split", str(comma), "--by", "time", "--block-s", "20"]) == 0
     assert "no row shared" in capsys.readouterr().out
-    preds = write_lagged_predictions(tmp_path / "comma", tmp_path / "preds")
-    assert main(["--data-root", str(tmp_path / "root"), "evaluate", str(tmp_path / "comma"),
+    preds = write_lagged_predictions(comma, tmp_path / "preds")
+    assert main(["--data-root", str(tmp_path / "root"), "evaluate", str(comma),
                  "--predictions", str(preds), "--run-id", "comma"]) == 0
     assert "failure predictor: signals-only" in capsys.readouterr().out
     assert open_run("comma", data_root=tmp_path / "root").meta["config"]["failure_inputs"] == "signals"
+
+
+def test_alarm_thresholds_of_a_run_without_mc_dropout(example):
+    from drivefail_core import alarm_thresholds
+
+    _, runs = example
+    run = open_run(runs["byom-world"])
+    paper = [h for h in run.hazard_heads if h["kind"] == "paper"]
+    out = alarm_thresholds(run.frames, paper, 5.0)
+    methods = set(out["heads"][paper[0]["column"]])
+    assert "learned" in methods and "steer_rate" in methods and "mc_dropout" not in methods

@@ -171,3 +171,14 @@ def test_the_example_model_is_lagged_and_smoothed(dataset):
     np.testing.assert_allclose(p["steer_pred_deg"].to_numpy()[4:],
                                d.signals["steer_deg"].to_numpy()[:-4])
     assert json.dumps(list(p.columns)) == '["t", "steer_pred_deg", "speed_pred_kmh"]'
+
+
+def test_a_frame_beyond_the_drive_is_outside_it(dataset, tmp_path):
+    drives, _ = dataset
+    n = len(drives["tiny1"])
+    folder = tmp_path / "p"
+    folder.mkdir()
+    pd.DataFrame({"frame": np.arange(n + 1), "steer_pred_deg": 0.0, "speed_pred_kmh": 30.0}
+                 ).to_parquet(folder / "tiny1.parquet")
+    with pytest.raises(BadDataError, match=rf"frame {n} at row {n} is outside drive 'tiny1'"):
+        _load(folder, dataset, ["tiny1"])

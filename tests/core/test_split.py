@@ -17,9 +17,6 @@ from drivefail_core.errors import BadDataError, DrivefailError
 from drivefail_core.sources import load_dataset
 from drivefail_core.sources.native import write_native_drive
 from drivefail_core.splitting import gps_overlap, split_dataset
-from drivefail_core.testing import COMMA2K19_SEGMENT
-
-COMMA = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures" / COMMA2K19_SEGMENT
 
 
 def lines_dataset(root: Path, n_drives: int = 6, seconds: float = 200.0) -> Path:
@@ -32,15 +29,6 @@ def lines_dataset(root: Path, n_drives: int = 6, seconds: float = 200.0) -> Path
                            "lat": 60.17 + i * 4 / 111_320, "lon": 24.9 + x_m / (111_320 * 0.4970)})
         write_native_drive(root / f"d{i}", df, {"source": "native"})
     return root
-
-
-@pytest.fixture()
-def comma(tmp_path) -> Path:
-    if not COMMA.is_dir():
-        pytest.skip("the comma2k19 fixture segment is not on this machine")
-    (tmp_path / "c2k").mkdir()
-    (tmp_path / "c2k" / "seg40").symlink_to(COMMA)
-    return tmp_path / "c2k"
 
 
 def test_by_drive_is_equal_thirds_and_seeded(tmp_path):
