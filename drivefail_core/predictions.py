@@ -2,8 +2,8 @@
 aligned to its 4 Hz grid with the loaders' rules (docs/formats.md, "Prediction tables").
 
 A table is ``<drive_id>.csv`` or ``<drive_id>.parquet`` with ``t`` (s on the drive's 4 Hz clock,
-0 = its first row) or ``frame`` (its 4 Hz row), ``steer_pred_deg`` and ``speed_pred_kmh``, at any
-rate. As in ``make_drive``: text, infinities and out-of-range values are rejected, time must be
+0 = its first row), ``t_source`` (s on the recording's own clock, e.g. comma2k19's boot clock)
+or ``frame`` (its 4 Hz row), ``steer_pred_deg`` and ``speed_pred_kmh``, at any rate. As in ``make_drive``: text, infinities and out-of-range values are rejected, time must be
 strictly increasing without jumps over 1 s, NaN stretches up to 1 s are filled linearly and
 longer ones rejected; values are interpolated linearly onto the rows the evaluation needs
 (FIRST_T … n−1), so the table must reach to within 1 s of both ends of those rows and hold no
@@ -23,6 +23,7 @@ from .errors import BadDataError, NotFoundError
 from .sources._io import existing_folder, read_csv, read_parquet
 
 PRED_COLUMNS = ("steer_pred_deg", "speed_pred_kmh")
+CLOCKS = ("t", "t_source", "frame")  # a table gives exactly one
 SUFFIXES = (".csv", ".parquet")
 # the drive columns whose valid ranges the predictions share (drive.RANGES)
 RANGE_NAMES = {"steer_deg": "steer_pred_deg", "speed_kmh": "speed_pred_kmh"}
@@ -45,16 +46,17 @@ def align(df: pd.DataFrame, drive: Drive, file, row_label: str = "row") -> dict[
     def row(i):
         return labels[int(i)]
 
-    has = [c for c in ("t", "frame") if c in df.columns]
+    has = [c for c in CLOCKS if c in df.columns]
     missing = [c for c in PRED_COLUMNS if c not in df.columns] + ([] if has else ["t or frame"])
     if missing:
         raise BadDataError(f"{where}: missing column(s) {', '.join(map(repr, missing))}; expected "
                            f"'t' (s) or 'frame', and {', '.join(PRED_COLUMNS)} (found: "
                            f"{', '.join(map(str, df.columns)) or 'none'})", path=where,
                            column=missing[0])
-    if len(has) == 2:
-        raise BadDataError(f"{where}: has both 't' and 'frame'; give one clock, 't' in seconds "
-                           "or 'frame' (the drive's 4 Hz row)", path=where, column="frame")
+    if len(has) > 1:
+        raise BadDataError(f"{where}: has both {has[0]!r} and {has[1]!r}; give one clock: 't' "
+                           "(s from the drive's start), 't_source' (s on the recording's own "
+                           "clock) or 'frame' (the drive's 4 Hz row)", path=where, column=has[1])
     if len(df) < 2:
         raise BadDataError(f"{where}: {len(df)} row(s); expected predictions for drive "
                            f"{drive.drive_id!r}, {len(drive) - FIRST_T} rows at 4 Hz", path=where)
@@ -66,13 +68,15 @@ def align(df: pd.DataFrame, drive: Drive, file, row_label: str = "row") -> dict[
             raise BadDataError(f"{where}: column 'frame' is {x[bad[0]]:g} at {row_label} "
                                f"{row(bad[0])}; expected the drive's 4 Hz row (an integer)",
                                path=where, column="frame", row=row(bad[0]))
-    t = x * FRAME_S if clock == "frame" else x
+    # every clock onto the drive's: t_source counts from the recording's first sample (meta t0)
+    t = {"frame": x * FRAME_S, "t": x, "t_source": x - float(drive.meta.get("t0", 0.0))}[clock]
     check_time(t, where, row, row_label)
     span = (0.0, drive.duration_s)
     out = np.flatnonzero((t < span[0] - TIME_TOLERANCE_S) | (t > span[1] + TIME_TOLERANCE_S))
     if out.size:
         i = out[0]
-        what = f"frame {x[i]:g}" if clock == "frame" else f"t = {t[i]:g} s"
+        what = {"frame": f"frame {x[i]:g}", "t": f"t = {t[i]:g} s",
+                "t_source": f"t_source = {x[i]:.3f} s (t = {t[i]:g} s)"}[clock]
         raise BadDataError(f"{where}: {what} at {row_label} {row(i)} is outside drive "
                            f"{drive.drive_id!r}, which runs from t = 0 to {span[1]:g} s "
                            f"(frames 0-{len(drive) - 1})", path=where, column=clock, row=row(i))

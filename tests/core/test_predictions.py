@@ -13,7 +13,7 @@ from drivefail_core.cli import main
 from drivefail_core.constants import FIRST_T
 from drivefail_core.errors import BadDataError, NotFoundError
 from drivefail_core.predictions import load_predictions
-from drivefail_core.sources import load_dataset
+from drivefail_core.sources import load_dataset, load_drive_folders
 from drivefail_core.testing import lagged_predictions, write_lagged_predictions
 
 
@@ -92,6 +92,7 @@ BAD = {
     "time backwards": (lambda t: t.iloc[[1, 0] + list(range(2, len(t)))],
                        ["tiny2.csv", "goes backwards", "line 3"]),
     "both clocks": (lambda t: t.assign(frame=np.arange(len(t))), ["tiny2.csv", "both 't' and 'frame'"]),
+    "two times": (lambda t: t.assign(t_source=t["t"]), ["tiny2.csv", "both 't' and 't_source'"]),
 }
 
 
@@ -182,3 +183,26 @@ def test_a_frame_beyond_the_drive_is_outside_it(dataset, tmp_path):
                  ).to_parquet(folder / "tiny1.parquet")
     with pytest.raises(BadDataError, match=rf"frame {n} at row {n} is outside drive 'tiny1'"):
         _load(folder, dataset, ["tiny1"])
+
+
+def test_source_clock_times_are_counted_from_the_recordings_start(comma, tmp_path):
+    """A model run on the raw log stamps the log's own clock (comma2k19: seconds since boot)."""
+    drives, _ = load_drive_folders(comma)  # one recording, no splits.json yet
+    (d,) = drives.values()
+    table = lagged_predictions(d)
+    on_drive = tmp_path / "drive"
+    on_source = tmp_path / "source"
+    for folder, frame in ((on_drive, table),
+                          (on_source, table.rename(columns={"t": "t_source"}).assign(
+                              t_source=table["t"] + d.meta["t0"]))):
+        folder.mkdir()
+        frame.to_csv(folder / f"{d.drive_id}.csv", index=False)
+    assert d.meta["t0"] > 100  # a boot clock, far from 0
+    want = load_predictions(on_drive, drives, [d.drive_id])[d.drive_id]
+    got = load_predictions(on_source, drives, [d.drive_id])[d.drive_id]
+    for c in want:
+        np.testing.assert_allclose(got[c], want[c])
+    shifted = table.rename(columns={"t": "t_source"})  # forgot the clock's start: outside the drive
+    shifted.to_csv(on_source / f"{d.drive_id}.csv", index=False)
+    with pytest.raises(BadDataError, match="t_source = .* is outside drive"):
+        load_predictions(on_source, drives, [d.drive_id])
