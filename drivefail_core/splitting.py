@@ -8,7 +8,7 @@ by time or by area, and how much Dataset 3 overlaps the other two.
   a third of every recording.
 - ``area``: GPS positions cut into three strips of equal driving time across the direction the
   drives spread most; each strip is one dataset (in a seeded order), and a drive crossing strips
-  gives a block per stretch inside one, starting ``BLOCK_GAP`` rows after the crossing. So
+  gives a block per stretch inside one, less ``BLOCK_GAP`` rows on each side of a crossing. So
   Dataset 3 covers places Datasets 1 and 2 never drive, but for the borders between strips.
 
 Blocks are named ``<drive_id>@<start_s>-<end_s>`` (``drive.block_id``); ``load_dataset`` cuts
@@ -97,10 +97,11 @@ def by_area(drives: dict[str, Drive], seed: int) -> dict[str, list[str]]:
         strip = np.searchsorted(cuts, (xy[d] - every.mean(axis=0)) @ axis)
         edges = np.r_[0, np.flatnonzero(np.diff(strip)) + 1, len(strip)]
         for a, b in zip(edges[:-1], edges[1:]):
-            a = a if a == 0 else a + BLOCK_GAP  # away from the crossing, as time blocks are
+            n = len(strip)  # away from both crossings: neither side drives the border
+            a, b = (a if a == 0 else a + BLOCK_GAP), (b if b == n else b - BLOCK_GAP)
             if b - a < min_rows:
                 continue
-            name = d if (a, b) == (0, len(strip)) else block_id(d, a, b)
+            name = d if (a, b) == (0, n) else block_id(d, a, b)
             out[str(to_split[strip[a]] + 1)].append(name)
     empty = [k for k, v in out.items() if not v]
     if empty:
