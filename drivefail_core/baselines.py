@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .constants import FPS
+from .constants import ENSEMBLE_COLUMN, FPS, LEARNED_COLUMNS
 from .errors import DrivefailError
 from .events import Segments, _shift
 from .metrics import _same_length, _vector
@@ -32,7 +32,8 @@ __all__ = [
     "MISSING_SCORE", "INPUT_BASELINES", "SHADOW_BASELINES", "MC_SIGMA", "MC_SIGMA_COLUMNS",
     "consecutive_segments", "lagged", "steer_rate", "steer_magnitude", "speed_change",
     "normalised_error", "persistence", "PreviousErrors", "previous_errors", "mc_sigma_score",
-    "input_baselines", "threshold_baselines", "baseline_scores",
+    "input_baselines", "threshold_baselines", "baseline_scores", "learned_scores",
+    "shared_scores", "method_scores", "SHADOW_ONLY", "METHOD_LABELS",
 ]
 
 MISSING_SCORE = -1.0  # the past is missing: below every heuristic (all are ≥ 0)
@@ -40,6 +41,18 @@ INPUT_BASELINES = ("steer_rate", "steer_mag", "speed_change")
 SHADOW_BASELINES = ("persistence",)  # needs the human's signals: shadow mode only
 MC_SIGMA = "mc_sigma"
 MC_SIGMA_COLUMNS = ("mc_sigma_steer_deg", "mc_sigma_speed_kmh")
+SHADOW_ONLY = frozenset(SHADOW_BASELINES)
+# How people read each method's name (the app's legends and tables, the report's legend).
+METHOD_LABELS = {
+    "learned": "learned (2 s head)", "signals_only": "signals-only learned (no camera)",
+    "learned_now": "learned, now head", "signals_only_now": "signals-only, now head",
+    "mc_dropout": "MC dropout (σ sum)", "mc_sigma": "MC dropout σ_A/T_a + σ_S/T_s",
+    "ensemble": "deep-ensemble disagreement",
+    "steer_rate": "steering rate |A(t−1)−A(t−2)|", "steer_mag": "steering magnitude |A(t−1)|",
+    "speed_change": "speed change |S(t−1)−S(t−2)|",
+    "persistence": "persistence g(t−1) — shadow mode only",
+    "regular_interval": "regular interval", "random": "random", "oracle": "oracle",
+}
 
 
 def _segments(segment, n: int, t=None, fps: float = FPS) -> Segments:
@@ -189,3 +202,40 @@ def baseline_scores(frames: pd.DataFrame, t_a: float, t_s: float, *, fps: float 
     seg = consecutive_segments(frames, fps)
     return {**input_baselines(frames, fps=fps, segment=seg),
             **threshold_baselines(frames, t_a, t_s, fps=fps, segment=seg)}
+
+
+def learned_scores(frames: pd.DataFrame, column: str) -> dict[str, np.ndarray]:
+    """The learned scores for paper head ``column`` that a frames table has, by method name:
+    ``learned`` (the head), ``signals_only``, ``learned_now``, ``signals_only_now``
+    (``constants.LEARNED_COLUMNS``)."""
+    return {name: frames[prefix + column].to_numpy() for name, prefix in LEARNED_COLUMNS
+            if prefix + column in frames.columns}
+
+
+def shared_scores(frames: pd.DataFrame, *, fps: float = FPS, segment=None) -> dict[str, np.ndarray]:
+    """The threshold-free scores of a frames table: ``mc_dropout`` (``mc_score``), ``ensemble``
+    (``ensemble_score``, when the run trained one) and the input heuristics."""
+    out = {"mc_dropout": frames["mc_score"].to_numpy()}
+    if ENSEMBLE_COLUMN in frames.columns:
+        out["ensemble"] = frames[ENSEMBLE_COLUMN].to_numpy()
+    out.update(input_baselines(frames, fps=fps, segment=segment))
+    return out
+
+
+def method_scores(frames: pd.DataFrame, column: str, t_a: float, t_s: float, *, fps: float = FPS,
+                  segment=None, errors: PreviousErrors | None = None,
+                  shared: dict | None = None) -> dict:
+    """Every handover score of a frames table for the head ``column`` at [t_a, t_s], in
+    ``metrics.json``'s order: the learned ones (:func:`learned_scores`), MC dropout and its
+    threshold-aware ``mc_sigma``, the ensemble, the input heuristics, ``persistence``.
+    ``shared``: :func:`shared_scores` (or Rankings of them), to share between thresholds."""
+    seg = segment if segment is not None else consecutive_segments(frames, fps)
+    shared = shared if shared is not None else shared_scores(frames, fps=fps, segment=seg)
+    per = threshold_baselines(frames, t_a, t_s, fps=fps, segment=seg, errors=errors)
+    out = learned_scores(frames, column)
+    out["mc_dropout"] = shared["mc_dropout"]
+    if MC_SIGMA in per:
+        out[MC_SIGMA] = per[MC_SIGMA]
+    out.update({k: v for k, v in shared.items() if k != "mc_dropout"})
+    out["persistence"] = per["persistence"]
+    return out

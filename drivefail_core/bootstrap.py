@@ -24,7 +24,7 @@ from .metrics import Ranking, _budgets
 __all__ = [
     "N_BOOT", "SEED", "LEVEL", "cluster_codes", "resample_draws", "percentile_interval",
     "cluster_bootstrap", "ClusterResamples", "RankBins", "reduction_interval",
-    "onset_recall_interval",
+    "onset_recall_interval", "rank_metric_samples",
 ]
 
 N_BOOT = 200      # resamples: enough for 2.5 / 97.5 % percentiles at the precision we print
@@ -248,6 +248,58 @@ class RankBins:
             out = (lo + self.frac * (hi - lo)) / f_r[:, None]
         out[f_r <= 0] = np.nan
         return out
+
+
+def rank_metric_samples(resamples: ClusterResamples, scores, labels, chunk: int = 25) -> np.ndarray:
+    """(resamples, 2): AUROC and average precision of ``scores`` against ``labels`` in every
+    resample, exactly as :meth:`Ranking.rank_metrics` computes them on the frames drawn (a drive
+    drawn twice counts twice). NaN where a resample has no positive (AUROC also without a
+    negative).
+
+    The frames are grouped by score value; consecutive values without any positive merge into
+    one group (neither metric looks inside such a run), so the work is resamples × (groups of
+    positives) per score, by matrix products over drives.
+    """
+    from .metrics import _flags
+
+    ranking = scores if isinstance(scores, Ranking) else Ranking(scores)
+    g = _flags(labels, "labels")
+    if len(g) != ranking.n or ranking.n != len(resamples.codes):
+        raise DrivefailError(f"labels: expected {len(resamples.codes)} values, got {len(g)}")
+    r_n = resamples.n_boot
+    out = np.full((r_n, 2), np.nan)
+    if not g.any():
+        return out
+    distinct = np.unique(ranking.sorted)
+    value = np.searchsorted(distinct, ranking.scores)  # value group of every frame, ascending
+    has_pos = np.zeros(len(distinct), dtype=bool)
+    has_pos[value[g]] = True
+    # a new group at every positive-bearing value and after it: negative-only runs merge
+    new = has_pos.copy()
+    new[1:] |= has_pos[:-1]
+    new[0] = True
+    group = (np.cumsum(new) - 1)[value]
+    n_groups = int(group.max()) + 1
+    c = resamples.n_clusters
+    key = resamples.codes * n_groups + group
+    pos = np.bincount(key[g], minlength=c * n_groups).reshape(c, n_groups).astype(np.float64)
+    tot = np.bincount(key, minlength=c * n_groups).reshape(c, n_groups).astype(np.float64)
+    for lo in range(0, r_n, chunk):
+        w = resamples.weights[lo:lo + chunk]
+        p, a = w @ pos, w @ tot
+        neg = a - p
+        n_pos, n_neg = p.sum(axis=1), neg.sum(axis=1)
+        below = np.cumsum(neg, axis=1) - neg
+        with np.errstate(invalid="ignore", divide="ignore"):
+            auroc = (p * (below + 0.5 * neg)).sum(axis=1) / (n_pos * n_neg)
+            pos_ge = np.cumsum(p[:, ::-1], axis=1)[:, ::-1]
+            all_ge = np.cumsum(a[:, ::-1], axis=1)[:, ::-1]
+            prec = np.where(all_ge > 0, pos_ge / np.where(all_ge > 0, all_ge, 1), 0.0)
+            ap = (p * prec).sum(axis=1) / n_pos
+        auroc[(n_pos <= 0) | (n_neg <= 0)] = np.nan
+        ap[n_pos <= 0] = np.nan
+        out[lo:lo + chunk, 0], out[lo:lo + chunk, 1] = auroc, ap
+    return out
 
 
 def reduction_interval(scores, flags, clusters, budgets, n_boot: int = N_BOOT, seed: int = SEED,

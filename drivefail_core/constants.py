@@ -14,6 +14,13 @@ FIRST_T = K                            # first row of a drive with k past sample
 HORIZON_S = 2.0                        # failures are predicted this far ahead
 HORIZON = int(round(HORIZON_S * FPS))  # m: the horizon in frames (8)
 METRICS_HORIZONS_S = (1, 2, 3)         # warning metrics are reported at these horizons (s)
+# Score columns of frames.parquet beside a paper head's column c (docs/run-store.md)
+SIGNALS_PREFIX = "signals_"  # the signals-only predictor's column of head c: signals_ + c
+NOW_PREFIX = "now_"  # a "now" head's column (a failure at t itself): now_ + c, signals_now_ + c
+# the learned scores of a paper threshold: method name, prefix of its column to the head's
+LEARNED_COLUMNS = (("learned", ""), ("signals_only", SIGNALS_PREFIX), ("learned_now", NOW_PREFIX),
+                   ("signals_only_now", SIGNALS_PREFIX + NOW_PREFIX))
+ENSEMBLE_COLUMN = "ensemble_score"  # a deep ensemble's disagreement, when one was trained
 
 
 class Threshold(NamedTuple):

@@ -20,7 +20,9 @@ import numpy as np
 import pandas as pd
 import torch
 
-from .constants import FIRST_T, FPS, HORIZON, K, Threshold
+from .baselines import learned_scores
+from .constants import (ENSEMBLE_COLUMN, FIRST_T, FPS, HORIZON, K, LEARNED_COLUMNS,  # noqa: F401
+                        NOW_PREFIX, SIGNALS_PREFIX, Threshold)
 from .drive import Drive
 from .errors import DrivefailError
 from .frames import load_frames
@@ -30,8 +32,6 @@ from .training import (Norm, Windows, load_checkpoint, model_from_checkpoint, pr
 from .training.stages import FAILURE_NAMES, ensemble_members
 
 DEFAULT_MC_PASSES = 20
-SIGNALS_PREFIX = "signals_"  # the signals-only predictor's column of head c: signals_ + c
-NOW_PREFIX = "now_"  # a "now" head's column (a failure at t itself): now_ + c, signals_now_ + c
 ALARM_FAR_PER_HOUR = (1.0, 5.0, 10.0)  # false alarms per hour the alarm thresholds are set at
 PRIMARY_FAR_PER_HOUR = 5.0  # the one metrics.json applies (alarm_thresholds["heads"])
 
@@ -154,18 +154,6 @@ class _Models:
                 if "now_prob" in out:
                     cols[prefix + NOW_PREFIX + h["column"]] = out["now_prob"][:, i]
         return {k: np.asarray(v, np.float64) for k, v in cols.items()}
-
-
-# the learned scores of a paper threshold: method name, prefix of its column to the head's
-LEARNED_COLUMNS = (("learned", ""), ("signals_only", SIGNALS_PREFIX), ("learned_now", NOW_PREFIX),
-                   ("signals_only_now", SIGNALS_PREFIX + NOW_PREFIX))
-
-
-def learned_scores(frames: pd.DataFrame, column: str) -> dict[str, np.ndarray]:
-    """The learned scores for paper head ``column`` that a frames table has, by method name:
-    ``learned`` (the head), ``signals_only``, ``learned_now``, ``signals_only_now``."""
-    return {name: frames[prefix + column].to_numpy() for name, prefix in LEARNED_COLUMNS
-            if prefix + column in frames.columns}
 
 
 def _signal_columns(drive: Drive, start: int) -> dict:

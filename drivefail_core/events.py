@@ -352,7 +352,8 @@ class RunEvidence:
 
     def __init__(self, segment: Segments, fps: int, shared: Mapping[str, Ranking], *,
                  alarm_thresholds: Mapping | None = None, n_boot: int | None = None,
-                 seed: int | None = None, leads_s=LEADS_S, alarm_budgets=ALARM_BUDGETS):
+                 seed: int | None = None, leads_s=LEADS_S, alarm_budgets=ALARM_BUDGETS,
+                 interval_budgets=None):
         from .bootstrap import N_BOOT, SEED, ClusterResamples
 
         self.seg, self.fps = segment, int(fps)
@@ -361,6 +362,9 @@ class RunEvidence:
         self.leads_s = tuple(float(v) for v in leads_s)
         self.leads = np.array([int(round(v * self.fps)) for v in self.leads_s], dtype=np.int64)
         self.alarm_budgets = tuple(float(b) for b in alarm_budgets)
+        # the budgets the reduction / gain intervals are given at (the curves' bands)
+        self.interval_budgets = tuple(float(b) for b in (interval_budgets if interval_budgets
+                                                        is not None else alarm_budgets))
         self.alarm_thresholds = _check_alarm_thresholds(alarm_thresholds)
         self.far_per_hour = (alarm_thresholds or {}).get("far_per_hour")
         self.n_boot = N_BOOT if n_boot is None else int(n_boot)
@@ -378,7 +382,7 @@ class RunEvidence:
             "alarm_budgets": list(self.alarm_budgets), "f_beta": F_BETA,
             "far_per_hour": self.far_per_hour,
             "bootstrap": {"n_boot": self.n_boot, "seed": self.seed, "level": LEVEL,
-                          "cluster": "drive", "budgets": list(self.alarm_budgets)},
+                          "cluster": "drive", "budgets": list(self.interval_budgets)},
         }
 
     def _bins_for(self, name: str, ranking: Ranking, shared: bool):
@@ -386,7 +390,7 @@ class RunEvidence:
 
         if shared and name in self._bins:
             return self._bins[name]
-        bins = RankBins(self.boot, ranking, self.alarm_budgets)
+        bins = RankBins(self.boot, ranking, self.interval_budgets)
         if shared:
             self._bins[name] = bins
         return bins
@@ -410,8 +414,11 @@ class RunEvidence:
 
         def summary(alarm: _AlarmScore, wmax: np.ndarray, v: float) -> tuple[dict, np.ndarray]:
             a_start, a_stop = alarm.runs(v)
-            n_false = int(_false_runs(a_start, a_stop, cum, seg, self.horizon).sum())
+            false = _false_runs(a_start, a_stop, cum, seg, self.horizon)
+            n_false = int(false.sum())
             hits = wmax >= v  # (onsets, leads)
+            per_drive[id(hits)] = np.bincount(self.boot.codes[a_start[false]],
+                                              minlength=self.boot.n_clusters).astype(np.float64)
             tp = hits.sum(axis=0)
             miss = len(onset_rows) - tp
             recall = tp / len(onset_rows) if len(onset_rows) else np.full(len(self.leads), np.nan)
@@ -422,6 +429,7 @@ class RunEvidence:
                 "f3": {k: f_beta(int(t), int(f), n_false) for k, t, f in zip(lead_keys, tp, miss)},
             }, hits
 
+        per_drive = {}  # id(hits) → false alarms per drive, for the intervals
         by_budget = {f"{b:g}": {} for b in self.alarm_budgets}
         fixed = {}
         warning = {}
@@ -441,6 +449,7 @@ class RunEvidence:
                 fixed[name], hits_fixed[name] = summary(alarm, wmax, v)
             auroc, auprc = ranking.rank_metrics(labels)
             warning[name] = {"auroc": auroc, "auprc": auprc}
+        self._per_drive, self._labels = per_drive, labels
         lengths = stop - start
         events = {
             "n_episodes": int(len(start)), "n_onsets": int(len(onset_rows)),
@@ -460,7 +469,7 @@ class RunEvidence:
     def _intervals(self, g, onset_rows, rankings, table, onset_table, budgets, hits_budget,
                    hits_fixed, by_budget, fixed) -> dict:
         boot = self.boot
-        ib = np.array(self.alarm_budgets)
+        ib = np.array(self.interval_budgets)
         keys = [f"{b:g}" for b in ib]
         hit = [np.flatnonzero(np.isclose(budgets, b)) for b in ib]
         if all(len(h) for h in hit):
@@ -473,31 +482,79 @@ class RunEvidence:
             onsets = np.zeros(len(g), dtype=bool)
             onsets[onset_rows] = True
             point, point_on = handover_table(g, ib, rankings), handover_table(onsets, ib, rankings)
+        from .bootstrap import rank_metric_samples
+        from .metrics import safety_gain
+
         rows_g = np.flatnonzero(g)
-        red, red_on = {}, {}
+        red, red_on, gain = {}, {}, {}
+
+        def pairs(lo, hi):
+            return {k: [a, b] for k, a, b in zip(keys, lo, hi)}
+
         for name, ranking in rankings.items():
             bins = self._bins_for(name, ranking, name in self._alarm and
                                   self._alarm[name].ranking is ranking)
             for target, rows, est in ((red, rows_g, point[name]), (red_on, onset_rows, point_on[name])):
                 lo, hi = boot.interval(bins.reduction_samples(rows), est)
-                target[name] = {k: [a, b] for k, a, b in zip(keys, lo, hi)}
+                target[name] = pairs(lo, hi)
+                if target is red:  # the gain over regular interval (which removes b in every
+                    # resample) is increasing in the reduction: its interval's ends are the gains
+                    # of the reduction interval's ends
+                    gain[name] = pairs(safety_gain(lo, ib), safety_gain(hi, ib))
         for target, rows, est in ((red, rows_g, point), (red_on, onset_rows, point_on)):
             for name in ("regular_interval", "random", "oracle"):
                 lo, hi = boot.interval(boot.baseline_samples(rows, ib, name), est[name])
-                target[name] = {k: [a, b] for k, a, b in zip(keys, lo, hi)}
+                target[name] = pairs(lo, hi)
         lead_keys = [f"{v:g}" for v in self.leads_s]
-        onset_code = self.seg.code[onset_rows]
+        onset_code = boot.codes[onset_rows]
+        onsets_drive = np.bincount(onset_code, minlength=boot.n_clusters).astype(np.float64)
+        hours_drive = np.bincount(boot.codes, weights=(~g).astype(np.float64),
+                                  minlength=boot.n_clusters) / self.fps / 3600.0
+        w = boot.weights
+        hours_r, onsets_r = w @ hours_drive, w @ onsets_drive
 
-        def recall_iv(hits, entry):
+        def event_iv(hits, entry):
+            """Onset recall, false alarms per hour and F3 of one alarm rule, per resample: sums
+            over the drawn drives (the alarm threshold held fixed)."""
             est = np.array([entry["onset_recall"][k] for k in lead_keys])
-            lo, hi = boot.interval(boot.ratio_samples(hits, onset_code), est)
+            rec = pairs_l(*boot.interval(boot.ratio_samples(hits, onset_code), est))
+            tp = np.zeros((boot.n_clusters, hits.shape[1]))
+            for j in range(hits.shape[1]):
+                tp[:, j] = np.bincount(onset_code, weights=hits[:, j].astype(np.float64),
+                                       minlength=boot.n_clusters)
+            nf_r = w @ self._per_drive[id(hits)]
+            tp_r = w @ tp
+            with np.errstate(invalid="ignore", divide="ignore"):
+                far = np.where(hours_r > 0, nf_r / hours_r, np.nan)
+                b2 = F_BETA * F_BETA
+                den = (1 + b2) * tp_r + b2 * (onsets_r[:, None] - tp_r) + nf_r[:, None]
+                f3 = np.where(den > 0, (1 + b2) * tp_r / den, np.nan)
+            f3_est = np.array([entry["f3"][k] for k in lead_keys], dtype=np.float64)
+            return rec, {"false_alarms_per_hour": list(boot.interval(far, entry["false_alarms_per_hour"])),
+                         "f3": pairs_l(*boot.interval(f3, f3_est))}
+
+        def pairs_l(lo, hi):
             return {k: [a, b] for k, a, b in zip(lead_keys, lo, hi)}
 
-        recall = {"by_budget": {k: {m: recall_iv(hits_budget[k][m], by_budget[k][m])
-                                    for m in hits_budget[k]} for k in hits_budget}}
+        recall, events = {"by_budget": {}}, {"by_budget": {}}
+        for k in hits_budget:
+            recall["by_budget"][k], events["by_budget"][k] = {}, {}
+            for m in hits_budget[k]:
+                recall["by_budget"][k][m], events["by_budget"][k][m] = event_iv(
+                    hits_budget[k][m], by_budget[k][m])
         if fixed:
-            recall["at_alarm_threshold"] = {m: recall_iv(hits_fixed[m], fixed[m]) for m in hits_fixed}
-        return {"reduction": red, "onset_reduction": red_on, "onset_recall": recall}
+            recall["at_alarm_threshold"], events["at_alarm_threshold"] = {}, {}
+            for m in hits_fixed:
+                recall["at_alarm_threshold"][m], events["at_alarm_threshold"][m] = event_iv(
+                    hits_fixed[m], fixed[m])
+        warning = {}
+        for name, ranking in rankings.items():
+            est = ranking.rank_metrics(self._labels)
+            samples = rank_metric_samples(boot, ranking, self._labels)
+            lo, hi = boot.interval(samples, np.array(est))
+            warning[name] = {"auroc": [lo[0], hi[0]], "auprc": [lo[1], hi[1]]}
+        return {"reduction": red, "onset_reduction": red_on, "safety_gain": gain,
+                "onset_recall": recall, "events": events, "onset_warning": warning}
 
 
 def _check_alarm_thresholds(given) -> dict:

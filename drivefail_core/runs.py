@@ -83,10 +83,11 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     """``metrics.json`` of a run from its ``frames.parquet`` table and its ``run.json`` dict.
 
     MAE (steering deg, speed km/h and m/s); for every hazard head in ``meta["hazard_heads"]``:
-    failure rate, failure reduction over ``BUDGETS`` for the learned head, MC dropout
-    (``mc_score``), the input heuristics of ``baselines.py``, regular-interval and random handover
-    (their expectation = the budget) and the oracle; safety gain of learned, MC dropout and the
-    heuristics over regular interval; and the warning metrics of the head at each horizon in
+    failure rate, failure reduction over ``BUDGETS`` for every score the frames hold for it
+    (``baselines.method_scores``: the learned head, the signals-only ablation and the "now"
+    heads, MC dropout and its threshold-aware σ score, the ensemble, the input heuristics),
+    regular-interval and random handover (their expectation = the budget) and the oracle; the
+    safety gain of each score over regular interval; and the warning metrics of the head at each horizon in
     ``meta["metrics_horizons_s"]`` (default 1, 2, 3 s), labels ``horizon_flags(g, m=fps·s,
     segment=drive_id)``, decision at 0.5. Then the event-level evidence (``events.py``):
     ``onset_reduction``, ``events`` (episodes, fresh onsets, onset recall, false alarms per
@@ -95,8 +96,7 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     ``bootstrap.py``) for the heads of ``EVIDENCE_KINDS``; the settings in ``evidence``.
     NaN/inf → null.
     """
-    from .baselines import (consecutive_segments, input_baselines, previous_errors,
-                            threshold_baselines)
+    from .baselines import consecutive_segments, method_scores, previous_errors, shared_scores
     from .events import RunEvidence, Segments
 
     heads = _check_heads(meta.get("hazard_heads"), RUN_JSON)
@@ -107,29 +107,27 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     a, ap = frames["steer_deg"].to_numpy(), frames["steer_pred_deg"].to_numpy()
     s, sp = frames["speed_kmh"].to_numpy(), frames["speed_pred_kmh"].to_numpy()
     segment = pd.factorize(frames["drive_id"])[0]
-    mc_rank = Ranking(frames["mc_score"].to_numpy(), name="mc_score")
     past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
     errors = previous_errors(frames, past)
-    shared = {"mc_dropout": mc_rank, **{k: Ranking(v, name=k) for k, v in
-                                        input_baselines(frames, fps=fps, segment=past).items()}}
+    shared = {k: Ranking(v, name=k) for k, v in shared_scores(frames, fps=fps, segment=past).items()}
     evidence = RunEvidence(Segments(segment, len(frames)), fps, shared,
-                           alarm_thresholds=meta.get("alarm_thresholds"))
+                           alarm_thresholds=meta.get("alarm_thresholds"), interval_budgets=BUDGETS)
 
     kinds = {h["kind"] for h in heads}
     evidence_kinds = set(EVIDENCE_KINDS) if kinds & set(EVIDENCE_KINDS) else kinds
-    thresholds = []
+    thresholds, methods = [], {}
     for head in heads:
         g = failure_flags(a, ap, s, sp, head["t_a"], head["t_s"])
-        score = frames[head["column"]].to_numpy()
-        rank = Ranking(score, name=head["column"])
-        rankings = {"learned": rank, **shared, **{
-            k: Ranking(v, name=k) for k, v in
-            threshold_baselines(frames, head["t_a"], head["t_s"], errors=errors).items()}}
+        scores = method_scores(frames, head["column"], head["t_a"], head["t_s"], fps=fps,
+                               segment=past, errors=errors, shared=shared)
+        rankings = {k: v if isinstance(v, Ranking) else Ranking(v, name=k) for k, v in scores.items()}
+        rank = rankings["learned"]
+        methods.update(dict.fromkeys(rankings))
         table = handover_table(g, budgets, rankings)
         warning = {}
         for h in horizons_s:
             labels = horizon_flags(g, m=int(round(fps * h)), segment=segment)
-            w = warning_metrics(score, labels, 0.5, ranking=rank)
+            w = warning_metrics(rank.scores, labels, 0.5, ranking=rank)
             warning[f"{h:g}"] = {k: _json_float(v) for k, v in w.items()}
         entry = {
             "t_a": float(head["t_a"]), "t_s": float(head["t_s"]),
@@ -155,7 +153,7 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
                 "speed_ms": _json_float(speed_mae_kmh / 3.6)},
         "budgets": list(BUDGETS),
         "thresholds": thresholds,
-        "evidence": _json_tree({**evidence.config(), "methods": list(rankings),
+        "evidence": _json_tree({**evidence.config(), "methods": list(methods),
                                 "kinds": sorted(evidence_kinds)}),
     }
 

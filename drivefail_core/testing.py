@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .constants import FPS, GRID_T_A_DEG, GRID_T_S_KMH, HORIZON, PAPER_THRESHOLDS, Threshold
+from .constants import (ENSEMBLE_COLUMN, FPS, GRID_T_A_DEG, GRID_T_S_KMH, HORIZON, NOW_PREFIX,
+                        PAPER_THRESHOLDS, SIGNALS_PREFIX, Threshold)
 from .errors import DrivefailError
 from .metrics import failure_flags
 from .runs import open_run, write_run
@@ -87,13 +88,17 @@ def _drive(rng: np.random.Generator, n: int, index: int) -> dict:
 
 
 def synthetic_frames(n_frames: int, n_drives: int | None = None, seed: int = 0, *,
-                     grid: bool = True, scenes: bool = True, video: bool = False) -> pd.DataFrame:
+                     grid: bool = True, scenes: bool = True, video: bool = False,
+                     predictors: bool = False) -> pd.DataFrame:
     """A plausible ``frames.parquet`` table of ``n_frames`` rows over ``n_drives`` drives.
 
     Columns: docs/design.md's run-store columns, a hazard column per :func:`synthetic_heads`
     (rising before that threshold's failures), ``mc_score``, ``scene_weather``,
     ``scene_traffic`` and ``scene_curvature_1pm`` when ``scenes``, and ``video`` /
-    ``video_frame`` (``media/<drive_id>.mp4``) when ``video``. Same seed, same table.
+    ``video_frame`` (``media/<drive_id>.mp4``) when ``video``. With ``predictors``, the other
+    score columns a demo run has (:func:`predictor_heads`): per paper head the signals-only
+    ablation ``signals_<c>`` and the "now" heads ``now_<c>``, ``signals_now_<c>``, and
+    ``mc_sigma_steer_deg``, ``mc_sigma_speed_kmh``, ``ensemble_score``. Same seed, same table.
     """
     n_frames = int(n_frames)
     if n_drives is None:
@@ -131,6 +136,8 @@ def synthetic_frames(n_frames: int, n_drives: int | None = None, seed: int = 0, 
         ahead = _frames_to_next(g, segment_end)  # the head sees 2 s ahead: rises before failures
         logit = -2.0 + 1.2 * np.exp(-ahead / 6.0) + 0.8 * difficulty + noise
         df[head["column"]] = (1.0 / (1.0 + np.exp(-logit))).astype(np.float32)
+    if predictors:
+        _predictor_columns(df, np.random.default_rng(seed + 7919), difficulty, segment_end)
     if scenes:
         df["scene_weather"] = np.repeat([d["weather"] for d in drives], sizes)
         df["scene_traffic"] = cat("traffic").astype(np.float32)
@@ -139,6 +146,35 @@ def synthetic_frames(n_frames: int, n_drives: int | None = None, seed: int = 0, 
         df["video"] = np.char.add(np.char.add("media/", drive_ids.astype(str)), ".mp4")
         df["video_frame"] = frame
     return df
+
+
+def predictor_heads() -> dict:
+    """run.json's ``baseline_heads`` and ``now_heads`` of :func:`synthetic_frames`'s
+    ``predictors`` columns (as ``evaluation.evaluate`` writes them)."""
+    paper = synthetic_heads(grid=False)
+    return {"baseline_heads": [{**h, "column": SIGNALS_PREFIX + h["column"], "kind": "signals_only"}
+                               for h in paper],
+            "now_heads": [{**h, "column": prefix + NOW_PREFIX + h["column"], "kind": kind, "horizon": 0}
+                          for prefix, kind in (("", "now"), (SIGNALS_PREFIX, "signals_only_now"))
+                          for h in paper]}
+
+
+def _predictor_columns(df: pd.DataFrame, rng: np.random.Generator, difficulty: np.ndarray,
+                       segment_end: np.ndarray) -> None:
+    n = len(df)
+    err = np.abs(df["steer_deg"] - df["steer_pred_deg"]).to_numpy()
+    for head in synthetic_heads(grid=False):
+        g = failure_flags(df["steer_deg"], df["steer_pred_deg"], df["speed_kmh"],
+                          df["speed_pred_kmh"], head["t_a"], head["t_s"])
+        ahead = _frames_to_next(g, segment_end)
+        c = head["column"]
+        for col, sharp, weight in ((SIGNALS_PREFIX + c, 6.0, 0.6), (NOW_PREFIX + c, 1.5, 1.4),
+                                   (SIGNALS_PREFIX + NOW_PREFIX + c, 1.5, 0.7)):
+            logit = -2.0 + weight * np.exp(-ahead / sharp) + 0.5 * difficulty + rng.normal(0, 0.8, n)
+            df[col] = (1.0 / (1.0 + np.exp(-logit))).astype(np.float32)
+    df["mc_sigma_steer_deg"] = (0.5 + 0.05 * err + np.abs(rng.normal(0, 0.6, n))).astype(np.float32)
+    df["mc_sigma_speed_kmh"] = (0.2 + 0.3 * difficulty + np.abs(rng.normal(0, 0.2, n))).astype(np.float32)
+    df[ENSEMBLE_COLUMN] = (0.3 * difficulty + np.abs(rng.normal(0, 0.4, n))).astype(np.float32)
 
 
 def frame_marker(video_frame: int) -> int:
@@ -180,14 +216,17 @@ def write_synthetic_video(path, steer_deg, speed_kmh, size: tuple[int, int] = (1
 def write_synthetic_run(data_root, run_id: str = "synthetic", n_frames: int = 2000,
                         n_drives: int | None = None, seed: int = 0, *, with_video: bool = False,
                         grid: bool = True, scenes: bool = True, video_size=(128, 96),
-                        drive_names: list[str] | None = None, meta: dict | None = None):
+                        drive_names: list[str] | None = None, meta: dict | None = None,
+                        predictors: bool = False):
     """Write a synthetic run through :func:`write_run` and return it opened (a ``Run``).
 
     ``with_video``: one small real mp4v video per drive in ``media/`` (frame explorer tests).
     ``drive_names``: drive ids to use instead of ``sim-0001`` … (any text: the hostile-input
     tests use markup; the media files keep their plain names). ``meta``: run.json entries to add.
+    ``predictors``: the demo's other score columns and their run.json heads (:func:`predictor_heads`).
     """
-    frames = synthetic_frames(n_frames, n_drives, seed, grid=grid, scenes=scenes, video=with_video)
+    frames = synthetic_frames(n_frames, n_drives, seed, grid=grid, scenes=scenes, video=with_video,
+                              predictors=predictors)
     if drive_names is not None:
         plain = list(pd.unique(frames["drive_id"]))
         if len(drive_names) != len(plain):
@@ -199,7 +238,7 @@ def write_synthetic_run(data_root, run_id: str = "synthetic", n_frames: int = 20
         "config": {"generator": "drivefail_core.testing.synthetic_frames", "seed": seed,
                    "n_frames": int(n_frames)},
         "fps": FPS, "horizon": HORIZON, "mc_passes": 20, "hazard_heads": synthetic_heads(grid),
-        **(meta or {}),
+        **(predictor_heads() if predictors else {}), **(meta or {}),
     }
     with tempfile.TemporaryDirectory(prefix="drivefail-synth-") as tmp:
         media = {}

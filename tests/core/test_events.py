@@ -18,15 +18,16 @@ import drivefail_core
 from drivefail_core import (
     Ranking, alarm_threshold_for_far, budget_threshold, cluster_bootstrap, compute_metrics,
     episodes, f_beta, failure_flags, failure_reduction, false_alarm_curve, false_alarms,
-    false_alarms_per_hour, fresh_onsets, onset_recall, onset_reduction, open_run, persistence,
-    speed_change, steer_magnitude, steer_rate,
+    false_alarms_per_hour, fresh_onsets, horizon_flags, onset_recall, onset_reduction, open_run,
+    persistence, safety_gain, speed_change, steer_magnitude, steer_rate,
 )
 from drivefail_core import bootstrap
 from drivefail_core.baselines import (
     MISSING_SCORE, baseline_scores, input_baselines, mc_sigma_score, normalised_error,
 )
 from drivefail_core.bootstrap import (
-    ClusterResamples, RankBins, onset_recall_interval, percentile_interval, reduction_interval,
+    ClusterResamples, RankBins, onset_recall_interval, percentile_interval, rank_metric_samples,
+    reduction_interval,
 )
 from drivefail_core.events import alarm_thresholds, onset_lead
 from drivefail_core.metrics import handover_table
@@ -348,6 +349,20 @@ def test_onset_recall_fast_path_equals_generic_bootstrap(data):
                   cluster_bootstrap(stat, seg, n_boot=40, seed=5), onset_recall(alarms, onsets, seg, leads))
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_rank_metrics_fast_path_equals_generic_bootstrap(data):
+    seg, scores, g = _ranked_case(data)
+    boot = ClusterResamples(seg, n_boot=40, seed=7)
+    est = np.array(Ranking(scores).rank_metrics(g))
+
+    def stat(rows, segment):
+        return np.array(Ranking(scores[rows]).rank_metrics(g[rows]))
+
+    same_interval(boot.interval(rank_metric_samples(boot, scores, g), est),
+                  cluster_bootstrap(stat, seg, n_boot=40, seed=7), est)
+
+
 def test_bootstrap_is_seeded_and_resamples_clusters():
     seg, scores, g = (np.repeat(np.arange(6), 50), np.random.default_rng(0).random(300),
                       np.random.default_rng(1).random(300) < 0.3)
@@ -419,6 +434,104 @@ def test_percentile_interval_reaches_the_estimate():
 def stored(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
     return write_synthetic_run(root, "ev", n_frames=3000, n_drives=4, seed=4, grid=True)
+
+
+@pytest.fixture(scope="module")
+def demo_like(tmp_path_factory):
+    """A run with every score column a demo run has (signals-only, now heads, σ, ensemble)."""
+    root = tmp_path_factory.mktemp("data")
+    return write_synthetic_run(root, "all", n_frames=2400, n_drives=5, seed=3, grid=False,
+                               predictors=True)
+
+
+ALL_METHODS = ["learned", "signals_only", "learned_now", "signals_only_now", "mc_dropout",
+               "mc_sigma", "ensemble", "steer_rate", "steer_mag", "speed_change", "persistence"]
+
+
+def test_every_predictor_column_is_a_method_and_reproduces(demo_like):
+    """Each score column of frames.parquet is ranked, and its curves, event metrics and
+    intervals (the gain's, the false-alarm rate's, F3's, AUROC's) reproduce from the frames
+    with the public API and the generic drive bootstrap."""
+    run = open_run(demo_like.path)
+    frames, m = run.frames, run.metrics
+    assert compute_metrics(frames, run.meta) == m
+    assert m["evidence"]["methods"] == ALL_METHODS
+    assert m["evidence"]["bootstrap"]["budgets"] == m["budgets"]
+    budgets = np.array(m["budgets"])
+    drive = frames["drive_id"].to_numpy()
+    codes = pd_codes(drive)
+    for head, th in zip(run.hazard_heads, m["thresholds"]):
+        c, t_a, t_s = head["column"], head["t_a"], head["t_s"]
+        g = failure_flags(frames["steer_deg"], frames["steer_pred_deg"], frames["speed_kmh"],
+                          frames["speed_pred_kmh"], t_a, t_s)
+        scores = {"learned": frames[c], "signals_only": frames["signals_" + c],
+                  "learned_now": frames["now_" + c], "signals_only_now": frames["signals_now_" + c],
+                  "mc_dropout": frames["mc_score"],
+                  "mc_sigma": mc_sigma_score(frames["mc_sigma_steer_deg"], frames["mc_sigma_speed_kmh"], t_a, t_s),
+                  "ensemble": frames["ensemble_score"], **input_baselines(frames),
+                  "persistence": persistence(frames["steer_deg"], frames["steer_pred_deg"],
+                                             frames["speed_kmh"], frames["speed_pred_kmh"], t_a, t_s,
+                                             drive, t=frames["t"])}
+        assert list(th["safety_gain"]) == ALL_METHODS
+        onsets = fresh_onsets(g, drive)
+        labels = horizon_flags(onsets, m=8, segment=drive)
+        iv = th["intervals"]
+        for name, s in scores.items():
+            s = np.asarray(s, dtype=np.float64)
+            r = failure_reduction(s, g, budgets)
+            np.testing.assert_allclose(th["reduction"][name], r)
+            np.testing.assert_allclose(th["onset_reduction"][name], onset_reduction(s, g, budgets, drive))
+            # the gain's interval: the gains of the reduction interval's ends (gain is increasing
+            # in the reduction at a fixed budget), the reduction's from the drive bootstrap
+            lo, hi = iv["reduction"][name]["0.25"]
+            assert iv["safety_gain"][name]["0.25"] == [
+                _json(safety_gain(lo, 0.25)), _json(safety_gain(hi, 0.25))]
+            i25 = int(np.flatnonzero(np.isclose(budgets, 0.25))[0])
+
+            def red_stat(rows, segment):
+                return Ranking(s[rows]).reduction(g[rows], 0.25)
+
+            np.testing.assert_allclose([lo, hi], cluster_bootstrap(red_stat, codes, n_boot=200, seed=0),
+                                       atol=0.01)  # RankBins: binned beyond 2048 distinct scores
+            assert lo <= r[i25] <= hi
+            # false alarms per hour and F3 at the top-25 % alarms, the threshold held fixed
+            cut = th["events"]["by_budget"]["0.25"][name]["threshold"]
+            alarms = s >= cut
+
+            def event_stat(rows, segment):
+                a, gg = alarms[rows], g[rows]
+                on = fresh_onsets(gg, segment)
+                n_on = int(on.sum())
+                tp = round(onset_recall(a, on, segment, 8) * n_on) if n_on else 0
+                nf = false_alarms(a, gg, segment)[1]
+                return np.array([false_alarms_per_hour(a, gg, segment), f_beta(tp, n_on - tp, nf)])
+
+            (far_lo, f3_lo), (far_hi, f3_hi) = cluster_bootstrap(event_stat, codes, n_boot=200, seed=0)
+            ev_iv = iv["events"]["by_budget"]["0.25"][name]
+            assert ev_iv["false_alarms_per_hour"] == pytest.approx([far_lo, far_hi])
+            assert ev_iv["f3"]["2"] == pytest.approx([f3_lo, f3_hi], nan_ok=True)
+            # AUROC / AUPRC of "an onset within 2 s"
+            auroc, auprc = Ranking(s).rank_metrics(labels)
+            assert th["events"]["onset_warning"][name] == {"auroc": pytest.approx(auroc),
+                                                           "auprc": pytest.approx(auprc)}
+
+            def rank_stat(rows, segment):
+                return np.array(Ranking(s[rows]).rank_metrics(labels[rows]))
+
+            lo, hi = cluster_bootstrap(rank_stat, codes, n_boot=200, seed=0)
+            w_iv = iv["onset_warning"][name]
+            assert [w_iv["auroc"], w_iv["auprc"]] == [pytest.approx([lo[0], hi[0]]),
+                                                      pytest.approx([lo[1], hi[1]])]
+
+
+def _json(v):
+    return float(v) if math.isfinite(v) else None
+
+
+def pd_codes(drive):
+    import pandas as pd
+
+    return pd.factorize(drive)[0]
 
 
 def test_new_metrics_reproduce_from_frames_with_the_public_api(stored):

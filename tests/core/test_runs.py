@@ -125,7 +125,7 @@ def test_metrics_json_layout_and_reproducible(tmp_path, small):
         assert list(th["safety_gain"]) == ["learned", "mc_dropout", *baselines]
         assert {"onset_reduction", "events", "intervals"} <= set(th)
     assert m["evidence"]["bootstrap"] == {"n_boot": 200, "seed": 0, "level": 0.95,
-                                          "cluster": "drive", "budgets": [0.1, 0.25, 0.4]}
+                                          "cluster": "drive", "budgets": m["budgets"]}
 
 
 def test_metrics_null_where_undefined(small):
