@@ -17,7 +17,7 @@ from .events import (
 from .baselines import baseline_scores, persistence, speed_change, steer_magnitude, steer_rate
 from .bootstrap import cluster_bootstrap, onset_recall_interval, reduction_interval
 from .sources import load_dataset, load_drive, load_drives
-from .runs import Run, compute_metrics, hazard_column, list_runs, open_run, write_run
+from .runs import Run, compute_metrics, hazard_column, list_runs, open_run, threshold_metrics, write_run
 
 __version__ = "0.1.0"
 
@@ -48,6 +48,6 @@ __all__ = [
     "steer_rate", "steer_magnitude", "speed_change", "persistence", "baseline_scores",
     "cluster_bootstrap", "reduction_interval", "onset_recall_interval",
     "load_drive", "load_drives", "load_dataset",
-    "open_run", "list_runs", "write_run", "compute_metrics", "hazard_column", "Run",
+    "open_run", "list_runs", "write_run", "compute_metrics", "threshold_metrics", "hazard_column", "Run",
     *_PIPELINE, "__version__",
 ]

@@ -96,37 +96,74 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     ``bootstrap.py``) for the heads of ``EVIDENCE_KINDS``; the settings in ``evidence``.
     NaN/inf → null.
     """
-    from .baselines import consecutive_segments, method_scores, previous_errors, shared_scores
-    from .events import RunEvidence, Segments
-
     heads = _check_heads(meta.get("hazard_heads"), RUN_JSON)
     _check_frames(frames, heads, FRAMES)
-    fps = int(meta.get("fps", FPS))
-    horizons_s = meta.get("metrics_horizons_s", list(METRICS_HORIZONS_S))
-    budgets = np.array(BUDGETS)
-    a, ap = frames["steer_deg"].to_numpy(), frames["steer_pred_deg"].to_numpy()
-    s, sp = frames["speed_kmh"].to_numpy(), frames["speed_pred_kmh"].to_numpy()
-    segment = pd.factorize(frames["drive_id"])[0]
-    past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
-    errors = previous_errors(frames, past)
-    shared = {k: Ranking(v, name=k) for k, v in shared_scores(frames, fps=fps, segment=past).items()}
-    evidence = RunEvidence(Segments(segment, len(frames)), fps, shared,
-                           alarm_thresholds=meta.get("alarm_thresholds"), interval_budgets=BUDGETS)
-
+    table = _MetricsTable(frames, meta)
     kinds = {h["kind"] for h in heads}
     evidence_kinds = set(EVIDENCE_KINDS) if kinds & set(EVIDENCE_KINDS) else kinds
-    thresholds, methods = [], {}
-    for head in heads:
-        g = failure_flags(a, ap, s, sp, head["t_a"], head["t_s"])
-        scores = method_scores(frames, head["column"], head["t_a"], head["t_s"], fps=fps,
-                               segment=past, errors=errors, shared=shared)
+    thresholds = [table.entry(head, evidence=head["kind"] in evidence_kinds) for head in heads]
+    a, ap, s, sp = table.signals
+    speed_mae_kmh = mae(s, sp)
+    return {
+        "n_frames": int(len(frames)),
+        "n_drives": int(table.segment.max() + 1) if len(frames) else 0,
+        "mae": {"steer_deg": _json_float(mae(a, ap)), "speed_kmh": _json_float(speed_mae_kmh),
+                "speed_ms": _json_float(speed_mae_kmh / 3.6)},
+        "budgets": list(BUDGETS),
+        "thresholds": thresholds,
+        "evidence": _json_tree({**table.evidence.config(), "methods": list(table.methods),
+                                "kinds": sorted(evidence_kinds)}),
+    }
+
+
+def threshold_metrics(frames: pd.DataFrame, head: dict, meta: dict | None = None, *,
+                      intervals: bool = True) -> dict:
+    """One entry of ``metrics.json``'s ``thresholds`` for ``head`` (``column``, ``t_a``, ``t_s``,
+    ``kind``) from any frames table — e.g. a selection of a run's drives — with the event
+    evidence (``onset_reduction``, ``events``) and, with ``intervals``, its bootstrap intervals:
+    exactly what :func:`compute_metrics` writes for that head. ``meta``: run.json (``fps``,
+    ``alarm_thresholds``, ``metrics_horizons_s``)."""
+    return _MetricsTable(frames, meta or {}).entry(
+        {"kind": "paper", **head}, evidence=True, intervals=intervals)
+
+
+class _MetricsTable:
+    """What every threshold of one frames table shares: signals, the heuristics' history, the
+    threshold-free scores (sorted once) and the event evidence's resamples."""
+
+    def __init__(self, frames: pd.DataFrame, meta: dict):
+        from .baselines import consecutive_segments, previous_errors, shared_scores
+        from .events import RunEvidence, Segments
+
+        self.frames = frames
+        self.fps = fps = int(meta.get("fps", FPS))
+        self.horizons_s = meta.get("metrics_horizons_s", list(METRICS_HORIZONS_S))
+        self.budgets = np.array(BUDGETS)
+        self.signals = tuple(frames[c].to_numpy() for c in
+                             ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"))
+        self.segment = pd.factorize(frames["drive_id"])[0]
+        self.past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
+        self.errors = previous_errors(frames, self.past)
+        self.shared = {k: Ranking(v, name=k) for k, v in
+                       shared_scores(frames, fps=fps, segment=self.past).items()}
+        self.evidence = RunEvidence(Segments(self.segment, len(frames)), fps, self.shared,
+                                    alarm_thresholds=meta.get("alarm_thresholds"),
+                                    interval_budgets=BUDGETS)
+        self.methods: dict = {}
+
+    def entry(self, head: dict, *, evidence: bool, intervals: bool = True) -> dict:
+        from .baselines import method_scores
+
+        g = failure_flags(*self.signals, head["t_a"], head["t_s"])
+        scores = method_scores(self.frames, head["column"], head["t_a"], head["t_s"], fps=self.fps,
+                               segment=self.past, errors=self.errors, shared=self.shared)
         rankings = {k: v if isinstance(v, Ranking) else Ranking(v, name=k) for k, v in scores.items()}
         rank = rankings["learned"]
-        methods.update(dict.fromkeys(rankings))
-        table = handover_table(g, budgets, rankings)
+        self.methods.update(dict.fromkeys(rankings))
+        table = handover_table(g, self.budgets, rankings)
         warning = {}
-        for h in horizons_s:
-            labels = horizon_flags(g, m=int(round(fps * h)), segment=segment)
+        for h in self.horizons_s:
+            labels = horizon_flags(g, m=int(round(self.fps * h)), segment=self.segment)
             w = warning_metrics(rank.scores, labels, 0.5, ranking=rank)
             warning[f"{h:g}"] = {k: _json_float(v) for k, v in w.items()}
         entry = {
@@ -139,23 +176,14 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
                             for m in rankings},
             "warning": warning,
         }
-        if head["kind"] in evidence_kinds:
-            ev = evidence.threshold_entry(head["column"], g, rankings, budgets, table)
+        if evidence:
+            ev = self.evidence.threshold_entry(head["column"], g, rankings, self.budgets, table,
+                                               intervals=intervals)
             entry["onset_reduction"] = {m: _json_list(v) for m, v in ev["onset_reduction"].items()}
             entry["events"] = _json_tree(ev["events"])
-            entry["intervals"] = _json_tree(ev["intervals"])
-        thresholds.append(entry)
-    speed_mae_kmh = mae(s, sp)
-    return {
-        "n_frames": int(len(frames)),
-        "n_drives": int(segment.max() + 1) if len(frames) else 0,
-        "mae": {"steer_deg": _json_float(mae(a, ap)), "speed_kmh": _json_float(speed_mae_kmh),
-                "speed_ms": _json_float(speed_mae_kmh / 3.6)},
-        "budgets": list(BUDGETS),
-        "thresholds": thresholds,
-        "evidence": _json_tree({**evidence.config(), "methods": list(methods),
-                                "kinds": sorted(evidence_kinds)}),
-    }
+            if intervals:
+                entry["intervals"] = _json_tree(ev["intervals"])
+        return entry
 
 
 # --- validation -----------------------------------------------------------------------------------

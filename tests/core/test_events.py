@@ -674,3 +674,15 @@ def test_report_shows_the_fair_evidence(stored):
         run_id, path, meta, metrics = stored.run_id, stored.path, stored.meta, old
 
     assert "not in this run's metrics.json" in format_report(Old())
+
+
+def test_threshold_metrics_is_one_entry_of_compute_metrics(demo_like):
+    """The app's per-selection figures: one head's entry, from any frames table, as
+    compute_metrics writes it; without intervals it is the same entry less them."""
+    from drivefail_core import threshold_metrics
+
+    frames, m = demo_like.frames, demo_like.metrics
+    head = demo_like.hazard_heads[1]
+    assert threshold_metrics(frames, head, demo_like.meta) == m["thresholds"][1]
+    quick = threshold_metrics(frames, head, demo_like.meta, intervals=False)
+    assert quick == {k: v for k, v in m["thresholds"][1].items() if k != "intervals"}
