@@ -1,8 +1,10 @@
-"""Manual-driving budget: what x % of human driving buys (the paper's Fig. 5 and Table 2)."""
+"""Manual-driving budget: what x % of human driving buys (the paper's Fig. 5 and Table 2), beside
+every baseline, over fresh onsets too, with 95 % drive-bootstrap intervals."""
 import streamlit as st
 
 from drivefail_app import present, widgets
-from drivefail_app.analysis import gain_pivot, head_fields, with_current
+from drivefail_app.analysis import (EVIDENCE_BUDGETS, base_rates, curve_bands, events_table,
+                                    gain_pivot, head_fields, methods_table, with_current)
 from drivefail_app.charts import curves_figure
 from drivefail_core.constants import PAPER_THRESHOLDS
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
@@ -16,18 +18,42 @@ file_stem = present.safe_filename(run.run_id)
 st.title("Manual-driving budget")
 st.caption(present.budget_caption(current, ana.hazard_choice(*current), len(ctx.drives)))
 
+entry, source = ana.evidence(run.metrics, *current, mask=ctx.mask)
+if entry is not None and "intervals" not in entry:
+    if st.toggle("Compute the 95 % intervals for these thresholds and drives", key="w_intervals",
+                 help="metrics.json holds them for the run's own heads over all drives; here "
+                      "they are resampled from the selected frames (a few seconds, then kept)"):
+        with st.spinner("Resampling drives …"):
+            entry, source = ana.evidence(run.metrics, *current, mask=ctx.mask, intervals=True)
+bands = {k: curve_bands(entry, k) for k in ("reduction", "onset_reduction")}
+if entry is not None:
+    st.caption(present.md(present.base_rate_text(base_rates(entry), current)))
+
 
 @st.fragment
 def curves_view():
     """Only this reruns when the budget moves: the curves themselves depend on thresholds only."""
     budget = widgets.budget_slider(state, "Manual driving (% of driving time handed to the human)")
     curves = ana.reduction_curves(*current, mask=ctx.mask)
+    onsets = ana.onset_curves(*current, mask=ctx.mask)
     at = ana.reduction_curves(*current, [budget], mask=ctx.mask).iloc[0].to_dict()
+    at_onset = ana.onset_curves(*current, [budget], mask=ctx.mask).iloc[0].to_dict()
     st.markdown(f"#### {present.reading_sentence(at, budget)}")
-    st.plotly_chart(curves_figure(curves, at, budget), width="stretch",
-                    config={"displaylogo": False})
+    left, right = st.columns(2)
+    with left:
+        st.markdown("**All failing frames removed**")
+        st.plotly_chart(curves_figure(curves, at, budget, bands["reduction"]), width="stretch",
+                        config={"displaylogo": False}, key="curve_frames")
+    with right:
+        st.markdown("**Fresh onsets removed** (the first failing frame after 2 s without one)")
+        st.plotly_chart(curves_figure(onsets, at_onset, budget, bands["onset_reduction"],
+                                      y_title="fresh onsets removed (%)"),
+                        width="stretch", config={"displaylogo": False}, key="curve_onsets")
+    st.caption(present.bands_caption(len(bands["reduction"]) > 0, source))
     st.caption("Random handover and regular intervals coincide in expectation (both remove the "
-               "budget's share of failures); the oracle hands over exactly the failing frames.")
+               "budget's share of failures); the oracle hands over exactly the failing frames. "
+               "A failing frame right after another is easy to flag; a fresh onset is not — "
+               "the right-hand curve counts only those.")
     st.download_button("Download the curves (CSV)",
                        present.curves_csv(curves, current, run.run_id, drives=ctx.drives,
                                           head=head_fields(ana.hazard_choice(*current))),
@@ -36,6 +62,28 @@ def curves_view():
 
 
 curves_view()
+
+if entry is not None:
+    st.subheader("Every method at 10, 25 and 40 % manual driving")
+    st.caption(f"{current.label}: the learned predictor beside its camera-free ablation, MC "
+               "dropout, the ensemble and the one-line heuristics of its own inputs; 95 % "
+               "intervals resample drives, not frames. " + present.HONEST_NOTE)
+    table = methods_table(entry, EVIDENCE_BUDGETS)
+    for tab, b in zip(st.tabs([f"{b:.0%}" for b in EVIDENCE_BUDGETS]), EVIDENCE_BUDGETS):
+        with tab:
+            st.table(present.methods_display(table, b))
+    note = present.shadow_note(table["method"])
+    if note:
+        st.caption(note)
+
+    st.subheader("Events: fresh onsets warned ahead, false alarms")
+    alarm = st.radio("Alarms: the top … of frames by each score", EVIDENCE_BUDGETS, index=1,
+                     format_func=lambda b: f"{b:.0%}", horizontal=True, key="w_alarm_budget")
+    st.caption("Onset recall at L s: fresh onsets with an alarm in the L s before them; false "
+               "alarms per hour of failure-free driving (consecutive alarms are one); F3 weighs a "
+               "missed onset 9 times a false alarm; AUROC / AUPRC against \"a fresh onset within "
+               "2 s\". docs/evaluation.md defines each.")
+    st.table(present.events_display(events_table(entry, alarm)))
 
 st.subheader("Safety gain over regular intervals (the paper's Table 2)")
 st.caption("Gain = (failures left by regular intervals) / (failures left by the predictor) − 1, "
@@ -49,6 +97,11 @@ with a:
 with b:
     st.markdown("**Paper (Hecker et al., Table 2)**")
     st.table(present.gain_display(present.paper_gain_table(thresholds, ours.index), current))
+st.markdown("**What each gain rests on**: the failure rate, what the oracle removes, and "
+            "learned ÷ oracle")
+st.table(present.headline_display(ana.headline_table(thresholds, EVIDENCE_BUDGETS, ctx.mask),
+                                  current))
+st.caption(present.HONEST_NOTE)
 if ana.has_mc:
     with st.expander("MC dropout's safety gain over regular intervals (same layout)"):
         st.table(present.gain_display(gain_pivot(gains, "mc_dropout"), current))

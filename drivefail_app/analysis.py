@@ -17,10 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from drivefail_core.baselines import (consecutive_segments, method_scores, previous_errors,
+                                      shared_scores)
 from drivefail_core.constants import FPS, HORIZON, K, METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold
 from drivefail_core.errors import BadDataError, NotFoundError
+from drivefail_core.events import fresh_onsets
 from drivefail_core.metrics import (Ranking, handover_table, horizon_flags, safety_gain,
                                     warning_metrics)
+from drivefail_core.runs import BUDGETS, threshold_metrics
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
 
 from .mapgrid import MAX_POINTS, MapGrid, MapLayer
@@ -75,13 +79,43 @@ def head_fields(choice: HazardChoice) -> dict:
 WARNING_KEYS = ("precision", "recall", "f1", "auroc", "auprc")
 
 
-def metrics_warning(metrics: dict, threshold) -> dict | None:
-    """metrics.json's warning metrics of ``threshold`` (horizon "1" → {precision, …}), or None."""
+def metrics_entry(metrics: dict, threshold) -> dict | None:
+    """metrics.json's entry of ``threshold`` (``thresholds[i]``), or None."""
     th = Threshold._make(threshold)
     for entry in (metrics or {}).get("thresholds", []):
         if th.isclose(entry.get("t_a", -1), entry.get("t_s", -1)):
-            return entry.get("warning") or None
+            return entry
     return None
+
+
+def metrics_warning(metrics: dict, threshold) -> dict | None:
+    """metrics.json's warning metrics of ``threshold`` (horizon "1" → {precision, …}), or None."""
+    entry = metrics_entry(metrics, threshold)
+    return (entry.get("warning") or None) if entry else None
+
+
+def _has_curve_intervals(entry: dict, metrics: dict) -> bool:
+    """Whether a stored entry has intervals at every budget (runs written before had them at
+    10 / 25 / 40 % only: the app then computes them from the frames)."""
+    budgets = ((metrics or {}).get("evidence") or {}).get("bootstrap", {}).get("budgets") or []
+    return "intervals" in entry and len(budgets) == len(BUDGETS)
+
+
+def _score_key(name: str, col, t_a: float, t_s: float):
+    """Cache key of a method's score: its column where it is one, else name and threshold."""
+    from drivefail_core.baselines import INPUT_BASELINES
+    from drivefail_core.constants import ENSEMBLE_COLUMN, LEARNED_COLUMNS
+
+    prefix = dict(LEARNED_COLUMNS).get(name)
+    if prefix is not None:
+        return prefix + str(col)
+    if name == "mc_dropout":
+        return "mc_score"
+    if name == "ensemble":
+        return ENSEMBLE_COLUMN
+    if name in INPUT_BASELINES:
+        return name
+    return (name, float(t_a), float(t_s))
 
 
 def hazard_for_threshold(run, t_a: float, t_s: float) -> tuple[np.ndarray | None, HazardChoice]:
@@ -148,6 +182,10 @@ class RunAnalysis:
         self._scores = Memo(64)
         self._galleries = Memo(8)
         self._warnings = Memo(16)
+        self._methods = Memo(16)
+        self._onsets = Memo(16)
+        self._evidence = Memo(16)
+        self._history = None
 
     def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"])
              ) -> None:
@@ -252,12 +290,91 @@ class RunAnalysis:
         return self._rankings((column, mask_key(mask)), make)
 
     def handover_scores(self, t_a: float, t_s: float, mask=None) -> dict[str, Ranking]:
-        """The run's handover scores for [t_a, t_s]: the learned head's and MC dropout's."""
+        """The run's handover scores for [t_a, t_s], in metrics.json's order: the learned head's
+        (and, for a paper head, the signals-only and "now" heads), MC dropout and its
+        threshold-aware σ score, the ensemble, and the input heuristics
+        (``baselines.method_scores``). Each is sorted once per run, threshold (where it depends
+        on it) and drive selection."""
         col = self.hazard_choice(t_a, t_s).column
-        scores = {} if col is None else {"learned": self.ranking(col, mask)}
-        if self.has_mc:
-            scores["mc_dropout"] = self.ranking("mc_score", mask)
+        scores = {}
+        for name, (key, values) in self._method_arrays(col, t_a, t_s).items():
+            scores[name] = self._rank(key, values, mask)
         return scores
+
+    def _method_arrays(self, col, t_a: float, t_s: float) -> dict:
+        """{method: (cache key, scores)} of ``baselines.method_scores``; the key names the
+        column, or the method and threshold for the scores computed from the signals."""
+        if not self.has_mc:  # frames from elsewhere, without the run store's mc_score
+            return {} if col is None else {"learned": (col, self.score(col))}
+
+        def make():
+            if self._history is None:
+                past = consecutive_segments(self.frames, FPS)
+                self._history = (past, previous_errors(self.frames, past))
+            past, errors = self._history
+            # no head: "" names no column, so the learned scores are left out
+            scores = method_scores(self.frames, col or "", float(t_a), float(t_s), segment=past,
+                                   errors=errors, shared=self._shared())
+            return {name: (_score_key(name, col, t_a, t_s), v) for name, v in scores.items()}
+        return self._methods((col, float(t_a), float(t_s)), make)
+
+    def _shared(self) -> dict:
+        return self._scores(("shared",), lambda: shared_scores(
+            self.frames, segment=consecutive_segments(self.frames, FPS)))
+
+    def _rank(self, key, values, mask) -> Ranking:
+        def make():
+            v = np.asarray(values, dtype=np.float64)
+            return Ranking(v if mask is None else v[mask], name=f"{self.source}: {key}")
+        return self._rankings((key, mask_key(mask)), make)
+
+    def onsets(self, t_a: float, t_s: float, mask=None) -> np.ndarray:
+        """Fresh onsets of the failures at [t_a, t_s] in the selected frames
+        (``events.fresh_onsets``, per drive)."""
+        def make():
+            g = self._selected_flags(t_a, t_s, mask)
+            seg = self.drive_codes if mask is None else self.drive_codes[mask]
+            o = fresh_onsets(g, seg)
+            o.flags.writeable = False
+            return o
+        return self._onsets((float(t_a), float(t_s), mask_key(mask)), make)
+
+    def onset_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
+                     mask=None) -> pd.DataFrame:
+        """Fraction of **fresh onsets** in the handed-over frames at each budget, per method:
+        metrics.json's ``onset_reduction`` (``handover_table`` with the onsets as labels)."""
+        budgets = np.asarray(budgets, dtype=np.float64)
+        table = handover_table(self.onsets(t_a, t_s, mask), budgets,
+                               scores=self.handover_scores(t_a, t_s, mask))
+        return pd.DataFrame({"budget": budgets, **table})
+
+    # -- the evidence: events and intervals -----------------------------------------------------
+    def evidence(self, metrics: dict, t_a: float, t_s: float, mask=None, *,
+                 intervals: bool = False) -> tuple[dict | None, str]:
+        """metrics.json's entry for [t_a, t_s] (reductions, ``onset_reduction``, ``events`` and
+        ``intervals``) and where it comes from: ``"metrics.json"`` when the run stored it for
+        that threshold and head and all drives are shown; else ``"frames"``, computed with
+        ``runs.threshold_metrics`` on the selected frames — with the drive-bootstrap
+        ``intervals`` only when ``intervals`` (a few seconds on a large run; kept). None
+        without a hazard head."""
+        choice = self.hazard_choice(t_a, t_s)
+        if choice.column is None or not self.has_mc:
+            return None, "frames"
+        stored = metrics_entry(metrics, (t_a, t_s)) if mask is None else None
+        if (stored and stored.get("column") == choice.column and "events" in stored
+                and _has_curve_intervals(stored, metrics)):
+            return stored, "metrics.json"
+        key = (float(t_a), float(t_s), mask_key(mask), bool(intervals))
+        if not intervals:  # a stored or computed entry with intervals serves too
+            done = self._evidence.peek((float(t_a), float(t_s), mask_key(mask), True))
+            if done is not None:
+                return done, "frames"
+
+        def make():
+            frames = self.frames if mask is None else self.frames[mask]
+            head = {"column": choice.column, "t_a": float(t_a), "t_s": float(t_s), "kind": "paper"}
+            return threshold_metrics(frames, head, {"fps": FPS}, intervals=intervals)
+        return self._evidence(key, make), "frames"
 
     def reduction_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
                          mask=None) -> pd.DataFrame:
@@ -310,6 +427,27 @@ class RunAnalysis:
                     "label": th.label, **head, "method": method, "budget": budgets,
                     "reduction": red, "regular_interval": cur["regular_interval"].to_numpy(),
                     "gain": safety_gain(red, cur["regular_interval"].to_numpy())}))
+        return pd.concat(parts, ignore_index=True)
+
+    def headline_table(self, thresholds=PAPER_THRESHOLDS, budgets=PAPER_GAIN_BUDGETS,
+                       mask=None) -> pd.DataFrame:
+        """What each safety gain rests on, one row per (threshold, budget): the failure rate
+        (the base rate), what the learned predictor and the oracle remove, learned ÷ oracle,
+        the learned gain and the oracle's (fractions; NaN without a head or failures)."""
+        budgets = np.asarray(budgets, dtype=np.float64)
+        parts = []
+        for th in map(Threshold._make, thresholds):
+            cur = self.reduction_curves(*th, budgets, mask)
+            learned = cur["learned"].to_numpy() if "learned" in cur else np.full(len(budgets), np.nan)
+            oracle = cur["oracle"].to_numpy()
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratio = learned / oracle
+            parts.append(pd.DataFrame({
+                "t_a_deg": float(th.t_a_deg), "t_s_kmh": float(th.t_s_kmh), "label": th.label,
+                "failure_rate": self.failure_rate(*th, mask), "budget": budgets,
+                "learned": learned, "oracle": oracle, "of_oracle": ratio,
+                "gain": safety_gain(learned, cur["regular_interval"].to_numpy()),
+                "oracle_gain": safety_gain(oracle, cur["regular_interval"].to_numpy())}))
         return pd.concat(parts, ignore_index=True)
 
     def gain_table(self, thresholds=PAPER_THRESHOLDS, budgets=PAPER_GAIN_BUDGETS,
@@ -508,3 +646,110 @@ def gain_pivot(gains: pd.DataFrame, method: str = "learned") -> pd.DataFrame:
 
 def _num(v) -> float:
     return float("nan") if v is None else float(v)
+
+
+# -- the evidence of one threshold (a metrics.json entry), as tables --------------------------------
+BLIND = ("regular_interval", "random", "oracle")
+EVIDENCE_BUDGETS = (0.10, 0.25, 0.40)  # the tables' budgets: metrics.json's alarm budgets
+
+
+def _iv(entry: dict, *path) -> tuple[float, float]:
+    """[lo, hi] at ``path`` inside ``entry["intervals"]`` (NaN, NaN where absent or null)."""
+    node = entry.get("intervals") or {}
+    for k in path:
+        node = node.get(k) if isinstance(node, dict) else None
+        if node is None:
+            return math.nan, math.nan
+    return _num(node[0]), _num(node[1])
+
+
+def _at(values, budgets, b: float) -> float:
+    hit = np.flatnonzero(np.isclose(budgets, b))
+    return _num(values[hit[0]]) if len(hit) and values is not None else math.nan
+
+
+def curve_bands(entry: dict | None, key: str = "reduction") -> pd.DataFrame:
+    """The 95 % bands of one curve family (``"reduction"`` or ``"onset_reduction"``) of a
+    metrics.json entry: one row per (method, budget) with ``lo``, ``hi`` (fractions); empty
+    without intervals."""
+    cols = ["method", "budget", "lo", "hi"]
+    node = ((entry or {}).get("intervals") or {}).get(key) or {}
+    rows = [(m, float(b), _num(v[0]), _num(v[1])) for m, by in node.items() for b, v in by.items()]
+    out = pd.DataFrame(rows, columns=cols)
+    return out.sort_values(["method", "budget"], kind="stable").reset_index(drop=True)
+
+
+def methods_table(entry: dict, budgets=EVIDENCE_BUDGETS) -> pd.DataFrame:
+    """Every method of a metrics.json entry at ``budgets``: failures and fresh onsets removed,
+    the safety gain over regular intervals and the share of the oracle, each with its 95 %
+    interval (NaN where the entry has none), beside the failure rate and the oracle."""
+    run_budgets = np.asarray(BUDGETS, dtype=float)
+    red, onset = entry["reduction"], entry.get("onset_reduction") or {}
+    rows = []
+    order = list(entry.get("safety_gain") or red)  # the methods in metrics.json's order
+    for m in [k for k in order if k not in BLIND] + list(BLIND):
+        if m not in red:
+            continue
+        for b in budgets:
+            k = f"{b:g}"
+            r, o = _at(red[m], run_budgets, b), _at(onset.get(m), run_budgets, b)
+            oracle = _at(red.get("oracle"), run_budgets, b)
+            g = _at(entry.get("safety_gain", {}).get(m), run_budgets, b)
+            if g != g and r == r:  # null in metrics.json: an infinite gain (nothing left)
+                g = float(safety_gain(r, b))
+            rows.append({"method": m, "budget": float(b), "reduction": r,
+                         "reduction_lo": _iv(entry, "reduction", m, k)[0],
+                         "reduction_hi": _iv(entry, "reduction", m, k)[1],
+                         "onset_reduction": o, "onset_lo": _iv(entry, "onset_reduction", m, k)[0],
+                         "onset_hi": _iv(entry, "onset_reduction", m, k)[1],
+                         "gain": g, "gain_lo": _gain_end(entry, m, k, 0, b),
+                         "gain_hi": _gain_end(entry, m, k, 1, b),
+                         "of_oracle": r / oracle if oracle and oracle == oracle else math.nan,
+                         "oracle": oracle, "failure_rate": _num(entry.get("failure_rate"))})
+    return pd.DataFrame(rows)
+
+
+def _gain_end(entry, m, k, i, b) -> float:
+    """One end of the gain's interval; a null end whose reduction end is 1 is +inf."""
+    v = _iv(entry, "safety_gain", m, k)[i]
+    if v != v:
+        r = _iv(entry, "reduction", m, k)[i]
+        if r == r:
+            return float(safety_gain(r, b))
+    return v
+
+
+def events_table(entry: dict, budget: float = 0.25) -> pd.DataFrame:
+    """Per method, the event metrics of the top-``budget`` alarms of a metrics.json entry: onset
+    recall at 0.5 / 1 / 2 / 3 s, false alarms per hour, F3 at 2 s, and the onset AUROC / AUPRC,
+    each with ``_lo`` / ``_hi`` (NaN where the entry has no intervals)."""
+    ev = entry.get("events") or {}
+    key = f"{budget:g}"
+    alarms = (ev.get("by_budget") or {}).get(key) or {}
+    rows = []
+    for m, a in alarms.items():
+        row = {"method": m}
+        for lead, v in a["onset_recall"].items():
+            c = f"recall_{lead.replace('.', 'p')}"
+            row[c] = _num(v)
+            row[c + "_lo"], row[c + "_hi"] = _iv(entry, "onset_recall", "by_budget", key, m, lead)
+        row["far"] = _num(a.get("false_alarms_per_hour"))
+        row["far_lo"], row["far_hi"] = _iv(entry, "events", "by_budget", key, m, "false_alarms_per_hour")
+        row["f3"] = _num(a["f3"].get("2"))
+        row["f3_lo"], row["f3_hi"] = _iv(entry, "events", "by_budget", key, m, "f3", "2")
+        w = (ev.get("onset_warning") or {}).get(m, {})
+        for k in ("auroc", "auprc"):
+            row[k] = _num(w.get(k))
+            row[k + "_lo"], row[k + "_hi"] = _iv(entry, "onset_warning", m, k)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def base_rates(entry: dict) -> dict:
+    """The counts a gain rests on: failure rate and failing frames, episodes, fresh onsets,
+    median episode length, hours of failure-free driving."""
+    ev = entry.get("events") or {}
+    return {"failure_rate": _num(entry.get("failure_rate")), "n_failures": entry.get("n_failures", 0),
+            "n_episodes": ev.get("n_episodes", 0), "n_onsets": ev.get("n_onsets", 0),
+            "median_episode_frames": ev.get("median_episode_frames"),
+            "failure_free_hours": ev.get("failure_free_hours")}

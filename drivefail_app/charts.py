@@ -8,7 +8,7 @@ from plotly.subplots import make_subplots
 
 from drivefail_core.constants import FRAME_S
 
-from .present import (CURVE_STYLE, HAZARD_RGB, HUMAN_RGB, MC_RGB, METHOD_LABELS, MODEL_PLOT_RGB,
+from .present import (BAND_ALPHA, CURVE_STYLE, HAZARD_RGB, HUMAN_RGB, MC_RGB, METHOD_LABELS, MODEL_PLOT_RGB,
                       SPEED_ERR_RGB, STEER_ERR_RGB, css)
 
 WINDOW_S = 300.0     # plots of long drives show ±5 min around the cursor
@@ -16,25 +16,39 @@ SIGNAL_ROWS = (("steer_deg", "steer_pred_deg"), ("speed_kmh", "speed_pred_kmh"))
 RATIO_AXIS_MAX = 3.0  # the error/threshold axis is cut here (the hover gives the exact value)
 
 
-def curves_figure(curves, at: dict, budget: float) -> go.Figure:
-    """Failures removed against manual driving, one line per method, the operating point marked."""
+def curves_figure(curves, at: dict, budget: float, bands=None, *,
+                  y_title: str = "failures removed (%)") -> go.Figure:
+    """Share removed against manual driving, one line per method (legend order of
+    ``CURVE_STYLE``), the operating point marked; ``bands`` (``analysis.curve_bands``) adds each
+    method's 95 % band under its line, in its legend group (a click on the legend hides both)."""
     fig = go.Figure()
+    by_method = {} if bands is None or not len(bands) else dict(tuple(bands.groupby("method")))
     for m, style in CURVE_STYLE.items():
         if m not in curves:
             continue
+        band = by_method.get(m)
+        if band is not None and m not in ("regular_interval", "random"):  # those are exact
+            b = band.dropna()
+            x = np.r_[b["budget"].to_numpy(), b["budget"].to_numpy()[::-1]] * 100
+            y = np.r_[b["hi"].to_numpy(), b["lo"].to_numpy()[::-1]] * 100
+            fig.add_trace(go.Scatter(x=x, y=y, fill="toself", mode="lines", line=dict(width=0),
+                                     fillcolor=style["color"].replace("rgb(", "rgba(").replace(
+                                         ")", f",{BAND_ALPHA})"),
+                                     name=f"{METHOD_LABELS[m]}: 95 % band", legendgroup=m,
+                                     showlegend=False, hoverinfo="skip"))
         fig.add_trace(go.Scatter(x=curves["budget"] * 100, y=curves[m] * 100,
-                                 name=METHOD_LABELS[m], line=style,
+                                 name=METHOD_LABELS[m], line=style, legendgroup=m,
                                  hovertemplate="%{x:.0f} % manual → %{y:.1f} % removed"))
         if at.get(m) == at.get(m):
             fig.add_trace(go.Scatter(x=[budget * 100], y=[at[m] * 100], mode="markers",
                                      marker=dict(color=style["color"], size=10,
                                                  line=dict(color="white", width=1.5)),
-                                     showlegend=False, hoverinfo="skip"))
+                                     legendgroup=m, showlegend=False, hoverinfo="skip"))
     fig.add_vline(x=budget * 100, line=dict(color="black", width=1, dash="dot"),
                   annotation_text=f"{budget:.0%}", annotation_position="top")
-    fig.update_layout(height=460, margin=dict(l=10, r=10, t=30, b=10),
+    fig.update_layout(height=520, margin=dict(l=10, r=10, t=30, b=10),
                       xaxis=dict(title="manual driving (% of frames)", range=[0, 100]),
-                      yaxis=dict(title="failures removed (%)", range=[0, 101]),
+                      yaxis=dict(title=y_title, range=[0, 101]),
                       legend=dict(orientation="h", y=-0.2), hovermode="x unified")
     return fig
 

@@ -28,6 +28,11 @@ class Memo:
                 self._items.popitem(last=False)
         return value
 
+    def peek(self, key: Hashable):
+        """The value cached for ``key``, or None (nothing is made)."""
+        with self._lock:
+            return self._items.get(key)
+
     def clear(self) -> None:
         with self._lock:
             self._items.clear()

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from drivefail_core import paper
+from drivefail_core.baselines import METHOD_LABELS as CORE_METHOD_LABELS, SHADOW_ONLY
 from drivefail_core.constants import FPS, HORIZON, HORIZON_S, Threshold
 from drivefail_core.metrics import HANDOVER_METHODS, safety_gain
 
@@ -114,6 +115,9 @@ MODEL_PLOT_RGB = (30, 170, 60)   # the network's signal in the explorer's plots
 STEER_ERR_RGB = (120, 60, 200)   # the explorer's error ÷ threshold lines
 SPEED_ERR_RGB = (0, 140, 150)
 ROAD_RGBA = (140, 140, 140, 170)
+SIGNALS_RGB = (150, 60, 170)     # the signals-only ablation (no camera)
+HEURISTIC_RGB = (140, 90, 40)    # the input heuristics
+ENSEMBLE_RGB = (0, 150, 160)
 CATEGORY_LABELS = {SAFE: "Safe", HUMAN_DRIVEN: "Human-driven", HAZARDOUS: "Hazardous"}
 
 
@@ -149,20 +153,31 @@ def hex_colour(rgb) -> str:
 
 
 # -- handover methods -----------------------------------------------------------------------------
-METHOD_LABELS = {
+METHOD_LABELS = {  # the app's words for the paper's methods; the others as the core says them
+    **CORE_METHOD_LABELS,
     "learned": "Failure prediction (learned)",
     "mc_dropout": "MC dropout uncertainty",
     "regular_interval": "Regular intervals",
     "random": "Random",
     "oracle": "Oracle (upper bound)",
 }
-CURVE_STYLE = {  # plotly line per method
+CURVE_STYLE = {  # plotly line per method, in the legend's order
     "learned": dict(color=css(HAZARD_RGB), width=3),
+    "signals_only": dict(color=css(SIGNALS_RGB), width=2.2),
+    "learned_now": dict(color=css(HAZARD_RGB), width=1.5, dash="dot"),
+    "signals_only_now": dict(color=css(SIGNALS_RGB), width=1.5, dash="dot"),
     "mc_dropout": dict(color=css(MC_RGB), width=2),
+    "mc_sigma": dict(color=css(MC_RGB), width=1.5, dash="dot"),
+    "ensemble": dict(color=css(ENSEMBLE_RGB), width=1.8),
+    "steer_rate": dict(color=css(HEURISTIC_RGB), width=2.2),
+    "steer_mag": dict(color=css(HEURISTIC_RGB), width=1.5, dash="dash"),
+    "speed_change": dict(color=css(HEURISTIC_RGB), width=1.5, dash="dot"),
+    "persistence": dict(color=css((0, 0, 0)), width=1.2, dash="longdashdot"),
     "regular_interval": dict(color=css(HUMAN_RGB), width=2, dash="dash"),
     "random": dict(color=css(GREY_RGB), width=1.5, dash="dot"),
     "oracle": dict(color=css(SAFE_RGB), width=1.5, dash="dashdot"),
 }
+BAND_ALPHA = 0.12  # the 95 % bands under each curve
 
 
 def pct(v, digits: int = 0) -> str:
@@ -337,6 +352,137 @@ def reading_sentence(curves_row: dict, budget: float) -> str:
         if g == g and np.isfinite(g):
             text += f" — a safety gain of {g:+.1%} over regular intervals"
     return text + "."
+
+
+def with_interval(v, lo=None, hi=None, digits: int = 0) -> str:
+    """A fraction as a percentage with its 95 % interval: ``61 % [55, 67]`` (``61 %`` without)."""
+    if v is None or v != v:
+        return "n/a"
+    text = f"{v * 100:.{digits}f} %"
+    if lo is None or hi is None or lo != lo or hi != hi:
+        return text
+    return f"{text} [{lo * 100:.{digits}f}, {hi * 100:.{digits}f}]"
+
+
+def gain_interval(v, lo=None, hi=None) -> str:
+    """A safety gain with its interval: ``+34.9 % [+20.1, +51.0]`` (∞ where no failure is left)."""
+    text = gain(np.nan if v is None else v)
+    if lo is None or lo != lo or hi is None or hi != hi:
+        return text
+    ends = ["∞" if np.isinf(x) else f"{x * 100:+.1f}" for x in (lo, hi)]
+    return f"{text} [{ends[0]}, {ends[1]}]"
+
+
+def rate_interval(v, lo=None, hi=None, digits: int = 2) -> str:
+    """A number (false alarms per hour, F3, AUROC) with its interval: ``0.61 [0.55, 0.67]``."""
+    if v is None or v != v:
+        return "n/a"
+    if lo is None or lo != lo or hi is None or hi != hi:
+        return f"{v:.{digits}f}"
+    return f"{v:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def method_label(method: str) -> str:
+    """A method's name for people; persistence says it works in shadow mode only."""
+    return METHOD_LABELS.get(method, method)
+
+
+def methods_display(table: pd.DataFrame, budget: float) -> pd.DataFrame:
+    """``analysis.methods_table`` rows of one budget, for people: failures and fresh onsets
+    removed, the gain over regular intervals and the share of the oracle, each with its 95 %
+    interval where the entry has them."""
+    t = table[np.isclose(table["budget"], budget)]
+    out = pd.DataFrame({
+        "Failures removed [95 %]": [with_interval(r.reduction, r.reduction_lo, r.reduction_hi)
+                                    for r in t.itertuples()],
+        "Fresh onsets removed [95 %]": [with_interval(r.onset_reduction, r.onset_lo, r.onset_hi)
+                                        for r in t.itertuples()],
+        "Safety gain over regular [95 %]": [gain_interval(r.gain, r.gain_lo, r.gain_hi)
+                                            for r in t.itertuples()],
+        "÷ oracle": [pct(r.of_oracle) for r in t.itertuples()],
+    }, index=[method_label(m) for m in t["method"]])
+    out.index.name = f"at {budget:.0%} manual driving"
+    return out
+
+
+EVENT_LEADS = ("0.5", "1", "2", "3")
+
+
+def events_display(events: pd.DataFrame) -> pd.DataFrame:
+    """``analysis.events_table`` for people: onset recall at each lead, false alarms per hour,
+    F3 (2 s), onset AUROC and AUPRC, each with its 95 % interval where known."""
+    def cell(r, key, fmt, **kw):
+        return fmt(getattr(r, key), getattr(r, key + "_lo"), getattr(r, key + "_hi"), **kw)
+
+    rows = {}
+    for r in events.itertuples():
+        row = {f"onset recall {lead} s": with_interval(
+            getattr(r, f"recall_{lead.replace('.', 'p')}"),
+            getattr(r, f"recall_{lead.replace('.', 'p')}_lo"),
+            getattr(r, f"recall_{lead.replace('.', 'p')}_hi")) for lead in EVENT_LEADS}
+        row["false alarms / h"] = cell(r, "far", rate_interval, digits=1)
+        row["F3 (2 s)"] = cell(r, "f3", rate_interval)
+        row["AUROC"] = cell(r, "auroc", rate_interval)
+        row["AUPRC"] = cell(r, "auprc", rate_interval)
+        rows[method_label(r.method)] = row
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = "method"
+    return out
+
+
+def base_rate_text(base: dict, threshold: Threshold) -> str:
+    """The base rates a gain rests on, as one line."""
+    med = base.get("median_episode_frames")
+    return (f"Base rates at {threshold.label}: failure rate {pct(base.get('failure_rate'), 1)} "
+            f"({base.get('n_failures', 0):,} failing frames) in {base.get('n_episodes', 0):,} "
+            f"episodes (median {num(med, 0) if med is not None else 'n/a'} frames), "
+            f"{base.get('n_onsets', 0):,} fresh onsets, "
+            f"{num(base.get('failure_free_hours'), 2)} h of failure-free driving.")
+
+
+HONEST_NOTE = ("A safety gain depends on the failure rate: where failures are rare a budget can "
+               "hold all of them (the oracle's gain is infinite as soon as the budget reaches the "
+               "failure rate), so **gains over datasets with different base rates do not "
+               "compare** — read the failure rate, the oracle and learned ÷ oracle beside each.")
+
+
+def headline_display(table: pd.DataFrame, current: Threshold) -> pd.DataFrame:
+    """``analysis.headline_table`` as the text table beside the gains: per threshold, the
+    failure rate, and per budget what the learned predictor and the oracle remove, learned ÷
+    oracle and the gain."""
+    rows = {}
+    for label, t in table.groupby("label", sort=False):
+        row = {"failure rate": pct(t["failure_rate"].iloc[0], 1)}
+        for r in t.itertuples():
+            b = f"{r.budget:.0%}"
+            row[f"{b} learned"] = pct(r.learned)
+            row[f"{b} oracle"] = pct(r.oracle)
+            row[f"{b} learned ÷ oracle"] = pct(r.of_oracle)
+            row[f"{b} gain"] = gain(r.gain)
+        rows[current_mark(label, current)] = row
+    out = pd.DataFrame.from_dict(rows, orient="index")
+    out.index.name = "threshold"
+    return out
+
+
+def bands_caption(has_bands: bool, source: str) -> str:
+    """Where the curves' bands come from, or why there are none."""
+    if not has_bands:
+        return ("No 95 % bands: metrics.json holds them for the run's own heads over all drives; "
+                "switch on the intervals above to resample these.")
+    where = ("metrics.json" if source == "metrics.json"
+             else "resampled from the selected frames")
+    return (f"Shaded: 95 % bootstrap bands, resampling drives (not frames), at every 5 % of "
+            f"budget ({where}). A click on a legend entry hides a method and its band.")
+
+
+def shadow_note(methods) -> str | None:
+    """The note under a table that lists a shadow-mode-only heuristic."""
+    if not SHADOW_ONLY & set(methods):
+        return None
+    return ("Persistence knows whether the previous frame failed, which needs the human's "
+            "signals beside the model's: it exists only in shadow mode (a human drives, the model "
+            "is compared), not as a handover rule.")
 
 
 def budget_caption(threshold: Threshold, choice, n_selected: int) -> str:

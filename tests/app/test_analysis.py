@@ -555,3 +555,55 @@ def test_a_build_records_how_long_it_took(tmp_path):
     assert rec is not None and 0 <= rec["elapsed_s"] < 30 and rec["finished"]
     (tmp_path / LAST_BUILD).write_text("{not json")
     assert last_build(tmp_path) is None
+
+
+def test_every_method_and_the_onset_curves_equal_metrics_json(tmp_path):
+    """The budget page's curves, bands and tables are metrics.json's numbers (all drives), and
+    for a drive selection what ``threshold_metrics`` gives on those frames."""
+    from drivefail_app.analysis import curve_bands, events_table, methods_table
+    from drivefail_core import threshold_metrics
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "all", n_frames=2400, n_drives=4, seed=5, grid=False,
+                              predictors=True)
+    a = RunAnalysis(run.frames, run.hazard_heads)
+    budgets = np.asarray(run.metrics["budgets"], dtype=float)
+    for th in run.metrics["thresholds"]:
+        t_a, t_s = th["t_a"], th["t_s"]
+        cur, on = a.reduction_curves(t_a, t_s, budgets), a.onset_curves(t_a, t_s, budgets)
+        assert [c for c in cur.columns if c != "budget"] == list(th["reduction"])
+        for method in th["reduction"]:
+            np.testing.assert_allclose(cur[method], np.asarray(th["reduction"][method], float),
+                                       atol=1e-9, err_msg=method)
+            np.testing.assert_allclose(on[method], np.asarray(th["onset_reduction"][method], float),
+                                       atol=1e-9, err_msg=method)
+        entry, source = a.evidence(run.metrics, t_a, t_s)
+        assert source == "metrics.json" and entry is th
+        bands = curve_bands(entry)
+        lo, hi = th["intervals"]["reduction"]["signals_only"]["0.25"]
+        row = bands[(bands["method"] == "signals_only") & np.isclose(bands["budget"], 0.25)].iloc[0]
+        assert (row["lo"], row["hi"]) == (lo, hi)
+        table = methods_table(entry)
+        r = table[(table["method"] == "steer_rate") & np.isclose(table["budget"], 0.4)].iloc[0]
+        i = list(budgets).index(0.4)
+        assert r["reduction"] == th["reduction"]["steer_rate"][i]
+        assert r["of_oracle"] == pytest.approx(th["reduction"]["steer_rate"][i] / th["reduction"]["oracle"][i])
+        assert [r["gain_lo"], r["gain_hi"]] == th["intervals"]["safety_gain"]["steer_rate"]["0.4"]
+        ev = events_table(entry, 0.1).set_index("method")
+        stored = th["events"]["by_budget"]["0.1"]["ensemble"]
+        assert ev.loc["ensemble", "recall_0p5"] == stored["onset_recall"]["0.5"]
+        assert ev.loc["ensemble", "far"] == stored["false_alarms_per_hour"]
+        assert [ev.loc["ensemble", "auprc_lo"], ev.loc["ensemble", "auprc_hi"]] == \
+            th["intervals"]["onset_warning"]["ensemble"]["auprc"]
+    # computed from the frames: the same function as metrics.json, on the selected drives
+    drives = a.drive_ids[1:3]
+    mask = a.drive_mask(drives)
+    got, source = a.evidence(run.metrics, 7, 3, mask=mask)
+    assert source == "frames" and "intervals" not in got
+    sel = run.frames[run.frames["drive_id"].isin(drives)].reset_index(drop=True)
+    head = {"column": "hazard_ta7_ts3", "t_a": 7.0, "t_s": 3.0, "kind": "paper"}
+    assert got == threshold_metrics(sel, head, {"fps": 4}, intervals=False)
+    on = a.onset_curves(7, 3, budgets, mask=mask)
+    np.testing.assert_allclose(on["persistence"], np.asarray(got["onset_reduction"]["persistence"], float))
+    full, _ = a.evidence(run.metrics, 7, 3, mask=mask, intervals=True)
+    assert full == threshold_metrics(sel, head, {"fps": 4}, intervals=True)

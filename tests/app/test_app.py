@@ -300,8 +300,7 @@ def test_budget_tables_include_the_current_threshold(monkeypatch, root, ta, ts, 
     at.switch_page(BUDGET).run()
     assert_clean(at)
     label = f"[{ta}°, {ts} km/h]"
-    gain = at.table[0].value
-    assert f"{label}  ← current" in list(gain.columns)
+    gain = next(t.value for t in at.table if f"{label}  ← current" in list(t.value.columns))
     assert gain[f"{label}  ← current"].str.match(r"[+−-]?[\d.]+%|∞|n/a").all()
     captions = " ".join(c.value for c in at.caption)
     assert f"{label} {head}" in captions
@@ -431,3 +430,49 @@ def test_gallery_open_shows_the_frame_in_view(monkeypatch, root):
     scripts = [e for e in at.get("html")]
     assert scripts and "scrollIntoView" in scripts[-1].proto.body
     assert "frame-view" in scripts[-1].proto.body
+
+
+def test_budget_page_shows_every_method_the_onset_curve_bands_and_events(monkeypatch, tmp_path):
+    """A run with every predictor column: both curves with their bands, every method in the
+    tables with intervals (from metrics.json), the events table and the honest headline; at
+    another threshold the intervals are resampled from the frames on request."""
+    from drivefail_app.present import METHOD_LABELS
+
+    write_synthetic_run(tmp_path, "all", n_frames=2400, n_drives=4, seed=2, predictors=True)
+    at = app(monkeypatch, tmp_path, run="all", ta="7", ts="3")
+    at.switch_page(BUDGET).run()
+    assert_clean(at)
+    charts = [c for c in at.get("plotly_chart")]
+    assert len(charts) == 2
+    import json
+
+    figs = [json.loads(c.proto.spec) for c in charts]
+    for fig in figs:
+        names = {t.get("name") for t in fig["data"]}
+        for m in ("learned", "signals_only", "steer_rate", "steer_mag", "speed_change",
+                  "persistence", "mc_sigma", "ensemble", "learned_now"):
+            assert METHOD_LABELS[m] in names, m
+        assert any(t.get("fill") == "toself" for t in fig["data"])  # the 95 % bands
+    bold = " ".join(m.value for m in at.markdown)
+    assert "Fresh onsets removed" in bold
+    tables = [t.value for t in at.table]
+    methods = next(t for t in tables if "Fresh onsets removed [95 %]" in t.columns)
+    assert METHOD_LABELS["persistence"] in methods.index
+    assert methods["Failures removed [95 %]"].str.match(r"\d+ % \[\d+, \d+\]|\d+ %").all()
+    assert methods.loc[METHOD_LABELS["learned"], "Failures removed [95 %]"].count("[") == 1
+    events = next(t for t in tables if "false alarms / h" in t.columns)
+    assert {"onset recall 0.5 s", "onset recall 3 s", "F3 (2 s)", "AUROC", "AUPRC"} <= set(events.columns)
+    assert "[" in events.loc[METHOD_LABELS["steer_rate"], "AUROC"]
+    head = next(t for t in tables if "failure rate" in t.columns)
+    assert any("learned ÷ oracle" in c for c in head.columns)
+    captions = " ".join(c.value for c in at.caption)
+    assert "do not compare" in captions and "metrics.json" in captions
+    assert "Base rates at" in captions
+    # a threshold without a stored entry: no bands until asked, then resampled from the frames
+    at = app(monkeypatch, tmp_path, run="all", ta="6", ts="3")
+    at.switch_page(BUDGET).run()
+    assert_clean(at)
+    assert "No 95 % bands" in " ".join(c.value for c in at.caption)
+    at.toggle(key="w_intervals").set_value(True).run()
+    assert_clean(at)
+    assert "resampled from the selected frames" in " ".join(c.value for c in at.caption)
