@@ -1,0 +1,61 @@
+"""End to end: the Budget page in headless Chromium on a run with every predictor column — the
+new baselines and predictors in the curves' legends, the onset curve beside the per-frame one,
+the 95 % bands, the methods and events tables with intervals, and no exception box.
+
+Run: pytest -m browser tests/browser/test_browser_budget.py  (needs /usr/bin/chromium)
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from drivefail_app.browser import CHROMIUM, browser, exceptions, streamlit_server, visit
+
+pytestmark = [pytest.mark.browser,
+              pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),
+                                 reason=f"{CHROMIUM} missing (apt-get install chromium)")]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    from drivefail_core.testing import write_synthetic_run
+
+    root = tmp_path_factory.mktemp("data")
+    write_synthetic_run(root, "all", n_frames=2400, n_drives=4, seed=2, predictors=True)
+    with streamlit_server(root) as url:
+        yield url
+
+
+@pytest.fixture(scope="module")
+def page():
+    with browser() as b:
+        yield b.new_page(viewport={"width": 1500, "height": 1200})
+
+
+def test_budget_page_shows_baselines_onsets_bands_and_events(server, page, tmp_path):
+    from drivefail_app.present import METHOD_LABELS
+
+    errors = visit(page, f"{server}/budget?run=all&ta=5&ts=2", tmp_path / "budget.png",
+                   settle_ms=1500)
+    assert errors == [] and exceptions(page) == []
+    charts = page.query_selector_all("[data-testid='stPlotlyChart']")
+    assert len(charts) == 2
+    for chart in charts:
+        chart.wait_for_selector(".legendtext")
+        legend = {e.text_content() for e in chart.query_selector_all(".legendtext")}
+        for m in ("learned", "signals_only", "steer_rate", "steer_mag", "speed_change",
+                  "persistence", "mc_sigma", "ensemble"):
+            assert METHOD_LABELS[m] in legend, (m, legend)
+        # the 95 % bands: filled traces (plotly draws each fill as a path of class js-fill)
+        fills = chart.query_selector_all("path.js-fill")
+        assert len([f for f in fills if (f.get_attribute("d") or "").strip() not in ("", "M0,0Z")]) >= 5
+    text = page.inner_text("[data-testid='stMain']")
+    assert "Fresh onsets removed" in text and "All failing frames removed" in text
+    assert "95 % bootstrap bands" in text
+    for words in ("onset recall 0.5 s", "onset recall 3 s", "false alarms / h", "F3 (2 s)",
+                  "AUROC", "AUPRC", "Failures removed [95 %]", "learned ÷ oracle",
+                  "do not compare", "shadow mode only", "Base rates at"):
+        assert words in text, words
+    assert METHOD_LABELS["steer_rate"] in text
