@@ -116,15 +116,25 @@ def format_report(run) -> str:
     if missing:
         lines += ["", "  n/a: the run has no hazard head for "
                   + ", ".join(th.label for th in missing)]
+    lines += _headline_lines(m)
     lines += _evidence_lines(m)
     return "\n".join(lines)
 
 
-# The report's view of the event evidence (docs/evaluation.md): budget and lead it reads.
-EVIDENCE_BUDGET, EVIDENCE_LEAD_S = 0.25, 2.0
+# The report's view of the event evidence (docs/evaluation.md): budgets and lead it reads.
+EVIDENCE_BUDGETS, EVIDENCE_LEAD_S = (0.10, 0.25, 0.40), 2.0
+EVIDENCE_BUDGET = 0.25  # the budget of the shorter tables (the paper's figures at 25 %)
 BASELINE_LEGEND = ("  steer_rate |A(t−1) − A(t−2)|, steer_mag |A(t−1)|, speed_change |S(t−1) − S(t−2)|,",
                    "  persistence * g(t−1) (needs the human's signals: shadow mode only), "
-                   "mc_sigma σ_A/T_a + σ_S/T_s")
+                   "mc_sigma σ_A/T_a + σ_S/T_s,",
+                   "  signals_only: the failure model without its camera; *_now: the heads for a "
+                   "failure at t itself")
+HONEST_HEADLINE = ("  A gain depends on the failure rate: where failures are rare a budget can hold "
+                   "all of them (the oracle's gain",
+                   "  is infinite once the budget reaches the failure rate), so gains over datasets "
+                   "with different base rates do not compare.")
+BLIND = ("regular_interval", "random", "oracle")
+FEW_DRIVES = 10  # fewer drives than this: the report says the intervals understate uncertainty
 
 
 def _with_interval(v, iv) -> str:
@@ -135,57 +145,152 @@ def _with_interval(v, iv) -> str:
     return f"{_pct(v, False)} [{iv[0] * 100:.1f}, {iv[1] * 100:.1f}]"
 
 
+def _gain_interval(v, iv, removed=None, removed_iv=None) -> str:
+    """A gain with its interval; metrics.json's null is +inf where the reduction (end) is 1."""
+    def value(g, r):
+        return math.inf if g is None and r is not None and r >= 1.0 else g
+
+    g = value(v, removed)
+    if g is None:
+        return "n/a"
+    if not iv or not removed_iv:
+        return _pct(g)
+    lo, hi = (value(iv[i], removed_iv[i]) for i in (0, 1))
+    ends = ["n/a" if e is None else ("+inf" if math.isinf(e) else f"{e * 100:+.1f}") for e in (lo, hi)]
+    return f"{_pct(g)} [{ends[0]}, {ends[1]}]"
+
+
+def _number_interval(v, iv, digits: int = 2) -> str:
+    if v is None:
+        return "n/a"
+    if not iv or iv[0] is None or iv[1] is None:
+        return f"{v:.{digits}f}"
+    return f"{v:.{digits}f} [{iv[0]:.{digits}f}, {iv[1]:.{digits}f}]"
+
+
+def _get(tree, *path):
+    for k in path:
+        tree = tree.get(k) if isinstance(tree, dict) else None
+        if tree is None:
+            return None
+    return tree
+
+
+def _headline_lines(m: dict) -> list[str]:
+    """Beside every safety gain of Table 2's budgets at 10 / 25 / 40 %: the failure rate (the
+    base rate), what the oracle removes, learned ÷ oracle, the gain with its interval."""
+    budgets = np.asarray(m.get("budgets", []), dtype=float)
+    w = (18, 14, 8, 10, 10, 18, 26)
+    lines = ["", "What each gain rests on: the failure rate, the oracle, learned ÷ oracle "
+             "(95 % drive-bootstrap intervals in brackets)", *HONEST_HEADLINE,
+             "  " + f"{'threshold':<{w[0]}}{'failure rate':>{w[1]}}{'budget':>{w[2]}}"
+             f"{'learned':>{w[3]}}{'oracle':>{w[4]}}{'learned÷oracle':>{w[5]}}   gain [95 %]"]
+    for a, s in PAPER_THRESHOLDS:
+        th = _threshold_entry(m, a, s)
+        label = Threshold(a, s).label
+        if th is None:
+            lines.append(f"  {label:<{w[0]}}  no hazard head for this threshold in the run")
+            continue
+        for b in EVIDENCE_BUDGETS:
+            hit = np.flatnonzero(np.isclose(budgets, b))
+            if not len(hit):
+                continue
+            i, key = int(hit[0]), f"{b:g}"
+            r, o = th["reduction"]["learned"][i], th["reduction"]["oracle"][i]
+            ratio = r / o if r is not None and o else None
+            gain = _gain_interval(th["safety_gain"]["learned"][i],
+                                  _get(th, "intervals", "safety_gain", "learned", key), r,
+                                  _get(th, "intervals", "reduction", "learned", key))
+            lines.append(("  " + f"{label:<{w[0]}}{_pct(th['failure_rate'], False):>{w[1]}}"
+                          f"{b:>{w[2]}.0%}{_pct(r, False):>{w[3]}}{_pct(o, False):>{w[4]}}"
+                          f"{_pct(ratio, False):>{w[5]}}   {gain}").rstrip())
+            label = ""
+    return lines
+
+
 def _evidence_lines(m: dict) -> list[str]:
-    """Failures and fresh onsets removed at a 25 % budget, onset recall 2 s ahead and false alarms,
-    for the learned head beside MC dropout, the input heuristics and the score-blind handovers,
-    with 95 % drive-bootstrap intervals."""
+    """Per paper threshold and budget (10 / 25 / 40 %), every method of the run: failing frames
+    and fresh onsets in the handed-over frames, the safety gain, onset recall 2 s ahead, false
+    alarms per hour and F3 of the top-b alarms; then the onset AUROC / AUPRC — each with its 95 %
+    drive-bootstrap interval."""
     entries = [(Threshold(a, s), _threshold_entry(m, a, s)) for a, s in PAPER_THRESHOLDS]
     entries = [(th, e) for th, e in entries if e is not None and "events" in e]
     if not entries:
         return ["", "Fair evidence (event metrics, baselines): not in this run's metrics.json — "
                 "written before them; recompute with compute_metrics"]
     budgets = np.asarray(m.get("budgets", []), dtype=float)
-    at = np.flatnonzero(np.isclose(budgets, EVIDENCE_BUDGET))
-    b_key, l_key = f"{EVIDENCE_BUDGET:g}", f"{EVIDENCE_LEAD_S:g}"
-    lines = ["", f"Fair evidence at a {EVIDENCE_BUDGET * 100:g} % budget: failing frames and fresh onsets "
-             f"in the handed-over frames, onset recall {EVIDENCE_LEAD_S:g} s ahead",
-             "  (95 % drive-bootstrap intervals in brackets; docs/evaluation.md defines each figure)"]
-    w = (18, 24, 24, 24, 10)
+    l_key = f"{EVIDENCE_LEAD_S:g}"
+    lines = ["", "Fair evidence: every method at 10, 25 and 40 % budgets — failing frames and fresh "
+             f"onsets in the handed-over frames, the gain, onset recall {l_key} s ahead, false "
+             "alarms per hour",
+             f"  and F3 ({l_key} s) of the top-b alarms (95 % drive-bootstrap intervals in "
+             "brackets; docs/evaluation.md defines each figure)"]
+    n_drives = m.get("n_drives") or 0
+    if n_drives < FEW_DRIVES:
+        lines.append(f"  Only {n_drives} drive{'' if n_drives == 1 else 's'} to resample: the "
+                     "intervals understate the uncertainty (a drive bootstrap needs many drives)")
+    w = (19, 22, 22, 32, 22, 26, 20)
+    head = ("    " + f"{'method':<{w[0]}}{'failures removed':<{w[1]}}{'fresh onsets removed':<{w[2]}}"
+            f"{'gain over regular':<{w[3]}}{f'onset recall {l_key} s':<{w[4]}}"
+            f"{'false alarms/h':<{w[5]}}{f'F3 ({l_key} s)':<{w[6]}}")
     for th, e in entries:
         ev, iv = e["events"], e.get("intervals", {})
         median = ev.get("median_episode_frames")
         median = "n/a" if median is None else f"{median:g} frame{'' if median == 1 else 's'}"
-        lines += ["", f"  {th.label}: {e['n_failures']:,} failing frames in {ev['n_episodes']:,} "
-                  f"episodes (median {median}), {ev['n_onsets']:,} fresh onsets",
-                  "    " + f"{'method':<{w[0]}}{'failures removed':<{w[1]}}"
-                  f"{'fresh onsets removed':<{w[2]}}{f'onset recall {l_key} s':<{w[3]}}{'false al./h':>{w[4]}}"]
-        blind = ("regular_interval", "random", "oracle")
-        for name in [k for k in e["reduction"] if k not in blind] + ["regular_interval", "oracle"]:
-            if name not in e["reduction"]:
+        methods = [k for k in e["safety_gain"] if k not in BLIND]
+        lines += ["", f"  {th.label}: failure rate {_pct(e['failure_rate'], False)}, "
+                  f"{e['n_failures']:,} failing frames in {ev['n_episodes']:,} episodes (median "
+                  f"{median}), {ev['n_onsets']:,} fresh onsets, "
+                  f"{_num(ev.get('failure_free_hours'), 2)} h failure-free"]
+        for b in EVIDENCE_BUDGETS:
+            hit = np.flatnonzero(np.isclose(budgets, b))
+            if not len(hit):
                 continue
-            r = e["reduction"][name][at[0]] if len(at) else None
-            o = e.get("onset_reduction", {}).get(name, [None] * len(budgets))
-            o = o[at[0]] if len(at) else None
-            alarm = ev["by_budget"].get(b_key, {}).get(name)
-            rec = alarm["onset_recall"].get(l_key) if alarm else None
-            rec_iv = iv.get("onset_recall", {}).get("by_budget", {}).get(b_key, {}).get(name, {})
-            far = alarm.get("false_alarms_per_hour") if alarm else None
+            i, key = int(hit[0]), f"{b:g}"
+            lines += [f"   at {b:.0%} manual driving", head.rstrip()]
+            for name in methods + ["regular_interval", "oracle"]:
+                if name not in e["reduction"]:
+                    continue
+                r = e["reduction"][name][i]
+                o = e.get("onset_reduction", {}).get(name, [None] * len(budgets))[i]
+                label = name + (" *" if name == "persistence" else "")
+                row = ("    " + f"{label:<{w[0]}}"
+                       f"{_with_interval(r, _get(iv, 'reduction', name, key)):<{w[1]}}"
+                       f"{_with_interval(o, _get(iv, 'onset_reduction', name, key)):<{w[2]}}")
+                if name in e["safety_gain"]:
+                    row += f"{_gain_interval(e['safety_gain'][name][i], _get(iv, 'safety_gain', name, key), r, _get(iv, 'reduction', name, key)):<{w[3]}}"
+                alarm = ev["by_budget"].get(key, {}).get(name)
+                if alarm:
+                    rec = _with_interval(alarm["onset_recall"].get(l_key),
+                                         _get(iv, "onset_recall", "by_budget", key, name, l_key))
+                    eiv = _get(iv, "events", "by_budget", key, name) or {}
+                    far = _number_interval(alarm.get("false_alarms_per_hour"),
+                                           eiv.get("false_alarms_per_hour"), 1)
+                    f3 = _number_interval(alarm["f3"].get(l_key), _get(eiv, "f3", l_key))
+                    row += f"{rec:<{w[4]}}{far:<{w[5]}}{f3:<{w[6]}}"
+                lines.append(row.rstrip())
+        lines += [f"   onset warning (a fresh onset within {l_key} s), over all frames",
+                  "    " + f"{'method':<{w[0]}}{'AUROC':<{w[1]}}AUPRC"]
+        for name in methods:
+            ow = ev.get("onset_warning", {}).get(name, {})
+            wiv = _get(iv, "onset_warning", name) or {}
             label = name + (" *" if name == "persistence" else "")
-            row = ("    " + f"{label:<{w[0]}}"
-                   f"{_with_interval(r, iv.get('reduction', {}).get(name, {}).get(b_key)):<{w[1]}}"
-                   f"{_with_interval(o, iv.get('onset_reduction', {}).get(name, {}).get(b_key)):<{w[2]}}")
-            if alarm:
-                row += f"{_with_interval(rec, rec_iv.get(l_key)):<{w[3]}}{_num(far, 1):>{w[4]}}"
-            lines.append(row.rstrip())
+            lines.append(("    " + f"{label:<{w[0]}}"
+                          f"{_number_interval(ow.get('auroc'), wiv.get('auroc')):<{w[1]}}"
+                          f"{_number_interval(ow.get('auprc'), wiv.get('auprc')):<{w[2]}}").rstrip())
         fixed = ev.get("at_alarm_threshold")
         if fixed:
             far = m.get("evidence", {}).get("far_per_hour")
-            lines.append(f"    at the alarm thresholds chosen on Dataset 2 (at most {_num(far, 1)} "
+            lines.append(f"   at the alarm thresholds chosen on Dataset 2 (at most {_num(far, 1)} "
                          "false alarms/h there):")
-            fixed_iv = iv.get("onset_recall", {}).get("at_alarm_threshold", {})
             for name, alarm in fixed.items():
-                rec = _with_interval(alarm["onset_recall"].get(l_key), fixed_iv.get(name, {}).get(l_key))
-                lines.append("    " + f"{name:<{w[0]}}{'':<{w[1] + w[2]}}{rec:<{w[3]}}"
-                             f"{_num(alarm.get('false_alarms_per_hour'), 1):>{w[4]}}")
+                rec = _with_interval(alarm["onset_recall"].get(l_key),
+                                     _get(iv, "onset_recall", "at_alarm_threshold", name, l_key))
+                eiv = _get(iv, "events", "at_alarm_threshold", name) or {}
+                far_v = _number_interval(alarm.get("false_alarms_per_hour"),
+                                         eiv.get("false_alarms_per_hour"), 1)
+                f3 = _number_interval(alarm["f3"].get(l_key), _get(eiv, "f3", l_key))
+                lines.append(("    " + f"{name:<{w[0]}}{'':<{w[1] + w[2] + w[3]}}{rec:<{w[4]}}"
+                              f"{far_v:<{w[5]}}{f3:<{w[6]}}").rstrip())
     lines += ["", *BASELINE_LEGEND]
     return lines

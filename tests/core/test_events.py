@@ -650,22 +650,36 @@ def test_report_shows_the_fair_evidence(stored):
     from drivefail_core.paper import format_report
 
     out = format_report(stored)
-    assert "Fair evidence at a 25 % budget" in out
+    assert "Fair evidence: every method at 10, 25 and 40 % budgets" in out
     assert not [line for line in out.splitlines() if line != line.rstrip()]
     th = stored.metrics["thresholds"][0]
     i = stored.metrics["budgets"].index(0.25)
+    lines = out.splitlines()
+    block = lines.index("   at 25% manual driving")  # the first threshold's 25 % block
     rows = {}
-    for line in out.splitlines():  # the first block: the first paper threshold
-        if line.startswith("    "):
-            rows.setdefault(line.split()[0], line)
+    for line in lines[block + 2:]:
+        if not line.startswith("    "):
+            break
+        rows.setdefault(line.split()[0], line)
     learned = rows["learned"]
     lo, hi = th["intervals"]["reduction"]["learned"]["0.25"]
     assert learned.split()[1] == f"{th['reduction']['learned'][i]:.1%}"
     assert f"[{lo * 100:.1f}, {hi * 100:.1f}]" in learned
     recall = th["events"]["by_budget"]["0.25"]["learned"]["onset_recall"]["2"]
     assert f"{recall:.1%}" in learned
+    glo, ghi = th["intervals"]["safety_gain"]["learned"]["0.25"]
+    assert f"[{glo * 100:+.1f}, {ghi * 100:+.1f}]" in learned
+    far_lo, far_hi = th["intervals"]["events"]["by_budget"]["0.25"]["learned"]["false_alarms_per_hour"]
+    assert f"[{far_lo:.1f}, {far_hi:.1f}]" in learned
     assert rows["persistence"].startswith("    persistence *")
     assert f"{th['onset_reduction']['steer_rate'][i]:.1%}" in rows["steer_rate"]
+    # the honest headline: failure rate, oracle and learned ÷ oracle beside each gain
+    assert "gains over datasets with different base rates do not compare" in out
+    rest = lines[lines.index(next(line for line in lines if "learned÷oracle" in line)) + 1:]
+    at25 = next(line for line in rest if " 25% " in line)
+    r, o = th["reduction"]["learned"][i], th["reduction"]["oracle"][i]
+    assert f"{th['failure_rate']:.1%}" in at25 and f"{o:.1%}" in at25 and f"{r / o:.1%}" in at25
+    assert "intervals understate the uncertainty" in out  # 4 drives
     old = dict(stored.metrics, thresholds=[{k: v for k, v in t.items() if k not in
                                             ("events", "intervals", "onset_reduction")}
                                            for t in stored.metrics["thresholds"]])
