@@ -49,7 +49,8 @@ def curves_view():
         st.plotly_chart(curves_figure(onsets, at_onset, budget, bands["onset_reduction"],
                                       y_title="fresh onsets removed (%)"),
                         width="stretch", config={"displaylogo": False}, key="curve_onsets")
-    st.caption(present.bands_caption(len(bands["reduction"]) > 0, source))
+    st.caption(present.bands_caption(len(bands["reduction"]) > 0, source,
+                                     ana.summary(ctx.mask)["drives"]))
     st.caption("Random handover and regular intervals coincide in expectation (both remove the "
                "budget's share of failures); the oracle hands over exactly the failing frames. "
                "A failing frame right after another is easy to flag; a fresh onset is not — "

@@ -465,15 +465,19 @@ def headline_display(table: pd.DataFrame, current: Threshold) -> pd.DataFrame:
     return out
 
 
-def bands_caption(has_bands: bool, source: str) -> str:
-    """Where the curves' bands come from, or why there are none."""
+def bands_caption(has_bands: bool, source: str, n_drives: int) -> str:
+    """Where the curves' bands come from, or why there are none; a warning with few drives."""
     if not has_bands:
         return ("No 95 % bands: metrics.json holds them for the run's own heads over all drives; "
                 "switch on the intervals above to resample these.")
     where = ("metrics.json" if source == "metrics.json"
              else "resampled from the selected frames")
-    return (f"Shaded: 95 % bootstrap bands, resampling drives (not frames), at every 5 % of "
+    text = (f"Shaded: 95 % bootstrap bands, resampling drives (not frames), at every 5 % of "
             f"budget ({where}). A click on a legend entry hides a method and its band.")
+    if n_drives < paper.FEW_DRIVES:
+        text += (f" Only {n_drives} drive{'' if n_drives == 1 else 's'} to resample: the bands "
+                 "understate the uncertainty.")
+    return text
 
 
 def shadow_note(methods) -> str | None:
