@@ -343,9 +343,11 @@ class RunAnalysis:
                      mask=None) -> pd.DataFrame:
         """Fraction of **fresh onsets** in the handed-over frames at each budget, per method:
         metrics.json's ``onset_reduction`` (``handover_table`` with the onsets as labels)."""
+        return self._curves(self.onsets(t_a, t_s, mask), t_a, t_s, budgets, mask)
+
+    def _curves(self, labels, t_a, t_s, budgets, mask) -> pd.DataFrame:
         budgets = np.asarray(budgets, dtype=np.float64)
-        table = handover_table(self.onsets(t_a, t_s, mask), budgets,
-                               scores=self.handover_scores(t_a, t_s, mask))
+        table = handover_table(labels, budgets, scores=self.handover_scores(t_a, t_s, mask))
         return pd.DataFrame({"budget": budgets, **table})
 
     # -- the evidence: events and intervals -----------------------------------------------------
@@ -380,10 +382,7 @@ class RunAnalysis:
                          mask=None) -> pd.DataFrame:
         """Fraction of failures removed at each budget, per handover method (``budget`` column,
         then one column per method the run has: ``metrics.handover_table``)."""
-        budgets = np.asarray(budgets, dtype=np.float64)
-        table = handover_table(self._selected_flags(t_a, t_s, mask), budgets,
-                               scores=self.handover_scores(t_a, t_s, mask))
-        return pd.DataFrame({"budget": budgets, **table})
+        return self._curves(self._selected_flags(t_a, t_s, mask), t_a, t_s, budgets, mask)
 
     def handover_mask(self, t_a: float, t_s: float, budget: float, mask=None) -> np.ndarray:
         """Frames driven by the human at ``budget``: the ⌊b·N⌉ most hazardous by the learned head

@@ -53,6 +53,26 @@ def run_gain(metrics: dict, t_a: float, t_s: float, budgets=PAPER_GAIN_BUDGETS,
     return out
 
 
+def _evidence_budgets(budgets: np.ndarray):
+    """(budget, its index in metrics.json's budgets, its key) of each of ``EVIDENCE_BUDGETS``
+    the run has."""
+    for b in EVIDENCE_BUDGETS:
+        hit = np.flatnonzero(np.isclose(budgets, b))
+        if len(hit):
+            yield b, int(hit[0]), f"{b:g}"
+
+
+def _paper_entries(m: dict, lines: list[str], width: int):
+    """(label, metrics.json entry) of each paper threshold the run has; a line in ``lines`` for
+    each it has not."""
+    for a, s in PAPER_THRESHOLDS:
+        th, label = _threshold_entry(m, a, s), Threshold(a, s).label
+        if th is None:
+            lines.append(f"  {label:<{width}}  no hazard head for this threshold in the run")
+        else:
+            yield label, th
+
+
 def _pct(v, signed: bool = True) -> str:
     if v is None or not math.isfinite(v):
         return "n/a" if v is None else ("+inf" if v > 0 else "n/a")
@@ -102,12 +122,7 @@ def format_report(run) -> str:
               f"{'oracle':>10}"]
     budgets = np.asarray(m.get("budgets", []), dtype=float)
     at = np.flatnonzero(np.isclose(budgets, 0.25))
-    for a, s in PAPER_THRESHOLDS:
-        th = _threshold_entry(m, a, s)
-        label = Threshold(a, s).label
-        if th is None:
-            lines.append(f"  {label:<20}  no hazard head for this threshold in the run")
-            continue
+    for label, th in _paper_entries(m, lines, 20):
         r = th["reduction"]
         pick = (lambda k: r[k][at[0]]) if len(at) else (lambda k: None)
         lines.append(f"  {label:<20}{_pct(th['failure_rate'], False):>10}" + "".join(
@@ -185,17 +200,8 @@ def _headline_lines(m: dict) -> list[str]:
              "(95 % drive-bootstrap intervals in brackets)", *HONEST_HEADLINE,
              "  " + f"{'threshold':<{w[0]}}{'failure rate':>{w[1]}}{'budget':>{w[2]}}"
              f"{'learned':>{w[3]}}{'oracle':>{w[4]}}{'learned÷oracle':>{w[5]}}   gain [95 %]"]
-    for a, s in PAPER_THRESHOLDS:
-        th = _threshold_entry(m, a, s)
-        label = Threshold(a, s).label
-        if th is None:
-            lines.append(f"  {label:<{w[0]}}  no hazard head for this threshold in the run")
-            continue
-        for b in EVIDENCE_BUDGETS:
-            hit = np.flatnonzero(np.isclose(budgets, b))
-            if not len(hit):
-                continue
-            i, key = int(hit[0]), f"{b:g}"
+    for label, th in _paper_entries(m, lines, w[0]):
+        for b, i, key in _evidence_budgets(budgets):
             r, o = th["reduction"]["learned"][i], th["reduction"]["oracle"][i]
             ratio = r / o if r is not None and o else None
             gain = _gain_interval(th["safety_gain"]["learned"][i],
@@ -242,11 +248,7 @@ def _evidence_lines(m: dict) -> list[str]:
                   f"{e['n_failures']:,} failing frames in {ev['n_episodes']:,} episodes (median "
                   f"{median}), {ev['n_onsets']:,} fresh onsets, "
                   f"{_num(ev.get('failure_free_hours'), 2)} h failure-free"]
-        for b in EVIDENCE_BUDGETS:
-            hit = np.flatnonzero(np.isclose(budgets, b))
-            if not len(hit):
-                continue
-            i, key = int(hit[0]), f"{b:g}"
+        for b, i, key in _evidence_budgets(budgets):
             lines += [f"   at {b:.0%} manual driving", head.rstrip()]
             for name in methods + ["regular_interval", "oracle"]:
                 if name not in e["reduction"]:

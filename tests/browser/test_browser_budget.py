@@ -13,30 +13,25 @@ import pytest
 
 from drivefail_app.browser import CHROMIUM, browser, exceptions, streamlit_server, visit
 
-pytestmark = [pytest.mark.browser,
-              pytest.mark.skipif(not Path(CHROMIUM).exists() and not os.environ.get("CI"),
-                                 reason=f"{CHROMIUM} missing (apt-get install chromium)")]
+NO_CHROMIUM = not Path(CHROMIUM).exists() and not os.environ.get("CI")  # CI: must be there
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(NO_CHROMIUM, reason=f"no {CHROMIUM}")]
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
+def app(tmp_path_factory):
+    """(url, page): the app on run "all", which has every predictor column."""
     from drivefail_core.testing import write_synthetic_run
 
     root = tmp_path_factory.mktemp("data")
     write_synthetic_run(root, "all", n_frames=2400, n_drives=4, seed=2, predictors=True)
-    with streamlit_server(root) as url:
-        yield url
+    with streamlit_server(root) as url, browser() as b:
+        yield url, b.new_page(viewport={"width": 1500, "height": 1200})
 
 
-@pytest.fixture(scope="module")
-def page():
-    with browser() as b:
-        yield b.new_page(viewport={"width": 1500, "height": 1200})
-
-
-def test_budget_page_shows_baselines_onsets_bands_and_events(server, page, tmp_path):
+def test_budget_page_shows_baselines_onsets_bands_and_events(app, tmp_path):
     from drivefail_app.present import METHOD_LABELS
 
+    server, page = app
     errors = visit(page, f"{server}/budget?run=all&ta=5&ts=2", tmp_path / "budget.png",
                    settle_ms=1500)
     assert errors == [] and exceptions(page) == []
