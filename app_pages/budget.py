@@ -39,16 +39,9 @@ def curves_view():
     at = ana.reduction_curves(*current, [budget], mask=ctx.mask).iloc[0].to_dict()
     at_onset = ana.onset_curves(*current, [budget], mask=ctx.mask).iloc[0].to_dict()
     st.markdown(f"#### {present.reading_sentence(at, budget)}")
-    left, right = st.columns(2)
-    with left:
-        st.markdown("**All failing frames removed**")
-        st.plotly_chart(curves_figure(curves, at, budget, bands["reduction"]), width="stretch",
-                        config={"displaylogo": False}, key="curve_frames")
-    with right:
-        st.markdown("**Fresh onsets removed** (the first failing frame after 2 s without one)")
-        st.plotly_chart(curves_figure(onsets, at_onset, budget, bands["onset_reduction"],
-                                      y_title="fresh onsets removed (%)"),
-                        width="stretch", config={"displaylogo": False}, key="curve_onsets")
+    st.plotly_chart(curves_figure(curves, at, budget, bands["reduction"], onsets=onsets,
+                                  at_onsets=at_onset, onset_bands=bands["onset_reduction"]),
+                    width="stretch", config={"displaylogo": False}, key="curves")
     st.caption(present.bands_caption(len(bands["reduction"]) > 0, source,
                                      ana.summary(ctx.mask)["drives"]))
     st.caption("Random handover and regular intervals coincide in expectation (both remove the "
@@ -64,27 +57,33 @@ def curves_view():
 
 curves_view()
 
-if entry is not None:
+
+
+@st.fragment
+def evidence_view(entry: dict):
+    """Only this reruns when its budget changes: every method's figures at 10 / 25 / 40 %."""
     st.subheader("Every method at 10, 25 and 40 % manual driving")
     st.caption(f"{current.label}: the learned predictor beside its camera-free ablation, MC "
                "dropout, the ensemble and the one-line heuristics of its own inputs; 95 % "
                "intervals resample drives, not frames. " + present.HONEST_NOTE)
+    b = st.radio("Manual driving (the tables' budget; alarms = the top … of frames by each "
+                 "score)", EVIDENCE_BUDGETS, index=1, format_func=lambda v: f"{v:.0%}",
+                 horizontal=True, key="w_evidence_budget")
     table = methods_table(entry, EVIDENCE_BUDGETS)
-    for tab, b in zip(st.tabs([f"{b:.0%}" for b in EVIDENCE_BUDGETS]), EVIDENCE_BUDGETS):
-        with tab:
-            st.table(present.methods_display(table, b))
+    st.table(present.methods_display(table, b))
     note = present.shadow_note(table["method"])
     if note:
         st.caption(note)
-
-    st.subheader("Events: fresh onsets warned ahead, false alarms")
-    alarm = st.radio("Alarms: the top … of frames by each score", EVIDENCE_BUDGETS, index=1,
-                     format_func=lambda b: f"{b:.0%}", horizontal=True, key="w_alarm_budget")
+    st.markdown("**Events: fresh onsets warned ahead, false alarms**")
     st.caption("Onset recall at L s: fresh onsets with an alarm in the L s before them; false "
                "alarms per hour of failure-free driving (consecutive alarms are one); F3 weighs a "
                "missed onset 9 times a false alarm; AUROC / AUPRC against \"a fresh onset within "
                "2 s\". docs/evaluation.md defines each.")
-    st.table(present.events_display(events_table(entry, alarm)))
+    st.table(present.events_display(events_table(entry, b)))
+
+
+if entry is not None:
+    evidence_view(entry)
 
 st.subheader("Safety gain over regular intervals (the paper's Table 2)")
 st.caption("Gain = (failures left by regular intervals) / (failures left by the predictor) − 1, "

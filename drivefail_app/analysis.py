@@ -289,16 +289,18 @@ class RunAnalysis:
             return Ranking(v if mask is None else v[mask], name=f"{self.source}: {column}")
         return self._rankings((column, mask_key(mask)), make)
 
-    def handover_scores(self, t_a: float, t_s: float, mask=None) -> dict[str, Ranking]:
+    def handover_scores(self, t_a: float, t_s: float, mask=None,
+                        methods=None) -> dict[str, Ranking]:
         """The run's handover scores for [t_a, t_s], in metrics.json's order: the learned head's
         (and, for a paper head, the signals-only and "now" heads), MC dropout and its
         threshold-aware σ score, the ensemble, and the input heuristics
         (``baselines.method_scores``). Each is sorted once per run, threshold (where it depends
-        on it) and drive selection."""
+        on it) and drive selection. ``methods``: only these (None: all)."""
         col = self.hazard_choice(t_a, t_s).column
         scores = {}
         for name, (key, values) in self._method_arrays(col, t_a, t_s).items():
-            scores[name] = self._rank(key, values, mask)
+            if methods is None or name in methods:
+                scores[name] = self._rank(key, values, mask)
         return scores
 
     def _method_arrays(self, col, t_a: float, t_s: float) -> dict:
@@ -345,9 +347,10 @@ class RunAnalysis:
         metrics.json's ``onset_reduction`` (``handover_table`` with the onsets as labels)."""
         return self._curves(self.onsets(t_a, t_s, mask), t_a, t_s, budgets, mask)
 
-    def _curves(self, labels, t_a, t_s, budgets, mask) -> pd.DataFrame:
+    def _curves(self, labels, t_a, t_s, budgets, mask, methods=None) -> pd.DataFrame:
         budgets = np.asarray(budgets, dtype=np.float64)
-        table = handover_table(labels, budgets, scores=self.handover_scores(t_a, t_s, mask))
+        table = handover_table(labels, budgets,
+                               scores=self.handover_scores(t_a, t_s, mask, methods))
         return pd.DataFrame({"budget": budgets, **table})
 
     # -- the evidence: events and intervals -----------------------------------------------------
@@ -379,10 +382,12 @@ class RunAnalysis:
         return self._evidence(key, make), "frames"
 
     def reduction_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
-                         mask=None) -> pd.DataFrame:
+                         mask=None, methods=None) -> pd.DataFrame:
         """Fraction of failures removed at each budget, per handover method (``budget`` column,
-        then one column per method the run has: ``metrics.handover_table``)."""
-        return self._curves(self._selected_flags(t_a, t_s, mask), t_a, t_s, budgets, mask)
+        then one column per method the run has: ``metrics.handover_table``; ``methods``: only
+        these scores, beside the score-blind ones)."""
+        return self._curves(self._selected_flags(t_a, t_s, mask), t_a, t_s, budgets, mask,
+                            methods)
 
     def handover_mask(self, t_a: float, t_s: float, budget: float, mask=None) -> np.ndarray:
         """Frames driven by the human at ``budget``: the ⌊b·N⌉ most hazardous by the learned head
@@ -417,7 +422,7 @@ class RunAnalysis:
         budgets = np.asarray(budgets, dtype=np.float64)
         parts = []
         for th in map(Threshold._make, thresholds):
-            cur = self.reduction_curves(*th, budgets, mask)
+            cur = self.reduction_curves(*th, budgets, mask, methods)
             head = head_fields(self.hazard_choice(*th))
             for method in methods:
                 red = cur[method].to_numpy() if method in cur else np.full(len(budgets), np.nan)
@@ -436,7 +441,7 @@ class RunAnalysis:
         budgets = np.asarray(budgets, dtype=np.float64)
         parts = []
         for th in map(Threshold._make, thresholds):
-            cur = self.reduction_curves(*th, budgets, mask)
+            cur = self.reduction_curves(*th, budgets, mask, ("learned",))
             learned = cur["learned"].to_numpy() if "learned" in cur else np.full(len(budgets), np.nan)
             oracle = cur["oracle"].to_numpy()
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -662,9 +667,14 @@ def _iv(entry: dict, *path) -> tuple[float, float]:
     return _num(node[0]), _num(node[1])
 
 
-def _at(values, budgets, b: float) -> float:
-    hit = np.flatnonzero(np.isclose(budgets, b))
-    return _num(values[hit[0]]) if len(hit) and values is not None else math.nan
+def _at(values, i: int | None) -> float:
+    return _num(values[i]) if i is not None and values is not None else math.nan
+
+
+def _budget_index(b: float) -> int | None:
+    """Index of budget ``b`` in metrics.json's ``budgets`` (None when it is not one)."""
+    hit = np.flatnonzero(np.isclose(BUDGETS, b))
+    return int(hit[0]) if len(hit) else None
 
 
 def curve_bands(entry: dict | None, key: str = "reduction") -> pd.DataFrame:
@@ -682,8 +692,8 @@ def methods_table(entry: dict, budgets=EVIDENCE_BUDGETS) -> pd.DataFrame:
     """Every method of a metrics.json entry at ``budgets``: failures and fresh onsets removed,
     the safety gain over regular intervals and the share of the oracle, each with its 95 %
     interval (NaN where the entry has none), beside the failure rate and the oracle."""
-    run_budgets = np.asarray(BUDGETS, dtype=float)
     red, onset = entry["reduction"], entry.get("onset_reduction") or {}
+    at = {b: _budget_index(b) for b in budgets}
     rows = []
     order = list(entry.get("safety_gain") or red)  # the methods in metrics.json's order
     for m in [k for k in order if k not in BLIND] + list(BLIND):
@@ -691,9 +701,9 @@ def methods_table(entry: dict, budgets=EVIDENCE_BUDGETS) -> pd.DataFrame:
             continue
         for b in budgets:
             k = f"{b:g}"
-            r, o = _at(red[m], run_budgets, b), _at(onset.get(m), run_budgets, b)
-            oracle = _at(red.get("oracle"), run_budgets, b)
-            g = _at(entry.get("safety_gain", {}).get(m), run_budgets, b)
+            r, o = _at(red[m], at[b]), _at(onset.get(m), at[b])
+            oracle = _at(red.get("oracle"), at[b])
+            g = _at(entry.get("safety_gain", {}).get(m), at[b])
             if g != g and r == r:  # null in metrics.json: an infinite gain (nothing left)
                 g = float(safety_gain(r, b))
             rows.append({"method": m, "budget": float(b), "reduction": r,

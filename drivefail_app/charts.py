@@ -8,7 +8,7 @@ from plotly.subplots import make_subplots
 
 from drivefail_core.constants import FRAME_S
 
-from .present import (BAND_ALPHA, CURVE_STYLE, HAZARD_RGB, HUMAN_RGB, MC_RGB, METHOD_LABELS, MODEL_PLOT_RGB,
+from .present import (BAND_ALPHA, BAND_METHODS, CURVE_STYLE, SHOWN_METHODS, HAZARD_RGB, HUMAN_RGB, MC_RGB, METHOD_LABELS, MODEL_PLOT_RGB,
                       SPEED_ERR_RGB, STEER_ERR_RGB, css)
 
 WINDOW_S = 300.0     # plots of long drives show ±5 min around the cursor
@@ -16,41 +16,70 @@ SIGNAL_ROWS = (("steer_deg", "steer_pred_deg"), ("speed_kmh", "speed_pred_kmh"))
 RATIO_AXIS_MAX = 3.0  # the error/threshold axis is cut here (the hover gives the exact value)
 
 
-def curves_figure(curves, at: dict, budget: float, bands=None, *,
-                  y_title: str = "failures removed (%)") -> go.Figure:
+def curves_figure(curves, at: dict, budget: float, bands=None, *, onsets=None,
+                  at_onsets: dict | None = None, onset_bands=None) -> go.Figure:
     """Share removed against manual driving, one line per method (legend order of
-    ``CURVE_STYLE``), the operating point marked; ``bands`` (``analysis.curve_bands``) adds each
-    method's 95 % band under its line, in its legend group (a click on the legend hides both)."""
-    fig = go.Figure()
-    by_method = {} if bands is None or not len(bands) else dict(tuple(bands.groupby("method")))
-    for m, style in CURVE_STYLE.items():
-        if m not in curves:
-            continue
-        band = by_method.get(m)
-        if band is not None and m not in ("regular_interval", "random"):  # those are exact
-            b = band.dropna()
-            x = np.r_[b["budget"].to_numpy(), b["budget"].to_numpy()[::-1]] * 100
-            y = np.r_[b["hi"].to_numpy(), b["lo"].to_numpy()[::-1]] * 100
-            fig.add_trace(go.Scatter(x=x, y=y, fill="toself", mode="lines", line=dict(width=0),
-                                     fillcolor=style["color"].replace("rgb(", "rgba(").replace(
-                                         ")", f",{BAND_ALPHA})"),
-                                     name=f"{METHOD_LABELS[m]}: 95 % band", legendgroup=m,
-                                     showlegend=False, hoverinfo="skip"))
-        fig.add_trace(go.Scatter(x=curves["budget"] * 100, y=curves[m] * 100,
-                                 name=METHOD_LABELS[m], line=style, legendgroup=m,
-                                 hovertemplate="%{x:.0f} % manual → %{y:.1f} % removed"))
-        if at.get(m) == at.get(m):
-            fig.add_trace(go.Scatter(x=[budget * 100], y=[at[m] * 100], mode="markers",
-                                     marker=dict(color=style["color"], size=10,
-                                                 line=dict(color="white", width=1.5)),
-                                     legendgroup=m, showlegend=False, hoverinfo="skip"))
-    fig.add_vline(x=budget * 100, line=dict(color="black", width=1, dash="dot"),
-                  annotation_text=f"{budget:.0%}", annotation_position="top")
-    fig.update_layout(height=520, margin=dict(l=10, r=10, t=30, b=10),
-                      xaxis=dict(title="manual driving (% of frames)", range=[0, 100]),
-                      yaxis=dict(title=y_title, range=[0, 101]),
-                      legend=dict(orientation="h", y=-0.2), hovermode="x unified")
-    return fig
+    ``CURVE_STYLE``), the operating point marked; ``bands`` (``analysis.curve_bands``) adds 95 %
+    bands under the lines of ``BAND_METHODS`` (every method's intervals are in the page's
+    tables). With ``onsets`` (``RunAnalysis.onset_curves``) a second panel on the right shows
+    the share of fresh onsets removed; both panels share one legend, whose click hides a
+    method, its band and its point in both; the methods outside ``SHOWN_METHODS`` start hidden
+    (a legend click draws them). The traces are plain dicts validated once, in one
+    Figure: one chart with a few dozen traces keeps a slider move fast in the browser."""
+    panels = [("x", "y", curves, at, bands)]
+    if onsets is not None:
+        panels.append(("x2", "y2", onsets, at_onsets or {}, onset_bands))
+    traces = []
+    for k, (xa, ya, cur, point, band_rows) in enumerate(panels):
+        by_method = ({} if band_rows is None or not len(band_rows)
+                     else dict(tuple(band_rows.groupby("method"))))
+        for m, style in CURVE_STYLE.items():
+            if m not in cur:
+                continue
+            band = by_method.get(m) if m in BAND_METHODS else None
+            if band is not None:
+                b = band.dropna()
+                x = b["budget"].to_numpy()
+                traces.append(dict(
+                    type="scatter", xaxis=xa, yaxis=ya, x=np.r_[x, x[::-1]] * 100,
+                    y=np.r_[b["hi"].to_numpy(), b["lo"].to_numpy()[::-1]] * 100, fill="toself",
+                    mode="lines", line=dict(width=0), name=f"{METHOD_LABELS[m]}: 95 % band",
+                    fillcolor=style["color"].replace("rgb(", "rgba(").replace(")", f",{BAND_ALPHA})"),
+                    legendgroup=m, showlegend=False, hoverinfo="skip"))
+            traces.append(dict(type="scatter", xaxis=xa, yaxis=ya, x=cur["budget"].to_numpy() * 100,
+                               y=cur[m].to_numpy() * 100, name=METHOD_LABELS[m], line=style,
+                               legendgroup=m, showlegend=k == 0,
+                               visible=True if m in SHOWN_METHODS else "legendonly",
+                               hovertemplate="%{x:.0f} % manual → %{y:.1f} % removed"))
+        # the operating point of every method: one trace (tens of traces slow the browser down)
+        marked = [m for m in CURVE_STYLE if m in cur and m in SHOWN_METHODS
+                  and point.get(m) == point.get(m)]
+        traces.append(dict(type="scatter", xaxis=xa, yaxis=ya, x=[budget * 100] * len(marked),
+                           y=[point[m] * 100 for m in marked], mode="markers", showlegend=False,
+                           hoverinfo="skip", name="operating point",
+                           marker=dict(color=[CURVE_STYLE[m]["color"] for m in marked], size=10,
+                                       line=dict(color="white", width=1.5))))
+    two = len(panels) == 2
+    layout = dict(
+        height=560, margin=dict(l=10, r=10, t=40, b=10),
+        legend=dict(orientation="h", y=-0.18), hovermode="x unified",
+        xaxis=dict(title=dict(text="manual driving (% of frames)"), range=[0, 100],
+                   domain=[0, 0.48] if two else [0, 1]),
+        yaxis=dict(title=dict(text="removed (%)"), range=[0, 101]),
+        shapes=[dict(type="line", x0=budget * 100, x1=budget * 100, y0=0, y1=1,
+                     xref=xa, yref=f"{ya} domain", line=dict(color="black", width=1, dash="dot"))
+                for xa, ya, *_ in panels],
+        annotations=[dict(x=0.24 if two else 0.5, y=1.0, xref="paper", yref="paper",
+                          text="<b>All failing frames removed</b>", showarrow=False,
+                          yanchor="bottom")])
+    if two:
+        layout["xaxis2"] = dict(title=dict(text="manual driving (% of frames)"), range=[0, 100],
+                                domain=[0.52, 1])
+        layout["yaxis2"] = dict(range=[0, 101], anchor="x2")
+        layout["annotations"].append(dict(
+            x=0.76, y=1.0, xref="paper", yref="paper", showarrow=False, yanchor="bottom",
+            text="<b>Fresh onsets removed</b> (first failing frame after 2 s without one)"))
+    return go.Figure(data=traces, layout=layout)
 
 
 def series_figure(ana, rows: np.ndarray, time_now: float, t_a: float, t_s: float) -> go.Figure:

@@ -177,7 +177,14 @@ CURVE_STYLE = {  # plotly line per method, in the legend's order
     "random": dict(color=css(GREY_RGB), width=1.5, dash="dot"),
     "oracle": dict(color=css(SAFE_RGB), width=1.5, dash="dashdot"),
 }
-BAND_ALPHA = 0.12  # the 95 % bands under each curve
+BAND_ALPHA = 0.12  # the 95 % bands under the curves
+# the curves with a band: the learned predictor, its camera ablation, the strongest input
+# heuristic and MC dropout (more fills make the chart slow and unreadable; the tables give every
+# method's interval)
+BAND_METHODS = ("learned", "signals_only", "steer_rate", "mc_dropout")
+# drawn when the page opens; the others are in the legend, a click draws them (fewer lines keep
+# the chart readable and a slider move fast in the browser)
+SHOWN_METHODS = (*BAND_METHODS, "persistence", "regular_interval", "oracle")
 
 
 def pct(v, digits: int = 0) -> str:
@@ -391,16 +398,16 @@ def methods_display(table: pd.DataFrame, budget: float) -> pd.DataFrame:
     """``analysis.methods_table`` rows of one budget, for people: failures and fresh onsets
     removed, the gain over regular intervals and the share of the oracle, each with its 95 %
     interval where the entry has them."""
-    t = table[np.isclose(table["budget"], budget)]
+    rows = list(table[np.isclose(table["budget"], budget)].itertuples())
     out = pd.DataFrame({
         "Failures removed [95 %]": [with_interval(r.reduction, r.reduction_lo, r.reduction_hi)
-                                    for r in t.itertuples()],
+                                    for r in rows],
         "Fresh onsets removed [95 %]": [with_interval(r.onset_reduction, r.onset_lo, r.onset_hi)
-                                        for r in t.itertuples()],
+                                        for r in rows],
         "Safety gain over regular [95 %]": [gain_interval(r.gain, r.gain_lo, r.gain_hi)
-                                            for r in t.itertuples()],
-        "÷ oracle": [pct(r.of_oracle) for r in t.itertuples()],
-    }, index=[method_label(m) for m in t["method"]])
+                                            for r in rows],
+        "÷ oracle": [pct(r.of_oracle) for r in rows],
+    }, index=[method_label(r.method) for r in rows])
     out.index.name = f"at {budget:.0%} manual driving"
     return out
 
@@ -472,8 +479,12 @@ def bands_caption(has_bands: bool, source: str, n_drives: int) -> str:
                 "switch on the intervals above to resample these.")
     where = ("metrics.json" if source == "metrics.json"
              else "resampled from the selected frames")
+    names = ", ".join(METHOD_LABELS[m] for m in BAND_METHODS)
     text = (f"Shaded: 95 % bootstrap bands, resampling drives (not frames), at every 5 % of "
-            f"budget ({where}). A click on a legend entry hides a method and its band.")
+            f"budget ({where}), for {names}; the tables below give every method's interval. "
+            "A click on a legend entry shows or hides a method, its band and its point; "
+            "the others (now heads, MC σ, ensemble, steering magnitude, speed change, random) "
+            "start hidden.")
     if n_drives < paper.FEW_DRIVES:
         text += (f" Only {n_drives} drive{'' if n_drives == 1 else 's'} to resample: the bands "
                  "understate the uncertainty.")

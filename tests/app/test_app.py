@@ -443,18 +443,19 @@ def test_budget_page_shows_every_method_the_onset_curve_bands_and_events(monkeyp
     at.switch_page(BUDGET).run()
     assert_clean(at)
     charts = [c for c in at.get("plotly_chart")]
-    assert len(charts) == 2
+    assert len(charts) == 1  # both panels, one legend
     import json
 
-    figs = [json.loads(c.proto.spec) for c in charts]
-    for fig in figs:
-        names = {t.get("name") for t in fig["data"]}
+    fig = json.loads(charts[0].proto.spec)
+    for axis in ("x", "x2"):  # all failing frames on the left, fresh onsets on the right
+        names = {t.get("name") for t in fig["data"] if t.get("xaxis", "x") == axis}
         for m in ("learned", "signals_only", "steer_rate", "steer_mag", "speed_change",
                   "persistence", "mc_sigma", "ensemble", "learned_now"):
-            assert METHOD_LABELS[m] in names, m
-        assert any(t.get("fill") == "toself" for t in fig["data"])  # the 95 % bands
-    bold = " ".join(m.value for m in at.markdown)
-    assert "Fresh onsets removed" in bold
+            assert METHOD_LABELS[m] in names, (axis, m)
+        assert any(t.get("fill") == "toself" for t in fig["data"]  # the 95 % bands
+                   if t.get("xaxis", "x") == axis)
+    titles = " ".join(a["text"] for a in fig["layout"]["annotations"])
+    assert "Fresh onsets removed" in titles and "All failing frames removed" in titles
     tables = [t.value for t in at.table]
     methods = next(t for t in tables if "Fresh onsets removed [95 %]" in t.columns)
     assert METHOD_LABELS["persistence"] in methods.index

@@ -36,18 +36,20 @@ def test_budget_page_shows_baselines_onsets_bands_and_events(app, tmp_path):
                    settle_ms=1500)
     assert errors == [] and exceptions(page) == []
     charts = page.query_selector_all("[data-testid='stPlotlyChart']")
-    assert len(charts) == 2
-    for chart in charts:
-        chart.wait_for_selector(".legendtext")
-        legend = {e.text_content() for e in chart.query_selector_all(".legendtext")}
-        for m in ("learned", "signals_only", "steer_rate", "steer_mag", "speed_change",
-                  "persistence", "mc_sigma", "ensemble"):
-            assert METHOD_LABELS[m] in legend, (m, legend)
-        # the 95 % bands: filled traces (plotly draws each fill as a path of class js-fill)
-        fills = chart.query_selector_all("path.js-fill")
-        assert len([f for f in fills if (f.get_attribute("d") or "").strip() not in ("", "M0,0Z")]) >= 5
+    assert len(charts) == 1  # all failing frames and fresh onsets, side by side, one legend
+    chart = charts[0]
+    chart.wait_for_selector(".legendtext")
+    legend = {e.text_content() for e in chart.query_selector_all(".legendtext")}
+    for m in ("learned", "signals_only", "steer_rate", "steer_mag", "speed_change",
+              "persistence", "mc_sigma", "ensemble"):
+        assert METHOD_LABELS[m] in legend, (m, legend)
+    titles = " ".join(e.text_content() for e in chart.query_selector_all(".annotation-text"))
+    assert "Fresh onsets removed" in titles and "All failing frames removed" in titles
+    # the 95 % bands: filled traces, drawn as paths of class js-fill, in both panels
+    fills = [f for f in chart.query_selector_all("path.js-fill")
+             if (f.get_attribute("d") or "").strip() not in ("", "M0,0Z")]
+    assert len(fills) >= 2 * 4
     text = page.inner_text("[data-testid='stMain']")
-    assert "Fresh onsets removed" in text and "All failing frames removed" in text
     assert "95 % bootstrap bands" in text
     for words in ("onset recall 0.5 s", "onset recall 3 s", "false alarms / h", "F3 (2 s)",
                   "AUROC", "AUPRC", "Failures removed [95 %]", "learned ÷ oracle",
