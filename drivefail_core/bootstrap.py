@@ -258,7 +258,10 @@ def rank_metric_samples(resamples: ClusterResamples, scores, labels, chunk: int 
 
     The frames are grouped by score value; consecutive values without any positive merge into
     one group (neither metric looks inside such a run), so the work is resamples × (groups of
-    positives) per score, by matrix products over drives.
+    positives) per score, by matrix products over drives. Beyond ``EXACT_BINS`` groups,
+    consecutive groups merge into ``EXACT_BINS`` bins of about equal frame counts (a tie group
+    is never split) and the frames of one bin count as tied: a resampled AUROC is then off by at
+    most half the share of (positive, negative) pairs inside one bin, about 1 / EXACT_BINS.
     """
     from .metrics import _flags
 
@@ -278,8 +281,15 @@ def rank_metric_samples(resamples: ClusterResamples, scores, labels, chunk: int 
     new = has_pos.copy()
     new[1:] |= has_pos[:-1]
     new[0] = True
-    group = (np.cumsum(new) - 1)[value]
-    n_groups = int(group.max()) + 1
+    of_value = np.cumsum(new) - 1
+    n_groups = int(of_value[-1]) + 1
+    if n_groups > EXACT_BINS:  # merge groups into bins of about n / EXACT_BINS frames
+        per_group = np.bincount(of_value[value], minlength=n_groups)
+        before = np.cumsum(per_group) - per_group
+        merged = (before * EXACT_BINS) // max(ranking.n, 1)
+        of_value = merged[of_value]
+        n_groups = int(of_value[-1]) + 1
+    group = of_value[value]
     c = resamples.n_clusters
     key = resamples.codes * n_groups + group
     pos = np.bincount(key[g], minlength=c * n_groups).reshape(c, n_groups).astype(np.float64)

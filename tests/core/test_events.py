@@ -363,6 +363,21 @@ def test_rank_metrics_fast_path_equals_generic_bootstrap(data):
                   cluster_bootstrap(stat, seg, n_boot=40, seed=7), est)
 
 
+def test_rank_metrics_beyond_exact_bins_stay_within_the_bound(monkeypatch):
+    """Past EXACT_BINS groups the frames of a bin count as tied: AUROC moves by at most about
+    1 / bins, AP likewise little; with every group exact they are the generic bootstrap's."""
+    rng = np.random.default_rng(4)
+    seg = np.repeat(np.arange(6), 400)
+    scores = rng.random(len(seg))
+    g = rng.random(len(seg)) < 0.3 + 0.4 * (scores > 0.7)
+    boot = ClusterResamples(seg, n_boot=30, seed=2)
+    exact = rank_metric_samples(boot, scores, g)
+    monkeypatch.setattr(bootstrap, "EXACT_BINS", 64)
+    binned = rank_metric_samples(boot, scores, g)
+    np.testing.assert_allclose(binned, exact, atol=1.5 / 64)
+    assert not np.allclose(binned, exact, atol=1e-12)  # the binned path did run
+
+
 def test_bootstrap_is_seeded_and_resamples_clusters():
     seg, scores, g = (np.repeat(np.arange(6), 50), np.random.default_rng(0).random(300),
                       np.random.default_rng(1).random(300) < 0.3)
