@@ -21,8 +21,7 @@ import pandas as pd
 import torch
 
 from .baselines import learned_scores
-from .constants import (ENSEMBLE_COLUMN, FIRST_T, FPS, HORIZON, K, LEARNED_COLUMNS,  # noqa: F401
-                        NOW_PREFIX, SIGNALS_PREFIX, Threshold)
+from .constants import FIRST_T, FPS, HORIZON, K, NOW_PREFIX, SIGNALS_PREFIX, Threshold
 from .drive import Drive
 from .errors import DrivefailError
 from .frames import load_frames
@@ -169,13 +168,9 @@ def _signal_columns(drive: Drive, start: int) -> dict:
 
 def _score_columns(models: _Models, val: pd.DataFrame) -> dict[str, np.ndarray]:
     """Every threshold-free score an alarm can be raised on, for the table ``val``."""
-    from .baselines import input_baselines
+    from .baselines import shared_scores
 
-    out = {"mc_dropout": val["mc_score"].to_numpy()}
-    if "ensemble_score" in val.columns:
-        out["ensemble"] = val["ensemble_score"].to_numpy()
-    out.update(input_baselines(val, fps=FPS))
-    return out
+    return shared_scores(val, fps=FPS)
 
 
 def alarm_thresholds(models: _Models, val: pd.DataFrame,
