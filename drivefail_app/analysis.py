@@ -189,12 +189,15 @@ class RunAnalysis:
 
     def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"])
              ) -> None:
-        """Do the per-run work of the first clicks ahead (rankings of the paper heads and MC
-        dropout, the map grids and roads); the app runs it in a background thread."""
+        """Do the per-run work of the first clicks ahead (rankings of every method at the paper
+        thresholds, their fresh onsets, the map grids and roads); the app runs it in a
+        background thread."""
         for th in PAPER_THRESHOLDS:
             col = self.hazard_choice(*th).column
             if col is not None:
                 self.ranking(col)
+            self.handover_scores(*th)  # every method's ranking (the budget page's curves)
+            self.onsets(*th)
         if self.has_mc:
             self.ranking("mc_score")
         if self.has_gps:
