@@ -85,10 +85,11 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     """``metrics.json`` of a run from its ``frames.parquet`` table and its ``run.json`` dict.
 
     MAE (steering deg, speed km/h and m/s); for every hazard head in ``meta["hazard_heads"]``:
-    failure rate, failure reduction over ``BUDGETS`` for the learned head, MC dropout
-    (``mc_score``), the input heuristics of ``baselines.py``, regular-interval and random handover
-    (their expectation = the budget) and the oracle; safety gain of learned, MC dropout and the
-    heuristics over regular interval; and the warning metrics of the head at each horizon in
+    failure rate, failure reduction over ``BUDGETS`` for every score the frames hold for it
+    (``baselines.method_scores``: the learned head, the signals-only ablation and the "now"
+    heads, MC dropout and its threshold-aware σ score, the ensemble, the input heuristics),
+    regular-interval and random handover (their expectation = the budget) and the oracle; the
+    safety gain of each score over regular interval; and the warning metrics of the head at each horizon in
     ``meta["metrics_horizons_s"]`` (default 1, 2, 3 s), labels ``horizon_flags(g, m=fps·s,
     segment=drive_id)``, decision at 0.5. Then the event-level evidence (``events.py``):
     ``onset_reduction``, ``events`` (episodes, fresh onsets, onset recall, false alarms per
@@ -97,42 +98,75 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     ``bootstrap.py``) for the heads of ``EVIDENCE_KINDS``; the settings in ``evidence``.
     NaN/inf → null.
     """
-    from .baselines import (consecutive_segments, input_baselines, previous_errors,
-                            threshold_baselines)
-    from .events import RunEvidence, Segments
-
     heads = _check_heads(meta.get("hazard_heads"), RUN_JSON)
     _check_frames(frames, heads, FRAMES)
-    fps = int(meta.get("fps", FPS))
-    horizons_s = meta.get("metrics_horizons_s", list(METRICS_HORIZONS_S))
-    budgets = np.array(BUDGETS)
-    a, ap = frames["steer_deg"].to_numpy(), frames["steer_pred_deg"].to_numpy()
-    s, sp = frames["speed_kmh"].to_numpy(), frames["speed_pred_kmh"].to_numpy()
-    segment = pd.factorize(frames["drive_id"])[0]
-    past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
-    errors = previous_errors(frames, past)
-    shared = {"mc_dropout": Ranking(frames["mc_score"].to_numpy(), name="mc_score")} \
-        if "mc_score" in frames.columns else {}
-    shared.update({k: Ranking(v, name=k) for k, v in
-                   input_baselines(frames, fps=fps, segment=past).items()})
-    evidence = RunEvidence(Segments(segment, len(frames)), fps, shared,
-                           alarm_thresholds=meta.get("alarm_thresholds"))
-
+    table = _MetricsTable(frames, meta)
     kinds = {h["kind"] for h in heads}
     evidence_kinds = set(EVIDENCE_KINDS) if kinds & set(EVIDENCE_KINDS) else kinds
-    thresholds = []
-    for head in heads:
-        g = failure_flags(a, ap, s, sp, head["t_a"], head["t_s"])
-        score = frames[head["column"]].to_numpy()
-        rank = Ranking(score, name=head["column"])
-        rankings = {"learned": rank, **shared, **{
-            k: Ranking(v, name=k) for k, v in
-            threshold_baselines(frames, head["t_a"], head["t_s"], errors=errors).items()}}
-        table = handover_table(g, budgets, rankings)
+    thresholds = [table.entry(head, evidence=head["kind"] in evidence_kinds) for head in heads]
+    a, ap, s, sp = table.signals
+    speed_mae_kmh = mae(s, sp)
+    return {
+        "n_frames": int(len(frames)),
+        "n_drives": int(table.segment.max() + 1) if len(frames) else 0,
+        "mae": {"steer_deg": _json_float(mae(a, ap)), "speed_kmh": _json_float(speed_mae_kmh),
+                "speed_ms": _json_float(speed_mae_kmh / 3.6)},
+        "budgets": list(BUDGETS),
+        "thresholds": thresholds,
+        "evidence": _json_tree({**table.evidence.config(), "methods": list(table.methods),
+                                "kinds": sorted(evidence_kinds)}),
+    }
+
+
+def threshold_metrics(frames: pd.DataFrame, head: dict, meta: dict | None = None, *,
+                      intervals: bool = True) -> dict:
+    """One entry of ``metrics.json``'s ``thresholds`` for ``head`` (``column``, ``t_a``, ``t_s``,
+    ``kind``) from any frames table — e.g. a selection of a run's drives — with the event
+    evidence (``onset_reduction``, ``events``) and, with ``intervals``, its bootstrap intervals:
+    exactly what :func:`compute_metrics` writes for that head. ``meta``: run.json (``fps``,
+    ``alarm_thresholds``, ``metrics_horizons_s``)."""
+    return _MetricsTable(frames, meta or {}).entry(
+        {"kind": "paper", **head}, evidence=True, intervals=intervals)
+
+
+class _MetricsTable:
+    """What every threshold of one frames table shares: signals, the heuristics' history, the
+    threshold-free scores (sorted once) and the event evidence's resamples."""
+
+    def __init__(self, frames: pd.DataFrame, meta: dict):
+        from .baselines import consecutive_segments, previous_errors, shared_scores
+        from .events import RunEvidence, Segments
+
+        self.frames = frames
+        self.fps = fps = int(meta.get("fps", FPS))
+        self.horizons_s = meta.get("metrics_horizons_s", list(METRICS_HORIZONS_S))
+        self.budgets = np.array(BUDGETS)
+        self.signals = tuple(frames[c].to_numpy() for c in
+                             ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"))
+        self.segment = pd.factorize(frames["drive_id"])[0]
+        self.past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
+        self.errors = previous_errors(frames, self.past)
+        self.shared = {k: Ranking(v, name=k) for k, v in
+                       shared_scores(frames, fps=fps, segment=self.past).items()}
+        self.evidence = RunEvidence(Segments(self.segment, len(frames)), fps, self.shared,
+                                    alarm_thresholds=meta.get("alarm_thresholds"),
+                                    interval_budgets=BUDGETS)
+        self.methods: dict = {}
+
+    def entry(self, head: dict, *, evidence: bool, intervals: bool = True) -> dict:
+        from .baselines import method_scores
+
+        g = failure_flags(*self.signals, head["t_a"], head["t_s"])
+        scores = method_scores(self.frames, head["column"], head["t_a"], head["t_s"], fps=self.fps,
+                               segment=self.past, errors=self.errors, shared=self.shared)
+        rankings = {k: v if isinstance(v, Ranking) else Ranking(v, name=k) for k, v in scores.items()}
+        rank = rankings["learned"]
+        self.methods.update(dict.fromkeys(rankings))
+        table = handover_table(g, self.budgets, rankings)
         warning = {}
-        for h in horizons_s:
-            labels = horizon_flags(g, m=int(round(fps * h)), segment=segment)
-            w = warning_metrics(score, labels, 0.5, ranking=rank)
+        for h in self.horizons_s:
+            labels = horizon_flags(g, m=int(round(self.fps * h)), segment=self.segment)
+            w = warning_metrics(rank.scores, labels, 0.5, ranking=rank)
             warning[f"{h:g}"] = {k: _json_float(v) for k, v in w.items()}
         entry = {
             "t_a": float(head["t_a"]), "t_s": float(head["t_s"]),
@@ -144,23 +178,14 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
                             for m in rankings},
             "warning": warning,
         }
-        if head["kind"] in evidence_kinds:
-            ev = evidence.threshold_entry(head["column"], g, rankings, budgets, table)
+        if evidence:
+            ev = self.evidence.threshold_entry(head["column"], g, rankings, self.budgets, table,
+                                               intervals=intervals)
             entry["onset_reduction"] = {m: _json_list(v) for m, v in ev["onset_reduction"].items()}
             entry["events"] = _json_tree(ev["events"])
-            entry["intervals"] = _json_tree(ev["intervals"])
-        thresholds.append(entry)
-    speed_mae_kmh = mae(s, sp)
-    return {
-        "n_frames": int(len(frames)),
-        "n_drives": int(segment.max() + 1) if len(frames) else 0,
-        "mae": {"steer_deg": _json_float(mae(a, ap)), "speed_kmh": _json_float(speed_mae_kmh),
-                "speed_ms": _json_float(speed_mae_kmh / 3.6)},
-        "budgets": list(BUDGETS),
-        "thresholds": thresholds,
-        "evidence": _json_tree({**evidence.config(), "methods": list(rankings),
-                                "kinds": sorted(evidence_kinds)}),
-    }
+            if intervals:
+                entry["intervals"] = _json_tree(ev["intervals"])
+        return entry
 
 
 # --- validation -----------------------------------------------------------------------------------

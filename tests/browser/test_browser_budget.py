@@ -1,0 +1,58 @@
+"""End to end: the Budget page in headless Chromium on a run with every predictor column — the
+new baselines and predictors in the curves' legends, the onset curve beside the per-frame one,
+the 95 % bands, the methods and events tables with intervals, and no exception box.
+
+Run: pytest -m browser tests/browser/test_browser_budget.py  (needs /usr/bin/chromium)
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from drivefail_app.browser import CHROMIUM, browser, exceptions, streamlit_server, visit
+
+NO_CHROMIUM = not Path(CHROMIUM).exists() and not os.environ.get("CI")  # CI: must be there
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(NO_CHROMIUM, reason=f"no {CHROMIUM}")]
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    """(url, page): the app on run "all", which has every predictor column."""
+    from drivefail_core.testing import write_synthetic_run
+
+    root = tmp_path_factory.mktemp("data")
+    write_synthetic_run(root, "all", n_frames=2400, n_drives=4, seed=2, predictors=True)
+    with streamlit_server(root) as url, browser() as b:
+        yield url, b.new_page(viewport={"width": 1500, "height": 1200})
+
+
+def test_budget_page_shows_baselines_onsets_bands_and_events(app, tmp_path):
+    from drivefail_app.present import METHOD_LABELS
+
+    server, page = app
+    errors = visit(page, f"{server}/budget?run=all&ta=5&ts=2", tmp_path / "budget.png",
+                   settle_ms=1500)
+    assert errors == [] and exceptions(page) == []
+    charts = page.query_selector_all("[data-testid='stPlotlyChart']")
+    assert len(charts) == 1  # all failing frames and fresh onsets, side by side, one legend
+    chart = charts[0]
+    chart.wait_for_selector(".legendtext")
+    legend = {e.text_content() for e in chart.query_selector_all(".legendtext")}
+    for m in ("learned", "signals_only", "steer_rate", "steer_mag", "speed_change",
+              "persistence", "mc_sigma", "ensemble"):
+        assert METHOD_LABELS[m] in legend, (m, legend)
+    titles = " ".join(e.text_content() for e in chart.query_selector_all(".annotation-text"))
+    assert "Fresh onsets removed" in titles and "All failing frames removed" in titles
+    # the 95 % bands: filled traces, drawn as paths of class js-fill, in both panels
+    fills = [f for f in chart.query_selector_all("path.js-fill")
+             if (f.get_attribute("d") or "").strip() not in ("", "M0,0Z")]
+    assert len(fills) >= 2 * 4
+    text = page.inner_text("[data-testid='stMain']")
+    assert "95 % bootstrap bands" in text
+    for words in ("onset recall 0.5 s", "onset recall 3 s", "false alarms / h", "F3 (2 s)",
+                  "AUROC", "AUPRC", "Failures removed [95 %]", "learned ÷ oracle",
+                  "do not compare", "shadow mode only", "Base rates at"):
+        assert words in text, words
+    assert METHOD_LABELS["steer_rate"] in text
