@@ -49,3 +49,10 @@ PAPER_THRESHOLDS = (Threshold(5.0, 2.0), Threshold(7.0, 3.0), Threshold(10.0, 5.
 # The grid head's thresholds: log-ish spacing over the app's sliders.
 GRID_T_A_DEG = (2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 15.0, 20.0)
 GRID_T_S_KMH = (1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0)
+
+# Hotspots (drivefail_core.hotspots): road cells are H3 hexagons of this resolution (~66 m edge)
+# when the h3 package is installed, else squares of HOTSPOT_GRID_M metres.
+HOTSPOT_H3_RES = 10
+HOTSPOT_GRID_M = 100.0
+ALARM_BUDGET = 0.25     # the "warned" columns of hotspots, causes and episodes: top-25 % alarms
+WILSON_Z = 1.959963984540054  # the normal quantile of a 95 % two-sided interval

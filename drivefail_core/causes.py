@@ -1,0 +1,270 @@
+"""Why the driving model fails: failure rate, onset recall and the predictor's reduction broken
+down by condition, with intervals and lift over the base rate.
+
+Conditions are every ``scene_*`` column of the run (numbers with many values cut at their
+quartiles) and attributes derived for any run (:func:`derived_attributes`): speed band, steering
+magnitude, GPS curvature, junction proximity (where the run knows the distance to the next
+intersection), time of day (where the frames carry a clock) and the drive. Per condition value:
+
+- failure rate of its frames, a Wilson interval, lift = rate / base rate;
+- onset recall: the fraction of its fresh onsets with an alarm in the 2 s before, a bootstrap
+  interval resampling drives (:func:`~drivefail_core.bootstrap.onset_recall_interval`);
+- reduction: the fraction of its failing frames among its own top-b frames by the hazard head
+  (:func:`~drivefail_core.metrics.failure_reduction` on the value's frames), a bootstrap
+  interval resampling drives (:func:`~drivefail_core.bootstrap.reduction_interval`).
+
+Definitions: ``docs/evaluation.md`` ("Causes").
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from .bootstrap import N_BOOT, onset_recall_interval, reduction_interval
+from .constants import HORIZON
+from .failures import FailureFrames
+from .metrics import failure_reduction
+from .rates import lift, wilson_interval
+
+__all__ = ["derived_attributes", "condition_columns", "cause_table", "top_conditions",
+           "cause_sentence", "likely_cause", "CAUSE_COLUMNS", "MIN_FAILURES"]
+
+SPEED_BANDS_KMH = (0, 10, 30, 50, 70, math.inf)
+STEER_BANDS_DEG = (0, 10, 30, 90, math.inf)
+CURVATURE_BANDS_1PM = (0, 0.005, 0.02, 0.05, math.inf)   # radius > 200 m, 50–200, 20–50, < 20 m
+JUNCTION_BANDS_M = (0, 10, 30, 80, math.inf)
+HOUR_BANDS = (0, 6, 10, 16, 20, 24)
+MAX_LEVELS = 12          # a category column with more values keeps its most frequent ones
+MIN_FAILURES = 10        # the sentence names only conditions with at least this many failing frames
+EARTH_M_PER_DEG = 111_320.0
+
+
+def _bands(values: np.ndarray, edges, unit: str) -> np.ndarray:
+    """Labels "a–b unit" (last "≥ a unit") of ``values`` cut at ``edges``; "" for NaN."""
+    labels = [f"≥ {edges[i]:g} {unit}" if math.isinf(edges[i + 1]) else
+              f"{edges[i]:g}–{edges[i + 1]:g} {unit}" for i in range(len(edges) - 1)]
+    idx = np.clip(np.searchsorted(np.asarray(edges[1:-1], float), values, side="right"),
+                  0, len(labels) - 1)
+    out = np.array(labels, dtype=object)[idx]
+    out[~np.isfinite(values)] = ""
+    return out
+
+
+def gps_curvature(lat, lon, segment) -> np.ndarray:
+    """|curvature| of the GPS track (1/m): heading change over distance between the frame's
+    neighbours of the same drive (NaN at drive ends, without GPS or when standing)."""
+    lat = np.asarray(lat, np.float64)
+    lon = np.asarray(lon, np.float64)
+    seg = np.asarray(segment)
+    n = len(lat)
+    out = np.full(n, np.nan)
+    if n < 3:
+        return out
+    k = math.cos(math.radians(float(np.nanmean(lat)) if np.isfinite(lat).any() else 0.0))
+    x, y = lon * k * EARTH_M_PER_DEG, lat * EARTH_M_PER_DEG
+    dx, dy = np.diff(x), np.diff(y)
+    heading = np.arctan2(dy, dx)
+    step = np.hypot(dx, dy)
+    turn = np.angle(np.exp(1j * (heading[1:] - heading[:-1])))
+    dist = 0.5 * (step[1:] + step[:-1])
+    same = (seg[2:] == seg[1:-1]) & (seg[1:-1] == seg[:-2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.where(same & (step[1:] > 0.2) & (step[:-1] > 0.2), np.abs(turn) / dist, np.nan)
+    out[1:-1] = kappa
+    return out
+
+
+def derived_attributes(frames: pd.DataFrame) -> pd.DataFrame:
+    """Conditions any run has (one column per attribute, text labels, "" where unknown):
+    ``speed_band``, ``steer_band``, ``gps_curvature`` (with GPS), ``junction`` (with
+    ``scene_dist_to_intersection_m``), ``time_of_day`` (with a ``clock_h`` or ``timestamp``
+    column), ``drive``."""
+    out = {"speed_band": _bands(frames["speed_kmh"].to_numpy(np.float64), SPEED_BANDS_KMH, "km/h"),
+           "steer_band": _bands(np.abs(frames["steer_deg"].to_numpy(np.float64)),
+                                STEER_BANDS_DEG, "°")}
+    if {"lat", "lon"} <= set(frames.columns) and frames["lat"].notna().any():
+        out["gps_curvature"] = _bands(gps_curvature(frames["lat"], frames["lon"],
+                                                    frames["drive_id"].astype(str)),
+                                      CURVATURE_BANDS_1PM, "1/m")
+    if "scene_dist_to_intersection_m" in frames.columns:
+        out["junction"] = _bands(frames["scene_dist_to_intersection_m"].to_numpy(np.float64),
+                                 JUNCTION_BANDS_M, "m to junction")
+    hour = None
+    if "clock_h" in frames.columns:
+        hour = frames["clock_h"].to_numpy(np.float64)
+    elif "timestamp" in frames.columns:
+        ts = pd.to_datetime(frames["timestamp"], errors="coerce", utc=True)
+        hour = (ts.dt.hour + ts.dt.minute / 60).to_numpy(np.float64)
+    if hour is not None:
+        out["time_of_day"] = _bands(hour, HOUR_BANDS, "h")
+    out["drive"] = frames["drive_id"].astype(str).to_numpy(dtype=object)
+    return pd.DataFrame(out, index=frames.index)
+
+
+def _labels(col: pd.Series) -> np.ndarray:
+    """A scene column as text labels: bools and few-valued columns as they are, other numbers
+    cut at their quartiles ("q1 a–b" …), the rarest categories beyond MAX_LEVELS as "other"."""
+    s = col
+    if s.dtype == bool or s.dtype.name == "boolean":
+        return np.where(s.fillna(False).to_numpy(bool), "yes", "no").astype(object)
+    if pd.api.types.is_numeric_dtype(s) and s.nunique(dropna=True) > MAX_LEVELS:
+        v = s.to_numpy(np.float64)
+        qs = np.unique(np.nanquantile(v, [0.25, 0.5, 0.75]))
+        edges = np.concatenate(([-math.inf], qs, [math.inf]))
+        idx = np.clip(np.searchsorted(qs, v, side="right"), 0, len(qs))
+        names = []
+        for i in range(len(edges) - 1):
+            lo, hi = edges[i], edges[i + 1]
+            names.append(f"< {hi:.3g}" if math.isinf(lo) else f"≥ {lo:.3g}" if math.isinf(hi)
+                         else f"{lo:.3g}–{hi:.3g}")
+        out = np.array(names, dtype=object)[idx]
+        out[~np.isfinite(v)] = ""
+        return out
+    text = s.astype(str).where(s.notna(), "").to_numpy(dtype=object)
+    counts = pd.Series(text).value_counts()
+    if len(counts) > MAX_LEVELS:
+        rare = set(counts.index[MAX_LEVELS - 1:])
+        text = np.where(pd.Series(text).isin(rare).to_numpy(), "other", text).astype(object)
+    return text
+
+
+def condition_columns(frames: pd.DataFrame) -> pd.DataFrame:
+    """Every condition of the run as text labels: the ``scene_*`` columns (ground truth, where
+    known), then :func:`derived_attributes`."""
+    scene = {c: _labels(frames[c]) for c in frames.columns if c.startswith("scene_")}
+    return pd.concat([pd.DataFrame(scene, index=frames.index), derived_attributes(frames)], axis=1)
+
+
+CAUSE_COLUMNS = (
+    "attribute", "value", "ground_truth", "frames", "share", "failing_frames", "failure_rate",
+    "rate_lo", "rate_hi", "lift", "onsets", "warned", "onset_recall", "recall_lo", "recall_hi",
+    "reduction", "reduction_lo", "reduction_hi")
+
+
+def cause_table(ff: FailureFrames, conditions: pd.DataFrame, *, intervals: bool | int = True,
+                n_boot: int = N_BOOT, lead_frames: int = HORIZON) -> pd.DataFrame:
+    """One row per (attribute, value) (columns :data:`CAUSE_COLUMNS`), highest lift first.
+
+    ``reduction`` is of the value's own frames at ``ff.budget`` (NaN without a hazard head or a
+    failing frame). ``intervals``: True fills the bootstrap columns of every row, a number k
+    those of the first k rows (the rest NaN), False none (fast).
+    ``attrs["base_rate"]``: the failure rate of all frames."""
+    rows, members = [], []
+    g, onsets = ff.g, ff.onsets
+    onset_rows = np.flatnonzero(onsets)
+    warned = ff.warned(lead_frames)
+    base = float(g.mean()) if ff.n else math.nan
+    for attr in conditions.columns:
+        labels = conditions[attr].to_numpy(dtype=object).astype(str)
+        values, inv = np.unique(labels, return_inverse=True)
+        n_v = np.bincount(inv, minlength=len(values))
+        k_v = np.bincount(inv, weights=g, minlength=len(values)).astype(np.int64)
+        on_inv = inv[onset_rows]
+        on_v = np.bincount(on_inv, minlength=len(values))
+        w_v = np.bincount(on_inv, weights=warned, minlength=len(values)).astype(np.int64)
+        order = np.argsort(inv, kind="stable")
+        bounds = np.concatenate(([0], np.cumsum(n_v)))
+        for j, value in enumerate(values):
+            if value == "":
+                continue
+            sel = order[bounds[j]:bounds[j + 1]]
+            red = math.nan
+            if ff.score is not None and k_v[j] > 0:
+                red = float(failure_reduction(ff.score[sel], g[sel], ff.budget))
+            members.append(sel)
+            rows.append((attr, value, attr.startswith("scene_"), int(n_v[j]), n_v[j] / ff.n,
+                         int(k_v[j]), k_v[j] / n_v[j], int(on_v[j]), int(w_v[j]),
+                         w_v[j] / on_v[j] if on_v[j] and ff.score is not None else math.nan,
+                         red, len(members) - 1))
+    t = pd.DataFrame(rows, columns=["attribute", "value", "ground_truth", "frames", "share",
+                                    "failing_frames", "failure_rate", "onsets", "warned",
+                                    "onset_recall", "reduction", "_member"])
+    lo, hi = wilson_interval(t["failing_frames"].to_numpy(), t["frames"].to_numpy())
+    t["rate_lo"], t["rate_hi"] = lo, hi
+    t["lift"] = lift(t["failure_rate"].to_numpy(), base)
+    t = t.sort_values(["lift", "failing_frames"], ascending=[False, False],
+                      kind="stable").reset_index(drop=True)
+    for c in ("recall_lo", "recall_hi", "reduction_lo", "reduction_hi"):
+        t[c] = math.nan
+    k = len(t) if intervals is True else int(intervals or 0)
+    if ff.score is not None:
+        for i in range(min(k, len(t))):
+            sel = members[int(t.at[i, "_member"])]
+            mask = np.zeros(ff.n, dtype=bool)
+            mask[sel] = True
+            if t.at[i, "failing_frames"] > 0:
+                lo, hi = reduction_interval(ff.score[sel], g[sel], ff.seg.code[sel], [ff.budget],
+                                            n_boot=n_boot)
+                t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
+            if t.at[i, "onsets"] > 0:
+                t.at[i, "recall_lo"], t.at[i, "recall_hi"] = onset_recall_interval(
+                    ff.alarms, onsets & mask, ff.seg, lead_frames, n_boot=n_boot)
+    t = t[list(CAUSE_COLUMNS)]
+    t.attrs.update(base_rate=base, n_frames=ff.n, n_failing=int(g.sum()), budget=ff.budget,
+                   column=ff.column, intervals_rows=min(k, len(t)))
+    return t
+
+
+def top_conditions(table: pd.DataFrame, k: int = 3, min_failures: int = MIN_FAILURES,
+                   skip=("drive",)) -> pd.DataFrame:
+    """The conditions that raise the failure rate surely: the Wilson interval's lower bound
+    above the base rate, at least ``min_failures`` failing frames, not all frames; highest lift
+    first, one value per attribute; ``skip`` attributes left out (a drive is not a cause)."""
+    base = table.attrs.get("base_rate", math.nan)
+    t = table[(table["rate_lo"] > base) & (table["failing_frames"] >= min_failures)
+              & (table["share"] < 1.0) & ~table["attribute"].isin(list(skip))]
+    return t.drop_duplicates("attribute").head(k)
+
+
+def cause_sentence(table: pd.DataFrame, k: int = 3) -> str:
+    """One sentence naming the top conditions with their rates, intervals and lift (plain
+    text: the caller escapes it for Markdown or HTML)."""
+    base = table.attrs.get("base_rate", math.nan)
+    top = top_conditions(table, k)
+    if top.empty:
+        return (f"No condition raises the failure rate clearly above the base rate of "
+                f"{base:.1%} (none has its interval's lower bound above it with "
+                f"{MIN_FAILURES}+ failing frames).")
+    parts = [f"{r.attribute} = {r.value} ({r.failure_rate:.1%} [{r.rate_lo:.1%}, {r.rate_hi:.1%}], "
+             f"{r.lift:.1f}× the base rate)" for r in top.itertuples()]
+    return (f"Failures are most likely with {', '.join(parts[:-1]) + ' and ' if len(parts) > 1 else ''}"
+            f"{parts[-1]}; the base rate is {base:.1%} of {table.attrs.get('n_frames', 0):,} frames.")
+
+
+def likely_cause(table: pd.DataFrame, conditions: pd.DataFrame, rows) -> list[tuple[str, str, float]]:
+    """Per row of ``rows``: the ground-truth condition (a ``scene_*`` value) with the highest
+    lift among the frame's own values — ``(attribute, value, lift)`` — or ("", "", nan) where
+    the run has no ground truth. The hazard actually present (``scene_hazard`` other than
+    "none") is named first when the run has it."""
+    rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
+    gt = table[table["ground_truth"]]
+    attrs = [c for c in conditions.columns if c.startswith("scene_") and c in set(gt["attribute"])]
+    if not attrs or not len(rows):
+        return [("", "", math.nan)] * len(rows)
+    values = np.empty((len(attrs), len(rows)), dtype=object)
+    lifts = np.full((len(attrs), len(rows)), -np.inf)
+    for i, a in enumerate(attrs):
+        sub = gt[gt["attribute"] == a]
+        lookup = dict(zip(sub["value"], sub["lift"]))
+        v = conditions[a].to_numpy(dtype=object)[rows].astype(str)
+        uniq, inv = np.unique(v, return_inverse=True)
+        lv = np.array([lookup.get(u, np.nan) for u in uniq], dtype=np.float64)[inv]
+        values[i] = v
+        lifts[i] = np.where(np.isfinite(lv), lv, -np.inf)
+        if a == "scene_hazard":  # a hazard present outranks any lift
+            lifts[i] = np.where(~np.isin(v, ["none", "", "nan"]), np.inf, lifts[i])
+    best = np.argmax(lifts, axis=0)
+    out = []
+    for j, b in enumerate(best):
+        lv = lifts[b, j]
+        if lv == -np.inf:
+            out.append(("", "", math.nan))
+            continue
+        a, v = attrs[b], str(values[b, j])
+        if lv == np.inf:
+            sub = gt[(gt["attribute"] == a) & (gt["value"] == v)]["lift"]
+            lv = float(sub.iloc[0]) if len(sub) else math.nan
+        out.append((a, v, float(lv)))
+    return out

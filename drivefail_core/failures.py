@@ -1,0 +1,103 @@
+"""One threshold's failures over a run's frames, as the "why and where" analyses read them:
+failing frames, fresh onsets, alarms at a budget, episodes — computed once, shared by
+:mod:`.hotspots`, :mod:`.causes`, :mod:`.triage` and :mod:`.compare`.
+
+Every array is per row of ``frames`` (which must be in drive, time order, as ``frames.parquet``
+is written). Definitions are those of ``docs/evaluation.md``: failures are
+:func:`~drivefail_core.metrics.failure_flags`, onsets :func:`~drivefail_core.events.fresh_onsets`,
+alarms the top-b frames by the hazard head (:func:`~drivefail_core.events.budget_threshold`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from .constants import ALARM_BUDGET, FPS, HORIZON, Threshold
+from .errors import BadDataError
+from .events import Segments, budget_threshold, episodes, fresh_onsets, onset_lead
+from .metrics import failure_flags
+
+__all__ = ["FailureFrames", "head_column"]
+
+
+def head_column(heads: list[dict], threshold) -> str | None:
+    """The hazard head trained for ``threshold``, else the nearest on log-scaled axes (the
+    app's rule, architecture.md), None without heads."""
+    if not heads:
+        return None
+    th = Threshold._make(threshold)
+    la, ls = math.log(th.t_a_deg), math.log(th.t_s_kmh)
+    best = min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
+    return best["column"]
+
+
+@dataclass
+class FailureFrames:
+    """Failures of one threshold, the onsets and the alarms of one score at one budget.
+
+    ``g`` failing frames; ``onsets`` fresh onsets; ``alarms`` score ≥ ``alarm_threshold`` (the
+    top ``budget`` of frames; all False without a score); ``lead`` per onset (row order) the
+    frames since the last alarm before it (inf: none in the drive); ``start``/``stop`` the
+    failure episodes (rows, stop exclusive).
+    """
+
+    frames: pd.DataFrame
+    threshold: Threshold
+    column: str | None
+    budget: float
+    g: np.ndarray = field(init=False)
+    onsets: np.ndarray = field(init=False)
+    alarms: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        f = self.frames
+        for col in ("drive_id", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"):
+            if col not in f.columns:
+                raise BadDataError(f"frames: missing column {col}", column=col)
+        self.threshold = Threshold._make(self.threshold)
+        self.drive = f["drive_id"].astype(str).to_numpy()
+        self.seg = Segments(self.drive, len(f))
+        if len(np.unique(self.drive)) != self.seg.count:
+            raise BadDataError("frames: each drive's rows must be contiguous (drive, time order)",
+                               column="drive_id")
+        self.steer_err_deg = np.abs(f["steer_deg"].to_numpy(np.float64)
+                                    - f["steer_pred_deg"].to_numpy(np.float64))
+        self.speed_err_kmh = np.abs(f["speed_kmh"].to_numpy(np.float64)
+                                    - f["speed_pred_kmh"].to_numpy(np.float64))
+        self.g = failure_flags(f["steer_deg"], f["steer_pred_deg"], f["speed_kmh"],
+                               f["speed_pred_kmh"], *self.threshold)
+        self.onsets = fresh_onsets(self.g, self.seg)
+        if self.column is not None and self.column in f.columns:
+            self.score = f[self.column].to_numpy(np.float64)
+            self.alarm_threshold = budget_threshold(self.score, self.budget)
+            self.alarms = self.score >= self.alarm_threshold
+        else:
+            self.column, self.score, self.alarm_threshold = None, None, math.inf
+            self.alarms = np.zeros(len(f), dtype=bool)
+        self.lead = onset_lead(self.alarms, self.onsets, self.seg)
+        self.start, self.stop = episodes(self.g, self.seg)
+
+    @classmethod
+    def of_run(cls, run, threshold, budget: float = ALARM_BUDGET) -> "FailureFrames":
+        """For an opened run (``open_run``): its frames, the head for ``threshold``."""
+        return cls(run.frames, threshold, head_column(run.hazard_heads, threshold), budget)
+
+    @property
+    def n(self) -> int:
+        return len(self.g)
+
+    def warned(self, lead_frames: int = HORIZON) -> np.ndarray:
+        """Per onset (row order): an alarm on one of the ``lead_frames`` frames before it."""
+        return self.lead <= lead_frames
+
+    def error_ratio(self) -> np.ndarray:
+        """max(|A − Â| / T_a, |S − Ŝ| / T_s) per frame: ≥ 1 where the frame fails."""
+        return np.maximum(self.steer_err_deg / self.threshold.t_a_deg,
+                          self.speed_err_kmh / self.threshold.t_s_kmh)
+
+    @property
+    def fps(self) -> int:
+        return FPS

@@ -1,0 +1,161 @@
+"""Where the driving model fails: frames aggregated into road cells and ranked.
+
+A cell is an H3 hexagon (resolution :data:`~.constants.HOTSPOT_H3_RES`) when the ``h3`` package
+is installed, else a square of :data:`~.constants.HOTSPOT_GRID_M` metres on a local grid. Per
+cell: exposure (frames, separate **passes** — maximal runs of a drive's frames in the cell — and
+drives), failing frames and failing passes with their Wilson intervals and lift over the base
+rate, failure episodes that start there, fresh onsets and how many the predictor warned of
+(an alarm in the 2 s before the onset, alarms at the top-b budget). Definitions:
+``docs/evaluation.md`` ("Hotspots").
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .constants import HORIZON, HOTSPOT_GRID_M, HOTSPOT_H3_RES
+from .failures import FailureFrames
+from .rates import lift, wilson_interval
+
+__all__ = ["CellIndex", "road_cells", "hotspot_table", "HOTSPOT_COLUMNS"]
+
+EARTH_M_PER_DEG = 111_320.0
+ROUND_DEG = 1e-5     # coordinates are rounded to ~1 m before the H3 lookup (one per place)
+
+
+def _h3():
+    try:
+        import h3
+    except ImportError:
+        return None
+    return h3
+
+
+@dataclass
+class CellIndex:
+    """The road cell of every frame: ``codes`` (−1 without GPS), ``ids`` (text per code),
+    ``kind`` "h3" or "grid", and each cell's centre (``lat``, ``lon``)."""
+
+    codes: np.ndarray
+    ids: list[str]
+    kind: str
+    lat: np.ndarray
+    lon: np.ndarray
+    grid_m: float = HOTSPOT_GRID_M
+    origin: tuple[float, float] = (0.0, 0.0)   # grid: (lat0, lon0) of the projection
+
+    def boundary(self, code: int) -> list[tuple[float, float]]:
+        """The cell's outline as [(lon, lat), …] (closed), for map polygons."""
+        if self.kind == "h3":
+            return [(lo, la) for la, lo in _h3().cell_to_boundary(self.ids[code])]
+        lat0, lon0 = self.origin
+        k = math.cos(math.radians(lat0)) * EARTH_M_PER_DEG
+        i, j = (int(v) for v in self.ids[code].split(":")[1:])
+        x0, y0 = i * self.grid_m, j * self.grid_m
+        corners = [(x0, y0), (x0 + self.grid_m, y0), (x0 + self.grid_m, y0 + self.grid_m),
+                   (x0, y0 + self.grid_m)]
+        return [(lon0 + x / k, lat0 + y / EARTH_M_PER_DEG) for x, y in corners]
+
+
+def road_cells(lat, lon, *, resolution: int = HOTSPOT_H3_RES, grid_m: float = HOTSPOT_GRID_M,
+               use_h3: bool | None = None) -> CellIndex:
+    """The cell of every frame (H3 when available and ``use_h3`` is not False)."""
+    lat = np.asarray(lat, dtype=np.float64)
+    lon = np.asarray(lon, dtype=np.float64)
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    codes = np.full(len(lat), -1, dtype=np.int64)
+    h3 = _h3() if use_h3 is not False else None
+    if not ok.any():
+        return CellIndex(codes, [], "h3" if h3 else "grid", np.zeros(0), np.zeros(0), grid_m)
+    if h3 is not None:
+        q = np.round(np.column_stack([lat[ok], lon[ok]]) / ROUND_DEG).astype(np.int64)
+        places, inverse = np.unique(q, axis=0, return_inverse=True)
+        names = np.array([h3.latlng_to_cell(a * ROUND_DEG, b * ROUND_DEG, int(resolution))
+                          for a, b in places], dtype=object)
+        ids, place_code = np.unique(names, return_inverse=True)
+        codes[ok] = place_code[inverse.reshape(-1)]
+        ids = [str(c) for c in ids]
+        centres = np.array([h3.cell_to_latlng(c) for c in ids])
+        return CellIndex(codes, ids, "h3", centres[:, 0], centres[:, 1], grid_m)
+    lat0, lon0 = float(np.floor(lat[ok].min())), float(np.floor(lon[ok].min()))
+    k = math.cos(math.radians(lat0)) * EARTH_M_PER_DEG
+    i = np.floor((lon[ok] - lon0) * k / grid_m).astype(np.int64)
+    j = np.floor((lat[ok] - lat0) * EARTH_M_PER_DEG / grid_m).astype(np.int64)
+    pairs, inverse = np.unique(np.column_stack([i, j]), axis=0, return_inverse=True)
+    codes[ok] = inverse.reshape(-1)
+    ids = [f"grid:{a}:{b}" for a, b in pairs]
+    c_lat = lat0 + (pairs[:, 1] + 0.5) * grid_m / EARTH_M_PER_DEG
+    c_lon = lon0 + (pairs[:, 0] + 0.5) * grid_m / k
+    return CellIndex(codes, ids, "grid", c_lat, c_lon, grid_m, (lat0, lon0))
+
+
+HOTSPOT_COLUMNS = (
+    "cell", "lat", "lon", "frames", "passes", "drives", "failing_frames", "failure_rate",
+    "rate_lo", "rate_hi", "lift", "failing_passes", "pass_rate", "pass_lo", "pass_hi",
+    "episodes", "onsets", "warned", "warned_share", "warned_lo", "warned_hi", "worst_row")
+
+
+def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZON) -> pd.DataFrame:
+    """One row per road cell with frames (columns :data:`HOTSPOT_COLUMNS`), most failing frames
+    first (ties: higher failure rate first). ``attrs["base_rate"]`` is the failure rate of all
+    frames with GPS. ``worst_row``: the cell's frame with the largest error ratio (the one to
+    open in the explorer)."""
+    codes, n_cells = cells.codes, len(cells.ids)
+    has = codes >= 0
+    c = codes[has]
+    g = ff.g[has]
+    frames = np.bincount(c, minlength=n_cells)
+    failing = np.bincount(c, weights=g, minlength=n_cells).astype(np.int64)
+    # passes: a new pass where the cell or the drive changes (or GPS was missing in between)
+    rows = np.flatnonzero(has)
+    new = np.ones(len(rows), dtype=bool)
+    if len(rows) > 1:
+        new[1:] = (c[1:] != c[:-1]) | (ff.seg.code[rows[1:]] != ff.seg.code[rows[:-1]]) \
+            | (np.diff(rows) > 1)
+    pass_id = np.cumsum(new) - 1
+    pass_cell = c[new]
+    pass_fail = np.bincount(pass_id, weights=g, minlength=len(pass_cell)) > 0
+    passes = np.bincount(pass_cell, minlength=n_cells)
+    failing_passes = np.bincount(pass_cell, weights=pass_fail, minlength=n_cells).astype(np.int64)
+    drive_cell = np.unique(np.column_stack([ff.seg.code[rows], c]), axis=0)
+    drives = np.bincount(drive_cell[:, 1], minlength=n_cells)
+    ep_cells = codes[ff.start]
+    episodes = np.bincount(ep_cells[ep_cells >= 0], minlength=n_cells)
+    onset_rows = np.flatnonzero(ff.onsets)
+    on_cells = codes[onset_rows]
+    warned_flags = ff.warned(lead_frames)
+    keep = on_cells >= 0
+    onsets = np.bincount(on_cells[keep], minlength=n_cells)
+    warned = np.bincount(on_cells[keep], weights=warned_flags[keep], minlength=n_cells).astype(np.int64)
+    # the worst frame per cell: sort by (cell, ratio) and take each cell's last
+    ratio = ff.error_ratio()[has]
+    order = np.lexsort((ratio, c))
+    last = np.flatnonzero(np.r_[c[order][1:] != c[order][:-1], True])
+    worst = np.full(n_cells, -1, dtype=np.int64)
+    worst[c[order][last]] = rows[order][last]
+
+    base = float(g.mean()) if len(g) else math.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = failing / frames
+        pass_rate = failing_passes / passes
+        share = np.where(onsets > 0, warned / np.maximum(onsets, 1), np.nan)
+    rate_lo, rate_hi = wilson_interval(failing, frames)
+    pass_lo, pass_hi = wilson_interval(failing_passes, passes)
+    w_lo, w_hi = wilson_interval(warned, onsets)
+    table = pd.DataFrame({
+        "cell": cells.ids, "lat": cells.lat, "lon": cells.lon, "frames": frames,
+        "passes": passes, "drives": drives, "failing_frames": failing, "failure_rate": rate,
+        "rate_lo": rate_lo, "rate_hi": rate_hi, "lift": lift(rate, base),
+        "failing_passes": failing_passes, "pass_rate": pass_rate, "pass_lo": pass_lo,
+        "pass_hi": pass_hi, "episodes": episodes, "onsets": onsets, "warned": warned,
+        "warned_share": share, "warned_lo": w_lo, "warned_hi": w_hi, "worst_row": worst,
+    }, columns=list(HOTSPOT_COLUMNS))
+    table = table[table["frames"] > 0].sort_values(
+        ["failing_frames", "failure_rate", "cell"], ascending=[False, False, True],
+        kind="stable").reset_index(drop=True)
+    table.attrs.update(base_rate=base, cell_kind=cells.kind, n_frames=int(has.sum()),
+                       n_failing=int(g.sum()), alarm_budget=ff.budget, column=ff.column)
+    return table

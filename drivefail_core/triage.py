@@ -1,0 +1,216 @@
+"""Failure episodes to triage, and the analyst's tags and notes on them.
+
+:func:`episode_table` lists every failure episode of a threshold — drive, start, duration, worst
+errors, the predictor's warning lead time (or "missed"), conditions, hotspot cell, likely cause.
+
+Notes are kept in the run folder, one JSON file per episode under ``notes/`` (schema in
+``docs/run-store.md``), each written atomically (:mod:`.atomic`). A change is a read-merge-write
+under an exclusive file lock (``notes/.lock``), and tags are added or removed one by one, so two
+sessions tagging the same episode keep both tags; notes written at the same moment keep the
+last. Files whose names start with ``.`` are never notes.
+"""
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .atomic import write_json
+from .constants import FPS, HORIZON
+from .errors import BadDataError, DrivefailError
+from .failures import FailureFrames
+
+__all__ = ["episode_table", "episode_key", "read_notes", "update_note", "notes_table",
+           "notes_json", "NOTES_DIR", "NOTE_SCHEMA", "EPISODE_COLUMNS"]
+
+NOTES_DIR = "notes"
+NOTE_SCHEMA = 1
+MAX_TAG_CHARS = 40
+MAX_TAGS = 20
+MAX_NOTE_CHARS = 4000
+CONDITION_ATTRS = ("scene_hazard", "scene_weather", "scene_light", "scene_road")
+
+EPISODE_COLUMNS = (
+    "key", "drive_id", "row", "frame", "start_s", "duration_s", "frames",
+    "worst_steer_err_deg", "worst_speed_err_kmh", "warned", "lead_s", "conditions", "cell",
+    "cause")
+
+
+def episode_key(drive_id: str, frame: int) -> str:
+    """An episode's id in notes and links: ``<drive id>@<frame of its first failing frame>``."""
+    return f"{drive_id}@{int(frame)}"
+
+
+def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cells=None,
+                  causes: list | None = None, lead_frames: int = HORIZON) -> pd.DataFrame:
+    """One row per failure episode (columns :data:`EPISODE_COLUMNS`), in drive and time order.
+
+    ``warned``: an alarm on one of the ``lead_frames`` frames before the episode's first frame
+    (same drive); ``lead_s``: from the earliest such alarm to the start (NaN: missed).
+    ``conditions``: the start frame's values of :data:`CONDITION_ATTRS` (where the run has them);
+    ``cell``: its hotspot cell (a :class:`~.hotspots.CellIndex`); ``cause``: per episode the
+    ``(attribute, value, lift)`` of :func:`~.causes.likely_cause` at its start."""
+    f = ff.frames
+    start, stop = ff.start, ff.stop
+    n = ff.n
+    idx = np.arange(n)
+    # the first alarm at or after each row (n: none)
+    nxt = np.minimum.accumulate(np.where(ff.alarms, idx, n)[::-1])[::-1] if n else idx
+    lo = np.maximum(start - int(lead_frames), ff.seg.start[start]) if len(start) else start
+    first = nxt[lo] if len(start) else lo
+    warned = first < start
+    lead_s = np.where(warned, (start - first) / FPS, np.nan)
+    frame = f["frame"].to_numpy() if "frame" in f.columns else idx - ff.seg.start
+    t = f["t"].to_numpy(np.float64) if "t" in f.columns else idx / FPS
+    worst_a = worst_s = np.zeros(0)
+    if len(start):  # reduceat runs to the next start: only failing rows count (the episode's)
+        ea = np.where(ff.g, ff.steer_err_deg, -np.inf)
+        es = np.where(ff.g, ff.speed_err_kmh, -np.inf)
+        worst_a, worst_s = np.maximum.reduceat(ea, start), np.maximum.reduceat(es, start)
+    drive = ff.drive[start]
+    cond_text = [""] * len(start)
+    if conditions is not None:
+        attrs = [a for a in CONDITION_ATTRS if a in conditions.columns]
+        if attrs:
+            vals = [conditions[a].to_numpy(dtype=object)[start] for a in attrs]
+            cond_text = [", ".join(f"{a.removeprefix('scene_')} {v[i]}" for a, v in zip(attrs, vals)
+                                   if str(v[i]) not in ("", "none", "nan"))
+                         for i in range(len(start))]
+    cell = ([cells.ids[c] if c >= 0 else "" for c in cells.codes[start]] if cells is not None
+            else [""] * len(start))
+    cause = ["" if not a else f"{a} = {v}" for a, v, _ in causes] if causes else [""] * len(start)
+    table = pd.DataFrame({
+        "key": [episode_key(d, fr) for d, fr in zip(drive, frame[start])],
+        "drive_id": drive, "row": start, "frame": frame[start].astype(np.int64),
+        "start_s": t[start], "duration_s": (stop - start) / FPS, "frames": stop - start,
+        "worst_steer_err_deg": worst_a, "worst_speed_err_kmh": worst_s, "warned": warned,
+        "lead_s": lead_s, "conditions": cond_text, "cell": cell, "cause": cause,
+    }, columns=list(EPISODE_COLUMNS))
+    table.attrs.update(n_episodes=len(table), n_warned=int(warned.sum()), budget=ff.budget,
+                       column=ff.column, lead_frames=int(lead_frames))
+    return table
+
+
+# --- notes -----------------------------------------------------------------------------------------
+
+def _notes_dir(run_path) -> Path:
+    return Path(run_path) / NOTES_DIR
+
+
+def _note_file(run_path, key: str) -> Path:
+    return _notes_dir(run_path) / (hashlib.sha1(key.encode()).hexdigest()[:20] + ".json")
+
+
+def _check_note(obj, path) -> dict:
+    if (not isinstance(obj, dict) or obj.get("schema") != NOTE_SCHEMA
+            or not isinstance(obj.get("key"), str) or not isinstance(obj.get("tags"), list)
+            or not isinstance(obj.get("note"), str)):
+        raise BadDataError(f"{path}: not a drivefail note (expected schema {NOTE_SCHEMA} with "
+                           "key, tags, note)", path=path)
+    return obj
+
+
+def read_notes(run_path) -> dict[str, dict]:
+    """Every note of the run, by episode key (an unreadable note file raises BadDataError
+    naming it)."""
+    folder = _notes_dir(run_path)
+    out = {}
+    if not folder.is_dir():
+        return out
+    for p in sorted(folder.glob("*.json")):
+        if p.name.startswith("."):
+            continue
+        try:
+            obj = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise BadDataError(f"{p}: unreadable note ({e})", path=p) from None
+        note = _check_note(obj, p)
+        out[note["key"]] = note
+    return out
+
+
+@contextlib.contextmanager
+def _locked(folder: Path):
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "a+") as fh:
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: one writer per run is assumed
+            yield
+            return
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _clean_tag(tag) -> str:
+    t = " ".join(str(tag).split())
+    if not t or len(t) > MAX_TAG_CHARS:
+        raise DrivefailError(f"tag {str(tag)[:50]!r}: expected 1 to {MAX_TAG_CHARS} characters")
+    return t
+
+
+def update_note(run_path, key: str, *, drive_id: str, frame: int, threshold=None,
+                add_tags=(), remove_tags=(), note: str | None = None) -> dict:
+    """Change one episode's note under the lock: add and remove tags, replace the text when
+    ``note`` is given. Returns the note as saved. A note with no tags and no text is removed."""
+    if not isinstance(key, str) or key != episode_key(drive_id, frame):
+        raise DrivefailError(f"note key {key!r}: expected {episode_key(drive_id, frame)!r}")
+    add = [_clean_tag(t) for t in add_tags]
+    remove = {_clean_tag(t) for t in remove_tags}
+    if note is not None and len(note) > MAX_NOTE_CHARS:
+        raise DrivefailError(f"note: at most {MAX_NOTE_CHARS} characters, got {len(note)}")
+    path = _note_file(run_path, key)
+    with _locked(path.parent):
+        current = None
+        if path.exists():
+            current = _check_note(json.loads(path.read_text(encoding="utf-8")), path)
+        tags = list(current["tags"]) if current else []
+        tags = [t for t in tags if t not in remove] + [t for t in add if t not in tags and t not in remove]
+        if len(tags) > MAX_TAGS:
+            raise DrivefailError(f"episode {key}: at most {MAX_TAGS} tags")
+        text = (current["note"] if current else "") if note is None else note
+        saved = {"schema": NOTE_SCHEMA, "key": key, "drive_id": str(drive_id), "frame": int(frame),
+                 "threshold": ([float(v) for v in threshold] if threshold is not None
+                               else current.get("threshold") if current else None),
+                 "tags": tags, "note": text,
+                 "created": current.get("created") if current else _now(), "updated": _now()}
+        if not tags and not text.strip():
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
+        else:
+            write_json(path, saved)
+    return saved
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+NOTE_FIELDS = ("key", "drive_id", "frame", "threshold", "tags", "note", "created", "updated")
+
+
+def notes_table(notes: dict[str, dict]) -> pd.DataFrame:
+    """The notes as a table (``tags`` joined with "; ", ``threshold`` as "t_a/t_s")."""
+    rows = []
+    for n in notes.values():
+        th = n.get("threshold")
+        rows.append({"key": n["key"], "drive_id": n.get("drive_id", ""), "frame": n.get("frame"),
+                     "threshold": "" if not th else f"{th[0]:g}/{th[1]:g}",
+                     "tags": "; ".join(n["tags"]), "note": n["note"],
+                     "created": n.get("created", ""), "updated": n.get("updated", "")})
+    return pd.DataFrame(rows, columns=list(NOTE_FIELDS))
+
+
+def notes_json(notes: dict[str, dict]) -> bytes:
+    """``{"schema": 1, "notes": [note, …]}`` in key order (the files' own contents)."""
+    return json.dumps({"schema": NOTE_SCHEMA, "notes": [notes[k] for k in sorted(notes)]},
+                      ensure_ascii=False, indent=2).encode("utf-8")

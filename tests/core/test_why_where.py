@@ -1,0 +1,200 @@
+"""Hotspots, causes, episodes and notes (issue 12): every figure against a brute-force
+recomputation with the public API (docs/evaluation.md, "Why and where")."""
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drivefail_core import (budget_threshold, episodes, failure_flags, failure_reduction,
+                            fresh_onsets, onset_recall)
+from drivefail_core.causes import (cause_sentence, cause_table, condition_columns,
+                                   derived_attributes, likely_cause, top_conditions)
+from drivefail_core.errors import BadDataError, DrivefailError
+from drivefail_core.failures import FailureFrames, head_column
+from drivefail_core.hotspots import road_cells, hotspot_table
+from drivefail_core.rates import lift, wilson_interval
+from drivefail_core.testing import synthetic_frames, synthetic_heads
+from drivefail_core.triage import (episode_key, episode_table, notes_json, read_notes,
+                                   update_note)
+
+TH = (5.0, 2.0)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return synthetic_frames(6000, 4, seed=3)
+
+
+@pytest.fixture(scope="module")
+def ff(frames):
+    return FailureFrames(frames, TH, head_column(synthetic_heads(), TH), 0.25)
+
+
+def test_wilson_known_values():
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = wilson_interval(np.array([0, 3]), np.array([0, 3]))
+    assert np.isnan(lo[0]) and hi[1] == 1.0 and lo[1] == pytest.approx(0.4385, abs=1e-4)
+    assert lift(0.3, 0.1) == pytest.approx(3.0) and np.isnan(lift(0.3, 0.0))
+
+
+def test_failure_frames_match_public_api(frames, ff):
+    g = failure_flags(frames.steer_deg, frames.steer_pred_deg, frames.speed_kmh,
+                      frames.speed_pred_kmh, *TH)
+    assert np.array_equal(ff.g, g)
+    assert np.array_equal(ff.onsets, fresh_onsets(g, frames.drive_id))
+    cut = budget_threshold(frames[ff.column], 0.25)
+    assert np.array_equal(ff.alarms, frames[ff.column].to_numpy() >= cut)
+    with pytest.raises(BadDataError):
+        FailureFrames(pd.concat([frames.iloc[:10], frames.iloc[3000:3010], frames.iloc[10:20]]),
+                      TH, None, 0.25)
+
+
+@pytest.mark.parametrize("use_h3", [True, False])
+def test_hotspots_brute_force(frames, ff, use_h3):
+    cells = road_cells(frames.lat, frames.lon, use_h3=use_h3)
+    assert cells.kind == ("h3" if use_h3 else "grid")
+    table = hotspot_table(ff, cells)
+    cell = np.array(cells.ids, dtype=object)[cells.codes]
+    df = pd.DataFrame({"cell": cell, "g": ff.g, "drive": frames.drive_id})
+    by = df.groupby("cell")
+    assert table.set_index("cell")["frames"].to_dict() == by.size().to_dict()
+    assert table.set_index("cell")["failing_frames"].to_dict() == by["g"].sum().to_dict()
+    assert table.set_index("cell")["drives"].to_dict() == by["drive"].nunique().to_dict()
+    # passes by a loop over frames
+    passes, failing_passes = {}, {}
+    prev = None
+    for i, (c, g, d) in enumerate(zip(cell, ff.g, frames.drive_id)):
+        if (c, d) != prev:
+            passes[c] = passes.get(c, 0) + 1
+            failing_passes[c] = failing_passes.get(c, 0)
+            counted = False
+        if g and not counted:
+            failing_passes[c] += 1
+            counted = True
+        prev = (c, d)
+    assert table.set_index("cell")["passes"].to_dict() == passes
+    assert table.set_index("cell")["failing_passes"].to_dict() == failing_passes
+    top = table.iloc[0]
+    assert top.failing_frames == table.failing_frames.max()
+    assert (top.rate_lo, top.rate_hi) == pytest.approx(wilson_interval(top.failing_frames, top.frames))
+    assert top.lift == pytest.approx(top.failure_rate / ff.g.mean())
+    # warned: onset recall 2 s ahead of the onsets in the cell
+    in_cell = cell == top.cell
+    if top.onsets:
+        assert top.warned_share == pytest.approx(
+            onset_recall(ff.alarms, ff.onsets & in_cell, frames.drive_id, 8))
+    assert top.episodes == int(in_cell[episodes(ff.g, frames.drive_id)[0]].sum())
+    w = int(top.worst_row)
+    assert in_cell[w] and ff.error_ratio()[w] == ff.error_ratio()[in_cell].max()
+    assert table.failing_frames.sum() == ff.g.sum()
+    poly = cells.boundary(cells.ids.index(top.cell))
+    assert len(poly) >= 4 and all(np.isfinite(p).all() for p in poly)
+
+
+def test_causes_brute_force(frames, ff):
+    cond = condition_columns(frames)
+    assert {"scene_weather", "speed_band", "steer_band", "gps_curvature", "drive"} <= set(cond)
+    table = cause_table(ff, cond, n_boot=50)
+    base = ff.g.mean()
+    assert table.attrs["base_rate"] == pytest.approx(base)
+    assert list(table["lift"].dropna()) == sorted(table["lift"].dropna(), reverse=True)
+    for r in table.itertuples():
+        sel = (cond[r.attribute].astype(str) == r.value).to_numpy()
+        assert r.frames == sel.sum() and r.failing_frames == ff.g[sel].sum()
+        assert r.failure_rate == pytest.approx(ff.g[sel].mean())
+        if r.failing_frames:
+            assert r.reduction == pytest.approx(
+                failure_reduction(frames[ff.column].to_numpy()[sel], ff.g[sel], 0.25))
+            assert r.reduction_lo <= r.reduction + 1e-9 <= r.reduction_hi + 2e-9
+        if r.onsets:
+            assert r.onset_recall == pytest.approx(
+                onset_recall(ff.alarms, ff.onsets & sel, frames.drive_id, 8))
+            assert r.recall_lo <= r.onset_recall + 1e-9 <= r.recall_hi + 2e-9
+    # the weather of each drive is one value: its rows cover all frames
+    w = table[table.attribute == "scene_weather"]
+    assert w.frames.sum() == len(frames)
+    sentence = cause_sentence(table)
+    top = top_conditions(table)
+    for r in top.itertuples():
+        assert r.rate_lo > base and r.attribute != "drive"
+        assert f"{r.attribute} = {r.value}" in sentence and f"{r.failure_rate:.1%}" in sentence
+    causes = likely_cause(table, cond, [0, 10, 4000])
+    for (a, v, lv), row in zip(causes, [0, 10, 4000]):
+        assert a.startswith("scene_") and str(cond[a].iat[row]) == v
+        best = max(table[(table.attribute == c) & (table.value == str(cond[c].iat[row]))].lift.iat[0]
+                   for c in cond if c.startswith("scene_"))
+        assert lv == pytest.approx(best)
+
+
+def test_derived_without_scenes():
+    f = synthetic_frames(800, 2, seed=1, scenes=False)
+    f["scene_dist_to_intersection_m"] = np.linspace(0, 200, len(f))
+    d = derived_attributes(f)
+    assert set(d) == {"speed_band", "steer_band", "gps_curvature", "junction", "drive"}
+    assert d["junction"].iat[0] == "0–10 m to junction" and d["junction"].iat[-1] == "≥ 80 m to junction"
+    f = f.drop(columns=["scene_dist_to_intersection_m"])
+    ff = FailureFrames(f, TH, None, 0.25)
+    t = cause_table(ff, condition_columns(f))
+    assert t.reduction.isna().all() and not t.ground_truth.any()
+    (a, v, lv), = likely_cause(t, condition_columns(f), [0])
+    assert (a, v) == ("", "") and np.isnan(lv)
+
+
+def test_episode_table_brute_force(frames, ff):
+    cond = condition_columns(frames)
+    cells = road_cells(frames.lat, frames.lon)
+    ep = episode_table(ff, cond, cells)
+    start, stop = episodes(ff.g, frames.drive_id)
+    assert len(ep) == len(start) and list(ep.row) == list(start)
+    drive = frames.drive_id.to_numpy()
+    for e, a, b in zip(ep.itertuples(), start, stop):
+        assert e.frames == b - a and e.duration_s == (b - a) / 4
+        assert e.worst_steer_err_deg == ff.steer_err_deg[a:b].max()
+        assert e.key == episode_key(drive[a], frames.frame.iat[a])
+        window = [i for i in range(a - 8, a) if i >= 0 and drive[i] == drive[a] and ff.alarms[i]]
+        assert e.warned == bool(window)
+        if window:
+            assert e.lead_s == (a - window[0]) / 4
+        else:
+            assert np.isnan(e.lead_s)
+    assert ep.attrs["n_warned"] == ep.warned.sum()
+
+
+def test_notes_merge_and_reopen(tmp_path):
+    key = episode_key("sim-0001", 40)
+    kw = dict(drive_id="sim-0001", frame=40, threshold=TH)
+    barrier = threading.Barrier(8)
+
+    def tag(i):
+        barrier.wait()
+        update_note(tmp_path, key, add_tags=[f"t{i}"], **kw)
+    threads = [threading.Thread(target=tag, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    notes = read_notes(tmp_path)
+    assert sorted(notes[key]["tags"]) == [f"t{i}" for i in range(8)]  # no tag lost
+    saved = update_note(tmp_path, key, remove_tags=["t0"], note="<script>x</script>", **kw)
+    assert "t0" not in saved["tags"] and saved["threshold"] == [5.0, 2.0]
+    again = read_notes(tmp_path)  # a fresh read, as a re-opened run does
+    assert again[key]["note"] == "<script>x</script>"
+    assert not any(p.name.startswith(".tmp") for p in (tmp_path / "notes").iterdir())
+    exported = json.loads(notes_json(again))
+    assert exported["schema"] == 1 and exported["notes"][0]["key"] == key
+    with pytest.raises(DrivefailError):
+        update_note(tmp_path, "other@1", **kw)
+    with pytest.raises(DrivefailError):
+        update_note(tmp_path, key, add_tags=["x" * 41], **kw)
+    update_note(tmp_path, key, remove_tags=again[key]["tags"], note="", **kw)
+    assert read_notes(tmp_path) == {}  # an empty note is removed
+    (tmp_path / "notes" / "bad.json").write_text("{")
+    with pytest.raises(BadDataError, match="bad.json"):
+        read_notes(tmp_path)
