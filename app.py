@@ -24,6 +24,11 @@ RUN_PAGES = [
     st.Page(PAGE_FILES["explorer"], title="Frame explorer", icon=":material/movie:"),
     st.Page(PAGE_FILES["budget"], title="Manual-driving budget", icon=":material/trending_up:"),
 ]
+WHY_PAGES = [  # why and where (issue 12)
+    st.Page(PAGE_FILES["hotspots"], title="Hotspots", icon=":material/location_on:"),
+    st.Page(PAGE_FILES["causes"], title="Failure causes", icon=":material/psychology:"),
+    st.Page(PAGE_FILES["episodes"], title="Episodes", icon=":material/list:"),
+]
 BUILD_TITLE = "Build the demo"
 
 deployment = widgets.deployment()
@@ -34,8 +39,8 @@ has_runs = ctx is not None or error is not None
 build = st.Page(PAGE_FILES["build"], title="Start here" if deployment.shared else BUILD_TITLE,
                 icon=":material/build:", default=not has_runs)  # no run yet: the first-run page
 if has_runs:  # a shared deployment has no build page once it has runs
-    nav = st.navigation({"Run": RUN_PAGES} if deployment.shared else
-                        {"Run": RUN_PAGES, "Data": [build]})
+    nav = st.navigation({"Run": RUN_PAGES, "Why and where": WHY_PAGES} if deployment.shared else
+                        {"Run": RUN_PAGES, "Why and where": WHY_PAGES, "Data": [build]})
 else:
     nav = st.navigation([build])
 

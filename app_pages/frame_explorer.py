@@ -1,7 +1,7 @@
 """Frame explorer: what the model saw and what happened next (the paper's Fig. 4 and Fig. 6)."""
 import streamlit as st
 
-from drivefail_app import present, widgets
+from drivefail_app import present, widgets, why
 from drivefail_app.charts import series_figure
 from drivefail_app.overlays import frame_with_gauges
 from drivefail_core.errors import BadDataError
@@ -93,12 +93,18 @@ def explorer():
     state.time_s = float(ana.time_s[r])
     with c2:
         widgets.time_slider(state, ana.time_s[rows[0]], ana.time_s[rows[-1]])
+        failing, alarms = why.of(ana).bands(ctx.threshold, state.budget, rows)
+        st.image(why.band_image(failing, alarms, cursor=i), width="stretch",
+                 caption=why.band_caption(state.budget))
     b = st.columns([1, 1, 1, 1, 6])
     widgets.step_buttons(b[:4], ana)
     score = ana.hazard_score(*ctx.threshold)
     b[4].markdown(present.frame_line(
         drive_id, state.time_s, ana.outcome(r, *ctx.threshold), ana.steer_err_deg[r],
         ana.speed_err_kmh[r], ctx.threshold, None if score is None else score[r]))
+    cause = why.cause_text(why.of(ana).likely_cause(ctx.threshold, state.budget, r))
+    if cause:
+        st.caption(present.md(cause))
     st.markdown("**What the model saw** (t − 0.75 s … t) **and what came next** (t + 1 s, t + 2 s)"
                 + ("" if ana.has_video else " — this run has no video, gauges only"))
     cols = st.columns(3) + st.columns(3)  # two rows of three: big enough to read the gauges

@@ -11,6 +11,8 @@ that tests and benchmarks import directly:
 - :mod:`.overlays` — OpenCV drawing of the frame strip overlays
 - :mod:`.state` — the view state shared by the session and the URL
 - :mod:`.memo` — the small thread-safe caches the per-run objects keep
+- :mod:`.why` — the why-and-where pages' numbers: hotspots, causes, episodes (cached per run)
+- :mod:`.hotmap` — the hotspot map's pydeck deck
 - :mod:`.widgets` — Streamlit: sidebar, bound widgets, caches, URL sync
 
 ``drivefail_core`` never imports this package.
@@ -21,5 +23,8 @@ PAGE_FILES = {  # the app's pages (app.py's st.navigation), relative to app.py
     "map": "app_pages/failure_map.py",
     "explorer": "app_pages/frame_explorer.py",
     "budget": "app_pages/budget.py",
+    "hotspots": "app_pages/hotspots.py",
+    "causes": "app_pages/causes.py",
+    "episodes": "app_pages/episodes.py",
     "build": "app_pages/build_demo.py",
 }

@@ -11,7 +11,6 @@ The handover curves come from :func:`drivefail_core.metrics.handover_table`, the
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +18,7 @@ import pandas as pd
 
 from drivefail_core.constants import FPS, HORIZON, K, METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold
 from drivefail_core.errors import BadDataError, NotFoundError
+from drivefail_core.failures import nearest_head
 from drivefail_core.metrics import (Ranking, handover_table, horizon_flags, safety_gain,
                                     warning_metrics)
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
@@ -45,10 +45,9 @@ class HazardChoice:
 def choose_head(heads: list[dict], t_a: float, t_s: float) -> HazardChoice:
     """The hazard head for [t_a, t_s]: the exact one if trained, else the nearest on log-scaled
     axes (a head for [7°, 3 km/h] is as near to [3.5°, 3] as to [14°, 3])."""
-    if not heads:
+    best = nearest_head(heads, t_a, t_s)
+    if best is None:
         return HazardChoice(None, None, False)
-    la, ls = math.log(float(t_a)), math.log(float(t_s))
-    best = min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
     th = Threshold.of(best["t_a"], best["t_s"])
     return HazardChoice(best["column"], th, th.isclose(t_a, t_s))
 

@@ -26,6 +26,7 @@ CUSTOM = "custom"           # the preset choice "free sliders", kept even on a p
 ENGINES = ("pydeck", "folium")
 LAYOUTS = ("toggle", "side")
 BUDGET_RANGE = (0, 100)     # % of frames handed to the human
+MAX_BOOKMARK_CHARS = 200    # a cell or episode id in a link
 
 
 def _field(param: str, default=None, **kwargs):
@@ -46,6 +47,8 @@ class ViewState:
     time_s: float | None = _field("t")         # frame explorer: time in the drive (s)
     engine: str = _field("engine", ENGINES[0])
     layout: str = _field("layout", LAYOUTS[0])  # one map at a time: half the WebGL work of "side"
+    cell: str | None = _field("cell")          # hotspots: the road cell picked (a bookmark)
+    episode: str | None = _field("ep")         # episodes: the episode picked (a bookmark)
 
     @property
     def threshold(self) -> Threshold:
@@ -171,6 +174,14 @@ def parse_params(params, *, runs: list[str], drive_ids: list[str] | None = None
         else:
             notes.append(f"ignored {PARAM['drive']}={drive!r}: not a drive of this run")
     s.time_s = _number(params, "time_s", 0, 1e9, notes)
+    for key in ("cell", "episode"):  # bookmarks: any short text; an unknown one is just not found
+        v = params.get(PARAM[key])
+        if v:
+            if len(v) <= MAX_BOOKMARK_CHARS and v.isprintable():
+                setattr(s, key, v)
+            else:
+                notes.append(f"ignored {PARAM[key]}=: expected at most {MAX_BOOKMARK_CHARS} "
+                             "printable characters")
     for key, allowed in (("engine", ENGINES), ("layout", LAYOUTS)):
         v = params.get(PARAM[key])
         if v:

@@ -385,3 +385,73 @@ def login_gate(dep: Deployment) -> None:
                      type="primary", key=f"login_{provider or ''}"):
             st.login() if provider is None else st.login(provider)
     st.stop()
+
+
+# -- why and where: hotspots, causes, episodes (issue 12) ----------------------------------------
+
+def table_pick(df, key: str, **kwargs) -> int | None:
+    """``df`` as a dataframe the user picks one row of; returns that row's position, or None.
+    Text cells show as text (st.dataframe never renders Markdown or HTML)."""
+    event = st.dataframe(df, key=key, on_select="rerun", selection_mode="single-row",
+                         hide_index=True, width="stretch", **kwargs)
+    rows = event.selection.rows if event is not None else []
+    return int(rows[0]) if rows else None
+
+
+def deck_pick(deck, key: str, layer: str, height: int = 480) -> dict | None:
+    """A pydeck map the user clicks objects of; returns the clicked object of ``layer``."""
+    event = st.pydeck_chart(deck, key=key, on_select="rerun", selection_mode="single-object",
+                            height=height)
+    objs = (event.selection.get("objects") or {}).get(layer) if event is not None else None
+    return objs[0] if objs else None
+
+
+def choice(label: str, options, key: str, *, horizontal: bool = False, **kwargs):
+    """A radio (``horizontal``) or select box of ``options``; returns the choice."""
+    if horizontal:
+        return st.radio(label, list(options), key=key, horizontal=True, **kwargs)
+    return st.selectbox(label, list(options), key=key, **kwargs)
+
+
+def episode_filters(drive_ids: list[str], tags: list[str], which_options) -> dict:
+    """The episode list's filters: drives, which episodes, minimum duration, a tag."""
+    c1, c2, c3, c4 = st.columns([2, 2, 1.4, 1.6])
+    with c1:
+        drives = st.multiselect("Drives", drive_ids, key="ep_drives", placeholder="all drives")
+    with c2:
+        which = st.radio("Episodes", list(which_options), key="ep_which", horizontal=True)
+    with c3:
+        min_s = st.number_input("At least (s)", min_value=0.0, max_value=600.0, step=0.25,
+                                key="ep_min_s")
+    with c4:
+        tag = st.selectbox("With tag", [""] + sorted(tags), key="ep_tag",
+                           format_func=lambda t: t or "any")
+    return {"drives": drives, "which": which, "min_duration_s": float(min_s), "tag": tag}
+
+
+def note_editor(key: str, note: dict | None, known_tags: list[str], *, read_only: bool):
+    """Tags and a note for episode ``key``. Returns ``(add, remove, text)`` when saved, else
+    None. Only the tags this user added or removed are applied (the store merges them with
+    what another session saved meanwhile)."""
+    current = list((note or {}).get("tags", []))
+    text = (note or {}).get("note", "")
+    suffix = data_key(key)
+    with st.form(f"note_{suffix}", border=True):
+        tags = st.multiselect("Tags", sorted(set(known_tags) | set(current)), default=current,
+                              accept_new_options=True, disabled=read_only,
+                              help="Type a new tag and press Enter")
+        new_text = st.text_area("Note", value=text, max_chars=4000, disabled=read_only)
+        saved = st.form_submit_button("Save", type="primary", disabled=read_only)
+    if not saved:
+        return None
+    add = [t for t in tags if t not in current]
+    remove = [t for t in current if t not in tags]
+    return add, remove, new_text
+
+
+def data_key(text: str) -> str:
+    """A widget key from data text (drive ids may hold anything)."""
+    import hashlib
+
+    return hashlib.sha1(str(text).encode()).hexdigest()[:12]
+

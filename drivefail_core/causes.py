@@ -235,8 +235,8 @@ def cause_sentence(table: pd.DataFrame, k: int = 3) -> str:
 
 def likely_cause(table: pd.DataFrame, conditions: pd.DataFrame, rows) -> list[tuple[str, str, float]]:
     """Per row of ``rows``: the ground-truth condition (a ``scene_*`` value) with the highest
-    lift among the frame's own values — ``(attribute, value, lift)`` — or ("", "", nan) where
-    the run has no ground truth. The hazard actually present (``scene_hazard`` other than
+    lift above 1 among the frame's own values — ``(attribute, value, lift)`` — or ("", "", nan) where
+    the run has no ground truth or none of the frame's values fails more than the base rate. The hazard actually present (``scene_hazard`` other than
     "none") is named first when the run has it."""
     rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
     gt = table[table["ground_truth"]]
@@ -252,7 +252,7 @@ def likely_cause(table: pd.DataFrame, conditions: pd.DataFrame, rows) -> list[tu
         uniq, inv = np.unique(v, return_inverse=True)
         lv = np.array([lookup.get(u, np.nan) for u in uniq], dtype=np.float64)[inv]
         values[i] = v
-        lifts[i] = np.where(np.isfinite(lv), lv, -np.inf)
+        lifts[i] = np.where(np.isfinite(lv) & (lv > 1.0), lv, -np.inf)  # above the base rate
         if a == "scene_hazard":  # a hazard present outranks any lift
             lifts[i] = np.where(~np.isin(v, ["none", "", "nan"]), np.inf, lifts[i])
     best = np.argmax(lifts, axis=0)

@@ -20,18 +20,23 @@ from .errors import BadDataError
 from .events import Segments, budget_threshold, episodes, fresh_onsets, onset_lead
 from .metrics import failure_flags
 
-__all__ = ["FailureFrames", "head_column"]
+__all__ = ["FailureFrames", "nearest_head", "head_column"]
+
+
+def nearest_head(heads: list[dict], t_a: float, t_s: float) -> dict | None:
+    """The hazard head (a ``run.json["hazard_heads"]`` entry) for [t_a, t_s]: the exact one if
+    trained, else the nearest on log-scaled axes (a head for [7°, 3 km/h] is as near to
+    [3.5°, 3] as to [14°, 3]); None without heads. The one rule (architecture.md)."""
+    if not heads:
+        return None
+    la, ls = math.log(float(t_a)), math.log(float(t_s))
+    return min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
 
 
 def head_column(heads: list[dict], threshold) -> str | None:
-    """The hazard head trained for ``threshold``, else the nearest on log-scaled axes (the
-    app's rule, architecture.md), None without heads."""
-    if not heads:
-        return None
-    th = Threshold._make(threshold)
-    la, ls = math.log(th.t_a_deg), math.log(th.t_s_kmh)
-    best = min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
-    return best["column"]
+    """The column of :func:`nearest_head` for ``threshold`` (None without heads)."""
+    head = nearest_head(heads, *Threshold._make(threshold))
+    return None if head is None else head["column"]
 
 
 @dataclass

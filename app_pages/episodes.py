@@ -1,0 +1,67 @@
+"""Episodes: every failure episode to triage — drive, start, duration, worst errors, the
+predictor's warning lead time or "missed", conditions, hotspot, likely cause — with the analyst's
+tags and notes (saved in the run folder, exported as CSV and JSON). The picked episode is in the
+URL (``ep``), so a link opens it."""
+import streamlit as st
+
+from drivefail_app import present, widgets, why
+from drivefail_core.triage import notes_json, read_notes, update_note
+
+ctx = widgets.context()
+ana, run, state = ctx.ana, ctx.run, widgets.view()
+ww = why.of(ana)
+read_only = widgets.shared()
+
+st.title("Failure episodes")
+
+
+@st.fragment
+def episodes() -> None:
+    budget = widgets.budget_slider(state, "Alarms: the predictor's top % of frames")
+    table = ww.episodes(ctx.threshold, budget)
+    notes = read_notes(run.path)
+    st.markdown(present.md(why.episode_sentence(table)))
+    tags = sorted({t for n in notes.values() for t in n["tags"]})
+    f = widgets.episode_filters(ctx.drives or ana.drive_ids, tags, why.EPISODE_FILTERS)
+    shown_eps = why.filter_episodes(table, notes, **f)
+    shown = why.episode_display(shown_eps, notes)
+    st.caption(present.md(f"{len(shown):,} of {len(table):,} episodes at {ctx.threshold.label}. "
+                          "Pick a row to tag it or open it in the explorer."))
+    pick = widgets.table_pick(shown, key="ep_table", height=360)
+    if pick is not None:
+        state.episode = str(shown["episode"].iat[pick])
+    chosen = table[table["key"] == state.episode]
+    if len(chosen):
+        e = chosen.iloc[0]
+        st.subheader(present.md(f"Episode {e['key']}"))
+        lead = f"warned {e['lead_s']:.2f} s ahead" if e["warned"] else "missed by the predictor"
+        st.markdown(present.md(
+            f"{e['drive_id']}, {e['start_s']:.2f} s, {e['duration_s']:.2f} s long; worst errors "
+            f"{e['worst_steer_err_deg']:.1f}° and {e['worst_speed_err_kmh']:.1f} km/h; {lead}. "
+            + (f"Conditions: {e['conditions']}. " if e["conditions"] else "")
+            + (f"Likely cause: {e['cause']}." if e["cause"] else "")))
+        if st.button("Open in the explorer", icon=":material/movie:", key="ep_open"):
+            widgets.open_frame(ana, int(e["row"]))
+        edit = widgets.note_editor(e["key"], notes.get(e["key"]), tags, read_only=read_only)
+        if read_only:
+            st.caption("This is a shared, read-only deployment: notes cannot be changed here.")
+        elif edit is not None:
+            add, remove, text = edit
+            update_note(run.path, e["key"], drive_id=e["drive_id"], frame=int(e["frame"]),
+                        threshold=ctx.threshold, add_tags=add, remove_tags=remove, note=text)
+            st.toast("Saved.")
+            st.rerun()
+    elif state.episode:
+        st.caption(present.md(f"No episode {state.episode} at these thresholds."))
+    name = present.safe_filename(run.run_id)
+    c1, c2, c3 = st.columns(3)
+    c1.download_button("Episodes (CSV)", why.table_csv(table, run.run_id, ctx.threshold, budget),
+                       file_name=f"episodes-{name}.csv", mime="text/csv", key="ep_csv")
+    c2.download_button("Notes (CSV)", why.notes_csv(notes),
+                       file_name=f"notes-{name}.csv", mime="text/csv", key="notes_csv")
+    c3.download_button("Notes (JSON)", notes_json(notes), file_name=f"notes-{name}.json",
+                       mime="application/json", key="notes_json")
+    widgets.sync_url()
+
+
+episodes()

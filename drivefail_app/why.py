@@ -1,0 +1,288 @@
+"""The "why and where" pages' numbers per run: hotspots, causes, episodes and notes, and the
+display tables they show. Plain Python (no Streamlit): the pages call it, tests import it.
+
+:func:`of` gives one :class:`WhyWhere` per :class:`~.analysis.RunAnalysis` (kept as long as the
+analysis is), which caches what does not depend on the thresholds (the road cells, the condition
+labels) and, per threshold and budget, the failures and the three tables (bounded caches,
+:class:`~.memo.Memo`). Rows are rows of ``ana.frames``. Every figure comes from
+``drivefail_core.hotspots`` / ``causes`` / ``triage``; this module only picks and formats.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+
+import numpy as np
+import pandas as pd
+
+from drivefail_core.causes import cause_table, condition_columns, likely_cause
+from drivefail_core.constants import HORIZON, Threshold
+from drivefail_core.failures import FailureFrames
+from drivefail_core.hotspots import road_cells, hotspot_table
+from drivefail_core.triage import episode_table
+
+from .memo import Memo
+from .present import pct
+
+CAUSE_INTERVAL_ROWS = 25       # the causes table's first rows get bootstrap intervals
+HOTSPOT_SORTS = {               # the hotspot table's orders: label -> (column, descending)
+    "failing frames": "failing_frames", "failure rate": "failure_rate",
+    "failing passes": "failing_passes", "exposure (frames)": "frames",
+    "exposure (passes)": "passes", "episodes": "episodes", "onsets warned": "warned",
+    "lift": "lift",
+}
+MAP_CELLS = 400                 # cells drawn on the hotspot map at most (the top ones)
+
+_BY_ANALYSIS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_LOCK = threading.Lock()
+
+
+def of(ana) -> "WhyWhere":
+    """The one :class:`WhyWhere` of ``ana`` (shared by every session, like ``ana``)."""
+    with _LOCK:
+        w = _BY_ANALYSIS.get(ana)
+        if w is None:
+            w = _BY_ANALYSIS[ana] = WhyWhere(ana)
+        return w
+
+
+def _key(threshold, budget) -> tuple:
+    th = Threshold._make(threshold)
+    return float(th.t_a_deg), float(th.t_s_kmh), round(float(budget), 6)
+
+
+class WhyWhere:
+    """Hotspots, causes and episodes of one run's analysis, cached per threshold and budget."""
+
+    def __init__(self, ana):
+        self.ana = ana
+        self._once = Memo(4)
+        self._ff = Memo(8)
+        self._tables = Memo(24)
+
+    @property
+    def cells(self):
+        """The road cell of every frame (H3 or the metric grid), once per run."""
+        ana = self.ana
+        lat = ana.frames["lat"] if ana.has_gps else np.full(ana.n, np.nan)
+        lon = ana.frames["lon"] if ana.has_gps else np.full(ana.n, np.nan)
+        return self._once("cells", lambda: road_cells(lat, lon))
+
+    @property
+    def conditions(self) -> pd.DataFrame:
+        """Every condition label per frame (``scene_*`` and derived), once per run."""
+        return self._once("conditions", lambda: condition_columns(self.ana.frames))
+
+    def failures(self, threshold, budget: float) -> FailureFrames:
+        th = Threshold._make(threshold)
+        col = self.ana.hazard_choice(*th).column
+        return self._ff(_key(th, budget), lambda: FailureFrames(self.ana.frames, th, col, budget))
+
+    def hotspots(self, threshold, budget: float) -> pd.DataFrame:
+        return self._tables(("hot",) + _key(threshold, budget),
+                            lambda: hotspot_table(self.failures(threshold, budget), self.cells))
+
+    def causes(self, threshold, budget: float) -> pd.DataFrame:
+        return self._tables(("why",) + _key(threshold, budget), lambda: cause_table(
+            self.failures(threshold, budget), self.conditions, intervals=CAUSE_INTERVAL_ROWS))
+
+    def episodes(self, threshold, budget: float) -> pd.DataFrame:
+        def make():
+            ff = self.failures(threshold, budget)
+            quick = self._tables(("why-quick",) + _key(threshold, budget), lambda: cause_table(
+                ff, self.conditions, intervals=False))
+            return episode_table(ff, self.conditions, self.cells,
+                                 likely_cause(quick, self.conditions, ff.start))
+        return self._tables(("eps",) + _key(threshold, budget), make)
+
+    def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float]:
+        ff = self.failures(threshold, budget)
+        quick = self._tables(("why-quick",) + _key(threshold, budget), lambda: cause_table(
+            ff, self.conditions, intervals=False))
+        return likely_cause(quick, self.conditions, [row])[0]
+
+    def cell_rows(self, cell: str) -> np.ndarray:
+        """Rows of the frames in road cell ``cell`` (empty when unknown)."""
+        cells = self.cells
+        try:
+            code = cells.ids.index(cell)
+        except ValueError:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(cells.codes == code)
+
+    def bands(self, threshold, budget: float, rows) -> tuple[np.ndarray, np.ndarray]:
+        """(failing, alarm) per row of ``rows``: the explorer's bands over its time slider."""
+        ff = self.failures(threshold, budget)
+        return ff.g[rows], ff.alarms[rows]
+
+
+# -- display -------------------------------------------------------------------------------------
+
+def interval_text(v, lo, hi, digits: int = 1) -> str:
+    """``12.3 % [10.1, 14.6]``: a rate with its 95 % interval (n/a when undefined)."""
+    if v is None or v != v:
+        return "n/a"
+    if lo != lo or hi != hi:
+        return pct(v, digits)
+    return f"{pct(v, digits)} [{100 * lo:.{digits}f}, {100 * hi:.{digits}f}]"
+
+
+def base_rate_text(table: pd.DataFrame) -> str:
+    """The base rate of a hotspot or cause table, with its Wilson interval."""
+    from drivefail_core.rates import wilson_interval
+
+    k, n = table.attrs.get("n_failing", 0), table.attrs.get("n_frames", 0)
+    lo, hi = wilson_interval(k, n)
+    return (f"base rate {interval_text(table.attrs.get('base_rate', math.nan), lo, hi)} "
+            f"({k:,} of {n:,} frames fail)")
+
+
+def hotspot_display(table: pd.DataFrame, sort: str, limit: int = 200) -> pd.DataFrame:
+    """The hotspot table for ``st.dataframe``, ordered by ``sort`` (a :data:`HOTSPOT_SORTS`
+    label), rates with their intervals as text beside the numbers."""
+    col = HOTSPOT_SORTS.get(sort, "failing_frames")
+    t = table.sort_values([col, "failing_frames", "cell"], ascending=[False, False, True],
+                          kind="stable", na_position="last").head(limit)
+    return pd.DataFrame({
+        "cell": t["cell"], "failing frames": t["failing_frames"], "frames": t["frames"],
+        "failure rate [95 %]": [interval_text(*v) for v in zip(t.failure_rate, t.rate_lo, t.rate_hi)],
+        "lift": t["lift"].round(2), "passes": t["passes"], "failing passes": t["failing_passes"],
+        "pass rate [95 %]": [interval_text(*v) for v in zip(t.pass_rate, t.pass_lo, t.pass_hi)],
+        "drives": t["drives"], "episodes": t["episodes"], "onsets": t["onsets"],
+        "warned [95 %]": [f"{w}/{o} " + interval_text(s, lo, hi, 0) if o else "no onset"
+                          for w, o, s, lo, hi in zip(t.warned, t.onsets, t.warned_share,
+                                                     t.warned_lo, t.warned_hi)],
+    }).reset_index(drop=True)
+
+
+def cause_display(table: pd.DataFrame, attribute: str | None = None, limit: int = 40) -> pd.DataFrame:
+    """The cause table for ``st.dataframe`` (one attribute's values when given)."""
+    t = table if attribute is None else table[table["attribute"] == attribute]
+    t = t.head(limit)
+    return pd.DataFrame({
+        "attribute": t["attribute"], "value": t["value"],
+        "ground truth": np.where(t["ground_truth"], "yes", "derived"),
+        "frames": t["frames"], "failing": t["failing_frames"],
+        "failure rate [95 %]": [interval_text(*v) for v in zip(t.failure_rate, t.rate_lo, t.rate_hi)],
+        "lift": t["lift"].round(2),
+        "onsets warned [95 %]": [f"{w}/{o} " + interval_text(r, lo, hi, 0) if o else "no onset"
+                                 for w, o, r, lo, hi in zip(t.warned, t.onsets, t.onset_recall,
+                                                            t.recall_lo, t.recall_hi)],
+        "reduction [95 %]": [interval_text(*v, 0) for v in zip(t.reduction, t.reduction_lo,
+                                                                t.reduction_hi)],
+    }).reset_index(drop=True)
+
+
+EPISODE_FILTERS = ("all", "missed", "warned", "tagged")
+
+
+def filter_episodes(table: pd.DataFrame, notes: dict, *, drives=(), which: str = "all",
+                    min_duration_s: float = 0.0, tag: str = "") -> pd.DataFrame:
+    """Episodes of ``drives`` (all when empty), ``which`` of :data:`EPISODE_FILTERS`, at least
+    ``min_duration_s`` long, with ``tag`` (any tag when empty and ``which`` is "tagged")."""
+    t = table
+    if drives:
+        t = t[t["drive_id"].isin(list(drives))]
+    if which == "missed":
+        t = t[~t["warned"]]
+    elif which == "warned":
+        t = t[t["warned"]]
+    if min_duration_s > 0:
+        t = t[t["duration_s"] >= min_duration_s]
+    tags = {k: v["tags"] for k, v in notes.items()}
+    if which == "tagged" or tag:
+        t = t[[bool(tags.get(k)) and (not tag or tag in tags[k]) for k in t["key"]]]
+    return t
+
+
+def episode_display(table: pd.DataFrame, notes: dict) -> pd.DataFrame:
+    """The episode table for ``st.dataframe``: lead time or "missed", tags and a note's start."""
+    return pd.DataFrame({
+        "episode": table["key"], "drive": table["drive_id"], "start (s)": table["start_s"],
+        "duration (s)": table["duration_s"],
+        "worst steering error (°)": table["worst_steer_err_deg"].round(1),
+        "worst speed error (km/h)": table["worst_speed_err_kmh"].round(1),
+        "warning": [f"{v:.2f} s ahead" if w else "missed"
+                    for w, v in zip(table["warned"], table["lead_s"])],
+        "conditions": table["conditions"], "likely cause": table["cause"],
+        "hotspot": table["cell"],
+        "tags": ["; ".join(notes.get(k, {}).get("tags", [])) for k in table["key"]],
+        "note": [notes.get(k, {}).get("note", "")[:80] for k in table["key"]],
+    }).reset_index(drop=True)
+
+
+def episode_sentence(table: pd.DataFrame) -> str:
+    """How many episodes the predictor warned of (plain text), with a Wilson interval."""
+    from drivefail_core.rates import wilson_interval
+
+    n, k = len(table), int(table["warned"].sum())
+    if not n:
+        return "No failure episode at these thresholds."
+    lo, hi = wilson_interval(k, n)
+    lead = table.loc[table["warned"], "lead_s"]
+    return (f"{n:,} failure episodes; the predictor warned of {k:,} "
+            f"({interval_text(k / n, lo, hi, 0)}) up to {HORIZON / 4:g} s ahead"
+            + (f", median lead {lead.median():.2f} s" if len(lead) else "") + ".")
+
+
+def table_csv(table: pd.DataFrame, run_id: str, threshold, budget: float) -> bytes:
+    """A hotspot, cause or episode table as CSV (numbers as fractions), each row saying which
+    run, thresholds and alarm budget it is of."""
+    from .present import _csv
+
+    th = Threshold._make(threshold)
+    out = table.copy()
+    out.insert(0, "run", run_id)
+    out.insert(1, "t_a_deg", th.t_a_deg)
+    out.insert(2, "t_s_kmh", th.t_s_kmh)
+    out.insert(3, "alarm_budget", float(budget))
+    return _csv(out)
+
+
+def notes_csv(notes: dict) -> bytes:
+    """The run's notes as CSV (:func:`drivefail_core.triage.notes_table`), formula-safe."""
+    from drivefail_core.triage import notes_table
+
+    from .present import _csv
+
+    return _csv(notes_table(notes))
+
+
+BAND_PX = (6, 6)   # heights of the alarm and failure rows of the explorer's band
+
+
+def band_image(failing: np.ndarray, alarms: np.ndarray, cursor: int | None = None,
+               width: int = 1000) -> np.ndarray:
+    """The explorer's bands under its time slider, as an RGB image ``width`` px wide: the top
+    row orange where the predictor alarms, the bottom row red where the model fails, a dark
+    tick at ``cursor`` (an index into the rows). A pixel is lit when any of its frames is."""
+    from .present import HAZARD_RGB, MC_RGB
+
+    n = len(failing)
+    img = np.full((sum(BAND_PX), width, 3), 235, dtype=np.uint8)
+    if n == 0:
+        return img
+    px = (np.arange(n) * width // n).astype(np.int64)
+    for flags, (top, bottom), rgb in ((alarms, (0, BAND_PX[0]), MC_RGB),
+                                      (failing, (BAND_PX[0], sum(BAND_PX)), HAZARD_RGB)):
+        lit = np.bincount(px[np.asarray(flags, bool)], minlength=width)[:width] > 0
+        img[top:bottom, lit] = rgb
+    if cursor is not None:
+        x = int(min(max(cursor, 0), n - 1) * width // n)
+        img[:, max(x - 1, 0):x + 2] = (20, 20, 20)
+    return img
+
+
+def band_caption(budget: float) -> str:
+    return (f"Orange: the predictor alarms (top {budget:.0%} of frames); red: the model fails; "
+            "black: this frame.")
+
+
+def cause_text(cause: tuple) -> str | None:
+    """The likely cause of a frame as a line (plain text), None without ground truth."""
+    attr, value, lv = cause
+    if not attr:
+        return None
+    return f"Likely cause (ground truth): {attr} = {value}" + (
+        f", {lv:.1f}× the base failure rate" if lv == lv else "")

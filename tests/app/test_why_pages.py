@@ -1,0 +1,146 @@
+"""AppTest: the why-and-where pages (hotspots, causes, episodes; issue 12). What they show
+reproduces from the run's files with the public API; tags survive a reload; data text is text."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from streamlit.testing.v1 import AppTest
+
+from drivefail_app import PAGE_FILES, why
+from drivefail_app.present import md, md_plain as shown
+from drivefail_core import open_run
+from drivefail_core.causes import cause_sentence, cause_table, condition_columns
+from drivefail_core.failures import FailureFrames
+from drivefail_core.hotspots import hotspot_table, road_cells
+from drivefail_core.rates import wilson_interval
+from drivefail_core.testing import write_synthetic_run
+from drivefail_core.triage import episode_table, read_notes, update_note
+
+APP = str(__import__("pathlib").Path(__file__).resolve().parents[2] / "app.py")
+HOT, WHY, EPS, EXPLORER = (PAGE_FILES[k] for k in ("hotspots", "causes", "episodes", "explorer"))
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    write_synthetic_run(root, "synthetic", n_frames=2400, n_drives=3, seed=4)
+    return root
+
+
+def app(monkeypatch, root, page=None, **params) -> AppTest:
+    monkeypatch.setenv("DRIVEFAIL_DATA_ROOT", str(root))
+    at = AppTest.from_file(APP, default_timeout=90)
+    for k, v in params.items():
+        at.query_params[k] = v
+    at.run()
+    if page:
+        at.switch_page(page).run()
+    assert not at.exception, [e.value for e in at.exception]
+    assert not at.error, [e.value for e in at.error]
+    return at
+
+
+def tags_of(at: AppTest):
+    return next(m for m in at.multiselect if m.label == "Tags")
+
+
+def test_hotspots_page_reproduces_from_the_run(monkeypatch, root):
+    run = open_run("synthetic", data_root=root)
+    ff = FailureFrames.of_run(run, (5.0, 2.0), 0.25)
+    table = hotspot_table(ff, road_cells(run.frames["lat"], run.frames["lon"]))
+    top = table.iloc[0]
+    at = app(monkeypatch, root, HOT, cell=top["cell"])
+    lo, hi = wilson_interval(int(ff.g.sum()), ff.n)
+    caption = shown(at.caption[0].value)
+    assert f"{len(table):,} road cells" in caption
+    assert f"base rate {ff.g.mean():.1%} [{100 * lo:.1f}, {100 * hi:.1f}]" in caption
+    df = at.dataframe[0].value
+    assert df["cell"].iat[0] == top["cell"] and df["failing frames"].iat[0] == top["failing_frames"]
+    line = next(shown(m.value) for m in at.markdown if m.value.startswith("Cell "))
+    assert (f"{int(top['failing_frames'])} of {int(top['frames'])} frames fail "
+            f"({top['failure_rate']:.1%} [{100 * top['rate_lo']:.1f}, {100 * top['rate_hi']:.1f}]"
+            in line)
+    # ranked by exposure instead
+    at.radio(key="hot_sort").set_value("exposure (passes)").run()
+    df = at.dataframe[0].value
+    assert list(df["passes"]) == sorted(df["passes"], reverse=True)
+    # the worst frame opens in the explorer
+    at.button(key="hot_open").click().run()
+    assert not at.exception
+    rows = np.flatnonzero(ff.error_ratio() == ff.error_ratio()[int(top["worst_row"])])
+    assert at.session_state["view"].drive == run.frames["drive_id"].iat[rows[0]]
+    assert at.session_state["view"].time_s == pytest.approx(run.frames["t"].iat[int(top["worst_row"])])
+
+
+def test_causes_page_reproduces_from_the_run(monkeypatch, root):
+    run = open_run("synthetic", data_root=root)
+    ff = FailureFrames.of_run(run, (7.0, 3.0), 0.10)
+    table = cause_table(ff, condition_columns(run.frames), intervals=False)
+    at = app(monkeypatch, root, WHY, preset="paper-7-3", budget="10")
+    assert shown(at.markdown[0].value) == cause_sentence(table)
+    df = at.dataframe[0].value
+    first = table.iloc[0]
+    assert (df["attribute"].iat[0], df["value"].iat[0]) == (first["attribute"], first["value"])
+    assert df["failure rate [95 %]"].iat[0].startswith(f"{first['failure_rate']:.1%} [")
+    at.selectbox(key="why_attr").set_value("scene_weather").run()
+    df = at.dataframe[0].value
+    assert set(df["attribute"]) == {"scene_weather"}
+    assert df["frames"].sum() == len(run.frames)
+
+
+def test_episodes_tag_survives_a_reload(monkeypatch, tmp_path):
+    drives = ["<b>x</b> [l](http://evil.invalid)", "plain"]
+    write_synthetic_run(tmp_path, "r", n_frames=1200, n_drives=2, seed=2, drive_names=drives)
+    run = open_run("r", data_root=tmp_path)
+    ff = FailureFrames.of_run(run, (5.0, 2.0), 0.25)
+    eps = episode_table(ff)
+    key = eps["key"].iat[0]
+    at = app(monkeypatch, tmp_path, EPS, ep=key)
+    assert md(f"Episode {key}") in [s.value for s in at.subheader]
+    n, k = len(eps), int(eps["warned"].sum())
+    assert shown(at.markdown[0].value).startswith(f"{n:,} failure episodes; the predictor warned of {k:,}")
+    tags_of(at).set_value(["needs data", "<i>hostile</i>"])
+    at.text_area[0].input("[a](http://evil.invalid) note")
+    next(b for b in at.button if b.label == "Save").click().run()
+    assert not at.exception, [e.value for e in at.exception]
+    notes = read_notes(run.path)
+    assert sorted(notes[key]["tags"]) == ["<i>hostile</i>", "needs data"]
+    assert notes[key]["note"] == "[a](http://evil.invalid) note"
+    # meanwhile another session adds a tag: both survive the next save of this one
+    update_note(run.path, key, drive_id=eps["drive_id"].iat[0], frame=int(eps["frame"].iat[0]),
+                add_tags=["other session"])
+    again = app(monkeypatch, tmp_path, EPS, ep=key)  # a reload: a new session on the same link
+    assert sorted(tags_of(again).value) == ["<i>hostile</i>", "needs data", "other session"]
+    df = again.dataframe[0].value
+    assert "needs data" in df.loc[df["episode"] == key, "tags"].iat[0]
+    again.selectbox(key="ep_tag").set_value("needs data").run()
+    assert list(again.dataframe[0].value["episode"]) == [key]
+
+
+def test_shared_deployment_cannot_write_notes(monkeypatch, root):
+    monkeypatch.setenv("DRIVEFAIL_SHARED", "1")
+    run = open_run("synthetic", data_root=root)
+    key = episode_table(FailureFrames.of_run(run, (5.0, 2.0)))["key"].iat[0]
+    at = app(monkeypatch, root, EPS, ep=key)
+    assert tags_of(at).disabled and at.text_area[0].disabled
+    assert not (run.path / "notes").exists()
+
+
+def test_explorer_bands_and_cause(monkeypatch, root):
+    at = app(monkeypatch, root, EXPLORER)
+    run = open_run("synthetic", data_root=root)
+    state = at.session_state["view"]
+    rows = np.flatnonzero(run.frames["drive_id"].to_numpy() == state.drive)
+    ff = FailureFrames.of_run(run, (5.0, 2.0), 0.25)
+    img = why.band_image(ff.g[rows], ff.alarms[rows])
+    assert (img[6:, :, 0] == 220).any() and (img[:6, :, 0] == 230).any()  # red and orange lit
+    assert not (img[6:, :, 0] == 220).all()
+    row = rows[np.searchsorted(run.frames["t"].to_numpy()[rows], state.time_s)]
+    table = cause_table(ff, condition_columns(run.frames), intervals=False)
+    from drivefail_core.causes import likely_cause
+    expected = why.cause_text(likely_cause(table, condition_columns(run.frames), [row])[0])
+    captions = [shown(c.value) for c in at.caption]
+    if expected is None:
+        assert not any(c.startswith("Likely cause") for c in captions)
+    else:
+        assert expected in captions
