@@ -5,6 +5,7 @@ URL (``ep``), so a link opens it."""
 import streamlit as st
 
 from drivefail_app import present, widgets, why
+from drivefail_app.clips import clip_rows, episode_clip
 from drivefail_core.triage import notes_json, read_notes, update_note
 
 ctx = widgets.context()
@@ -40,8 +41,17 @@ def episodes() -> None:
             f"{e['worst_steer_err_deg']:.1f}° and {e['worst_speed_err_kmh']:.1f} km/h; {lead}. "
             + (f"Conditions: {e['conditions']}. " if e["conditions"] else "")
             + (f"Likely cause: {e['cause']}." if e["cause"] else "")))
-        if st.button("Open in the explorer", icon=":material/movie:", key="ep_open"):
-            widgets.open_frame(ana, int(e["row"]))
+        c1, c2 = st.columns(2)
+        with c1:
+            if st.button("Open in the explorer", icon=":material/movie:", key="ep_open"):
+                widgets.open_frame(ana, int(e["row"]))
+        with c2:
+            rows = clip_rows(ana, int(e["row"]), int(e["frames"]))
+            widgets.made_download(
+                "Export as an MP4 clip (H.264)",
+                lambda: episode_clip(run, ana, rows, ana.hazard_score(*ctx.threshold)),
+                f"episode-{present.safe_filename(e['key'])}.mp4", "video/mp4",
+                key=f"clip_{widgets.data_key(e['key'])}")
         edit = widgets.note_editor(e["key"], notes.get(e["key"]), tags, read_only=read_only)
         if read_only:
             st.caption("This is a shared, read-only deployment: notes cannot be changed here.")

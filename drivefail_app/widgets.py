@@ -455,3 +455,16 @@ def data_key(text: str) -> str:
 
     return hashlib.sha1(str(text).encode()).hexdigest()[:12]
 
+
+
+def made_download(label: str, make, file_name: str, mime: str, key: str) -> None:
+    """A button that makes a file (``make()`` → bytes, e.g. an MP4 clip) on demand, then a
+    download button for it (kept for this session and ``key``)."""
+    store = f"_made_{key}"
+    if st.button(label, key=f"make_{key}"):
+        with st.spinner("Encoding …"):
+            st.session_state[store] = make()
+    data = st.session_state.get(store)
+    if data is not None:
+        st.download_button(f"Download {file_name}", data, file_name=file_name, mime=mime,
+                           key=f"dl_{key}", type="primary")

@@ -51,7 +51,15 @@ def cmd_report(args) -> int:
     from .paper import format_report
     from .runs import open_run
 
-    print(format_report(open_run(args.run, data_root=_data_root(args))))
+    run = open_run(args.run, data_root=_data_root(args))
+    if args.html:
+        from .export import write_html_report
+
+        path = write_html_report(run, args.html, threshold=(args.ta, args.ts),
+                                 budget=args.budget / 100)
+        print(f"wrote {path} (self-contained HTML)")
+        return 0
+    print(format_report(run))
     return 0
 
 
@@ -202,6 +210,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("report", help="a run's MAE and gain table next to the paper's")
     s.add_argument("run", help="run id (under the data root) or a run folder")
+    s.add_argument("--html", metavar="FILE", default=None,
+                   help="write one self-contained HTML report (map, curves, hotspots, causes, "
+                        "episodes) instead")
+    s.add_argument("--ta", type=float, default=5.0, help="--html: steering threshold (deg)")
+    s.add_argument("--ts", type=float, default=2.0, help="--html: speed threshold (km/h)")
+    s.add_argument("--budget", type=float, default=25.0, help="--html: alarms, top %% of frames")
     s.set_defaults(func=cmd_report)
 
     s = sub.add_parser("generate", help="simulate drives on OSM streets with a rendered camera")
