@@ -28,6 +28,7 @@ WHY_PAGES = [  # why and where (issue 12)
     st.Page(PAGE_FILES["hotspots"], title="Hotspots", icon=":material/location_on:"),
     st.Page(PAGE_FILES["causes"], title="Failure causes", icon=":material/psychology:"),
     st.Page(PAGE_FILES["episodes"], title="Episodes", icon=":material/list:"),
+    st.Page(PAGE_FILES["compare"], title="Compare runs", icon=":material/compare_arrows:"),
 ]
 BUILD_TITLE = "Build the demo"
 

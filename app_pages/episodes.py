@@ -6,6 +6,7 @@ import streamlit as st
 
 from drivefail_app import present, widgets, why
 from drivefail_app.clips import clip_rows, episode_clip
+from drivefail_core.export import html_report
 from drivefail_core.triage import notes_json, read_notes, update_note
 
 ctx = widgets.context()
@@ -71,6 +72,9 @@ def episodes() -> None:
                        file_name=f"notes-{name}.csv", mime="text/csv", key="notes_csv")
     c3.download_button("Notes (JSON)", notes_json(notes), file_name=f"notes-{name}.json",
                        mime="application/json", key="notes_json")
+    widgets.made_download("Make the HTML report (hotspots, causes, episodes, curves)",
+                          lambda: html_report(run, ctx.threshold, budget).encode("utf-8"),
+                          f"report-{name}.html", "text/html", key="report_html")
     widgets.sync_url()
 
 

@@ -13,6 +13,8 @@ that tests and benchmarks import directly:
 - :mod:`.memo` — the small thread-safe caches the per-run objects keep
 - :mod:`.why` — the why-and-where pages' numbers: hotspots, causes, episodes (cached per run)
 - :mod:`.hotmap` — the hotspot map's pydeck deck
+- :mod:`.comparing` — the run comparison: cached comparisons, its map, curves and tables
+- :mod:`.clips` — an episode as an MP4 clip with overlays
 - :mod:`.widgets` — Streamlit: sidebar, bound widgets, caches, URL sync
 
 ``drivefail_core`` never imports this package.
@@ -26,5 +28,6 @@ PAGE_FILES = {  # the app's pages (app.py's st.navigation), relative to app.py
     "hotspots": "app_pages/hotspots.py",
     "causes": "app_pages/causes.py",
     "episodes": "app_pages/episodes.py",
+    "compare": "app_pages/compare.py",
     "build": "app_pages/build_demo.py",
 }

@@ -49,6 +49,7 @@ class ViewState:
     layout: str = _field("layout", LAYOUTS[0])  # one map at a time: half the WebGL work of "side"
     cell: str | None = _field("cell")          # hotspots: the road cell picked (a bookmark)
     episode: str | None = _field("ep")         # episodes: the episode picked (a bookmark)
+    other: str | None = _field("vs")           # run comparison: the second run (B)
 
     @property
     def threshold(self) -> Threshold:
@@ -174,6 +175,12 @@ def parse_params(params, *, runs: list[str], drive_ids: list[str] | None = None
         else:
             notes.append(f"ignored {PARAM['drive']}={drive!r}: not a drive of this run")
     s.time_s = _number(params, "time_s", 0, 1e9, notes)
+    other = params.get(PARAM["other"])
+    if other:
+        if other in runs:
+            s.other = other
+        else:
+            notes.append(f"ignored {PARAM['other']}={other!r}: no such run under the data root")
     for key in ("cell", "episode"):  # bookmarks: any short text; an unknown one is just not found
         v = params.get(PARAM[key])
         if v:

@@ -468,3 +468,20 @@ def made_download(label: str, make, file_name: str, mime: str, key: str) -> None
     if data is not None:
         st.download_button(f"Download {file_name}", data, file_name=file_name, mime=mime,
                            key=f"dl_{key}", type="primary")
+
+
+def other_run(state: ViewState, current: str):
+    """The run comparison's second run (B), picked among the other runs; returns it opened
+    (``(run, analysis)``) or None when there is no other run that opens."""
+    root = str(data_root())
+    ids = [r[0] for r in runs_under(root) if r[1] and r[0] != current]
+    if not ids:
+        return None
+    if state.other not in ids:
+        state.other = ids[0]
+    bound(st.selectbox, "Compare with (B)", "other", options=ids)
+    try:
+        return load_run(root, state.other, _stamp(Path(root) / "runs" / state.other))
+    except DrivefailError as e:
+        st.error(md(f"Run {state.other!r} cannot be opened: {e}"))
+        return None

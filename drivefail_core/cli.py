@@ -179,7 +179,7 @@ def _evaluate_one(args, drives, splits, models, run_id) -> Path:
 def cmd_demo(args) -> int:
     from .pipeline import build_demo
 
-    build_demo(data_root=_data_root(args), force=args.force)
+    build_demo(data_root=_data_root(args), force=args.force, seed=args.seed)
     return 0
 
 
@@ -254,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("demo", help="generate the embedded dataset, train, evaluate: run `demo`")
     s.add_argument("--force", action="store_true", help="rebuild even if the demo run exists")
+    s.add_argument("--seed", type=int, default=0,
+                   help="train a variant with this seed on the same drives: run demo-s<N> "
+                        "(compare it with demo in the app)")
     s.set_defaults(func=cmd_demo)
     return p
 

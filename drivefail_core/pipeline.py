@@ -192,14 +192,22 @@ def _models(folder: Path, ds: dict, force: bool, seed: int, st: _Stages) -> str:
     return stamp
 
 
-def _current_run(data_root: Path):
+def variant_names(seed: int = 0) -> tuple[str, str]:
+    """(run id, models folder) of the demo trained with ``seed``: ``demo`` and ``demo-models``
+    for seed 0, ``demo-s<seed>`` and ``demo-models-s<seed>`` otherwise — a second variant on the
+    same drives, for the app's run comparison."""
+    return (RUN_ID, "demo-models") if int(seed) == 0 else (f"{RUN_ID}-s{int(seed)}",
+                                                           f"demo-models-s{int(seed)}")
+
+
+def _current_run(data_root: Path, run_id: str = RUN_ID):
     """The demo run, or None when it is missing or partial (then it is evaluated again)."""
     from .runs import open_run
 
-    if not (data_root / "runs" / RUN_ID).exists():  # not yet written: nothing is wrong
+    if not (data_root / "runs" / run_id).exists():  # not yet written: nothing is wrong
         return None
     try:
-        return open_run(RUN_ID, data_root=data_root)
+        return open_run(run_id, data_root=data_root)
     except (NotFoundError, IncompleteError):
         return None
     except DrivefailError as e:
@@ -209,7 +217,8 @@ def _current_run(data_root: Path):
 def build_demo(data_root="data", force: bool = False, progress: Progress | None = None, *,
                seed: int = 0, verbose: bool = True) -> Path:
     """Generate ``<data_root>/demo-dataset/``, train into ``<data_root>/demo-models/``, evaluate
-    into run ``demo`` (``<data_root>/runs/demo/``); return the run folder.
+    into run ``demo`` (``<data_root>/runs/demo/``); return the run folder. A ``seed`` other than
+    0 trains and evaluates a variant on the same dataset (:func:`variant_names`).
 
     ``progress(stage_label, fraction)`` is called with the overall fraction done (0–1).
     Steps whose outputs are complete and current are skipped; ``force`` rebuilds all of them.
@@ -224,18 +233,19 @@ def build_demo(data_root="data", force: bool = False, progress: Progress | None 
         st.say(f"note: the CPUs are busy (load average {load:.1f} on {cores} cores): "
                "the demo will take longer than on an idle machine")
     ds = _dataset(data_root / "demo-dataset", force, st)
-    models_stamp = _models(data_root / "demo-models", ds, force, seed, st)
-    run = None if force else _current_run(data_root)
+    run_id, models = variant_names(seed)
+    models_stamp = _models(data_root / models, ds, force, seed, st)
+    run = None if force else _current_run(data_root, run_id)
     if run is not None and run.meta.get("config", {}).get("demo_stamp") == models_stamp:
         st.say(f"run: {run.path} is current, skipped")
         st("evaluate", "run ready", 1.0)
         return Path(run.path)
     st.say(f"evaluating on Dataset 3 ({DEMO_MC_PASSES} MC-dropout passes)")
-    path = evaluate(ds["drives"], ds["splits"], data_root / "demo-models", data_root,
-                    run_id=RUN_ID, source="demo", mc_passes=DEMO_MC_PASSES,
+    path = evaluate(ds["drives"], ds["splits"], data_root / models, data_root,
+                    run_id=run_id, source="demo", mc_passes=DEMO_MC_PASSES,
                     config_extra={"demo_stamp": models_stamp, "demo_dataset": DEMO_DATASET},
                     progress=lambda lab, f: st("evaluate", f"evaluating: {lab}", f))
     # the decoded-frame cache (~220 MB) only speeds up training and evaluation: free the disk
-    shutil.rmtree(data_root / "demo-models" / "cache", ignore_errors=True)
-    st.say(f"run written: {path}  (see it: `drivefail report demo`, `streamlit run app.py`)")
+    shutil.rmtree(data_root / models / "cache", ignore_errors=True)
+    st.say(f"run written: {path}  (see it: `drivefail report {run_id}`, `streamlit run app.py`)")
     return path

@@ -144,3 +144,26 @@ def test_explorer_bands_and_cause(monkeypatch, root):
         assert not any(c.startswith("Likely cause") for c in captions)
     else:
         assert expected in captions
+
+
+def test_compare_page_reproduces_from_the_runs(monkeypatch, tmp_path):
+    from drivefail_app.comparing import counts_text
+    from drivefail_core.compare import RunComparison
+
+    write_synthetic_run(tmp_path, "a", n_frames=1600, n_drives=2, seed=1)
+    write_synthetic_run(tmp_path, "b", n_frames=1600, n_drives=2, seed=2)
+    at = app(monkeypatch, tmp_path, PAGE_FILES["compare"], run="a", vs="b")
+    c = RunComparison(open_run("a", data_root=tmp_path), open_run("b", data_root=tmp_path),
+                      (5.0, 2.0), 0.25)
+    assert shown(at.markdown[0].value) == counts_text(c.counts())
+    t = c.delta_table()
+    df = at.dataframe[0].value
+    assert df["A: a"].iat[0] == f"{t['a'].iat[0]:.1%}" and df["B: b"].iat[0] == f"{t['b'].iat[0]:.1%}"
+    assert df["B − A [95 %]"].iat[0].startswith(f"{100 * t['delta'].iat[0]:+.1f} pp [")
+    alone = app(monkeypatch, tmp_path / "none", None)  # no runs at all: nothing to compare
+    assert not alone.exception
+
+
+def test_compare_page_without_a_second_run(monkeypatch, root):
+    at = app(monkeypatch, root, PAGE_FILES["compare"])
+    assert "no other run" in at.info[0].value

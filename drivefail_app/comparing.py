@@ -1,0 +1,100 @@
+"""The run comparison page's view logic: a cached :class:`~drivefail_core.compare.RunComparison`
+per pair of runs, threshold and budget, its map (fixed / new / kept failing frames, pydeck,
+offline), its overlaid reduction curves (plotly) and its display tables."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import plotly.graph_objects as go
+import pydeck as pdk
+
+from drivefail_core.compare import FIXED, KEPT, NEW, RunComparison
+
+from .memo import Memo
+from .present import HAZARD_RGB, MC_RGB, ROAD_RGBA, SAFE_RGB, css
+
+CATEGORY = {FIXED: ("fixed", SAFE_RGB), NEW: ("new", HAZARD_RGB), KEPT: ("kept", MC_RGB)}
+MAP_POINTS = 8000
+CURVE_BUDGETS = np.linspace(0, 1, 51)
+_CACHE = Memo(6)
+
+
+def comparison(a, b, threshold, budget: float) -> tuple[RunComparison, pd.DataFrame]:
+    """The comparison of runs ``a`` and ``b`` and its delta table (cached: one per pair of run
+    versions, threshold and budget)."""
+    def stamp(run):
+        try:
+            return (str(run.path), (run.path / "run.json").stat().st_mtime_ns)
+        except OSError:
+            return (str(run.path), 0)
+    key = (stamp(a), stamp(b), tuple(float(v) for v in threshold), round(float(budget), 6))
+
+    def make():
+        c = RunComparison(a, b, threshold, budget)
+        return c, c.delta_table()
+    return _CACHE(key, make)
+
+
+def map_points(c: RunComparison, limit: int = MAP_POINTS) -> pd.DataFrame:
+    """Failing frames of either run with their category (every ``k``-th beyond ``limit``)."""
+    rows = np.flatnonzero(c.category != 0)
+    rows = rows[np.isfinite(c.frames["lat"].to_numpy()[rows])] if "lat" in c.frames else rows[:0]
+    if len(rows) > limit:
+        rows = rows[:: int(np.ceil(len(rows) / limit))]
+    cat = c.category[rows]
+    return pd.DataFrame({"lon": c.frames["lon"].to_numpy()[rows], "lat": c.frames["lat"].to_numpy()[rows],
+                         "what": [CATEGORY[k][0] for k in cat],
+                         "colour": [list(CATEGORY[k][1]) for k in cat]})
+
+
+def compare_deck(c: RunComparison, roads, centre) -> pdk.Deck:
+    pts = map_points(c)
+    lat, lon, zoom = centre
+    return pdk.Deck(layers=[
+        pdk.Layer("PathLayer", id="roads", data=[{"path": p.tolist()} for p in roads],
+                  get_path="path", get_color=list(ROAD_RGBA), get_width=2, width_min_pixels=1,
+                  width_units=pdk.types.String("pixels")),
+        pdk.Layer("ScatterplotLayer", id="changes", data=pts, get_position=["lon", "lat"],
+                  get_fill_color="colour", get_radius=3, radius_units=pdk.types.String("pixels"),
+                  pickable=True)],
+        map_provider=None, initial_view_state=pdk.ViewState(latitude=lat, longitude=lon, zoom=zoom),
+        tooltip={"html": "{what}"})
+
+
+def curves_figure(c: RunComparison, names: tuple[str, str]) -> go.Figure:
+    """Both runs' reduction curves (learned solid, MC dropout dotted; A grey-blue, B red)."""
+    fig = go.Figure()
+    colours = {"a": css((40, 110, 230)), "b": css(HAZARD_RGB)}
+    for key, r in c.curves(CURVE_BUDGETS).items():
+        run, method = key.split(" ", 1)
+        fig.add_trace(go.Scatter(x=CURVE_BUDGETS * 100, y=np.asarray(r) * 100, mode="lines",
+                                 name=f"{names[run == 'b']} · {method}",
+                                 line=dict(color=colours[run], dash="solid" if method == "learned" else "dot")))
+    fig.add_trace(go.Scatter(x=[0, 100], y=[0, 100], mode="lines", name="regular interval",
+                             line=dict(color="grey", dash="dash")))
+    fig.update_layout(height=360, margin=dict(l=10, r=10, t=30, b=10),
+                      xaxis_title="manual driving (% of frames)", yaxis_title="failures removed (%)",
+                      legend=dict(orientation="h"))
+    return fig
+
+
+def delta_display(table: pd.DataFrame, names: tuple[str, str]) -> pd.DataFrame:
+    """The delta table with percentages and B − A [95 % bootstrap over drives] as text (the
+    run names are headers: st.dataframe shows them as text)."""
+    def p(v):
+        return "n/a" if v != v else f"{v:.1%}"
+    return pd.DataFrame({
+        "figure": table["figure"], names[0]: [p(v) for v in table["a"]],
+        names[1]: [p(v) for v in table["b"]],
+        "B − A [95 %]": ["n/a" if d != d else f"{100 * d:+.1f} pp [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+                         for d, lo, hi in zip(table["delta"], table["delta_lo"], table["delta_hi"])],
+    })
+
+
+def counts_text(counts: dict) -> str:
+    """Plain text: what B fixed, kept and added against A."""
+    return (f"On {counts['frames']:,} common frames: A fails on {counts['failing_a']:,}, B on "
+            f"{counts['failing_b']:,}. B fixed {counts['fixed']:,} failing frames "
+            f"({counts['episodes_fixed']:,} of A's {counts['episodes_a']:,} episodes entirely), kept "
+            f"{counts['kept']:,}, and added {counts['new']:,} ({counts['episodes_new']:,} of its "
+            f"{counts['episodes_b']:,} episodes are new).")
