@@ -237,7 +237,7 @@ def likely_cause(table: pd.DataFrame, conditions: pd.DataFrame, rows) -> list[tu
     """Per row of ``rows``: the ground-truth condition (a ``scene_*`` value) with the highest
     lift above 1 among the frame's own values — ``(attribute, value, lift)`` — or ("", "", nan) where
     the run has no ground truth or none of the frame's values fails more than the base rate. The hazard actually present (``scene_hazard`` other than
-    "none") is named first when the run has it."""
+    "none") is named first when it fails above the base rate."""
     rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
     gt = table[table["ground_truth"]]
     attrs = [c for c in conditions.columns if c.startswith("scene_") and c in set(gt["attribute"])]
@@ -253,8 +253,9 @@ def likely_cause(table: pd.DataFrame, conditions: pd.DataFrame, rows) -> list[tu
         lv = np.array([lookup.get(u, np.nan) for u in uniq], dtype=np.float64)[inv]
         values[i] = v
         lifts[i] = np.where(np.isfinite(lv) & (lv > 1.0), lv, -np.inf)  # above the base rate
-        if a == "scene_hazard":  # a hazard present outranks any lift
-            lifts[i] = np.where(~np.isin(v, ["none", "", "nan"]), np.inf, lifts[i])
+        if a == "scene_hazard":  # a hazard present (that fails above the base rate) comes first
+            lifts[i] = np.where(~np.isin(v, ["none", "", "nan"]) & np.isfinite(lifts[i]),
+                                np.inf, lifts[i])
     best = np.argmax(lifts, axis=0)
     out = []
     for j, b in enumerate(best):

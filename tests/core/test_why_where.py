@@ -125,12 +125,20 @@ def test_causes_brute_force(frames, ff):
     for r in top.itertuples():
         assert r.rate_lo > base and r.attribute != "drive"
         assert f"{r.attribute} = {r.value}" in sentence and f"{r.failure_rate:.1%}" in sentence
-    causes = likely_cause(table, cond, [0, 10, 4000])
-    for (a, v, lv), row in zip(causes, [0, 10, 4000]):
+    picks = [0, 10, 1500, 3000, 4000, 5999]
+    causes = likely_cause(table, cond, picks)
+    named = 0
+    for (a, v, lv), row in zip(causes, picks):
+        lifts = [table[(table.attribute == c) & (table.value == str(cond[c].iat[row]))].lift.iat[0]
+                 for c in cond if c.startswith("scene_")]
+        above = [x for x in lifts if x > 1]
+        if not above:
+            assert (a, v) == ("", "") and np.isnan(lv)
+            continue
+        named += 1
         assert a.startswith("scene_") and str(cond[a].iat[row]) == v
-        best = max(table[(table.attribute == c) & (table.value == str(cond[c].iat[row]))].lift.iat[0]
-                   for c in cond if c.startswith("scene_"))
-        assert lv == pytest.approx(best)
+        assert lv == pytest.approx(max(above))
+    assert named
 
 
 def test_derived_without_scenes():
