@@ -178,9 +178,12 @@ def html_report(run, threshold=PAPER_THRESHOLDS[0], budget: float = ALARM_BUDGET
                 ("attribute", "value"))]
     worst = eps.assign(_w=np.maximum(eps["worst_steer_err_deg"] / th.t_a_deg,
                                      eps["worst_speed_err_kmh"] / th.t_s_kmh) * eps["frames"])
-    worst = worst.sort_values("_w", ascending=False, kind="stable").head(n_episodes)
+    worst = worst.sort_values("_w", ascending=False, kind="stable")
+    tagged = worst["key"].isin([k for k, n in notes.items() if n["tags"] or n["note"].strip()])
+    worst = worst[tagged | (np.arange(len(worst)) < n_episodes)]
     out += [f"<h2>Episodes</h2><p>{len(eps):,} failure episodes, {int(eps['warned'].sum()):,} "
-            f"warned up to 2 s ahead. The {len(worst)} largest (error ÷ threshold × length):</p>",
+            f"warned up to 2 s ahead. The {n_episodes} largest (error ÷ threshold × length) and "
+            f"every one with a tag or note ({int(tagged.sum())}):</p>",
             _table(pd.DataFrame({
                 "episode": worst["key"], "drive": worst["drive_id"], "start (s)": worst["start_s"].round(2),
                 "duration (s)": worst["duration_s"], "worst steering (°)": worst["worst_steer_err_deg"].round(1),
