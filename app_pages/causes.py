@@ -16,18 +16,21 @@ st.title("Failure causes")
 @st.fragment
 def causes() -> None:
     budget = widgets.budget_slider(state, "Alarms and handover: the predictor's top % of frames")
+    attrs = ["every attribute"] + sorted(ww.encoded.attributes)
+    attribute = widgets.choice("Attribute", attrs, key="why_attr")
+    picked = None if attribute == attrs[0] else attribute
     with st.spinner("Scoring every condition …"):
-        table = ww.causes(ctx.threshold, budget)
+        table = ww.causes(ctx.threshold, budget, picked)
     st.markdown(present.md(cause_sentence(table)))
     st.caption(present.md(
         f"{ctx.threshold.label}, {why.base_rate_text(table)}. Failure rate: Wilson 95 %. "
         f"Onsets warned (an alarm in the 2 s before a fresh onset) and reduction (failing frames "
         f"among the value's own top {budget:.0%} by the predictor): 95 % bootstrap over drives, "
-        f"for the first {table.attrs.get('intervals_rows', 0)} rows. Ground truth: the "
+        f"for the first {why.CAUSE_INTERVAL_ROWS} rows and every value of the attribute picked "
+        f"(reductions for the first {why.CAUSE_REDUCTION_ROWS}; n/a: not computed or no failure). "
+        "Ground truth: the "
         "simulator's scene columns; derived: from the signals and GPS of any run."))
-    attrs = ["every attribute"] + sorted(table["attribute"].unique())
-    attribute = widgets.choice("Attribute", attrs, key="why_attr")
-    shown = why.cause_display(table, None if attribute == attrs[0] else attribute)
+    shown = why.cause_display(table, picked)
     st.dataframe(shown, hide_index=True, width="stretch", height=460)
     st.download_button("Download the causes table (CSV)",
                        why.table_csv(table, ctx.run.run_id, ctx.threshold, budget),

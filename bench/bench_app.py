@@ -12,6 +12,8 @@
    first (cold caches) and after a threshold move.
 4. Chromium (Playwright, /usr/bin/chromium): time from navigation to the map page's script
    finished and its map canvas drawn. Goal: ≤ 5 s.
+5. The why-and-where pages (hotspots, causes, episodes, the explorer's bands): per-run work
+   once, then each interaction at a threshold and budget not seen before.
 
     nice python bench/bench_app.py [--frames 1000000] [--repeats 5] [--no-browser]
 """
@@ -152,11 +154,67 @@ def main() -> int:
     print(f"  {'baseline: same curves, public API, one sort per call':<52} {ms(base)}"
           f"   (cached/baseline = {cached / base:.2f})")
 
+    why_where(ana, thresholds, args.repeats)
     if not args.no_apptest:
         apptest(root, run_id, args.repeats)
     if not args.no_browser:
         browser_load(root, run_id)
     return 0
+
+
+def why_where(ana, thresholds, repeats: int) -> None:
+    """The why-and-where pages (issue 12): per-run work once, then what each interaction
+    computes. Every interaction is at a threshold or budget not seen before (caches cold for it),
+    except the episode filter, which re-reads a cached table."""
+    from drivefail_app import why
+    from drivefail_core.triage import read_notes
+
+    ww = why.of(ana)
+    t0 = time.perf_counter()
+    ww.cells
+    t_cells = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ww.conditions
+    t_cond = time.perf_counter() - t0
+    print(f"\nwhy and where, per run once: road cells {ms(t_cells)}; condition labels {ms(t_cond)}")
+    budgets = iter(np.tile(np.linspace(0.05, 0.95, 91), 1000))
+    state = {"i": 0}
+
+    def fresh():
+        state["i"] += 1
+        return thresholds[state["i"] % len(thresholds)], round(float(next(budgets)), 4)
+
+    def hotspots_move():
+        th, b = fresh()
+        why.hotspot_display(ww.hotspots(th, b), "failing frames")
+
+    def causes_move():
+        th, b = fresh()
+        why.cause_display(ww.causes(th, b))
+
+    def episodes_move():
+        th, b = fresh()
+        why.episode_display(ww.episodes(th, b), {})
+
+    eps = ww.episodes(thresholds[0], 0.25)
+
+    def episodes_filter():
+        notes = read_notes(Path(tempfile.gettempdir()))  # no notes folder: the empty case
+        why.episode_display(why.filter_episodes(eps, notes, which="missed", min_duration_s=0.5),
+                            notes)
+
+    def explorer_bands():
+        rows = ana.drive_rows(ana.drive_ids[0])
+        why.band_image(*ww.bands(thresholds[0], 0.25, rows), cursor=10)
+        ww.likely_cause(thresholds[0], 0.25, int(rows[10]))
+
+    print(f"why and where per interaction (median of {repeats}), goal <= 300 ms:")
+    for name, fn in (("hotspots: threshold or budget move", hotspots_move),
+                     ("causes: threshold or budget move (25 rows of intervals)", causes_move),
+                     ("episodes: threshold or budget move", episodes_move),
+                     ("episodes: a filter change", episodes_filter),
+                     ("explorer: bands + likely cause", explorer_bands)):
+        print(f"  {name:<52} {ms(timed(fn, repeats))}")
 
 
 def apptest(root: Path, run_id: str, repeats: int) -> None:
@@ -173,7 +231,8 @@ def apptest(root: Path, run_id: str, repeats: int) -> None:
     t0 = time.perf_counter()
     at.run()
     print(f"  {'first load (cold caches), overview':<52} {ms(time.perf_counter() - t0)}")
-    for page in (PAGE_FILES[k] for k in ("map", "budget", "explorer", "overview")):
+    for page in (PAGE_FILES[k] for k in ("map", "budget", "explorer", "overview", "hotspots",
+                                         "causes", "episodes")):
         at.switch_page(page)
         t0 = time.perf_counter()
         at.run()

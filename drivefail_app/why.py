@@ -16,8 +16,9 @@ import weakref
 import numpy as np
 import pandas as pd
 
-from drivefail_core.causes import cause_table, condition_columns, likely_cause
+from drivefail_core.causes import EncodedConditions, cause_table, condition_columns, likely_cause
 from drivefail_core.constants import HORIZON, Threshold
+from drivefail_core.events import Segments
 from drivefail_core.failures import FailureFrames
 from drivefail_core.hotspots import road_cells, hotspot_table
 from drivefail_core.triage import episode_table
@@ -25,7 +26,8 @@ from drivefail_core.triage import episode_table
 from .memo import Memo
 from .present import pct
 
-CAUSE_INTERVAL_ROWS = 25       # the causes table's first rows get bootstrap intervals
+CAUSE_INTERVAL_ROWS = 10       # the causes table's first rows get bootstrap intervals (and
+CAUSE_REDUCTION_ROWS = 40      # reductions), besides every row of the attribute picked
 HOTSPOT_SORTS = {               # the hotspot table's orders: label -> (column, descending)
     "failing frames": "failing_frames", "failure rate": "failure_rate",
     "failing passes": "failing_passes", "exposure (frames)": "frames",
@@ -74,33 +76,48 @@ class WhyWhere:
         """Every condition label per frame (``scene_*`` and derived), once per run."""
         return self._once("conditions", lambda: condition_columns(self.ana.frames))
 
+    @property
+    def encoded(self) -> EncodedConditions:
+        return self._once("encoded", lambda: EncodedConditions(self.conditions))
+
+    @property
+    def segments(self) -> Segments:
+        return self._once("segments", lambda: Segments(self.ana.drive_codes, self.ana.n))
+
     def failures(self, threshold, budget: float) -> FailureFrames:
         th = Threshold._make(threshold)
         col = self.ana.hazard_choice(*th).column
-        return self._ff(_key(th, budget), lambda: FailureFrames(self.ana.frames, th, col, budget))
+        return self._ff(_key(th, budget), lambda: FailureFrames(
+            self.ana.frames, th, col, budget, segments=self.segments,
+            ranking=None if col is None else self.ana.ranking(col)))
+
+    def _quick_causes(self, threshold, budget: float) -> pd.DataFrame:
+        """Rates and lift only (no reduction, no interval): what likely causes need."""
+        return self._tables(("why-quick",) + _key(threshold, budget), lambda: cause_table(
+            self.failures(threshold, budget), self.encoded, reductions=False, intervals=False))
 
     def hotspots(self, threshold, budget: float) -> pd.DataFrame:
         return self._tables(("hot",) + _key(threshold, budget),
                             lambda: hotspot_table(self.failures(threshold, budget), self.cells))
 
-    def causes(self, threshold, budget: float) -> pd.DataFrame:
-        return self._tables(("why",) + _key(threshold, budget), lambda: cause_table(
-            self.failures(threshold, budget), self.conditions, intervals=CAUSE_INTERVAL_ROWS))
+    def causes(self, threshold, budget: float, attribute: str | None = None) -> pd.DataFrame:
+        """The cause table: reductions for the first :data:`CAUSE_REDUCTION_ROWS` rows,
+        bootstrap intervals for the first :data:`CAUSE_INTERVAL_ROWS`, both for every value
+        of ``attribute``."""
+        extra = [attribute] if attribute else []
+        return self._tables(("why", attribute) + _key(threshold, budget), lambda: cause_table(
+            self.failures(threshold, budget), self.encoded,
+            reductions=(CAUSE_REDUCTION_ROWS, extra), intervals=(CAUSE_INTERVAL_ROWS, extra)))
 
     def episodes(self, threshold, budget: float) -> pd.DataFrame:
         def make():
             ff = self.failures(threshold, budget)
-            quick = self._tables(("why-quick",) + _key(threshold, budget), lambda: cause_table(
-                ff, self.conditions, intervals=False))
-            return episode_table(ff, self.conditions, self.cells,
-                                 likely_cause(quick, self.conditions, ff.start))
+            return episode_table(ff, self.conditions, self.cells, likely_cause(
+                self._quick_causes(threshold, budget), self.conditions, ff.start))
         return self._tables(("eps",) + _key(threshold, budget), make)
 
     def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float]:
-        ff = self.failures(threshold, budget)
-        quick = self._tables(("why-quick",) + _key(threshold, budget), lambda: cause_table(
-            ff, self.conditions, intervals=False))
-        return likely_cause(quick, self.conditions, [row])[0]
+        return likely_cause(self._quick_causes(threshold, budget), self.conditions, [row])[0]
 
     def cell_rows(self, cell: str) -> np.ndarray:
         """Rows of the frames in road cell ``cell`` (empty when unknown)."""

@@ -143,67 +143,104 @@ CAUSE_COLUMNS = (
     "reduction", "reduction_lo", "reduction_hi")
 
 
-def cause_table(ff: FailureFrames, conditions: pd.DataFrame, *, intervals: bool | int = True,
+class EncodedConditions:
+    """:func:`condition_columns` as codes, once per run: per attribute its values (text), each
+    frame's value code, and the frames grouped by value (what every threshold reuses)."""
+
+    def __init__(self, conditions: pd.DataFrame):
+        self.n = len(conditions)
+        self.attributes = list(conditions.columns)
+        self.values, self.codes, self.members = {}, {}, {}
+        for attr in self.attributes:
+            codes, values = pd.factorize(pd.Series(conditions[attr].to_numpy(dtype=object)).astype(str),
+                                         sort=True)
+            self.values[attr] = np.asarray(values, dtype=object)
+            self.codes[attr] = codes.astype(np.int64)
+            order = np.argsort(codes, kind="stable")
+            bounds = np.concatenate(([0], np.cumsum(np.bincount(codes, minlength=len(values)))))
+            self.members[attr] = (order, bounds)
+
+    def rows(self, attr: str, j: int) -> np.ndarray:
+        order, bounds = self.members[attr]
+        return order[bounds[j]:bounds[j + 1]]
+
+
+def _pick(spec, table: pd.DataFrame) -> np.ndarray:
+    """Rows of ``table`` a ``reductions`` / ``intervals`` spec asks for: True all, False none,
+    a number k the first k, attribute names (a list) their rows, or a tuple of those (union)."""
+    if isinstance(spec, tuple):
+        out = np.zeros(len(table), dtype=bool)
+        for part in spec:
+            out |= _pick(part, table)
+        return out
+    if spec is True:
+        return np.ones(len(table), dtype=bool)
+    if spec is False or spec is None:
+        return np.zeros(len(table), dtype=bool)
+    if isinstance(spec, (int, np.integer)):
+        return np.arange(len(table)) < int(spec)
+    return table["attribute"].isin(list(spec)).to_numpy()
+
+
+def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=True,
                 n_boot: int = N_BOOT, lead_frames: int = HORIZON) -> pd.DataFrame:
     """One row per (attribute, value) (columns :data:`CAUSE_COLUMNS`), highest lift first.
 
+    ``conditions``: :func:`condition_columns`' table, or its :class:`EncodedConditions`.
     ``reduction`` is of the value's own frames at ``ff.budget`` (NaN without a hazard head or a
-    failing frame). ``intervals``: True fills the bootstrap columns of every row, a number k
-    those of the first k rows (the rest NaN), False none (fast).
-    ``attrs["base_rate"]``: the failure rate of all frames."""
-    rows, members = [], []
+    failing frame). Which rows get a reduction and which bootstrap intervals: ``reductions`` and
+    ``intervals``, each True (all), False (none), a number k (the first k), attribute names, or
+    a tuple of these; the other rows are NaN there (each costs a sort of the value's frames, an
+    interval a bootstrap). ``attrs["base_rate"]``: the failure rate of all frames."""
+    enc = conditions if isinstance(conditions, EncodedConditions) else EncodedConditions(conditions)
     g, onsets = ff.g, ff.onsets
     onset_rows = np.flatnonzero(onsets)
     warned = ff.warned(lead_frames)
     base = float(g.mean()) if ff.n else math.nan
-    for attr in conditions.columns:
-        labels = conditions[attr].to_numpy(dtype=object).astype(str)
-        values, inv = np.unique(labels, return_inverse=True)
-        n_v = np.bincount(inv, minlength=len(values))
-        k_v = np.bincount(inv, weights=g, minlength=len(values)).astype(np.int64)
+    parts = []
+    for attr in enc.attributes:
+        values, inv = enc.values[attr], enc.codes[attr]
+        m = len(values)
+        n_v = np.bincount(inv, minlength=m)
+        k_v = np.bincount(inv, weights=g, minlength=m).astype(np.int64)
         on_inv = inv[onset_rows]
-        on_v = np.bincount(on_inv, minlength=len(values))
-        w_v = np.bincount(on_inv, weights=warned, minlength=len(values)).astype(np.int64)
-        order = np.argsort(inv, kind="stable")
-        bounds = np.concatenate(([0], np.cumsum(n_v)))
-        for j, value in enumerate(values):
-            if value == "":
-                continue
-            sel = order[bounds[j]:bounds[j + 1]]
-            red = math.nan
-            if ff.score is not None and k_v[j] > 0:
-                red = float(failure_reduction(ff.score[sel], g[sel], ff.budget))
-            members.append(sel)
-            rows.append((attr, value, attr.startswith("scene_"), int(n_v[j]), n_v[j] / ff.n,
-                         int(k_v[j]), k_v[j] / n_v[j], int(on_v[j]), int(w_v[j]),
-                         w_v[j] / on_v[j] if on_v[j] and ff.score is not None else math.nan,
-                         red, len(members) - 1))
-    t = pd.DataFrame(rows, columns=["attribute", "value", "ground_truth", "frames", "share",
-                                    "failing_frames", "failure_rate", "onsets", "warned",
-                                    "onset_recall", "reduction", "_member"])
+        on_v = np.bincount(on_inv, minlength=m)
+        w_v = np.bincount(on_inv, weights=warned, minlength=m).astype(np.int64)
+        parts.append(pd.DataFrame({
+            "attribute": attr, "value": values, "ground_truth": attr.startswith("scene_"),
+            "frames": n_v, "share": n_v / max(ff.n, 1), "failing_frames": k_v,
+            "failure_rate": k_v / np.maximum(n_v, 1), "onsets": on_v, "warned": w_v,
+            "onset_recall": np.where((on_v > 0) & (ff.score is not None), w_v / np.maximum(on_v, 1),
+                                     np.nan),
+            "_j": np.arange(m)}))
+    t = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["attribute", "value", "_j"])
+    t = t[t["value"] != ""]
     lo, hi = wilson_interval(t["failing_frames"].to_numpy(), t["frames"].to_numpy())
     t["rate_lo"], t["rate_hi"] = lo, hi
     t["lift"] = lift(t["failure_rate"].to_numpy(), base)
     t = t.sort_values(["lift", "failing_frames"], ascending=[False, False],
                       kind="stable").reset_index(drop=True)
-    for c in ("recall_lo", "recall_hi", "reduction_lo", "reduction_hi"):
+    for c in ("reduction", "recall_lo", "recall_hi", "reduction_lo", "reduction_hi"):
         t[c] = math.nan
-    k = len(t) if intervals is True else int(intervals or 0)
     if ff.score is not None:
-        for i in range(min(k, len(t))):
-            sel = members[int(t.at[i, "_member"])]
-            mask = np.zeros(ff.n, dtype=bool)
-            mask[sel] = True
+        want_red = _pick(reductions, t)
+        want_iv = _pick(intervals, t)
+        for i in np.flatnonzero(want_red | want_iv):
+            sel = enc.rows(t.at[i, "attribute"], int(t.at[i, "_j"]))
             if t.at[i, "failing_frames"] > 0:
-                lo, hi = reduction_interval(ff.score[sel], g[sel], ff.seg.code[sel], [ff.budget],
-                                            n_boot=n_boot)
-                t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
-            if t.at[i, "onsets"] > 0:
+                t.at[i, "reduction"] = float(failure_reduction(ff.score[sel], g[sel], ff.budget))
+                if want_iv[i]:
+                    lo, hi = reduction_interval(ff.score[sel], g[sel], ff.seg.code[sel],
+                                                [ff.budget], n_boot=n_boot)
+                    t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
+            if want_iv[i] and t.at[i, "onsets"] > 0:
+                mask = np.zeros(ff.n, dtype=bool)
+                mask[sel] = True
                 t.at[i, "recall_lo"], t.at[i, "recall_hi"] = onset_recall_interval(
                     ff.alarms, onsets & mask, ff.seg, lead_frames, n_boot=n_boot)
     t = t[list(CAUSE_COLUMNS)]
     t.attrs.update(base_rate=base, n_frames=ff.n, n_failing=int(g.sum()), budget=ff.budget,
-                   column=ff.column, intervals_rows=min(k, len(t)))
+                   column=ff.column)
     return t
 
 

@@ -137,7 +137,7 @@ def html_report(run, threshold=PAPER_THRESHOLDS[0], budget: float = ALARM_BUDGET
     ff = FailureFrames.of_run(run, th, budget)
     cells = road_cells(frames["lat"], frames["lon"]) if "lat" in frames else None
     conditions = condition_columns(frames)
-    causes = cause_table(ff, conditions, intervals=n_top)
+    causes = cause_table(ff, conditions, reductions=n_top, intervals=n_top)
     hot = hotspot_table(ff, cells) if cells is not None and len(cells.ids) else None
     eps = episode_table(ff, conditions, cells)
     notes = read_notes(run.path)

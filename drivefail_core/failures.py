@@ -10,15 +10,13 @@ alarms the top-b frames by the hazard head (:func:`~drivefail_core.events.budget
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-
 import numpy as np
 import pandas as pd
 
 from .constants import ALARM_BUDGET, FPS, HORIZON, Threshold
 from .errors import BadDataError
 from .events import Segments, budget_threshold, episodes, fresh_onsets, onset_lead
-from .metrics import failure_flags
+from .metrics import Ranking
 
 __all__ = ["FailureFrames", "nearest_head", "head_column"]
 
@@ -39,51 +37,58 @@ def head_column(heads: list[dict], threshold) -> str | None:
     return None if head is None else head["column"]
 
 
-@dataclass
 class FailureFrames:
     """Failures of one threshold, the onsets and the alarms of one score at one budget.
 
     ``g`` failing frames; ``onsets`` fresh onsets; ``alarms`` score ≥ ``alarm_threshold`` (the
     top ``budget`` of frames; all False without a score); ``lead`` per onset (row order) the
     frames since the last alarm before it (inf: none in the drive); ``start``/``stop`` the
-    failure episodes (rows, stop exclusive).
+    failure episodes (rows, stop exclusive). ``segments`` (an :class:`~.events.Segments` of the
+    drives) and ``ranking`` (a :class:`~.metrics.Ranking` of the score column) may be given
+    when the caller has them already (the app's per-run caches); they are computed otherwise.
     """
 
-    frames: pd.DataFrame
-    threshold: Threshold
-    column: str | None
-    budget: float
-    g: np.ndarray = field(init=False)
-    onsets: np.ndarray = field(init=False)
-    alarms: np.ndarray = field(init=False)
-
-    def __post_init__(self):
-        f = self.frames
+    def __init__(self, frames: pd.DataFrame, threshold, column: str | None, budget: float, *,
+                 segments: Segments | None = None, ranking: Ranking | None = None):
+        f = self.frames = frames
         for col in ("drive_id", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"):
             if col not in f.columns:
                 raise BadDataError(f"frames: missing column {col}", column=col)
-        self.threshold = Threshold._make(self.threshold)
-        self.drive = f["drive_id"].astype(str).to_numpy()
-        self.seg = Segments(self.drive, len(f))
-        if len(np.unique(self.drive)) != self.seg.count:
-            raise BadDataError("frames: each drive's rows must be contiguous (drive, time order)",
-                               column="drive_id")
+        self.threshold = Threshold._make(threshold)
+        self.budget = float(budget)
+        if segments is None:
+            codes, uniques = pd.factorize(f["drive_id"].astype(str))
+            segments = Segments(codes, len(f))
+            if len(uniques) != segments.count:
+                raise BadDataError("frames: each drive's rows must be contiguous (drive, time "
+                                   "order)", column="drive_id")
+        self.seg = segments
         self.steer_err_deg = np.abs(f["steer_deg"].to_numpy(np.float64)
                                     - f["steer_pred_deg"].to_numpy(np.float64))
         self.speed_err_kmh = np.abs(f["speed_kmh"].to_numpy(np.float64)
                                     - f["speed_pred_kmh"].to_numpy(np.float64))
-        self.g = failure_flags(f["steer_deg"], f["steer_pred_deg"], f["speed_kmh"],
-                               f["speed_pred_kmh"], *self.threshold)
+        self.g = (self.steer_err_deg >= self.threshold.t_a_deg) | \
+            (self.speed_err_kmh >= self.threshold.t_s_kmh)   # failure_flags, on the errors
         self.onsets = fresh_onsets(self.g, self.seg)
-        if self.column is not None and self.column in f.columns:
-            self.score = f[self.column].to_numpy(np.float64)
-            self.alarm_threshold = budget_threshold(self.score, self.budget)
+        self.column = column if column is not None and column in f.columns else None
+        if self.column is not None:
+            self.ranking = ranking if ranking is not None else Ranking(f[self.column])
+            self.score = self.ranking.scores
+            self.alarm_threshold = budget_threshold(self.ranking, self.budget)
             self.alarms = self.score >= self.alarm_threshold
         else:
-            self.column, self.score, self.alarm_threshold = None, None, math.inf
+            self.ranking, self.score, self.alarm_threshold = None, None, math.inf
             self.alarms = np.zeros(len(f), dtype=bool)
         self.lead = onset_lead(self.alarms, self.onsets, self.seg)
         self.start, self.stop = episodes(self.g, self.seg)
+        self._drive = None
+
+    @property
+    def drive(self) -> np.ndarray:
+        """The drive id of every row, as text (made on first use)."""
+        if self._drive is None:
+            self._drive = self.frames["drive_id"].astype(str).to_numpy()
+        return self._drive
 
     @classmethod
     def of_run(cls, run, threshold, budget: float = ALARM_BUDGET) -> "FailureFrames":

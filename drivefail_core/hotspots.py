@@ -98,30 +98,50 @@ HOTSPOT_COLUMNS = (
     "episodes", "onsets", "warned", "warned_share", "warned_lo", "warned_hi", "worst_row")
 
 
+class _Exposure:
+    """What does not depend on the threshold: rows with a cell grouped by cell, the passes, and
+    drives per cell (cached on the CellIndex per drive segmentation)."""
+
+    def __init__(self, cells: CellIndex, seg_code: np.ndarray):
+        codes, n_cells = cells.codes, len(cells.ids)
+        self.rows = rows = np.flatnonzero(codes >= 0)
+        c = self.c = codes[rows]
+        self.frames = np.bincount(c, minlength=n_cells)
+        new = np.ones(len(rows), dtype=bool)
+        if len(rows) > 1:  # a new pass where the cell or the drive changes, or GPS was missing
+            new[1:] = (c[1:] != c[:-1]) | (seg_code[rows[1:]] != seg_code[rows[:-1]]) \
+                | (np.diff(rows) > 1)
+        self.pass_id = np.cumsum(new) - 1
+        self.pass_cell = c[new]
+        self.passes = np.bincount(self.pass_cell, minlength=n_cells)
+        pairs = np.unique(seg_code[rows].astype(np.int64) * max(n_cells, 1) + c)
+        self.drives = np.bincount(pairs % max(n_cells, 1), minlength=n_cells)
+        self.order = np.argsort(c, kind="stable")      # rows grouped by cell
+        self.group_start = np.searchsorted(c[self.order], np.arange(n_cells))
+
+
+def _exposure(cells: CellIndex, seg_code: np.ndarray) -> _Exposure:
+    key = hash(seg_code.tobytes())
+    cache = cells.__dict__.setdefault("_exposure", {})
+    if key not in cache:
+        cache.clear()
+        cache[key] = _Exposure(cells, seg_code)
+    return cache[key]
+
+
 def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZON) -> pd.DataFrame:
     """One row per road cell with frames (columns :data:`HOTSPOT_COLUMNS`), most failing frames
     first (ties: higher failure rate first). ``attrs["base_rate"]`` is the failure rate of all
     frames with GPS. ``worst_row``: the cell's frame with the largest error ratio (the one to
     open in the explorer)."""
     codes, n_cells = cells.codes, len(cells.ids)
-    has = codes >= 0
-    c = codes[has]
-    g = ff.g[has]
-    frames = np.bincount(c, minlength=n_cells)
+    ex = _exposure(cells, ff.seg.code)
+    rows, c = ex.rows, ex.c
+    g = ff.g[rows]
+    frames, passes, drives = ex.frames, ex.passes, ex.drives
     failing = np.bincount(c, weights=g, minlength=n_cells).astype(np.int64)
-    # passes: a new pass where the cell or the drive changes (or GPS was missing in between)
-    rows = np.flatnonzero(has)
-    new = np.ones(len(rows), dtype=bool)
-    if len(rows) > 1:
-        new[1:] = (c[1:] != c[:-1]) | (ff.seg.code[rows[1:]] != ff.seg.code[rows[:-1]]) \
-            | (np.diff(rows) > 1)
-    pass_id = np.cumsum(new) - 1
-    pass_cell = c[new]
-    pass_fail = np.bincount(pass_id, weights=g, minlength=len(pass_cell)) > 0
-    passes = np.bincount(pass_cell, minlength=n_cells)
-    failing_passes = np.bincount(pass_cell, weights=pass_fail, minlength=n_cells).astype(np.int64)
-    drive_cell = np.unique(np.column_stack([ff.seg.code[rows], c]), axis=0)
-    drives = np.bincount(drive_cell[:, 1], minlength=n_cells)
+    pass_fail = np.bincount(ex.pass_id, weights=g, minlength=len(ex.pass_cell)) > 0
+    failing_passes = np.bincount(ex.pass_cell, weights=pass_fail, minlength=n_cells).astype(np.int64)
     ep_cells = codes[ff.start]
     episodes = np.bincount(ep_cells[ep_cells >= 0], minlength=n_cells)
     onset_rows = np.flatnonzero(ff.onsets)
@@ -130,12 +150,20 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
     keep = on_cells >= 0
     onsets = np.bincount(on_cells[keep], minlength=n_cells)
     warned = np.bincount(on_cells[keep], weights=warned_flags[keep], minlength=n_cells).astype(np.int64)
-    # the worst frame per cell: sort by (cell, ratio) and take each cell's last
-    ratio = ff.error_ratio()[has]
-    order = np.lexsort((ratio, c))
-    last = np.flatnonzero(np.r_[c[order][1:] != c[order][:-1], True])
+    # the worst frame per cell: the first row of the cell's group with the cell's largest ratio
     worst = np.full(n_cells, -1, dtype=np.int64)
-    worst[c[order][last]] = rows[order][last]
+    if len(rows):
+        ratio = ff.error_ratio()[rows][ex.order]
+        filled = ex.group_start < len(rows)
+        starts = ex.group_start[filled]
+        top = np.maximum.reduceat(ratio, starts)
+        cell_of = c[ex.order]
+        is_top = ratio == top[np.searchsorted(starts, np.arange(len(ratio)), side="right") - 1]
+        first = np.flatnonzero(is_top & np.r_[True, ~(is_top[:-1] & (cell_of[1:] == cell_of[:-1]))])
+        # first hit per cell (later hits of the same cell follow a hit: the mask above drops them)
+        hit_cells = cell_of[first]
+        _, idx = np.unique(hit_cells, return_index=True)
+        worst[hit_cells[idx]] = rows[ex.order][first[idx]]
 
     base = float(g.mean()) if len(g) else math.nan
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -156,6 +184,6 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
     table = table[table["frames"] > 0].sort_values(
         ["failing_frames", "failure_rate", "cell"], ascending=[False, False, True],
         kind="stable").reset_index(drop=True)
-    table.attrs.update(base_rate=base, cell_kind=cells.kind, n_frames=int(has.sum()),
+    table.attrs.update(base_rate=base, cell_kind=cells.kind, n_frames=int(len(rows)),
                        n_failing=int(g.sum()), alarm_budget=ff.budget, column=ff.column)
     return table
