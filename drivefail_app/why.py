@@ -112,12 +112,12 @@ class WhyWhere:
     def episodes(self, threshold, budget: float) -> pd.DataFrame:
         def make():
             ff = self.failures(threshold, budget)
-            return episode_table(ff, self.conditions, self.cells, likely_cause(
-                self._quick_causes(threshold, budget), self.conditions, ff.start))
+            return episode_table(ff, self.encoded, self.cells, likely_cause(
+                self._quick_causes(threshold, budget), self.encoded, ff.start))
         return self._tables(("eps",) + _key(threshold, budget), make)
 
     def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float]:
-        return likely_cause(self._quick_causes(threshold, budget), self.conditions, [row])[0]
+        return likely_cause(self._quick_causes(threshold, budget), self.encoded, [row])[0]
 
     def cell_rows(self, cell: str) -> np.ndarray:
         """Rows of the frames in road cell ``cell`` (empty when unknown)."""

@@ -8,7 +8,8 @@ intersection), time of day (where the frames carry a clock) and the drive. Per c
 
 - failure rate of its frames, a Wilson interval, lift = rate / base rate;
 - onset recall: the fraction of its fresh onsets with an alarm in the 2 s before, a bootstrap
-  interval resampling drives (:func:`~drivefail_core.bootstrap.onset_recall_interval`);
+  interval resampling drives (the fast path of
+  :func:`~drivefail_core.bootstrap.onset_recall_interval`, one set of resamples for all values);
 - reduction: the fraction of its failing frames among its own top-b frames by the hazard head
   (:func:`~drivefail_core.metrics.failure_reduction` on the value's frames), a bootstrap
   interval resampling drives (:func:`~drivefail_core.bootstrap.reduction_interval`).
@@ -22,7 +23,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from .bootstrap import N_BOOT, onset_recall_interval, reduction_interval
+from .bootstrap import N_BOOT, ClusterResamples, reduction_interval
 from .constants import HORIZON
 from .failures import FailureFrames
 from .metrics import failure_reduction
@@ -225,6 +226,10 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
     if ff.score is not None:
         want_red = _pick(reductions, t)
         want_iv = _pick(intervals, t)
+        boot = hits = None
+        if want_iv.any() and len(onset_rows):  # one set of drive resamples for every recall
+            boot = ClusterResamples(ff.seg.code, n_boot)
+            hits = warned.astype(np.float64)
         for i in np.flatnonzero(want_red | want_iv):
             sel = enc.rows(t.at[i, "attribute"], int(t.at[i, "_j"]))
             if t.at[i, "failing_frames"] > 0:
@@ -234,10 +239,11 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
                                                 [ff.budget], n_boot=n_boot)
                     t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
             if want_iv[i] and t.at[i, "onsets"] > 0:
-                mask = np.zeros(ff.n, dtype=bool)
-                mask[sel] = True
-                t.at[i, "recall_lo"], t.at[i, "recall_hi"] = onset_recall_interval(
-                    ff.alarms, onsets & mask, ff.seg, lead_frames, n_boot=n_boot)
+                # onset_recall_interval of the value's onsets, on the shared resamples
+                mine = enc.codes[t.at[i, "attribute"]][onset_rows] == int(t.at[i, "_j"])
+                t.at[i, "recall_lo"], t.at[i, "recall_hi"] = boot.interval(
+                    boot.ratio_samples(hits[mine], boot.codes[onset_rows[mine]]),
+                    hits[mine].mean())
     t = t[list(CAUSE_COLUMNS)]
     t.attrs.update(base_rate=base, n_frames=ff.n, n_failing=int(g.sum()), budget=ff.budget,
                    column=ff.column)
@@ -270,29 +276,33 @@ def cause_sentence(table: pd.DataFrame, k: int = 3) -> str:
             f"{parts[-1]}; the base rate is {base:.1%} of {table.attrs.get('n_frames', 0):,} frames.")
 
 
-def likely_cause(table: pd.DataFrame, conditions: pd.DataFrame, rows) -> list[tuple[str, str, float]]:
+def likely_cause(table: pd.DataFrame, conditions, rows) -> list[tuple[str, str, float]]:
     """Per row of ``rows``: the ground-truth condition (a ``scene_*`` value) with the highest
-    lift above 1 among the frame's own values — ``(attribute, value, lift)`` — or ("", "", nan) where
-    the run has no ground truth or none of the frame's values fails more than the base rate. The hazard actually present (``scene_hazard`` other than
-    "none") is named first when it fails above the base rate."""
+    lift above 1 among the frame's own values — ``(attribute, value, lift)`` — or ("", "", nan)
+    where the run has no ground truth or none of the frame's values fails more than the base
+    rate. The hazard actually present (``scene_hazard`` other than "none") is named first when
+    it fails above the base rate. ``conditions``: :func:`condition_columns`' table or its
+    :class:`EncodedConditions`."""
+    enc = conditions if isinstance(conditions, EncodedConditions) else EncodedConditions(conditions)
     rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
     gt = table[table["ground_truth"]]
-    attrs = [c for c in conditions.columns if c.startswith("scene_") and c in set(gt["attribute"])]
+    attrs = [c for c in enc.attributes if c.startswith("scene_") and c in set(gt["attribute"])]
     if not attrs or not len(rows):
         return [("", "", math.nan)] * len(rows)
-    values = np.empty((len(attrs), len(rows)), dtype=object)
+    codes = np.empty((len(attrs), len(rows)), dtype=np.int64)
     lifts = np.full((len(attrs), len(rows)), -np.inf)
     for i, a in enumerate(attrs):
         sub = gt[gt["attribute"] == a]
         lookup = dict(zip(sub["value"], sub["lift"]))
-        v = conditions[a].to_numpy(dtype=object)[rows].astype(str)
-        uniq, inv = np.unique(v, return_inverse=True)
-        lv = np.array([lookup.get(u, np.nan) for u in uniq], dtype=np.float64)[inv]
-        values[i] = v
+        values = enc.values[a]
+        lv_of = np.array([lookup.get(v, np.nan) for v in values], dtype=np.float64)
+        c = enc.codes[a][rows]
+        codes[i] = c
+        lv = lv_of[c]
         lifts[i] = np.where(np.isfinite(lv) & (lv > 1.0), lv, -np.inf)  # above the base rate
         if a == "scene_hazard":  # a hazard present (that fails above the base rate) comes first
-            lifts[i] = np.where(~np.isin(v, ["none", "", "nan"]) & np.isfinite(lifts[i]),
-                                np.inf, lifts[i])
+            present = ~np.isin(values, ["none", "", "nan"])[c]
+            lifts[i] = np.where(present & np.isfinite(lifts[i]), np.inf, lifts[i])
     best = np.argmax(lifts, axis=0)
     out = []
     for j, b in enumerate(best):
@@ -300,7 +310,8 @@ def likely_cause(table: pd.DataFrame, conditions: pd.DataFrame, rows) -> list[tu
         if lv == -np.inf:
             out.append(("", "", math.nan))
             continue
-        a, v = attrs[b], str(values[b, j])
+        a = attrs[b]
+        v = str(enc.values[a][codes[b, j]])
         if lv == np.inf:
             sub = gt[(gt["attribute"] == a) & (gt["value"] == v)]["lift"]
             lv = float(sub.iloc[0]) if len(sub) else math.nan

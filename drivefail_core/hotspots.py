@@ -71,10 +71,15 @@ def road_cells(lat, lon, *, resolution: int = HOTSPOT_H3_RES, grid_m: float = HO
     if not ok.any():
         return CellIndex(codes, [], "h3" if h3 else "grid", np.zeros(0), np.zeros(0), grid_m)
     if h3 is not None:
-        q = np.round(np.column_stack([lat[ok], lon[ok]]) / ROUND_DEG).astype(np.int64)
-        places, inverse = np.unique(q, axis=0, return_inverse=True)
-        names = np.array([h3.latlng_to_cell(a * ROUND_DEG, b * ROUND_DEG, int(resolution))
-                          for a, b in places], dtype=object)
+        qa = np.round(lat[ok] / ROUND_DEG).astype(np.int64)
+        qo = np.round(lon[ok] / ROUND_DEG).astype(np.int64)
+        key = (qa + 9_000_000) * 40_000_000 + (qo + 18_000_000)   # one int per ~1 m place
+        places, inverse = np.unique(key, return_inverse=True)
+        p_lat = (places // 40_000_000 - 9_000_000) * ROUND_DEG
+        p_lon = (places % 40_000_000 - 18_000_000) * ROUND_DEG
+        res = int(resolution)
+        names = np.array([h3.latlng_to_cell(a, b, res) for a, b in zip(p_lat.tolist(),
+                                                                      p_lon.tolist())], dtype=object)
         ids, place_code = np.unique(names, return_inverse=True)
         codes[ok] = place_code[inverse.reshape(-1)]
         ids = [str(c) for c in ids]

@@ -24,6 +24,7 @@ import pandas as pd
 from .atomic import write_json
 from .constants import FPS, HORIZON
 from .errors import BadDataError, DrivefailError
+from .causes import EncodedConditions
 from .failures import FailureFrames
 
 __all__ = ["episode_table", "episode_key", "read_notes", "update_note", "notes_table",
@@ -53,7 +54,8 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
 
     ``warned``: an alarm on one of the ``lead_frames`` frames before the episode's first frame
     (same drive); ``lead_s``: from the earliest such alarm to the start (NaN: missed).
-    ``conditions``: the start frame's values of :data:`CONDITION_ATTRS` (where the run has them);
+    ``conditions``: the start frame's values of :data:`CONDITION_ATTRS` (where the run has them;
+    :func:`~.causes.condition_columns`' table or its :class:`~.causes.EncodedConditions`);
     ``cell``: its hotspot cell (a :class:`~.hotspots.CellIndex`); ``cause``: per episode the
     ``(attribute, value, lift)`` of :func:`~.causes.likely_cause` at its start."""
     f = ff.frames
@@ -76,14 +78,19 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
     drive = ff.drive[start]
     cond_text = [""] * len(start)
     if conditions is not None:
-        attrs = [a for a in CONDITION_ATTRS if a in conditions.columns]
+        encoded = isinstance(conditions, EncodedConditions)
+        names = conditions.attributes if encoded else list(conditions.columns)
+        attrs = [a for a in CONDITION_ATTRS if a in names]
         if attrs:
-            vals = [conditions[a].to_numpy(dtype=object)[start] for a in attrs]
+            vals = [conditions.values[a][conditions.codes[a][start]] if encoded
+                    else conditions[a].to_numpy(dtype=object)[start] for a in attrs]
             cond_text = [", ".join(f"{a.removeprefix('scene_')} {v[i]}" for a, v in zip(attrs, vals)
                                    if str(v[i]) not in ("", "none", "nan"))
                          for i in range(len(start))]
-    cell = ([cells.ids[c] if c >= 0 else "" for c in cells.codes[start]] if cells is not None
-            else [""] * len(start))
+    if cells is not None and len(cells.ids):
+        cell = np.append(np.asarray(cells.ids, dtype=object), "")[cells.codes[start]]
+    else:
+        cell = [""] * len(start)
     cause = ["" if not a else f"{a} = {v}" for a, v, _ in causes] if causes else [""] * len(start)
     table = pd.DataFrame({
         "key": [episode_key(d, fr) for d, fr in zip(drive, frame[start])],

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from drivefail_core import (budget_threshold, episodes, failure_flags, failure_reduction,
-                            fresh_onsets, onset_recall)
+                            fresh_onsets, onset_recall, onset_recall_interval, reduction_interval)
 from drivefail_core.causes import (cause_sentence, cause_table, condition_columns,
                                    derived_attributes, likely_cause, top_conditions)
 from drivefail_core.errors import BadDataError, DrivefailError
@@ -113,10 +113,16 @@ def test_causes_brute_force(frames, ff):
             assert r.reduction == pytest.approx(
                 failure_reduction(frames[ff.column].to_numpy()[sel], ff.g[sel], 0.25))
             assert r.reduction_lo <= r.reduction + 1e-9 <= r.reduction_hi + 2e-9
+            lo, hi = reduction_interval(frames[ff.column].to_numpy()[sel], ff.g[sel],
+                                        frames.drive_id.to_numpy()[sel], [0.25], n_boot=50)
+            assert (r.reduction_lo, r.reduction_hi) == pytest.approx((lo[0], hi[0]))
         if r.onsets:
             assert r.onset_recall == pytest.approx(
                 onset_recall(ff.alarms, ff.onsets & sel, frames.drive_id, 8))
             assert r.recall_lo <= r.onset_recall + 1e-9 <= r.recall_hi + 2e-9
+            lo, hi = onset_recall_interval(ff.alarms, ff.onsets & sel, frames.drive_id, 8,
+                                           n_boot=50)
+            assert (r.recall_lo, r.recall_hi) == pytest.approx((lo, hi))
     # the weather of each drive is one value: its rows cover all frames
     w = table[table.attribute == "scene_weather"]
     assert w.frames.sum() == len(frames)
