@@ -2,6 +2,7 @@
 predictor's warning lead time or "missed", conditions, hotspot, likely cause — with the analyst's
 tags and notes (saved in the run folder, exported as CSV and JSON). The picked episode is in the
 URL (``ep``), so a link opens it."""
+import numpy as np
 import streamlit as st
 
 from drivefail_app import present, widgets, why
@@ -15,6 +16,31 @@ ww = why.of(ana)
 read_only = widgets.shared()
 
 st.title("Failure episodes")
+
+
+def similar_frames(e) -> None:
+    """"More like this": the failing frames nearest to the episode's worst frame."""
+    rows = np.arange(int(e["row"]), int(e["row"]) + int(e["frames"]))
+    worst = int(rows[np.argmax(np.maximum(ana.steer_err_deg[rows] / ctx.threshold.t_a_deg,
+                                          ana.speed_err_kmh[rows] / ctx.threshold.t_s_kmh))])
+    with st.expander("More like this: the most similar failing frames of other moments",
+                     expanded=False):
+        near = ww.similar(run, worst, ctx.threshold, state.budget)
+        if near is None:
+            st.info("This run has no embeddings yet: `drivefail embed RUN` stores the driving "
+                    "model's per-frame encoder embeddings with it.")
+            return
+        st.caption(present.md(f"Cosine similarity of encoder embeddings to "
+                              f"{e['drive_id']} at {ana.time_s[worst]:.2f} s (1 = the same)."))
+        for col, p in zip(st.columns(6), near.itertuples()):
+            imgs = widgets.video_frames(str(run.path), p.drive_id,
+                                        ana.video_frames_of([p.row]) or (), run, ana)
+            with col:
+                if imgs is not None:
+                    st.image(imgs[0], width="stretch")
+                st.caption(present.md(f"{p.similarity:.3f} · {p.drive_id} at {p.t:.2f} s"))
+                if st.button("Open", key=f"sim_{p.row}", width="stretch"):
+                    widgets.open_frame(ana, int(p.row))
 
 
 @st.fragment
@@ -53,6 +79,7 @@ def episodes() -> None:
                 lambda: episode_clip(run, ana, rows, ana.hazard_score(*ctx.threshold)),
                 f"episode-{present.safe_filename(e['key'])}.mp4", "video/mp4",
                 key=f"clip_{widgets.data_key(e['key'])}")
+        similar_frames(e)
         edit = widgets.note_editor(e["key"], notes.get(e["key"]), tags, read_only=read_only)
         if read_only:
             st.caption("This is a shared, read-only deployment: notes cannot be changed here.")

@@ -119,6 +119,33 @@ class WhyWhere:
     def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float]:
         return likely_cause(self._quick_causes(threshold, budget), self.encoded, [row])[0]
 
+    def embeddings(self, run):
+        """The run's stored embeddings (None without), read once per version of the file."""
+        from drivefail_core.similar import EMBED_FILE, read_embeddings
+
+        try:
+            stamp = (run.path / EMBED_FILE).stat().st_mtime_ns
+        except OSError:
+            return None
+        return self._once(("emb", stamp), lambda: read_embeddings(run))
+
+    def similar(self, run, row: int, threshold, budget: float, k: int = 6,
+                failing_only: bool = True) -> pd.DataFrame | None:
+        """The frames most like ``row`` (other drives, or the same drive beyond ±10 s), with
+        their cosine similarity, drive, time and whether they fail; None without embeddings."""
+        from drivefail_core.similar import nearest
+
+        emb = self.embeddings(run)
+        if emb is None:
+            return None
+        ana = self.ana
+        g = self.failures(threshold, budget).g
+        rows, sim = nearest(emb, int(row), ana.drive_codes, ana.time_s, k=k,
+                            candidates=g if failing_only else None)
+        return pd.DataFrame({"row": rows, "similarity": sim,
+                             "drive_id": [ana.drive_ids[ana.drive_codes[r]] for r in rows],
+                             "t": ana.time_s[rows], "fails": g[rows]})
+
     def cell_rows(self, cell: str) -> np.ndarray:
         """Rows of the frames in road cell ``cell`` (empty when unknown)."""
         cells = self.cells

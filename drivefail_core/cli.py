@@ -63,6 +63,15 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_embed(args) -> int:
+    from .runs import open_run
+    from .similar import embed_run
+
+    path = embed_run(open_run(args.run, data_root=_data_root(args)), args.checkpoint)
+    print(f"wrote {path} (per-frame encoder embeddings: the app's \"more like this\")")
+    return 0
+
+
 # --- world (issue: embedded world) --------------------------------------------------------------
 
 def cmd_generate(args) -> int:
@@ -217,6 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--ts", type=float, default=2.0, help="--html: speed threshold (km/h)")
     s.add_argument("--budget", type=float, default=25.0, help="--html: alarms, top %% of frames")
     s.set_defaults(func=cmd_report)
+
+    s = sub.add_parser("embed", help="per-frame encoder embeddings for similar-failure search")
+    s.add_argument("run", help="run id (under the data root) or a run folder")
+    s.add_argument("--checkpoint", default="models/driving.pt",
+                   help="driving checkpoint, relative to the run folder")
+    s.set_defaults(func=cmd_embed)
 
     s = sub.add_parser("generate", help="simulate drives on OSM streets with a rendered camera")
     s.add_argument("out")

@@ -167,3 +167,30 @@ def test_compare_page_reproduces_from_the_runs(monkeypatch, tmp_path):
 def test_compare_page_without_a_second_run(monkeypatch, root):
     at = app(monkeypatch, root, PAGE_FILES["compare"])
     assert "no other run" in at.info[0].value
+
+
+def test_more_like_this_shows_the_nearest_failing_frames(monkeypatch, tmp_path):
+    import dataclasses
+
+    import torch
+
+    from drivefail_core.models.rcnet import RCNet
+    from drivefail_core.similar import compute_embeddings, nearest, read_embeddings, write_embeddings
+
+    run = write_synthetic_run(tmp_path, "e", n_frames=400, n_drives=2, seed=3, with_video=True)
+    torch.manual_seed(0)
+    model = RCNet("small", "driving")
+    state = {"model": model.state_dict(), "model_config": dataclasses.asdict(model.config),
+             "config": {"resize": 72, "crop": 64}}
+    write_embeddings(run, compute_embeddings(run, state), "test")
+    ff = FailureFrames.of_run(run, (5.0, 2.0))
+    e = episode_table(ff).iloc[0]
+    rows = np.arange(e["row"], e["row"] + e["frames"])
+    worst = int(rows[np.argmax(ff.error_ratio()[rows])])
+    near, sims = nearest(read_embeddings(run), worst, run.frames["drive_id"].factorize()[0],
+                         run.frames["t"].to_numpy(), k=6, candidates=ff.g)
+    at = app(monkeypatch, tmp_path, EPS, ep=e["key"])
+    captions = [shown(c.value) for c in at.caption]
+    for r, s in zip(near, sims):
+        line = f"{s:.3f} · {run.frames['drive_id'].iat[r]} at {run.frames['t'].iat[r]:.2f} s"
+        assert line in captions
