@@ -33,7 +33,7 @@ def causes() -> None:
     shown = why.cause_display(table, picked)
     st.dataframe(shown, hide_index=True, width="stretch", height=460)
     st.download_button("Download the causes table (CSV)",
-                       why.table_csv(table, ctx.run.run_id, ctx.threshold, budget),
+                       lambda: why.table_csv(table, ctx.run.run_id, ctx.threshold, budget),
                        file_name=f"causes-{present.safe_filename(ctx.run.run_id)}.csv",
                        mime="text/csv", key="why_csv")
 

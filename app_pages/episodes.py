@@ -52,9 +52,12 @@ def episodes() -> None:
     tags = sorted({t for n in notes.values() for t in n["tags"]})
     f = widgets.episode_filters(ctx.drives or ana.drive_ids, tags, why.EPISODE_FILTERS)
     shown_eps = why.filter_episodes(table, notes, **f)
-    shown = why.episode_display(shown_eps, notes)
-    st.caption(present.md(f"{len(shown):,} of {len(table):,} episodes at {ctx.threshold.label}. "
-                          "Pick a row to tag it or open it in the explorer."))
+    shown = why.episode_display(shown_eps.head(why.EPISODE_ROWS), notes)
+    st.caption(present.md(
+        f"{len(shown_eps):,} of {len(table):,} episodes at {ctx.threshold.label}"
+        + (f" (the first {why.EPISODE_ROWS:,} listed: filter for the others; the CSV has all)"
+           if len(shown_eps) > why.EPISODE_ROWS else "")
+        + ". Pick a row to tag it or open it in the explorer."))
     pick = widgets.table_pick(shown, key="ep_table", height=360)
     if pick is not None:
         state.episode = str(shown["episode"].iat[pick])
@@ -93,11 +96,12 @@ def episodes() -> None:
         st.caption(present.md(f"No episode {state.episode} at these thresholds."))
     name = present.safe_filename(run.run_id)
     c1, c2, c3 = st.columns(3)
-    c1.download_button("Episodes (CSV)", why.table_csv(table, run.run_id, ctx.threshold, budget),
+    c1.download_button("Episodes (CSV)",
+                       lambda: why.table_csv(table, run.run_id, ctx.threshold, budget),
                        file_name=f"episodes-{name}.csv", mime="text/csv", key="ep_csv")
-    c2.download_button("Notes (CSV)", why.notes_csv(notes),
+    c2.download_button("Notes (CSV)", lambda: why.notes_csv(notes),
                        file_name=f"notes-{name}.csv", mime="text/csv", key="notes_csv")
-    c3.download_button("Notes (JSON)", notes_json(notes), file_name=f"notes-{name}.json",
+    c3.download_button("Notes (JSON)", lambda: notes_json(notes), file_name=f"notes-{name}.json",
                        mime="application/json", key="notes_json")
     widgets.made_download("Make the HTML report (hotspots, causes, episodes, curves)",
                           lambda: html_report(run, ctx.threshold, budget).encode("utf-8"),

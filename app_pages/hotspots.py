@@ -4,7 +4,7 @@ the map picks the cell; "Open in the explorer" shows its worst frame."""
 import streamlit as st
 
 from drivefail_app import present, widgets, why
-from drivefail_app.hotmap import CELL_LAYER, hotspot_deck, zoom_for
+from drivefail_app.hotmap import CELL_LAYER, hotspot_spec, zoom_for
 
 ctx = widgets.context()
 ana, state = ctx.ana, widgets.view()
@@ -34,15 +34,15 @@ def hotspots() -> None:
     pick = widgets.table_pick(shown, key="hot_table", height=320)
     if pick is not None:
         state.cell = str(shown["cell"].iat[pick])
-    ordered = table.set_index("cell").loc[shown["cell"]].reset_index()
+    ordered = ww.ordered_hotspots(ctx.threshold, budget, sort)
     picked = table[table["cell"] == state.cell]
     if len(picked):
         row = picked.iloc[0]
         centre = (float(row["lat"]), float(row["lon"]), zoom_for(400))
     else:
         centre = ana.map.view_centre(ctx.mask)
-    deck = hotspot_deck(ordered, cells, ana.map.road_paths(), centre, state.cell,
-                        limit=why.MAP_CELLS)
+    deck = hotspot_spec((str(ctx.run.path), id(ana), *ctx.threshold, budget, sort), ordered,
+                        cells, ana.map.road_paths(), centre, state.cell, limit=why.MAP_CELLS)
     clicked = widgets.deck_pick(deck, key=f"hot_map_{state.cell}", layer=CELL_LAYER)
     if clicked is not None and clicked.get("cell") != state.cell:
         state.cell = str(clicked["cell"])
@@ -60,7 +60,7 @@ def hotspots() -> None:
     elif state.cell:
         st.caption(present.md(f"Cell {state.cell} has no frames in this run."))
     st.download_button("Download the hotspot table (CSV)",
-                       why.table_csv(table, ctx.run.run_id, ctx.threshold, budget),
+                       lambda: why.table_csv(table, ctx.run.run_id, ctx.threshold, budget),
                        file_name=f"hotspots-{present.safe_filename(ctx.run.run_id)}.csv",
                        mime="text/csv", key="hot_csv")
     widgets.sync_url()

@@ -9,7 +9,8 @@ import numpy as np
 import pandas as pd
 import pydeck as pdk
 
-from .maps import DECK_ESCAPES_TOOLTIPS
+from .maps import DECK_ESCAPES_TOOLTIPS, DeckSpec
+from .memo import Memo
 from .present import HAZARD_RGB, ROAD_RGBA
 
 CELL_LAYER = "cells"
@@ -39,6 +40,22 @@ def cell_polygons(table: pd.DataFrame, cells, limit: int) -> pd.DataFrame:
 def zoom_for(width_m: float) -> float:
     """A web-Mercator zoom that shows about ``width_m`` metres across ~900 px."""
     return float(np.clip(math.log2(900 * 40_075_016 / (512 * max(width_m, 50.0))) - 0.5, 1, 19))
+
+
+_SPECS = Memo(8)
+
+
+def hotspot_spec(key: tuple, table: pd.DataFrame, cells, roads: list[np.ndarray], centre: tuple,
+                 picked: str | None = None, limit: int = 400) -> DeckSpec:
+    """:func:`hotspot_deck` written out once per ``key`` (the caller's: run, thresholds,
+    budget, order), pick and view — a rerun that changes none of them reuses the JSON
+    (pydeck's serialisation of the roads costs ~0.3 s)."""
+    key = (key, picked, tuple(round(float(v), 6) for v in centre), limit)
+
+    def make():
+        deck = hotspot_deck(table, cells, roads, centre, picked, limit)
+        return DeckSpec(deck.to_json(), deck._tooltip)
+    return _SPECS(key, make)
 
 
 def hotspot_deck(table: pd.DataFrame, cells, roads: list[np.ndarray], centre: tuple,

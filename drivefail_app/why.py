@@ -119,6 +119,14 @@ class WhyWhere:
     def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float]:
         return likely_cause(self._quick_causes(threshold, budget), self.encoded, [row])[0]
 
+    def ordered_hotspots(self, threshold, budget: float, sort: str) -> pd.DataFrame:
+        """The hotspot table in the order of :func:`hotspot_display` (cached)."""
+        col = HOTSPOT_SORTS.get(sort, "failing_frames")
+        table = self.hotspots(threshold, budget)
+        return self._tables(("order", col) + _key(threshold, budget), lambda: table.sort_values(
+            [col, "failing_frames", "cell"], ascending=[False, False, True], kind="stable",
+            na_position="last").reset_index(drop=True))
+
     def embeddings(self, run):
         """The run's stored embeddings (None without), read once per version of the file."""
         from drivefail_core.similar import EMBED_FILE, read_embeddings
@@ -219,6 +227,7 @@ def cause_display(table: pd.DataFrame, attribute: str | None = None, limit: int 
 
 
 EPISODE_FILTERS = ("all", "missed", "warned", "tagged")
+EPISODE_ROWS = 2000             # the episode list shows this many (a big run has tens of thousands)
 
 
 def filter_episodes(table: pd.DataFrame, notes: dict, *, drives=(), which: str = "all",

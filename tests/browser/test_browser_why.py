@@ -94,7 +94,9 @@ def test_tag_survives_a_reload_and_exports(server, page, data, tmp_path):
     assert "ep=" in page.url
     key = urllib.parse.unquote(urllib.parse.parse_qs(urllib.parse.urlsplit(page.url).query)["ep"][0])
     tags = page.locator("[data-testid='stMultiSelect']", has_text="Tags")
-    tags.locator("input").fill("needs-review")
+    tags.locator("input").click()
+    tags.locator("input").press_sequentially("needs-review", delay=30)  # as a user types
+    page.wait_for_timeout(600)
     page.keyboard.press("Enter")
     page.keyboard.press("Escape")
     page.get_by_role("button", name="Save").click()
