@@ -236,7 +236,7 @@ def test_view_state_round_trip_and_validation():
     # one name per field; the URL's names are the documented query parameters
     assert PARAM == {"run": "run", "t_a": "ta", "t_s": "ts", "preset": "preset", "drives": "drives",
                      "budget_pct": "budget", "drive": "drive", "time_s": "t", "engine": "engine",
-                     "layout": "layout"}
+                     "layout": "layout", "cell": "cell", "episode": "ep", "other": "vs"}
     assert ViewState().to_params() == {}
     assert ViewState(t_a=10.0).to_params() == {"ta": "10", "ts": "2"}  # thresholds go together
 
