@@ -194,3 +194,16 @@ def test_more_like_this_shows_the_nearest_failing_frames(monkeypatch, tmp_path):
     for r, s in zip(near, sims):
         line = f"{s:.3f} · {run.frames['drive_id'].iat[r]} at {run.frames['t'].iat[r]:.2f} s"
         assert line in captions
+
+
+def test_bookmarks_in_links_are_checked():
+    from drivefail_app.state import MAX_BOOKMARK_CHARS, ViewState, parse_params
+
+    s, notes = parse_params({"cell": "8a1126d338dffff", "ep": "<b>d</b>@12", "vs": "b"},
+                            runs=["a", "b"])
+    assert (s.cell, s.episode, s.other) == ("8a1126d338dffff", "<b>d</b>@12", "b") and not notes
+    assert parse_params(s.to_params(), runs=["a", "b"])[0] == s
+    bad, notes = parse_params({"cell": "x" * (MAX_BOOKMARK_CHARS + 1), "ep": "a\nb", "vs": "zz"},
+                              runs=["a"])
+    assert (bad.cell, bad.episode, bad.other) == (None, None, None) and len(notes) == 3
+    assert ViewState().to_params() == {}
