@@ -119,3 +119,15 @@ def screenshot(page, path: Path) -> None:
     page.wait_for_timeout(800)
     page.screenshot(path=str(path))
     page.set_viewport_size(size)
+
+
+def watch_remote(page) -> list[str]:
+    """Record every request ``page`` makes to a host other than this machine in
+    ``page.remote`` (the offline checks: it should stay empty); returns that list."""
+    import urllib.parse
+
+    page.remote = []
+    page.on("request", lambda r: page.remote.append(r.url)
+            if urllib.parse.urlsplit(r.url).hostname not in (None, "127.0.0.1", "localhost")
+            and not r.url.startswith(("data:", "blob:", "about:")) else None)
+    return page.remote

@@ -39,10 +39,7 @@ def server(tmp_path_factory):
 def page():
     with bu.browser() as b:
         p = b.new_page(viewport={"width": 1500, "height": 1000})
-        p.remote = []
-        p.on("request", lambda r: p.remote.append(r.url)
-             if urllib.parse.urlsplit(r.url).hostname not in (None, "127.0.0.1", "localhost")
-             and not r.url.startswith(("data:", "blob:", "about:")) else None)
+        bu.watch_remote(p)
         yield p
 
 

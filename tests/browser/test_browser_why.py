@@ -41,10 +41,7 @@ def page():
     with bu.browser() as b:
         ctx = b.new_context(viewport={"width": 1500, "height": 1100}, accept_downloads=True)
         p = ctx.new_page()
-        p.remote = []
-        p.on("request", lambda r: p.remote.append(r.url)
-             if urllib.parse.urlsplit(r.url).hostname not in (None, "127.0.0.1", "localhost")
-             and not r.url.startswith(("data:", "blob:", "about:")) else None)
+        bu.watch_remote(p)
         yield p
 
 
