@@ -210,7 +210,7 @@ def why_where(ana, thresholds, repeats: int) -> None:
 
     print(f"why and where per interaction (median of {repeats}), goal <= 300 ms:")
     for name, fn in (("hotspots: threshold or budget move", hotspots_move),
-                     ("causes: threshold or budget move (25 rows of intervals)", causes_move),
+                     ("causes: threshold or budget move (10 rows intervals)", causes_move),
                      ("episodes: threshold or budget move", episodes_move),
                      ("episodes: a filter change", episodes_filter),
                      ("explorer: bands + likely cause", explorer_bands)):

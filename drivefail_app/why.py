@@ -18,7 +18,7 @@ import pandas as pd
 
 from drivefail_core.causes import EncodedConditions, cause_table, condition_columns, likely_cause
 from drivefail_core.constants import HORIZON, Threshold
-from drivefail_core.events import Segments
+from drivefail_core.events import Segments, budget_threshold
 from drivefail_core.failures import FailureFrames
 from drivefail_core.hotspots import road_cells, hotspot_table
 from drivefail_core.triage import episode_table
@@ -35,6 +35,7 @@ HOTSPOT_SORTS = {               # the hotspot table's orders: label -> (column, 
     "lift": "lift",
 }
 MAP_CELLS = 400                 # cells drawn on the hotspot map at most (the top ones)
+INLINE_FRAMES = 200_000         # up to this size a run's labels are made at once, beyond in a thread
 
 _BY_ANALYSIS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _LOCK = threading.Lock()
@@ -59,9 +60,25 @@ class WhyWhere:
 
     def __init__(self, ana):
         self.ana = ana
-        self._once = Memo(4)
+        self._once = Memo(6)
         self._ff = Memo(8)
         self._tables = Memo(24)
+        self._labels_ready = threading.Event()
+        if ana.n <= INLINE_FRAMES:
+            self._warm()
+        else:  # a big run: road cells and condition labels in the background (seconds)
+            threading.Thread(target=self._warm, name="why-warm", daemon=True).start()
+
+    def _warm(self) -> None:
+        self.encoded
+        self._labels_ready.set()
+        self.cells
+
+    @property
+    def labels_ready(self) -> bool:
+        """Whether the condition labels are made (the explorer's likely cause waits for them
+        only on small runs)."""
+        return self._labels_ready.is_set()
 
     @property
     def cells(self):
@@ -116,7 +133,10 @@ class WhyWhere:
                 self._quick_causes(threshold, budget), self.encoded, ff.start))
         return self._tables(("eps",) + _key(threshold, budget), make)
 
-    def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float]:
+    def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float] | None:
+        """The frame's likely cause; None while a big run's labels are still being made."""
+        if not self.labels_ready:
+            return None
         return likely_cause(self._quick_causes(threshold, budget), self.encoded, [row])[0]
 
     def ordered_hotspots(self, threshold, budget: float, sort: str) -> pd.DataFrame:
@@ -164,9 +184,15 @@ class WhyWhere:
         return np.flatnonzero(cells.codes == code)
 
     def bands(self, threshold, budget: float, rows) -> tuple[np.ndarray, np.ndarray]:
-        """(failing, alarm) per row of ``rows``: the explorer's bands over its time slider."""
-        ff = self.failures(threshold, budget)
-        return ff.g[rows], ff.alarms[rows]
+        """(failing, alarm) per row of ``rows``: the explorer's bands over its time slider —
+        the same flags and alarms as :class:`FailureFrames`, from the analysis' caches."""
+        ana, th = self.ana, Threshold._make(threshold)
+        g = ana.flags(*th)[rows]
+        col = ana.hazard_choice(*th).column
+        if col is None:
+            return g, np.zeros(len(g), dtype=bool)
+        cut = budget_threshold(ana.ranking(col), float(budget))
+        return g, ana.score(col)[rows] >= cut
 
 
 # -- display -------------------------------------------------------------------------------------
@@ -332,8 +358,10 @@ def band_caption(budget: float) -> str:
             "black: this frame.")
 
 
-def cause_text(cause: tuple) -> str | None:
+def cause_text(cause: tuple | None) -> str | None:
     """The likely cause of a frame as a line (plain text), None without ground truth."""
+    if cause is None:
+        return None
     attr, value, lv = cause
     if not attr:
         return None

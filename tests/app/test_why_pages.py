@@ -132,6 +132,9 @@ def test_explorer_bands_and_cause(monkeypatch, root):
     state = at.session_state["view"]
     rows = np.flatnonzero(run.frames["drive_id"].to_numpy() == state.drive)
     ff = FailureFrames.of_run(run, (5.0, 2.0), 0.25)
+    from drivefail_app.analysis import RunAnalysis
+    g, alarms = why.of(RunAnalysis(run.frames, run.hazard_heads)).bands((5.0, 2.0), 0.25, rows)
+    assert np.array_equal(g, ff.g[rows]) and np.array_equal(alarms, ff.alarms[rows])
     img = why.band_image(ff.g[rows], ff.alarms[rows])
     assert (img[6:, :, 0] == 220).any() and (img[:6, :, 0] == 230).any()  # red and orange lit
     assert not (img[6:, :, 0] == 220).all()
