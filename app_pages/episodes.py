@@ -2,7 +2,6 @@
 predictor's warning lead time or "missed", conditions, hotspot, likely cause — with the analyst's
 tags and notes (saved in the run folder, exported as CSV and JSON). The picked episode is in the
 URL (``ep``), so a link opens it."""
-import numpy as np
 import streamlit as st
 
 from drivefail_app import present, widgets, why
@@ -20,9 +19,7 @@ st.title("Failure episodes")
 
 def similar_frames(e) -> None:
     """"More like this": the failing frames nearest to the episode's worst frame."""
-    rows = np.arange(int(e["row"]), int(e["row"]) + int(e["frames"]))
-    worst = int(rows[np.argmax(np.maximum(ana.steer_err_deg[rows] / ctx.threshold.t_a_deg,
-                                          ana.speed_err_kmh[rows] / ctx.threshold.t_s_kmh))])
+    worst = ww.worst_row(int(e["row"]), int(e["frames"]), ctx.threshold, state.budget)
     with st.expander("More like this: the most similar failing frames of other moments",
                      expanded=False):
         near = ww.similar(run, worst, ctx.threshold, state.budget)

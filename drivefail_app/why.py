@@ -147,6 +147,12 @@ class WhyWhere:
             [col, "failing_frames", "cell"], ascending=[False, False, True], kind="stable",
             na_position="last").reset_index(drop=True))
 
+    def worst_row(self, start: int, n_frames: int, threshold, budget: float) -> int:
+        """The row of an episode (``n_frames`` from ``start``) with the largest error ÷
+        threshold: the frame "more like this" searches from."""
+        ratio = self.failures(threshold, budget).error_ratio()[int(start):int(start) + int(n_frames)]
+        return int(start) + int(np.argmax(ratio))
+
     def embeddings(self, run):
         """The run's stored embeddings (None without), read once per version of the file."""
         from drivefail_core.similar import EMBED_FILE, read_embeddings
