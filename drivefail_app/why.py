@@ -137,7 +137,20 @@ class WhyWhere:
         """The frame's likely cause; None while a big run's labels are still being made."""
         if not self.labels_ready:
             return None
-        return likely_cause(self._quick_causes(threshold, budget), self.encoded, [row])[0]
+        # only the frame's own values matter: their lifts from the flags (the causes table's
+        # rates, for these rows), not the whole table — a few gathers instead of ~100 bincounts
+        enc, g = self.encoded, self.ana.flags(*Threshold._make(threshold))
+        base = float(g.mean())
+        rows = []
+        for attr in enc.attributes:
+            if attr.startswith("scene_"):
+                j = int(enc.codes[attr][int(row)])
+                members = enc.rows(attr, j)
+                rate = float(g[members].mean()) if len(members) else math.nan
+                rows.append((attr, str(enc.values[attr][j]), True,
+                             rate / base if base > 0 else math.nan))
+        table = pd.DataFrame(rows, columns=["attribute", "value", "ground_truth", "lift"])
+        return likely_cause(table, enc, [row])[0]
 
     def ordered_hotspots(self, threshold, budget: float, sort: str) -> pd.DataFrame:
         """The hotspot table in the order of :func:`hotspot_display` (cached)."""

@@ -210,3 +210,17 @@ def test_bookmarks_in_links_are_checked():
                               runs=["a"])
     assert (bad.cell, bad.episode, bad.other) == (None, None, None) and len(notes) == 3
     assert ViewState().to_params() == {}
+
+
+def test_the_explorers_likely_cause_is_the_tables(root):
+    from drivefail_app.analysis import RunAnalysis
+    from drivefail_core.causes import likely_cause
+
+    run = open_run("synthetic", data_root=root)
+    ww = why.of(RunAnalysis(run.frames, run.hazard_heads))
+    for th in ((5.0, 2.0), (7.0, 3.0), (12.0, 6.0)):
+        table = cause_table(FailureFrames.of_run(run, th), condition_columns(run.frames),
+                            reductions=False, intervals=False)
+        for row in (0, 100, 1200, 2399):
+            assert ww.likely_cause(th, 0.25, row) == likely_cause(
+                table, condition_columns(run.frames), [row])[0]
