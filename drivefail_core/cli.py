@@ -51,7 +51,24 @@ def cmd_report(args) -> int:
     from .paper import format_report
     from .runs import open_run
 
-    print(format_report(open_run(args.run, data_root=_data_root(args))))
+    run = open_run(args.run, data_root=_data_root(args))
+    if args.html:
+        from .export import write_html_report
+
+        path = write_html_report(run, args.html, threshold=(args.ta, args.ts),
+                                 budget=args.budget / 100)
+        print(f"wrote {path} (self-contained HTML)")
+        return 0
+    print(format_report(run))
+    return 0
+
+
+def cmd_embed(args) -> int:
+    from .runs import open_run
+    from .similar import embed_run
+
+    path = embed_run(open_run(args.run, data_root=_data_root(args)), args.checkpoint)
+    print(f"wrote {path} (per-frame encoder embeddings: the app's \"more like this\")")
     return 0
 
 
@@ -203,7 +220,7 @@ def _evaluate_one(args, drives, splits, models, run_id, k: int = 0) -> Path:
 def cmd_demo(args) -> int:
     from .pipeline import build_demo
 
-    build_demo(data_root=_data_root(args), force=args.force)
+    build_demo(data_root=_data_root(args), force=args.force, seed=args.seed)
     return 0
 
 
@@ -234,6 +251,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("report", help="a run's MAE and gain table next to the paper's")
     s.add_argument("run", help="run id (under the data root) or a run folder")
+    s.add_argument("--html", metavar="FILE", default=None,
+                   help="write one self-contained HTML report (map, curves, hotspots, causes, "
+                        "episodes) instead")
+    s.add_argument("--ta", type=float, default=5.0, help="--html: steering threshold (deg)")
+    s.add_argument("--ts", type=float, default=2.0, help="--html: speed threshold (km/h)")
+    s.add_argument("--budget", type=float, default=25.0, help="--html: alarms, top %% of frames")
     s.set_defaults(func=cmd_report)
 
     s = sub.add_parser("split", help="write a dataset's splits.json: Datasets 1, 2, 3 in "
@@ -247,6 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--by time: the blocks' length to aim at (s; default 120)")
     s.add_argument("--force", action="store_true", help="replace an existing splits.json")
     s.set_defaults(func=cmd_split)
+
+    s = sub.add_parser("embed", help="per-frame encoder embeddings for similar-failure search")
+    s.add_argument("run", help="run id (under the data root) or a run folder")
+    s.add_argument("--checkpoint", default="models/driving.pt",
+                   help="driving checkpoint, relative to the run folder")
+    s.set_defaults(func=cmd_embed)
 
     s = sub.add_parser("generate", help="simulate drives on OSM streets with a rendered camera")
     s.add_argument("out")
@@ -297,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("demo", help="generate the embedded dataset, train, evaluate: run `demo`")
     s.add_argument("--force", action="store_true", help="rebuild even if the demo run exists")
+    s.add_argument("--seed", type=int, default=0,
+                   help="train a variant with this seed on the same drives: run demo-s<N> "
+                        "(compare it with demo in the app)")
     s.set_defaults(func=cmd_demo)
     return p
 

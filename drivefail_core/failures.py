@@ -1,0 +1,113 @@
+"""One threshold's failures over a run's frames, as the "why and where" analyses read them:
+failing frames, fresh onsets, alarms at a budget, episodes — computed once, shared by
+:mod:`.hotspots`, :mod:`.causes`, :mod:`.triage` and :mod:`.compare`.
+
+Every array is per row of ``frames`` (which must be in drive, time order, as ``frames.parquet``
+is written). Definitions are those of ``docs/evaluation.md``: failures are
+:func:`~drivefail_core.metrics.failure_flags`, onsets :func:`~drivefail_core.events.fresh_onsets`,
+alarms the top-b frames by the hazard head (:func:`~drivefail_core.events.budget_threshold`).
+"""
+from __future__ import annotations
+
+import math
+import numpy as np
+import pandas as pd
+
+from .constants import ALARM_BUDGET, FPS, HORIZON, Threshold
+from .errors import BadDataError
+from .events import Segments, budget_threshold, episodes, fresh_onsets, onset_lead
+from .metrics import Ranking
+
+__all__ = ["FailureFrames", "nearest_head", "head_column"]
+
+
+def nearest_head(heads: list[dict], t_a: float, t_s: float) -> dict | None:
+    """The hazard head (a ``run.json["hazard_heads"]`` entry) for [t_a, t_s]: the exact one if
+    trained, else the nearest on log-scaled axes (a head for [7°, 3 km/h] is as near to
+    [3.5°, 3] as to [14°, 3]); None without heads. The one rule (architecture.md)."""
+    if not heads:
+        return None
+    la, ls = math.log(float(t_a)), math.log(float(t_s))
+    return min(heads, key=lambda h: (math.log(h["t_a"]) - la) ** 2 + (math.log(h["t_s"]) - ls) ** 2)
+
+
+def head_column(heads: list[dict], threshold) -> str | None:
+    """The column of :func:`nearest_head` for ``threshold`` (None without heads)."""
+    head = nearest_head(heads, *Threshold._make(threshold))
+    return None if head is None else head["column"]
+
+
+class FailureFrames:
+    """Failures of one threshold, the onsets and the alarms of one score at one budget.
+
+    ``g`` failing frames; ``onsets`` fresh onsets; ``alarms`` score ≥ ``alarm_threshold`` (the
+    top ``budget`` of frames; all False without a score); ``lead`` per onset (row order) the
+    frames since the last alarm before it (inf: none in the drive); ``start``/``stop`` the
+    failure episodes (rows, stop exclusive). ``segments`` (an :class:`~.events.Segments` of the
+    drives) and ``ranking`` (a :class:`~.metrics.Ranking` of the score column) may be given
+    when the caller has them already (the app's per-run caches); they are computed otherwise.
+    """
+
+    def __init__(self, frames: pd.DataFrame, threshold, column: str | None, budget: float, *,
+                 segments: Segments | None = None, ranking: Ranking | None = None):
+        f = self.frames = frames
+        for col in ("drive_id", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"):
+            if col not in f.columns:
+                raise BadDataError(f"frames: missing column {col}", column=col)
+        self.threshold = Threshold._make(threshold)
+        self.budget = float(budget)
+        if segments is None:
+            codes, uniques = pd.factorize(f["drive_id"].astype(str))
+            segments = Segments(codes, len(f))
+            if len(uniques) != segments.count:
+                raise BadDataError("frames: each drive's rows must be contiguous (drive, time "
+                                   "order)", column="drive_id")
+        self.seg = segments
+        self.steer_err_deg = np.abs(f["steer_deg"].to_numpy(np.float64)
+                                    - f["steer_pred_deg"].to_numpy(np.float64))
+        self.speed_err_kmh = np.abs(f["speed_kmh"].to_numpy(np.float64)
+                                    - f["speed_pred_kmh"].to_numpy(np.float64))
+        self.g = (self.steer_err_deg >= self.threshold.t_a_deg) | \
+            (self.speed_err_kmh >= self.threshold.t_s_kmh)   # failure_flags, on the errors
+        self.onsets = fresh_onsets(self.g, self.seg)
+        self.column = column if column is not None and column in f.columns else None
+        if self.column is not None:
+            self.ranking = ranking if ranking is not None else Ranking(f[self.column])
+            self.score = self.ranking.scores
+            self.alarm_threshold = budget_threshold(self.ranking, self.budget)
+            self.alarms = self.score >= self.alarm_threshold
+        else:
+            self.ranking, self.score, self.alarm_threshold = None, None, math.inf
+            self.alarms = np.zeros(len(f), dtype=bool)
+        self.lead = onset_lead(self.alarms, self.onsets, self.seg)
+        self.start, self.stop = episodes(self.g, self.seg)
+        self._drive = None
+
+    @property
+    def drive(self) -> np.ndarray:
+        """The drive id of every row, as text (made on first use)."""
+        if self._drive is None:
+            self._drive = self.frames["drive_id"].astype(str).to_numpy()
+        return self._drive
+
+    @classmethod
+    def of_run(cls, run, threshold, budget: float = ALARM_BUDGET) -> "FailureFrames":
+        """For an opened run (``open_run``): its frames, the head for ``threshold``."""
+        return cls(run.frames, threshold, head_column(run.hazard_heads, threshold), budget)
+
+    @property
+    def n(self) -> int:
+        return len(self.g)
+
+    def warned(self, lead_frames: int = HORIZON) -> np.ndarray:
+        """Per onset (row order): an alarm on one of the ``lead_frames`` frames before it."""
+        return self.lead <= lead_frames
+
+    def error_ratio(self) -> np.ndarray:
+        """max(|A − Â| / T_a, |S − Ŝ| / T_s) per frame: ≥ 1 where the frame fails."""
+        return np.maximum(self.steer_err_deg / self.threshold.t_a_deg,
+                          self.speed_err_kmh / self.threshold.t_s_kmh)
+
+    @property
+    def fps(self) -> int:
+        return FPS
