@@ -4,7 +4,7 @@ curve sets overlaid, and a delta table with 95 % bootstrap intervals over drives
 import streamlit as st
 
 from drivefail_app import comparing, present, widgets
-from drivefail_core.errors import BadDataError
+from drivefail_core.errors import BadDataError, DisjointRunsError
 
 ctx = widgets.context()
 ana, state = ctx.ana, widgets.view()
@@ -25,6 +25,9 @@ def compare() -> None:
     try:
         with st.spinner("Comparing …"):
             c, deltas = comparing.comparison(ctx.run, other, ctx.threshold, budget)
+    except DisjointRunsError as e:  # a pick that does not fit, not broken data
+        st.warning(present.md(f"{e}. Pick another run as B."))
+        return
     except BadDataError as e:
         st.error(present.md(e))
         return

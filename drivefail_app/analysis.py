@@ -11,6 +11,7 @@ The handover curves come from :func:`drivefail_core.metrics.handover_table`, the
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -14,7 +14,7 @@ import pandas as pd
 
 from .bootstrap import N_BOOT, SEED, cluster_bootstrap
 from .constants import ALARM_BUDGET, HORIZON, Threshold
-from .errors import BadDataError
+from .errors import DisjointRunsError
 from .events import onset_recall
 from .failures import FailureFrames, head_column
 from .metrics import failure_reduction
@@ -28,13 +28,13 @@ KEEP_COLUMNS = ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "speed_kmh"
 
 def align_runs(a, b) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The frames of runs ``a`` and ``b`` (opened runs) that both evaluated, in the same
-    (drive, frame) order. BadDataError when they share no frame."""
+    (drive, frame) order. DisjointRunsError when they share no frame."""
     fa, fb = a.frames, b.frames
     ka = fa["drive_id"].astype(str) + "\x00" + fa["frame"].astype(str)
     kb = fb["drive_id"].astype(str) + "\x00" + fb["frame"].astype(str)
     common = pd.Index(ka).intersection(pd.Index(kb))
     if not len(common):
-        raise BadDataError(f"runs {a.run_id!r} and {b.run_id!r} share no (drive, frame): "
+        raise DisjointRunsError(f"runs {a.run_id!r} and {b.run_id!r} share no (drive, frame): "
                            "a comparison needs two evaluations of the same drives")
     ia = pd.Index(ka).get_indexer(common)
     ib = pd.Index(kb).get_indexer(common)

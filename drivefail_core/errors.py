@@ -29,3 +29,7 @@ class BadDataError(DrivefailError):
         self.path = None if path is None else str(path)
         self.column = column
         self.row = row
+
+
+class DisjointRunsError(DrivefailError):
+    """Two runs that cannot be compared: they evaluated no (drive, frame) in common."""

@@ -7,7 +7,7 @@ import pytest
 
 from drivefail_core import failure_flags, failure_reduction, open_run, write_run
 from drivefail_core.compare import FIXED, KEPT, NEW, RunComparison, align_runs
-from drivefail_core.errors import BadDataError
+from drivefail_core.errors import DisjointRunsError
 from drivefail_core.testing import synthetic_heads, write_synthetic_run
 
 
@@ -67,5 +67,5 @@ def test_runs_without_common_frames_are_refused(runs, tmp_path):
     a, _, _ = runs
     other = write_synthetic_run(tmp_path, "o", n_frames=400, n_drives=1, seed=1,
                                 drive_names=["elsewhere"])
-    with pytest.raises(BadDataError, match="share no"):
+    with pytest.raises(DisjointRunsError, match="share no"):
         RunComparison(a, other, (5.0, 2.0))
