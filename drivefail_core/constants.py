@@ -49,3 +49,8 @@ PAPER_THRESHOLDS = (Threshold(5.0, 2.0), Threshold(7.0, 3.0), Threshold(10.0, 5.
 # The grid head's thresholds: log-ish spacing over the app's sliders.
 GRID_T_A_DEG = (2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 15.0, 20.0)
 GRID_T_S_KMH = (1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0)
+
+# The run store's frames dataset (docs/run-store.md): whole drives per file, files of at most
+# this many rows (a longer drive gets a file of its own), row groups of at most this many rows.
+FRAME_PART_ROWS = 1_000_000
+FRAME_ROW_GROUP_ROWS = 65_536

@@ -1,7 +1,9 @@
 """The run store: ``<data root>/runs/<run_id>/`` — write atomically, read + validate, list.
 
-A run folder holds ``run.json`` (what was run), ``frames.parquet`` (one row per evaluated frame)
-and ``metrics.json``, plus ``media/`` and ``models/`` as the run needs. :func:`compute_metrics`
+A run folder holds ``run.json`` (what was run), ``frames/`` (one row per evaluated frame: a
+Parquet dataset of ``part-<shard>-<k>.parquet`` files, whole drives per file, with column
+statistics; runs written before it have one ``frames.parquet``, which still opens) and
+``metrics.json``, plus ``media/`` and ``models/`` as the run needs. :func:`compute_metrics`
 is the only place ``metrics.json`` is computed, so a run's metrics can always be reproduced from
 its frames with the public API (see docs/run-store.md).
 
@@ -27,12 +29,14 @@ from . import atomic
 from .atomic import OLD_PREFIX, TMP_PREFIX  # noqa: F401 - part of the run store's layout
 from .sources._io import read_json, readable
 from .errors import DrivefailError, BadDataError, IncompleteError, NotFoundError
-from .constants import FPS, HORIZON, METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold
+from .constants import (FPS, FRAME_PART_ROWS, FRAME_ROW_GROUP_ROWS, HORIZON, METRICS_HORIZONS_S,
+                        PAPER_THRESHOLDS, Threshold)
 from .metrics import (
     Ranking, failure_flags, handover_table, horizon_flags, mae, safety_gain, warning_metrics,
 )
 
 RUN_JSON, FRAMES, METRICS = "run.json", "frames.parquet", "metrics.json"
+FRAMES_DIR = "frames"  # the partitioned frames dataset; FRAMES is the single file of older runs
 # Budgets of metrics.json: 0, 5, …, 100 % (the gain table reads 10 … 40 %).
 BUDGETS = tuple(round(0.05 * i, 2) for i in range(21))
 FRAME_COLUMNS = ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "steer_pred_deg",
@@ -266,17 +270,8 @@ def _dump_json(obj, path: Path) -> None:
     path.write_text(json.dumps(obj, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
-def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
-              media: dict | None = None) -> Path:
-    """Write run ``run_id`` under ``<data_root>/runs/``, replacing an existing one atomically.
-
-    ``frames``: the frames table (docs/design.md's columns + one column per hazard head);
-    ``meta``: run.json (must have ``hazard_heads``; ``run_id``, ``created``,
-    ``drivefail_version``, ``fps`` 4, ``horizon`` 8, ``metrics_horizons_s`` [1, 2, 3] are
-    filled in when absent); ``media``: ``{relative path in the run: source file}`` to copy in
-    (e.g. ``{"media/d1.mp4": Path(...)}``). Every ``video`` named in ``frames`` must be among
-    them. Returns the run folder.
-    """
+def _run_meta(run_id: str, meta) -> dict:
+    """run.json of a run being written: the writer's ``meta`` with the defaults filled in."""
     _check_run_id(run_id)
     if not isinstance(meta, dict):
         raise BadDataError(f"{RUN_JSON}: expected a dict of run settings, got {type(meta).__name__}", path=RUN_JSON)
@@ -291,13 +286,15 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
     }
     meta["run_id"] = run_id
     meta["hazard_heads"] = _check_heads(meta.get("hazard_heads"), RUN_JSON)
-    frames = frames.reset_index(drop=True)
-    metrics = compute_metrics(frames, meta)  # validates frames too
+    return meta
 
+
+def _check_media(media: dict | None, frames: pd.DataFrame) -> dict:
     media = dict(media or {})
     for rel, src in media.items():
         relp = Path(rel)
-        if relp.is_absolute() or ".." in relp.parts or relp.as_posix() in (RUN_JSON, FRAMES, METRICS):
+        if (relp.is_absolute() or ".." in relp.parts or relp.as_posix() in (RUN_JSON, FRAMES, METRICS)
+                or relp.parts[:1] == (FRAMES_DIR,)):
             raise BadDataError(f"media: {rel!r} must be a path inside the run (like media/x.mp4)")
         if not Path(src).is_file():
             raise NotFoundError(f"media: source file {src} for {rel!r} not found")
@@ -307,17 +304,107 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
         if missing:
             raise BadDataError(f"{FRAMES}: column video names {missing[0]!r}, which is not in the "
                                f"run's media ({len(missing)} missing)", path=FRAMES)
+    return media
 
+
+def _copy_media(folder: Path, media: dict) -> None:
+    for rel, src in media.items():
+        dst = folder / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+
+
+def write_frame_parts(folder, frames: pd.DataFrame, shard: int = 0) -> list[Path]:
+    """Write ``frames`` as ``<folder>/frames/part-<shard>-<k>.parquet``: whole drives per file
+    in the table's order, at most ``FRAME_PART_ROWS`` rows a file (a longer drive has a file of
+    its own), row groups of ``FRAME_ROW_GROUP_ROWS`` with min/max statistics, so a reader of some
+    drives or columns skips the rest. Files sort in row order (shard, then k)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(folder) / FRAMES_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    frames = frames.reset_index(drop=True)
+    table = pa.Table.from_pandas(frames, preserve_index=False)
+    codes = pd.factorize(frames["drive_id"])[0]
+    starts = np.concatenate(([0], np.flatnonzero(codes[1:] != codes[:-1]) + 1, [len(frames)]))
+    cuts, first = [0], 0
+    for lo, hi in zip(starts[:-1], starts[1:]):  # close a file before a drive that overfills it
+        if hi - first > FRAME_PART_ROWS and lo > first:
+            cuts.append(int(lo))
+            first = int(lo)
+    cuts.append(len(frames))
+    paths = []
+    for k, (lo, hi) in enumerate(zip(cuts[:-1], cuts[1:])):
+        p = out / f"part-{int(shard):05d}-{k:05d}.parquet"
+        pq.write_table(table.slice(lo, hi - lo), p, row_group_size=FRAME_ROW_GROUP_ROWS,
+                       write_statistics=True)
+        paths.append(p)
+    return paths
+
+
+def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
+              media: dict | None = None) -> Path:
+    """Write run ``run_id`` under ``<data_root>/runs/``, replacing an existing one atomically.
+
+    ``frames``: the frames table (docs/design.md's columns + one column per hazard head);
+    ``meta``: run.json (must have ``hazard_heads``; ``run_id``, ``created``,
+    ``drivefail_version``, ``fps`` 4, ``horizon`` 8, ``metrics_horizons_s`` [1, 2, 3] are
+    filled in when absent); ``media``: ``{relative path in the run: source file}`` to copy in
+    (e.g. ``{"media/d1.mp4": Path(...)}``). Every ``video`` named in ``frames`` must be among
+    them. Returns the run folder. :func:`write_run_sharded` is the same, written by many
+    processes.
+    """
+    meta = _run_meta(run_id, meta)
+    frames = frames.reset_index(drop=True)
+    metrics = compute_metrics(frames, meta)  # validates frames too
+    media = _check_media(media, frames)
     runs_dir = Path(data_root) / "runs"
     with atomic.staged_dir(runs_dir / run_id) as tmp:
-        for rel, src in media.items():
-            dst = tmp / rel
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst)
-        frames.to_parquet(tmp / FRAMES, index=False)
+        _copy_media(tmp, media)
+        write_frame_parts(tmp, frames)
         _dump_json(meta, tmp / RUN_JSON)
         _dump_json(metrics, tmp / METRICS)
     return runs_dir / run_id
+
+
+def write_run_sharded(data_root, run_id: str, frames: pd.DataFrame, meta: dict | None,
+                      media: dict | None, shards) -> Path:
+    """:func:`write_run` by every process of a ``torch.distributed`` group at once: each passes
+    the frames of its own drives (``shards.rank`` r's drives come after rank r−1's) and its
+    media, and writes ``frames/part-<r>-*.parquet`` into one staging folder; rank 0 (whose
+    ``meta`` counts, the others may pass None) then reads the whole dataset back, computes
+    ``metrics.json`` and swaps the run in — one commit, as from one process. The folder must be
+    on a file system every rank sees. ``shards``: a :class:`~.sharding.Shards`."""
+    _check_run_id(run_id)
+    final = Path(data_root) / "runs" / run_id
+    frames = frames.reset_index(drop=True)
+
+    def write_mine(tmp: Path) -> None:
+        if len(frames):  # a rank may have no drive
+            _copy_media(tmp, _check_media(media, frames))
+            write_frame_parts(tmp, frames, shard=shards.rank)
+
+    if shards.rank != 0:
+        err = shards.run_all(write_mine, Path(shards.broadcast(None)))
+        err = shards.run_all(lambda: None) or err  # rank 0 reads, computes and commits
+        if err is not None:
+            raise err
+        return final
+
+    def commit() -> None:
+        full_meta = _run_meta(run_id, meta)
+        with atomic.staged_dir(final) as tmp:
+            err = shards.run_all(write_mine, Path(shards.broadcast(str(tmp))))
+            if err is not None:
+                raise err
+            whole = read_frame_parts(tmp)
+            _dump_json(full_meta, tmp / RUN_JSON)
+            _dump_json(compute_metrics(whole, full_meta), tmp / METRICS)  # validates all frames
+    err = shards.run_all(commit)
+    if err is not None:
+        raise err
+    return final
 
 
 # --- reading --------------------------------------------------------------------------------------
@@ -326,6 +413,39 @@ def _load_json(path: Path) -> dict:
     if not path.is_file():
         raise IncompleteError(f"{path}: missing (not a complete run)")
     return read_json(path)
+
+
+def frame_files(run_path) -> list[Path]:
+    """The frames files of a run folder, in row order: ``frames/part-*.parquet``, or the one
+    ``frames.parquet`` of a run written before the partitioned layout."""
+    run_path = Path(run_path)
+    folder = run_path / FRAMES_DIR
+    if folder.is_dir():
+        parts = sorted(folder.glob("part-*.parquet"))
+        if not parts:
+            raise IncompleteError(f"{folder}: no part-*.parquet (not a complete run)")
+        return parts
+    if not (run_path / FRAMES).is_file():
+        raise IncompleteError(f"{run_path / FRAMES_DIR}: missing (not a complete run)")
+    return [run_path / FRAMES]
+
+
+def read_frame_parts(run_path) -> pd.DataFrame:
+    """All frames of a run folder (or of one being staged) as one table, in row order."""
+    files = frame_files(run_path)
+    with readable(files[0].parent):
+        return _frames_dataset(files).to_table().to_pandas()
+
+
+def _frames_dataset(files: list[Path], schema=None):
+    """One ``pyarrow.dataset`` over the files, in their order (the parts' schemas unified)."""
+    import pyarrow as pa
+    import pyarrow.dataset as pads
+    import pyarrow.parquet as pq
+
+    if schema is None:
+        schema = pa.unify_schemas([pq.read_schema(p) for p in files])
+    return pads.dataset([str(p) for p in files], schema=schema, format="parquet")
 
 
 class Run:
@@ -348,30 +468,72 @@ class Run:
     def _frames_schema(self) -> None:
         import pyarrow.parquet as pq
 
-        p = self.path / FRAMES
-        if not p.is_file():
-            raise IncompleteError(f"{p}: missing (not a complete run)")
-        with readable(p):
-            meta = pq.read_metadata(p)
-        names = set(meta.schema.names)
-        missing = [c for c in FRAME_COLUMNS if c not in names]
-        missing += [h["column"] for h in self.hazard_heads if h["column"] not in names]
-        if missing:
-            raise BadDataError(f"{p}: missing column(s) {', '.join(missing)}"
-                               + (" (named in run.json hazard_heads)" if any(
-                                     c.startswith("hazard") for c in missing) else ""), path=p)
-        self.n_frames = meta.num_rows
+        self.frame_files = frame_files(self.path)
+        schemas, n = [], 0
+        for p in self.frame_files:
+            with readable(p):
+                meta = pq.read_metadata(p)
+            names = set(meta.schema.names)
+            missing = [c for c in FRAME_COLUMNS if c not in names]
+            missing += [h["column"] for h in self.hazard_heads if h["column"] not in names]
+            if missing:
+                raise BadDataError(f"{p}: missing column(s) {', '.join(missing)}"
+                                   + (" (named in run.json hazard_heads)" if any(
+                                         c.startswith("hazard") for c in missing) else ""), path=p)
+            schemas.append(meta.schema.to_arrow_schema())
+            n += meta.num_rows
+        try:
+            import pyarrow as pa
+
+            self.schema = pa.unify_schemas(schemas)
+        except Exception as e:  # noqa: BLE001 - pyarrow raises several kinds
+            raise BadDataError(f"{self.frames_path}: the parts' columns disagree ({e})",
+                               path=self.frames_path) from None
+        self.n_frames = n
+
+    @property
+    def frames_path(self) -> Path:
+        """``frames/`` (the partitioned dataset), or ``frames.parquet`` of an older run."""
+        return self.path / (FRAMES_DIR if (self.path / FRAMES_DIR).is_dir() else FRAMES)
+
+    @property
+    def columns(self) -> list[str]:
+        """The frames' column names, from the files' footers (nothing read)."""
+        return list(self.schema.names)
+
+    @cached_property
+    def dataset(self):
+        """The frames as a ``pyarrow.dataset.Dataset`` (files in row order): read only the
+        columns and drives a view needs (:meth:`read_columns`), or scan it with DuckDB."""
+        with readable(self.frames_path):
+            return _frames_dataset(self.frame_files, self.schema)
+
+    def read_columns(self, columns, drive_ids=None):
+        """A ``pyarrow.Table`` of ``columns`` for the frames of ``drive_ids`` (None: all), in
+        row order. Only those columns are read, and row groups whose drive_id statistics rule
+        them out are skipped."""
+        import pyarrow.dataset as pads
+
+        columns = list(columns)
+        unknown = [c for c in columns if c not in self.schema.names]
+        if unknown:
+            raise BadDataError(f"{self.frames_path}: no column(s) {', '.join(unknown)}",
+                               path=self.frames_path, column=unknown[0])
+        flt = None if drive_ids is None else pads.field("drive_id").isin(
+            [str(d) for d in drive_ids])
+        with readable(self.frames_path):
+            return self.dataset.to_table(columns=columns, filter=flt)
 
     @cached_property
     def frames(self) -> pd.DataFrame:
-        try:
-            return pd.read_parquet(self.path / FRAMES)
-        except Exception as e:
-            raise BadDataError(f"{self.path / FRAMES}: cannot be read ({e})") from None
+        """Every column of every frame, in memory: small runs and the metrics only; the app
+        reads columns through :meth:`read_columns`."""
+        with readable(self.frames_path):
+            return self.dataset.to_table().to_pandas()
 
     @property
     def drive_ids(self) -> list[str]:
-        return list(pd.unique(self.frames["drive_id"]))
+        return list(pd.unique(self.read_columns(["drive_id"])["drive_id"].to_numpy()))
 
     def read_frames(self, drive_id, video_frames, size: tuple[int, int] | None = None) -> np.ndarray:
         """RGB uint8 frames (n, H, W, 3) of drive ``drive_id`` at the given ``video_frame``s.
@@ -382,18 +544,17 @@ class Run:
         """
         from .frames import read_video_frames
 
-        f = self.frames
-        if "video" not in f.columns:
-            raise NotFoundError(f"{self.path / FRAMES}: no column video — this run has no frames")
-        videos = f.loc[f["drive_id"] == drive_id, "video"].dropna()
+        if "video" not in self.schema.names:
+            raise NotFoundError(f"{self.frames_path}: no column video — this run has no frames")
+        videos = self.read_columns(["video"], [drive_id]).to_pandas()["video"].dropna()
         videos = videos[videos.astype(str) != ""]
         if videos.empty:
-            raise NotFoundError(f"{self.path / FRAMES}: drive {drive_id!r} has no video")
+            raise NotFoundError(f"{self.frames_path}: drive {drive_id!r} has no video")
         video = self.path / str(videos.iloc[0])
         if not video.resolve().is_relative_to(self.path.resolve()):  # a run reads only its own media
-            raise BadDataError(f"{self.path / FRAMES}: drive {drive_id!r} names video "
+            raise BadDataError(f"{self.frames_path}: drive {drive_id!r} names video "
                                f"{str(videos.iloc[0])!r}, which is outside the run folder",
-                               path=self.path / FRAMES, column="video")
+                               path=self.frames_path, column="video")
         return read_video_frames(video, video_frames, size=size)
 
     def __repr__(self) -> str:

@@ -179,12 +179,12 @@ def test_empty_data_root_opens_the_first_run_page(monkeypatch, tmp_path):
 
 def test_broken_run_is_an_error_not_a_traceback(monkeypatch, tmp_path):
     write_synthetic_run(tmp_path, "broken", n_frames=200, n_drives=1)
-    (tmp_path / "runs" / "broken" / "frames.parquet").write_bytes(b"not parquet at all")
+    (tmp_path / "runs" / "broken" / "frames" / "part-00000-00000.parquet").write_bytes(b"not parquet at all")
     at = app(monkeypatch, tmp_path)
     assert_clean(at)
     assert at.error, "expected st.error"
     msg = shown(at.error[0].value)
-    assert "broken" in msg and "frames.parquet" in msg and "Parquet" in msg
+    assert "broken" in msg and "part-00000-00000.parquet" in msg and "Parquet" in msg
     # the sidebar still offers the run picker, so another run can be chosen
     assert at.selectbox(key="w_run").value == "broken"
 

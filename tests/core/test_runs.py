@@ -84,7 +84,8 @@ def test_write_then_open(tmp_path, small):
     frames, meta = small
     path = write_run(tmp_path, "r1", frames, meta)
     assert path == tmp_path / "runs" / "r1"
-    assert sorted(p.name for p in path.iterdir()) == ["frames.parquet", "metrics.json", "run.json"]
+    assert sorted(p.name for p in path.iterdir()) == ["frames", "metrics.json", "run.json"]
+    assert [p.name for p in (path / "frames").iterdir()] == ["part-00000-00000.parquet"]
     run = open_run("r1", data_root=tmp_path)
     assert run.run_id == "r1" and run.path == path
     for key in ("created", "drivefail_version", "splits", "config"):
@@ -281,17 +282,72 @@ def test_open_missing_and_bad_files(tmp_path, stored):
         open_run(tmp_path / "no" / "such")
 
 
-def test_open_rejects_missing_columns(tmp_path, stored):
-    frames = pd.read_parquet(stored / "frames.parquet")
-    frames.drop(columns="hazard_ta10_ts5").to_parquet(stored / "frames.parquet")
-    with pytest.raises(DrivefailError, match=r"frames\.parquet.*hazard_ta10_ts5.*hazard_heads"):
+def _as_single_file(run_path: Path) -> Path:
+    """Rewrite a run in the layout of runs written before the partitioned one."""
+    import shutil
+
+    frames = open_run(run_path).frames
+    shutil.rmtree(run_path / "frames")
+    frames.to_parquet(run_path / "frames.parquet")
+    return run_path / "frames.parquet"
+
+
+@pytest.mark.parametrize("layout", ["partitioned", "single file"])
+def test_open_rejects_missing_columns(tmp_path, stored, layout):
+    if layout == "single file":
+        p, name = _as_single_file(stored), r"frames\.parquet"
+    else:
+        p, name = stored / "frames" / "part-00000-00000.parquet", r"frames/part-00000-00000\.parquet"
+    frames = pd.read_parquet(p)
+    frames.drop(columns="hazard_ta10_ts5").to_parquet(p)
+    with pytest.raises(DrivefailError, match=name + r".*hazard_ta10_ts5.*hazard_heads"):
         open_run("r1", data_root=tmp_path)
-    frames.drop(columns="lat").to_parquet(stored / "frames.parquet")
-    with pytest.raises(DrivefailError, match=r"frames\.parquet.*missing column.*lat"):
+    frames.drop(columns="lat").to_parquet(p)
+    with pytest.raises(DrivefailError, match=name + r".*missing column.*lat"):
         open_run("r1", data_root=tmp_path)
-    (stored / "frames.parquet").write_bytes(b"garbage")
-    with pytest.raises(DrivefailError, match=r"frames\.parquet.*Parquet"):
+    p.write_bytes(b"garbage")
+    with pytest.raises(DrivefailError, match=name + r".*Parquet"):
         open_run("r1", data_root=tmp_path)
+
+
+def test_a_run_written_as_one_frames_parquet_still_opens(tmp_path, stored, small):
+    """Runs written before the partitioned layout: the same frames, metrics and reads."""
+    _as_single_file(stored)
+    run = open_run("r1", data_root=tmp_path)
+    assert run.frame_files == [stored / "frames.parquet"] and run.n_frames == len(small[0])
+    pd.testing.assert_frame_equal(run.frames, small[0])
+    assert compute_metrics(run.frames, run.meta) == run.metrics
+    t = run.read_columns(["drive_id", "t"], ["sim-0002"]).to_pandas()
+    want = small[0].loc[small[0]["drive_id"] == "sim-0002", ["drive_id", "t"]]
+    pd.testing.assert_frame_equal(t, want.reset_index(drop=True))
+
+
+def test_frames_are_parted_by_whole_drives_with_statistics(tmp_path, small, monkeypatch):
+    """Files never split a drive, sort in row order, and their row groups carry drive_id
+    statistics, so a read of one drive skips the others' row groups."""
+    import pyarrow.parquet as pq
+
+    from drivefail_core import runs
+
+    frames, meta = small
+    monkeypatch.setattr(runs, "FRAME_PART_ROWS", 250)  # 3 drives of 200: one file each
+    monkeypatch.setattr(runs, "FRAME_ROW_GROUP_ROWS", 50)
+    run = open_run(write_run(tmp_path, "parts", frames, meta))
+    assert [p.name for p in run.frame_files] == [f"part-00000-{k:05d}.parquet" for k in range(3)]
+    for p, drive in zip(run.frame_files, ["sim-0001", "sim-0002", "sim-0003"]):
+        md = pq.read_metadata(p)
+        assert md.num_row_groups == 4
+        col = md.schema.names.index("drive_id")
+        stats = [md.row_group(i).column(col).statistics for i in range(md.num_row_groups)]
+        assert all(s.has_min_max and s.min == s.max == drive for s in stats)
+    pd.testing.assert_frame_equal(run.frames, frames)
+    assert compute_metrics(run.frames, run.meta) == run.metrics
+    one = run.read_columns(["t", "hazard_ta7_ts3"], ["sim-0003"])
+    assert one.column_names == ["t", "hazard_ta7_ts3"] and one.num_rows == 200
+    np.testing.assert_array_equal(one["t"].to_numpy(),
+                                  frames.loc[frames["drive_id"] == "sim-0003", "t"].to_numpy())
+    with pytest.raises(DrivefailError, match=r"frames.*no column.*nope"):
+        run.read_columns(["nope"])
 
 
 def test_open_rejects_run_json_without_heads(tmp_path, stored):
