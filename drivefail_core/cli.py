@@ -123,7 +123,7 @@ def cmd_evaluate(args) -> int:
     folders = _seed_folders(args.models, args.seeds)
     ids = [run_id] if len(folders) == 1 else [f"{run_id}-s{k}" for k in range(len(folders))]
     paths = [_evaluate_one(args, drives, splits, folder, rid) for folder, rid in zip(folders, ids)]
-    if len(paths) > 1:
+    if len(paths) > 1 and int(os.environ.get("RANK", "0")) == 0:  # under torchrun, rank 0
         summary = seed_summary(paths)
         out = _data_root(args) / "runs" / f"{run_id}-seeds.json"
         atomic.write_json(out, summary)
@@ -147,10 +147,15 @@ def _spread(s: dict) -> str:
 def _evaluate_one(args, drives, splits, models, run_id) -> Path:
     from .constants import Threshold
     from .evaluation import evaluate
+    from .sharding import Shards
 
+    # under torchrun (WORLD_SIZE > 1) the drives are split across the ranks, rank 0 commits
+    shards = Shards.from_env() if int(os.environ.get("WORLD_SIZE", "1")) > 1 else Shards()
     path = evaluate(drives, splits, models, _data_root(args), run_id=run_id,
-                    source=str(Path(args.dataset).resolve()),
+                    source=str(Path(args.dataset).resolve()), shards=shards,
                     **({} if args.mc_passes is None else {"mc_passes": args.mc_passes}))
+    if shards.rank != 0:
+        return path
     metrics = json.loads((path / "metrics.json").read_text())
     m = metrics["mae"]
     print(f"run {run_id} → {path}\n  MAE steering {m['steer_deg']:.2f} deg, speed "

@@ -7,11 +7,18 @@ Each frame is encoded once per model; the T MC-dropout passes reuse the driving 
 features (dropout sits only in the FC layers and heads). Frames t < 4 of each drive have no
 window (eq. 1 needs 4 past samples) and are not in the run. Alarm thresholds are chosen on the
 validation part of Dataset 2 (the part the failure predictors did not train on), never on 3.
+
+Under ``torchrun`` each process evaluates a contiguous block of Dataset 3's drives
+(:class:`~.sharding.Shards`) and writes its frames partitions; rank 0 then commits the run
+(``runs.write_run_sharded``). MC dropout draws from a seed per drive, so a drive's numbers do
+not depend on which process evaluated it: the sharded run equals the single-process one.
 """
 from __future__ import annotations
 
 import math
+import os
 import tempfile
+import zlib
 from pathlib import Path
 from typing import Callable
 
@@ -25,6 +32,7 @@ from .drive import Drive
 from .errors import DrivefailError
 from .frames import load_frames
 from .models import RCNetConfig
+from .sharding import Shards
 from .training import (Norm, Windows, load_checkpoint, model_from_checkpoint, predict,
                        read_history, save_checkpoint, split_drives)
 from .training.stages import FAILURE_NAMES, ensemble_members
@@ -74,6 +82,11 @@ def _video_for(drive: Drive, tmp: Path) -> tuple[Path, np.ndarray]:
         if writer is not None:
             writer.release()
     return out, np.arange(len(drive))
+
+
+def drive_seed(drive_id: str) -> int:
+    """The MC-dropout seed of a drive: the same in whichever process evaluates it."""
+    return zlib.crc32(str(drive_id).encode("utf-8"))
 
 
 def _slim(state: dict) -> dict:
@@ -130,6 +143,7 @@ class _Models:
 
     def columns(self, drive: Drive, frames, start: int = FIRST_T) -> dict[str, np.ndarray]:
         n = self.norm
+        torch.manual_seed(drive_seed(drive.drive_id))  # MC dropout: whichever process runs it
         r = self._run(self.driving_model, drive, frames, start, mc_passes=self.mc_passes)
         steer, speed = r["steer"] * n.steer_std + n.steer_mean, r["speed"] * n.speed_std + n.speed_mean
         cols = {"steer_pred_deg": steer, "speed_pred_kmh": speed,
@@ -241,20 +255,28 @@ def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict, f
 
 def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, run_id: str,
              source: str, mc_passes: int = DEFAULT_MC_PASSES, device: str | None = None,
-             config_extra: dict | None = None, progress: Callable[[str, float], None] | None = None) -> Path:
+             config_extra: dict | None = None, progress: Callable[[str, float], None] | None = None,
+             shards: Shards | None = None) -> Path:
     """Evaluate the models of ``<models_dir>`` (``driving.pt``, ``failure.pt``, and
     ``failure-signals.pt`` and ``driving-e<k>.pt`` where trained) on Dataset 3; write run
-    ``run_id`` under ``<data_root>/runs/`` and return its folder."""
-    from .runs import write_run
+    ``run_id`` under ``<data_root>/runs/`` and return its folder.
+
+    ``shards``: this process's place in a torchrun launch (every rank calls ``evaluate`` with
+    the same arguments; each evaluates and writes its block of drives, rank 0 commits)."""
+    from .runs import write_run, write_run_sharded
 
     if mc_passes < 2:
         raise DrivefailError(f"--mc-passes {mc_passes}: MC dropout needs at least 2 passes")
+    shards = shards or Shards()
     models_dir = Path(models_dir)
-    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+    if device is None:
+        device = (f"cuda:{os.environ.get('LOCAL_RANK', '0')}" if shards.world > 1 else "cuda") \
+            if torch.cuda.is_available() else "cpu"
     tell = progress or (lambda stage, f: None)
     models = _Models(models_dir, mc_passes, device)
     cfg = models.driving["config"]
     set3 = split_drives(drives, splits, "3")
+    set3 = set3[shards.block([len(d) for d in set3])]
     tell("frames of Dataset 3", 0.0)
     frames = load_frames(set3, cfg["resize"], models_dir / "cache", desc="frames (Dataset 3)")
     tables, media = [], {}
@@ -269,6 +291,12 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
             cols["video"] = rel
             cols["video_frame"] = vframe[FIRST_T:]
             tables.append(pd.DataFrame(cols))
+        mine = pd.concat(tables, ignore_index=True) if tables else pd.DataFrame()
+        if shards.rank != 0:  # rank 0 writes run.json and metrics.json
+            tell("writing the run", 0.9)
+            path = write_run_sharded(data_root, run_id, mine, None, media, shards)
+            tell("done", 1.0)
+            return path
         tell("alarm thresholds on Dataset 2 (validation part)", 0.7)
         val = _validation_table(models, drives, splits, models_dir, cfg["resize"])
         tell("writing the run", 0.9)
@@ -295,7 +323,11 @@ def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, r
                 "grid": {"t_a": list(fcfg.grid_t_a), "t_s": list(fcfg.grid_t_s)}}
         if val is not None:
             meta["alarm_thresholds"] = alarm_thresholds(models, val)
-        path = write_run(data_root, run_id, pd.concat(tables, ignore_index=True), meta, media)
+        if shards.world > 1:
+            meta["config"]["device"] = str(torch.device(device).type)  # the same on every rank
+            path = write_run_sharded(data_root, run_id, mine, meta, media, shards)
+        else:
+            path = write_run(data_root, run_id, mine, meta, media)
     tell("done", 1.0)
     return path
 

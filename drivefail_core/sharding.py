@@ -34,9 +34,11 @@ class Shards:
         concatenation is the single-process order."""
         cum = np.concatenate(([0], np.cumsum(np.asarray(sizes, dtype=np.float64))))
         total = cum[-1]
-        edges = [0] + [int(np.searchsorted(cum, total * r / self.world, side="left"))
-                       for r in range(1, self.world)] + [len(sizes)]
-        edges = np.maximum.accumulate(np.minimum(edges, len(sizes)))
+        targets = total * np.arange(1, self.world) / self.world
+        hi = np.minimum(np.searchsorted(cum, targets), len(cum) - 1)
+        lo = np.maximum(hi - 1, 0)
+        inner = np.where(targets - cum[lo] <= cum[hi] - targets, lo, hi)  # the nearest edge
+        edges = np.maximum.accumulate(np.concatenate(([0], inner, [len(sizes)])))
         return slice(int(edges[self.rank]), int(edges[self.rank + 1]))
 
     def broadcast(self, obj):
