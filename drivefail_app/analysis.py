@@ -28,6 +28,7 @@ from .memo import Memo, mask_key
 
 CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
+EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use
 SIGNALS = ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 STRIP_OFFSETS = tuple(range(1 - K, 1)) + (FPS, HORIZON)  # the k frames the model saw, t + 1 s, 2 s
 
@@ -90,7 +91,7 @@ def hazard_for_threshold(run, t_a: float, t_s: float) -> tuple[np.ndarray | None
     choice = choose_head(run.hazard_heads, t_a, t_s)
     if choice.column is None:
         return None, choice
-    return run.frames[choice.column].to_numpy(dtype=np.float64), choice
+    return run.read_columns([choice.column]).column(0).to_numpy().astype(np.float64), choice
 
 
 class RunAnalysis:
@@ -100,10 +101,17 @@ class RunAnalysis:
     ``run.json["hazard_heads"]``. The frames are sorted by (drive, time) once, here; ``row``
     numbers in results refer to that order (``self.frames``). Threshold parameters are ``t_a``
     (steering, °) and ``t_s`` (speed, km/h); times are ``time_s``.
+
+    Out of core (:meth:`from_run`): ``frames`` holds only :data:`EAGER` columns, ``drive_id``
+    as a categorical; ``columns`` names every column of the run and ``load(column)`` reads one
+    more (an array in the run's row order) the first time a view asks for it
+    (:meth:`column`): a score, ``mc_score``, ``video``.
     """
 
     def __init__(self, frames: pd.DataFrame, hazard_heads: list[dict] | None = None,
-                 *, source: str = "frames.parquet"):
+                 *, source: str = "frames.parquet", columns=None, load=None):
+        self.columns = list(frames.columns) if columns is None else list(columns)
+        self._load = load
         missing = [c for c in REQUIRED if c not in frames.columns]
         if missing:
             raise BadDataError(f"{source}: missing column(s) {', '.join(missing)}; "
@@ -111,12 +119,18 @@ class RunAnalysis:
         if len(frames) == 0:
             raise BadDataError(f"{source}: no frames (expected one row per evaluated frame)",
                                path=source)
-        codes, uniques = pd.factorize(frames["drive_id"].astype(str), sort=True)
+        drive = frames["drive_id"]
+        if isinstance(drive.dtype, pd.CategoricalDtype):  # no string per frame
+            drive = drive.cat.rename_categories([str(c) for c in drive.cat.categories])
+        else:
+            drive = drive.astype(str)
+        codes, uniques = pd.factorize(drive, sort=True)
         time_s = frames["t"].to_numpy(dtype=np.float64)
         same = codes[1:] == codes[:-1]
         in_order = bool(np.all((codes[1:] > codes[:-1]) | (same & (time_s[1:] >= time_s[:-1]))))
+        self._order = None
         if not in_order:  # run stores write (drive, time) order already; sort only when not
-            order = np.lexsort((time_s, codes))
+            order = self._order = np.lexsort((time_s, codes))
             frames, codes, time_s = frames.take(order), codes[order], time_s[order]
         self.frames = frames = frames.reset_index(drop=True)
         self.n = len(frames)
@@ -132,22 +146,66 @@ class RunAnalysis:
         self.drive_codes = codes.astype(np.int32)
         self.drive_ids: list[str] = [str(u) for u in uniques]
         self.time_s = time_s
-        self.heads = [dict(h) for h in (hazard_heads or []) if h.get("column") in frames.columns]
+        names = set(self.columns)
+        self.heads = [dict(h) for h in (hazard_heads or []) if h.get("column") in names]
         if not self.heads:  # runs written before hazard_heads: take the paper-named columns
             self.heads = [{"column": th.column, "t_a": th.t_a_deg, "t_s": th.t_s_kmh,
-                           "kind": "paper"} for th in PAPER_THRESHOLDS if th.column in frames.columns]
-        self.has_mc = "mc_score" in frames.columns
-        self.has_video = {"video", "video_frame"} <= set(frames.columns)
+                           "kind": "paper"} for th in PAPER_THRESHOLDS if th.column in names]
+        self.has_mc = "mc_score" in names
+        self.has_video = {"video", "video_frame"} <= names
         self.has_gps = {"lat", "lon"} <= set(frames.columns) and bool(frames["lat"].notna().any())
         nan = np.full(self.n, np.nan)
         self.map = MapGrid(frames["lat"].to_numpy() if self.has_gps else nan,
                            frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes)
+        self._columns = Memo(8)
         self._flags = Memo(8)
         self._ahead = Memo(8)
         self._rankings = Memo(16)
         self._scores = Memo(64)
         self._galleries = Memo(8)
         self._warnings = Memo(16)
+
+    @classmethod
+    def from_run(cls, run) -> "RunAnalysis":
+        """The analysis of an opened run (``drivefail_core.runs.Run``), reading only the
+        :data:`EAGER` columns now (``drive_id`` dictionary-encoded: no string per frame) and any
+        other column when a view first needs it — a 10M-frame run opens in a few GB."""
+        import pyarrow.compute as pc
+
+        eager = [c for c in EAGER if c in run.columns]
+        table = run.read_columns(eager)
+        drive = table.column("drive_id")
+        if drive.num_chunks:
+            table = table.set_column(eager.index("drive_id"), "drive_id",
+                                     pc.dictionary_encode(drive.combine_chunks()))
+        frames = table.to_pandas()
+
+        def load(column: str, drive_ids=None) -> np.ndarray:
+            return run.read_columns([column], drive_ids).column(0).to_numpy()
+        return cls(frames, run.hazard_heads, source=str(run.frames_path), columns=run.columns,
+                   load=load)
+
+    def column(self, name: str) -> np.ndarray:
+        """Column ``name`` in this analysis' row order: from ``frames`` when loaded, else read
+        once (the last few kept)."""
+        if name in self.frames.columns:
+            return self.frames[name].to_numpy()
+        return self._columns(name, lambda: self._read(name))
+
+    def _read(self, name: str, drive_id=None) -> np.ndarray:
+        if self._load is None or name not in self.columns:
+            raise NotFoundError(f"{self.source}: no column {name!r}")
+        if drive_id is not None:  # one drive's rows, in time order (as the store keeps them)
+            return np.asarray(self._load(name, [str(drive_id)]))
+        v = np.asarray(self._load(name))
+        return v if self._order is None else v[self._order]
+
+    def drive_column(self, name: str, drive_id: str) -> np.ndarray:
+        """Column ``name`` of one drive's rows (:meth:`drive_rows`), reading only that drive."""
+        rows = self.drive_rows(drive_id)
+        if name in self.frames.columns or self._load is None:
+            return self.column(name)[rows]
+        return self._read(name, drive_id)
 
     def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"])
              ) -> None:
@@ -238,7 +296,8 @@ class RunAnalysis:
     def score(self, column: str) -> np.ndarray:
         """A score column as float64 (converted once per run)."""
         def make():
-            v = self.frames[column].to_numpy(dtype=np.float64)
+            v = (self.frames[column].to_numpy(dtype=np.float64) if column in self.frames.columns
+                 else self._read(column).astype(np.float64, copy=False))
             v.flags.writeable = False
             return v
         return self._scores(column, make)
@@ -417,7 +476,7 @@ class RunAnalysis:
         """The drive's video path as ``frames.parquet`` names it (inside the run), or None."""
         if not self.has_video:
             return None
-        v = self.frames["video"].to_numpy()[self.drive_rows(drive_id)]
+        v = self.drive_column("video", drive_id)
         v = [str(x) for x in v if isinstance(x, str) and x]
         return v[0] if v else None
 
@@ -425,7 +484,7 @@ class RunAnalysis:
         """The video frame numbers of ``rows``; None when the run or one of the rows has none."""
         if not self.has_video:
             return None
-        vf = self.frames["video_frame"].to_numpy()[rows].astype(np.float64)
+        vf = self.column("video_frame")[rows].astype(np.float64)
         return tuple(int(v) for v in vf) if np.isfinite(vf).all() else None
 
     def time_index(self, rows: np.ndarray, time_s: float | None) -> int:

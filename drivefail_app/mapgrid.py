@@ -24,6 +24,7 @@ SAFE, HUMAN_DRIVEN, HAZARDOUS = 0, 1, 2   # a point's category
 EARTH_M_PER_DEG = 111_320.0               # metres per degree of latitude
 ROAD_TOL_M = 1.5                          # how far a road outline may stray from the frames
 FIRST_CELL_M = 5.0                        # the finest aggregation grid; then 10, 20, 40 m …
+MAX_LEVEL = 14                            # … up to 5 m · 2^14 ≈ 82 km cells
 # what one map sends at most (more frames are aggregated into cells), by page layout: two maps
 # side by side share a smaller budget so the page opens about as fast as one map. The same for
 # both engines, so pydeck and folium draw the same points (keyed (engine, layout) for callers)
@@ -169,6 +170,7 @@ class MapGrid:
         self.x = (self.lon - lon0) * EARTH_M_PER_DEG * math.cos(math.radians(lat0))
         self.y = (self.lat - lat0) * EARTH_M_PER_DEG
         self._roads: list[np.ndarray] | None = None
+        self._base: tuple[np.ndarray, np.ndarray] | None = None
         self._cells = Memo(16)
         self._grids = Memo(8)
 
@@ -194,13 +196,44 @@ class MapGrid:
                    math.log2(height_px * 360 / (512 * d_lat))) - 0.2  # a margin
         return lat_c, float((lo.min() + lo.max()) / 2), float(np.clip(zoom, 1, 18))
 
+    def _base_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-frame (ix, iy) on the finest grid (``FIRST_CELL_M``), from 0 (int32, cached);
+        the grid of level L (cells of FIRST_CELL_M·2^L) is (ix >> L, iy >> L) — nested grids."""
+        if self._base is None:
+            ix = np.where(self.ok, np.floor(np.nan_to_num(self.x) / FIRST_CELL_M), 0)
+            iy = np.where(self.ok, np.floor(np.nan_to_num(self.y) / FIRST_CELL_M), 0)
+            self._base = ((ix - ix.min()).astype(np.int32), (iy - iy.min()).astype(np.int32))
+            self._base_max = (int(self._base[0].max(initial=0)), int(self._base[1].max(initial=0)))
+        return self._base
+
+    def _keys(self, level: int, rows=None) -> tuple[np.ndarray, int]:
+        """A cell key per frame (of ``rows``) at ``level``, < the returned bound."""
+        ix, iy = self._base_cells()
+        if rows is not None:
+            ix, iy = ix[rows], iy[rows]
+        nx, ny = ((m >> level) + 1 for m in self._base_max)
+        return (ix >> level).astype(np.int64) * ny + (iy >> level), nx * ny
+
+    def _occupied(self, level: int, rows: np.ndarray) -> int:
+        """Occupied cells of ``rows`` at ``level``: one bincount (a sort when the bounding
+        grid is much larger than the frames)."""
+        key, bound = self._keys(level, rows)
+        if bound <= max(4 * len(key), 1 << 22):
+            return int(np.count_nonzero(np.bincount(key, minlength=bound)))
+        return int(len(np.unique(key)))
+
     def _cell_ids(self, cell_m: float) -> tuple[np.ndarray, int]:
         """Per-frame cell id on a square grid of ``cell_m`` metres, and the number of cells."""
         def make():
-            ix = np.where(self.ok, np.floor(np.nan_to_num(self.x) / cell_m), 0).astype(np.int64)
-            iy = np.where(self.ok, np.floor(np.nan_to_num(self.y) / cell_m), 0).astype(np.int64)
-            _, inverse = np.unique((ix << 32) ^ (iy & 0xFFFFFFFF), return_inverse=True)
-            return inverse.astype(np.int64).ravel(), int(inverse.max() + 1)
+            level = int(round(math.log2(cell_m / FIRST_CELL_M)))
+            key, bound = self._keys(level)
+            if bound <= max(4 * len(key), 1 << 22):
+                present = np.bincount(key, minlength=bound) > 0
+                ids = np.cumsum(present, dtype=np.int64) - 1
+                inverse = ids[key]
+            else:
+                _, inverse = np.unique(key, return_inverse=True)
+            return inverse.astype(np.int32).ravel(), int(inverse.max() + 1) if len(inverse) else 0
         return self._cells(cell_m, make)
 
     def grid(self, mask, max_points: int) -> dict:
@@ -216,13 +249,18 @@ class MapGrid:
                 "n_no_gps": int((~self.ok if mask is None else (~self.ok & mask)).sum())}
         if not grid["aggregated"]:
             return grid
-        cell_m = FIRST_CELL_M
-        while True:
-            cell, n_cells = self._cell_ids(cell_m)
-            counts = np.bincount(cell[rows], minlength=n_cells)
-            if np.count_nonzero(counts) <= max_points or cell_m > 50_000:
-                break
-            cell_m *= 2
+        # the finest of the nested grids 5, 10, 20 m … (up to MAX_LEVEL) that fits: occupancy
+        # only falls as cells grow, so a binary search over the levels finds it
+        lo, hi = 0, MAX_LEVEL
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if self._occupied(mid, rows) <= max_points:
+                hi = mid
+            else:
+                lo = mid + 1
+        cell_m = FIRST_CELL_M * 2 ** lo
+        cell, n_cells = self._cell_ids(cell_m)
+        counts = np.bincount(cell[rows], minlength=n_cells)
         cells = np.flatnonzero(counts)
         w = counts[cells].astype(np.float64)
         cell_sel = cell[rows]

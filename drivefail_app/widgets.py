@@ -71,7 +71,7 @@ def load_run(root: str, run_id: str, stamp: float):
     if run_folder(root, run_id) is None:
         raise NotFoundError(f"run {run_id!r}: not a run folder under {Path(root) / 'runs'}")
     run = open_run(run_id, data_root=root)
-    ana = RunAnalysis(run.frames, run.hazard_heads, source=str(run.path / "frames.parquet"))
+    ana = RunAnalysis.from_run(run)  # only the columns a view needs, when it needs them
     # sorts and map grids for the first clicks, without holding up this page
     threading.Thread(target=ana.warm, name=f"warm-{run_id}", daemon=True).start()
     return run, ana

@@ -555,3 +555,41 @@ def test_a_build_records_how_long_it_took(tmp_path):
     assert rec is not None and 0 <= rec["elapsed_s"] < 30 and rec["finished"]
     (tmp_path / LAST_BUILD).write_text("{not json")
     assert last_build(tmp_path) is None
+
+
+def test_analysis_from_the_run_store_reads_columns_on_demand(tmp_path):
+    """RunAnalysis.from_run reads the EAGER columns only (drive_id as a categorical), the rest
+    when a view asks — and every answer equals the in-memory analysis of the whole table."""
+    from drivefail_app.analysis import EAGER
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "lazy", n_frames=3000, n_drives=4, seed=2, with_video=True)
+    whole = RunAnalysis(run.frames, run.hazard_heads)
+    lazy = RunAnalysis.from_run(run)
+    assert list(lazy.frames.columns) == [c for c in EAGER if c in run.columns]
+    assert isinstance(lazy.frames["drive_id"].dtype, pd.CategoricalDtype)
+    assert lazy.drive_ids == whole.drive_ids and lazy.has_video and lazy.has_mc
+    for t_a, t_s in ((5, 2), (6, 2.5)):
+        pd.testing.assert_frame_equal(lazy.reduction_curves(t_a, t_s), whole.reduction_curves(t_a, t_s))
+        a = lazy.map_layer(t_a, t_s, budget=0.2, max_points=300)
+        b = whole.map_layer(t_a, t_s, budget=0.2, max_points=300)
+        pd.testing.assert_frame_equal(a.points, b.points)
+    pd.testing.assert_frame_equal(lazy.gain_table(), whole.gain_table())
+    drive = lazy.drive_ids[1]
+    rows = lazy.drive_rows(drive)
+    assert lazy.video_of(drive) == whole.video_of(drive) == f"media/{drive}.mp4"
+    assert lazy.video_frames_of(rows[:5]) == whole.video_frames_of(rows[:5])
+    with pytest.raises(NotFoundError, match="no column 'nope'"):
+        lazy.column("nope")
+
+
+def test_map_grid_levels_match_the_linear_search(ana):
+    """The binary search over the nested grids picks the finest level that fits, as growing
+    the cells one level at a time does."""
+    for max_points in (50, 400, 3000):
+        grid = ana.map.grid(None, max_points)
+        rows = grid["rows"]
+        level = int(round(np.log2(grid["cell_m"] / 5.0)))
+        assert ana.map._occupied(level, rows) <= max_points
+        assert level == 0 or ana.map._occupied(level - 1, rows) > max_points
+        assert len(grid["cells"]) == ana.map._occupied(level, rows)
