@@ -1,7 +1,14 @@
-"""Server time per app interaction on a 1,000,000-frame run, and the map page's load in Chromium.
+"""Server time per app interaction on a 1,000,000-frame run (or 10M), and the map page's load.
 
-1. Writes a synthetic run of ``--frames`` frames (``testing.write_synthetic_run``; kept in
-   ``--data-root`` for the next time) and opens it the way the app does.
+1. Writes a synthetic run of ``--frames`` frames in ``--drives`` drives (default one per 5,000
+   frames; ``testing.write_synthetic_run``; kept in ``--data-root`` for the next time) and
+   opens it the way the app does (``RunAnalysis.from_run``: only the columns a view needs).
+   First map paint, measured in a fresh process: open the run, the analysis, the map page's
+   first computation (view, layer of the default threshold, road outlines, the curve point);
+   with its peak resident memory (the whole measuring process, interactions included).
+   Baseline in another fresh process (``--baseline``, default up to 2M frames): the same paint
+   the way the app did before, the whole ``frames`` table into pandas. Goals: 1M ≤ 2 s, 10M
+   ≤ 5 s and ≤ 4 GB resident.
 2. Times what each interaction computes (median of ``--repeats``), through the same functions the
    pages call: a threshold move (flags, both Fig. 3 map layers, the curves at the budget), a budget
    move on the budget page (its fragment: curves + the operating point) and on the map page
@@ -47,11 +54,15 @@ def main() -> int:
                     help="where the synthetic run is written and kept for the next time")
     ap.add_argument("--no-browser", action="store_true", help="skip the Chromium map-page load")
     ap.add_argument("--no-apptest", action="store_true", help="skip the whole-script AppTest timings")
+    ap.add_argument("--drives", type=int, default=None, help="drives (default frames / 5000)")
+    ap.add_argument("--baseline", choices=["auto", "yes", "no"], default="auto",
+                    help="also time the first paint the old way (whole table in pandas); "
+                         "auto: up to 2M frames")
+    ap.add_argument("--paint", choices=["new", "old"], default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.paint:  # the child process of first_paint()
+        return paint_child(args)
 
-    from drivefail_app.analysis import RunAnalysis
-    from drivefail_core.constants import PAPER_THRESHOLDS, Threshold
-    from drivefail_core.metrics import failure_reduction
     from drivefail_core.runs import open_run
     from drivefail_core.testing import write_synthetic_run
 
@@ -62,25 +73,68 @@ def main() -> int:
         run = open_run(run_id, data_root=root)
         print(f"run {run_id}: reusing {run.path}")
     except Exception:
-        run = write_synthetic_run(root, run_id, n_frames=args.frames, seed=0)
+        n_drives = args.drives or max(1, args.frames // 5000)
+        run = write_synthetic_run(root, run_id, n_frames=args.frames, n_drives=n_drives, seed=0)
         print(f"run {run_id}: written in {time.perf_counter() - t0:.1f} s to {run.path}")
     for other in (root / "runs").iterdir():  # the app should open on this run
         if other.name != run_id and not other.name.startswith("."):
             print(f"note: {other} is also under the data root")
+    del run  # the measuring starts from a cold process
+    first_paint(args, run_id, root)
+    if args.baseline == "yes" or (args.baseline == "auto" and args.frames <= 2_000_000):
+        first_paint(args, run_id, root, old=True)
+    return 0
 
+
+def first_paint(args, run_id: str, root: Path, old: bool = False) -> None:
+    """Run the measurement in a fresh process (cold caches, its own peak memory)."""
+    import subprocess
+
+    cmd = [sys.executable, __file__, "--paint", "old" if old else "new", "--frames",
+           str(args.frames), "--repeats", str(args.repeats), "--data-root", str(root)]
+    cmd += ["--no-browser"] * args.no_browser + ["--no-apptest"] * args.no_apptest
+    if old:
+        cmd += ["--no-browser", "--no-apptest"]
+    print(f"\n=== {'baseline: whole table in pandas' if old else 'out of core'} "
+          f"(fresh process) ===", flush=True)
+    subprocess.run(cmd, check=True)
+
+
+def paint_child(args) -> int:
+    import resource
+
+    from drivefail_app.analysis import RunAnalysis
+    from drivefail_app.mapgrid import LAYOUT_POINTS
+    from drivefail_core.constants import PAPER_THRESHOLDS, Threshold
+    from drivefail_core.metrics import failure_reduction
+    from drivefail_core.runs import open_run
+
+    run_id, root = f"bench-{args.frames}", Path(args.data_root)
+    t_a, t_s = PAPER_THRESHOLDS[0]  # the app's default threshold (ViewState)
     t0 = time.perf_counter()
-    frames = open_run(run_id, data_root=root).frames
-    t_read = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ana = RunAnalysis(frames, run.hazard_heads)
-    for th in PAPER_THRESHOLDS:
-        ana.ranking(ana.hazard_choice(*th).column)
-    ana.ranking("mc_score")
-    ana.map_layer(5, 2, max_points=10_000)
-    ana.map.road_paths()
+    run = open_run(run_id, data_root=root)
+    if args.paint == "old":
+        ana = RunAnalysis(run.frames, run.hazard_heads)
+    else:
+        ana = RunAnalysis.from_run(run)
     t_open = time.perf_counter() - t0
-    print(f"\n{ana.n:,} frames, {len(ana.drive_ids)} drives")
-    print(f"  cold: read frames.parquet {ms(t_read)}; per-run analysis (sorts, cells, roads) {ms(t_open)}")
+    t1 = time.perf_counter()
+    ana.map.view_centre(None)
+    ana.map_layer(t_a, t_s, max_points=LAYOUT_POINTS["toggle"])
+    ana.map.road_paths()
+    ana.reduction_curves(t_a, t_s, [0.25])
+    t_paint = time.perf_counter() - t1
+    rss_paint = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    print(f"{ana.n:,} frames, {len(ana.drive_ids)} drives, {len(run.columns)} columns in "
+          f"{len(run.frame_files)} file(s)")
+    print(f"  first map paint (server): {ms(t_open + t_paint)} = open {ms(t_open)} + map page "
+          f"{ms(t_paint)}; peak RSS so far {rss_paint:.2f} GB")
+    if args.paint == "old":
+        return 0
+    t1 = time.perf_counter()
+    ana.warm()  # what the app's background thread does next
+    print(f"  background warm-up (sorts of the paper heads and MC, both grids): "
+          f"{ms(time.perf_counter() - t1)}")
 
     # the paper's thresholds, each followed by one with no head of its own (nearest head)
     off_head = (Threshold(6.0, 2.5), Threshold(8.5, 4.0), Threshold(12.0, 6.0))
@@ -126,13 +180,12 @@ def main() -> int:
         ana.gain_table()
 
     cols = {t: ana.hazard_choice(*t).column for t in thresholds}
-    f = ana.frames
 
     def baseline_curves():  # no per-run cache: sort the two scores again on every move
         t_a, t_s = next_threshold()
         g = ana.flags(t_a, t_s)
-        failure_reduction(f[cols[(t_a, t_s)]].to_numpy(), g, np.linspace(0, 1, 101))
-        failure_reduction(f["mc_score"].to_numpy(), g, np.linspace(0, 1, 101))
+        failure_reduction(ana.score(cols[(t_a, t_s)]), g, np.linspace(0, 1, 101))
+        failure_reduction(ana.score("mc_score"), g, np.linspace(0, 1, 101))
 
     rows = [
         ("threshold move, map page (layers a, b + curve point)", threshold_move_map),
@@ -151,6 +204,8 @@ def main() -> int:
     cached = results["threshold move, budget page (curves + point)"]
     print(f"  {'baseline: same curves, public API, one sort per call':<52} {ms(base)}"
           f"   (cached/baseline = {cached / base:.2f})")
+    print(f"  peak RSS of this process (open, paint, warm-up, interactions): "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GB")
 
     if not args.no_apptest:
         apptest(root, run_id, args.repeats)
