@@ -170,15 +170,8 @@ class RunAnalysis:
         """The analysis of an opened run (``drivefail_core.runs.Run``), reading only the
         :data:`EAGER` columns now (``drive_id`` dictionary-encoded: no string per frame) and any
         other column when a view first needs it — a 10M-frame run opens in a few GB."""
-        import pyarrow.compute as pc
-
         eager = [c for c in EAGER if c in run.columns]
-        table = run.read_columns(eager)
-        drive = table.column("drive_id")
-        if drive.num_chunks:
-            table = table.set_column(eager.index("drive_id"), "drive_id",
-                                     pc.dictionary_encode(drive.combine_chunks()))
-        frames = table.to_pandas()
+        frames = _to_frame(run.read_columns(eager, dictionary=True))
 
         def load(column: str, drive_ids=None) -> np.ndarray:
             return run.read_columns([column], drive_ids).column(0).to_numpy()
@@ -552,6 +545,25 @@ class RunAnalysis:
                               np.nan if out["first_failure_s"] is None else out["first_failure_s"],
                               out["failed_now"]))
         return pd.DataFrame(picks, columns=cols)
+
+
+def _to_frame(table) -> pd.DataFrame:
+    """A pyarrow table as pandas without a copy per row: numbers as arrays, dictionary columns
+    as categoricals (the files' own dictionaries, unified across row groups)."""
+    import pyarrow as pa
+
+    out = {}
+    for name in table.column_names:
+        col = table.column(name)
+        if pa.types.is_dictionary(col.type):
+            col = col.unify_dictionaries()
+            cats = col.chunk(0).dictionary.to_pylist() if col.num_chunks else []
+            codes = (np.concatenate([c.indices.to_numpy(zero_copy_only=False) for c in col.chunks])
+                     if col.num_chunks else np.zeros(0, np.int32))
+            out[name] = pd.Categorical.from_codes(codes, categories=cats)
+        else:
+            out[name] = col.to_numpy()
+    return pd.DataFrame(out, copy=False)  # no consolidation into one 2-D block
 
 
 def gain_pivot(gains: pd.DataFrame, method: str = "learned") -> pd.DataFrame:

@@ -209,7 +209,7 @@ class MapGrid:
     def _keys(self, level: int, rows=None) -> tuple[np.ndarray, int]:
         """A cell key per frame (of ``rows``) at ``level``, < the returned bound."""
         ix, iy = self._base_cells()
-        if rows is not None:
+        if rows is not None and len(rows) < self.n:  # all frames: no gather
             ix, iy = ix[rows], iy[rows]
         nx, ny = ((m >> level) + 1 for m in self._base_max)
         return (ix >> level).astype(np.int64) * ny + (iy >> level), nx * ny

@@ -437,15 +437,18 @@ def read_frame_parts(run_path) -> pd.DataFrame:
         return _frames_dataset(files).to_table().to_pandas()
 
 
-def _frames_dataset(files: list[Path], schema=None):
-    """One ``pyarrow.dataset`` over the files, in their order (the parts' schemas unified)."""
+def _frames_dataset(files: list[Path], schema=None, dictionary=()):
+    """One ``pyarrow.dataset`` over the files, in their order (the parts' schemas unified);
+    the ``dictionary`` columns read dictionary-encoded."""
     import pyarrow as pa
     import pyarrow.dataset as pads
     import pyarrow.parquet as pq
 
     if schema is None:
         schema = pa.unify_schemas([pq.read_schema(p) for p in files])
-    return pads.dataset([str(p) for p in files], schema=schema, format="parquet")
+    fmt = pads.ParquetFileFormat(read_options=pads.ParquetReadOptions(
+        dictionary_columns=set(dictionary))) if dictionary else "parquet"
+    return pads.dataset([str(p) for p in files], schema=schema, format=fmt)
 
 
 class Run:
@@ -508,10 +511,25 @@ class Run:
         with readable(self.frames_path):
             return _frames_dataset(self.frame_files, self.schema)
 
-    def read_columns(self, columns, drive_ids=None):
+    @cached_property
+    def _dictionary_dataset(self):
+        """The dataset with every string column read dictionary-encoded (no string per row)."""
+        import pyarrow as pa
+
+        strings = [f.name for f in self.schema if pa.types.is_string(f.type)
+                   or pa.types.is_large_string(f.type)]
+        schema = self.schema
+        for name in strings:
+            schema = schema.set(schema.get_field_index(name),
+                                pa.field(name, pa.dictionary(pa.int32(), pa.string())))
+        with readable(self.frames_path):
+            return _frames_dataset(self.frame_files, schema, dictionary=strings)
+
+    def read_columns(self, columns, drive_ids=None, *, dictionary: bool = False):
         """A ``pyarrow.Table`` of ``columns`` for the frames of ``drive_ids`` (None: all), in
         row order. Only those columns are read, and row groups whose drive_id statistics rule
-        them out are skipped."""
+        them out are skipped. ``dictionary``: string columns come dictionary-encoded, as the
+        files store them (a categorical in pandas)."""
         import pyarrow.dataset as pads
 
         columns = list(columns)
@@ -521,8 +539,9 @@ class Run:
                                path=self.frames_path, column=unknown[0])
         flt = None if drive_ids is None else pads.field("drive_id").isin(
             [str(d) for d in drive_ids])
+        ds = self._dictionary_dataset if dictionary else self.dataset
         with readable(self.frames_path):
-            return self.dataset.to_table(columns=columns, filter=flt)
+            return ds.to_table(columns=columns, filter=flt)
 
     @cached_property
     def frames(self) -> pd.DataFrame:
