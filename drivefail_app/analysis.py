@@ -119,12 +119,7 @@ class RunAnalysis:
         if len(frames) == 0:
             raise BadDataError(f"{source}: no frames (expected one row per evaluated frame)",
                                path=source)
-        drive = frames["drive_id"]
-        if isinstance(drive.dtype, pd.CategoricalDtype):  # no string per frame
-            drive = drive.cat.rename_categories([str(c) for c in drive.cat.categories])
-        else:
-            drive = drive.astype(str)
-        codes, uniques = pd.factorize(drive, sort=True)
+        codes, uniques = _drive_codes(frames["drive_id"])
         time_s = frames["t"].to_numpy(dtype=np.float64)
         same = codes[1:] == codes[:-1]
         in_order = bool(np.all((codes[1:] > codes[:-1]) | (same & (time_s[1:] >= time_s[:-1]))))
@@ -135,14 +130,16 @@ class RunAnalysis:
         self.frames = frames = frames.reset_index(drop=True)
         self.n = len(frames)
         self.source = source
-        signals = frames[list(SIGNALS)].to_numpy(dtype=np.float64)
-        bad = np.argwhere(~np.isfinite(signals))
-        if len(bad):
-            row, col = int(bad[0, 0]), SIGNALS[int(bad[0, 1])]
+        signals = [frames[c].to_numpy(dtype=np.float64) for c in SIGNALS]  # no 2-D copy
+        first_bad = [(int(np.argmin(ok)), i) for i, ok in
+                     enumerate(np.isfinite(v) for v in signals) if not ok.all()]
+        if first_bad:
+            row, i = min(first_bad)
+            col = SIGNALS[i]
             raise BadDataError(f"{source}: column {col} has a NaN/inf value in row {row} "
                                "(expected finite numbers)", path=source, column=col, row=row)
-        self.steer_err_deg = np.abs(signals[:, 0] - signals[:, 1])
-        self.speed_err_kmh = np.abs(signals[:, 2] - signals[:, 3])
+        self.steer_err_deg = np.abs(signals[0] - signals[1])
+        self.speed_err_kmh = np.abs(signals[2] - signals[3])
         self.drive_codes = codes.astype(np.int32)
         self.drive_ids: list[str] = [str(u) for u in uniques]
         self.time_s = time_s
@@ -445,10 +442,12 @@ class RunAnalysis:
         ``budget``: the paper's Fig. 3 right column — the ``budget`` most hazardous frames by the
         learned head are human-driven (category Human-driven), so they count as Safe.
         """
-        hand = (self.handover_mask(t_a, t_s, budget, mask) if budget
-                else np.zeros(self.n, dtype=bool))
-        layer = self.map.layer(self.flags(t_a, t_s) & ~hand, hand, mask=mask,
-                               max_points=max_points)
+        if budget:
+            hand = self.handover_mask(t_a, t_s, budget, mask)
+            layer = self.map.layer(self.flags(t_a, t_s) & ~hand, hand, mask=mask,
+                                   max_points=max_points)
+        else:  # nobody handed over: no per-frame pass for it
+            layer = self.map.layer(self.flags(t_a, t_s), None, mask=mask, max_points=max_points)
         rows = layer.points["row"].to_numpy()
         score = self.hazard_score(t_a, t_s)
         p = np.round(score[rows], 2) if score is not None else np.full(len(rows), np.nan)
@@ -545,6 +544,25 @@ class RunAnalysis:
                               np.nan if out["first_failure_s"] is None else out["first_failure_s"],
                               out["failed_now"]))
         return pd.DataFrame(picks, columns=cols)
+
+
+def _drive_codes(drive: pd.Series) -> tuple[np.ndarray, list]:
+    """Per-frame drive code in sorted order of the drive ids, and the ids (``pd.factorize``
+    with ``sort=True``; a categorical column is recoded through its categories, no string per
+    frame)."""
+    if not isinstance(drive.dtype, pd.CategoricalDtype):
+        codes, uniques = pd.factorize(drive.astype(str), sort=True)
+        return codes, list(uniques)
+    cats = np.array([str(c) for c in drive.cat.categories], dtype=object)
+    raw = drive.cat.codes.to_numpy()
+    if (raw < 0).any():
+        raise BadDataError(f"column drive_id: empty at row {int(np.flatnonzero(raw < 0)[0])}",
+                           column="drive_id", row=int(np.flatnonzero(raw < 0)[0]))
+    used = np.flatnonzero(np.bincount(raw, minlength=len(cats)))
+    used = used[np.argsort(cats[used], kind="stable")]
+    recode = np.full(len(cats), -1, dtype=np.int64)
+    recode[used] = np.arange(len(used))
+    return recode[raw], list(cats[used])
 
 
 def _to_frame(table) -> pd.DataFrame:

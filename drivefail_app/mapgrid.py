@@ -215,24 +215,52 @@ class MapGrid:
         return (ix >> level).astype(np.int64) * ny + (iy >> level), nx * ny
 
     def _occupied(self, level: int, rows: np.ndarray) -> int:
-        """Occupied cells of ``rows`` at ``level``: one bincount (a sort when the bounding
-        grid is much larger than the frames)."""
-        key, bound = self._keys(level, rows)
-        if bound <= max(4 * len(key), 1 << 22):
-            return int(np.count_nonzero(np.bincount(key, minlength=bound)))
-        return int(len(np.unique(key)))
+        """Occupied cells of ``rows`` at ``level``, counted directly (one pass over the rows)."""
+        return len(_distinct(*self._keys(level, rows)))
+
+    def _level(self, rows: np.ndarray, max_points: int) -> int:
+        """The finest level whose grid has at most ``max_points`` occupied cells (MAX_LEVEL at
+        most). One pass over the frames finds their occupied finest cells; the coarser levels
+        are counted on those cells only (the grids are nested), in a binary search (occupancy
+        only falls as cells grow)."""
+        self._base_cells()
+
+        def bound(level: int) -> int:
+            return ((self._base_max[0] >> level) + 1) * ((self._base_max[1] >> level) + 1)
+        # the first pass at the finest level whose grid a bincount covers (no sort of N keys)
+        first = next((lv for lv in range(MAX_LEVEL + 1) if bound(lv) <= _bincount_max(len(rows))),
+                     MAX_LEVEL)
+        fine = _distinct(*self._keys(first, rows))
+        if len(fine) <= max_points and first > 0:  # tightly packed: look finer, with a sort
+            first = 0
+            fine = _distinct(*self._keys(0, rows))
+        ny0 = (self._base_max[1] >> first) + 1
+        fx, fy = fine // ny0, fine % ny0
+
+        def occupied(level: int) -> int:
+            ny = (self._base_max[1] >> level) + 1
+            return len(_distinct((fx >> (level - first)) * ny + (fy >> (level - first)),
+                                 bound(level)))
+        lo, hi = first, MAX_LEVEL
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if occupied(mid) <= max_points:
+                hi = mid
+            else:
+                lo = mid + 1
+        return lo
 
     def _cell_ids(self, cell_m: float) -> tuple[np.ndarray, int]:
         """Per-frame cell id on a square grid of ``cell_m`` metres, and the number of cells."""
         def make():
             level = int(round(math.log2(cell_m / FIRST_CELL_M)))
             key, bound = self._keys(level)
-            if bound <= max(4 * len(key), 1 << 22):
+            if bound <= _bincount_max(len(key)):
                 present = np.bincount(key, minlength=bound) > 0
                 ids = np.cumsum(present, dtype=np.int64) - 1
                 inverse = ids[key]
             else:
-                _, inverse = np.unique(key, return_inverse=True)
+                inverse = np.searchsorted(_distinct(key, bound), key)
             return inverse.astype(np.int32).ravel(), int(inverse.max() + 1) if len(inverse) else 0
         return self._cells(cell_m, make)
 
@@ -249,16 +277,7 @@ class MapGrid:
                 "n_no_gps": int((~self.ok if mask is None else (~self.ok & mask)).sum())}
         if not grid["aggregated"]:
             return grid
-        # the finest of the nested grids 5, 10, 20 m … (up to MAX_LEVEL) that fits: occupancy
-        # only falls as cells grow, so a binary search over the levels finds it
-        lo, hi = 0, MAX_LEVEL
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if self._occupied(mid, rows) <= max_points:
-                hi = mid
-            else:
-                lo = mid + 1
-        cell_m = FIRST_CELL_M * 2 ** lo
+        cell_m = FIRST_CELL_M * 2 ** self._level(rows, max_points)  # the finest grid that fits
         cell, n_cells = self._cell_ids(cell_m)
         counts = np.bincount(cell[rows], minlength=n_cells)
         cells = np.flatnonzero(counts)
@@ -273,14 +292,20 @@ class MapGrid:
                     rep=rep, lon=mean(self.lon), lat=mean(self.lat))
         return grid
 
-    def layer(self, hazardous: np.ndarray, handed: np.ndarray, *, mask=None,
+    def layer(self, hazardous: np.ndarray, handed: np.ndarray | None, *, mask=None,
               max_points: int = 20_000) -> MapLayer:
         """The points of one map: per frame (or cell) its category from the per-frame masks
-        ``hazardous`` and ``handed`` (frames driven by the human), at most ``max_points``."""
+        ``hazardous`` and ``handed`` (frames driven by the human; None: none), at most
+        ``max_points``."""
         grid = self.grid(mask, max_points)
         sel, rows = grid["sel"], grid["rows"]
-        haz_rows = np.flatnonzero(hazardous & sel)
-        hand_rows = np.flatnonzero(handed & sel)
+        every = len(rows) == self.n  # all frames selected: no mask pass
+        haz_rows = np.flatnonzero(hazardous if every else hazardous & sel)
+        if handed is None:  # ``None``: no frame handed over
+            handed = np.zeros(self.n, dtype=bool) if not grid["aggregated"] else None
+            hand_rows = np.zeros(0, dtype=np.int64)
+        else:
+            hand_rows = np.flatnonzero(handed if every else handed & sel)
         counts = (len(rows), len(haz_rows), len(hand_rows), grid["n_no_gps"])
         if not grid["aggregated"]:
             h = hazardous[rows]
@@ -291,7 +316,8 @@ class MapGrid:
             return MapLayer(_hazardous_last(pts), False, 0.0, *counts)
         cell, n_cells, cells = grid["cell"], grid["n_cells"], grid["cells"]
         haz_counts = np.bincount(cell[haz_rows], minlength=n_cells)[cells]
-        hand_counts = np.bincount(cell[hand_rows], minlength=n_cells)[cells]
+        hand_counts = (np.bincount(cell[hand_rows], minlength=n_cells)[cells] if len(hand_rows)
+                       else np.zeros(len(cells), dtype=np.int64))
         rep = grid["rep"].copy()
         rep[cell[haz_rows]] = haz_rows  # a cell with hazardous frames opens one of them
         pts = pd.DataFrame({"lon": grid["lon"], "lat": grid["lat"],
@@ -299,6 +325,20 @@ class MapGrid:
                             "n_frames": grid["counts"], "n_hazardous": haz_counts,
                             "row": rep[cells]})
         return MapLayer(_hazardous_last(pts), True, grid["cell_m"], *counts)
+
+
+def _bincount_max(n: int) -> int:
+    """The largest key bound counted with a bincount for ``n`` keys (else a sort)."""
+    return max(2 * n, 1 << 22)
+
+
+def _distinct(key: np.ndarray, bound: int) -> np.ndarray:
+    """The distinct values of ``key`` (all in [0, bound)), sorted: a bincount when the bound is
+    small next to the keys, else a sort (numpy 2's hashing ``np.unique`` is far slower here)."""
+    if bound <= _bincount_max(len(key)):
+        return np.flatnonzero(np.bincount(key, minlength=bound))
+    k = np.sort(key)
+    return k[np.concatenate(([True], k[1:] != k[:-1]))] if len(k) else k
 
 
 def _hazardous_last(pts: pd.DataFrame) -> pd.DataFrame:

@@ -131,6 +131,9 @@ def horizon_flags(flags, m: int = HORIZON, segment=None) -> np.ndarray:
 
 # --- handover: failure reduction ----------------------------------------------------------------
 
+FEW_BUDGETS = 2  # reductions at this many budgets or fewer count positives instead of sorting
+
+
 class Ranking:
     """One score, sorted once, for scoring any labels against it.
 
@@ -148,12 +151,15 @@ class Ranking:
         self.sorted = np.sort(s)  # ascending
         self.n = len(s)
 
-    def _positives(self, labels, name: str) -> np.ndarray:
-        """Sorted scores of the positive frames."""
+    def _check_labels(self, labels, name: str) -> np.ndarray:
         g = _flags(labels, name)
         if len(g) != self.n:
             raise DrivefailError(f"{name}: expected {self.n} values (one per {self.name}), got {len(g)}")
-        return np.sort(self.scores[g])
+        return g
+
+    def _positives(self, labels, name: str) -> np.ndarray:
+        """Sorted scores of the positive frames."""
+        return np.sort(self.scores[self._check_labels(labels, name)])
 
     def _count_ge(self, v) -> np.ndarray:
         return self.n - np.searchsorted(self.sorted, v, side="left")
@@ -164,8 +170,11 @@ class Ranking:
         docs/design.md's interpolation through the tie-group points (c_j, f_j), evaluated only in
         the tie group that holds rank b·N: the group of the ⌈b·N⌉-th highest score.
         """
-        pos = self._positives(flags, "flags")
         b, scalar = _budgets(budgets)
+        if len(b) > FEW_BUDGETS:
+            pos = self._positives(flags, "flags")
+        else:  # a point or two (a slider move): count the positives, no sort of them
+            pos = self.scores[self._check_labels(flags, "flags")]
         total = len(pos)
         if total == 0:
             return _out(np.full(len(b), np.nan), scalar)
@@ -174,8 +183,12 @@ class Ranking:
         v = self.sorted[self.n - 1 - rank]
         c_hi = self._count_ge(v)  # frames scored ≥ v: the group's end c_j
         c_lo = self.n - np.searchsorted(self.sorted, v, side="right")  # > v: c_{j-1}
-        f_hi = total - np.searchsorted(pos, v, side="left")
-        f_lo = total - np.searchsorted(pos, v, side="right")
+        if len(b) > FEW_BUDGETS:
+            f_hi = total - np.searchsorted(pos, v, side="left")
+            f_lo = total - np.searchsorted(pos, v, side="right")
+        else:
+            f_hi = np.array([np.count_nonzero(pos >= x) for x in v])
+            f_lo = np.array([np.count_nonzero(pos > x) for x in v])
         f = f_lo + (k - c_lo) / (c_hi - c_lo) * (f_hi - f_lo)
         return _out(f / total, scalar)
 

@@ -354,3 +354,20 @@ def test_warning_metrics_hand_example():
     perfect = warning_metrics([0.1, 0.2, 0.8, 0.9], [0, 0, 1, 1])
     assert perfect["auroc"] == 1.0 and perfect["auprc"] == 1.0
     assert math.isnan(warning_metrics([0.1, 0.2], [0, 0])["auroc"])
+
+
+def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
+    """A slider's single budget (counted, no sort of the failures) equals the same budget on a
+    whole curve (sorted failures, binary searches), ties included."""
+    from drivefail_core.metrics import FEW_BUDGETS, Ranking
+
+    rng = np.random.default_rng(4)
+    scores = np.round(rng.random(5000), 2)  # heavy ties
+    g = rng.random(5000) < 0.2
+    r = Ranking(scores)
+    curve = np.linspace(0, 1, 41)
+    assert len(curve) > FEW_BUDGETS
+    full = r.reduction(g, curve)
+    for i in (0, 3, 10, 17, 40):
+        np.testing.assert_allclose(r.reduction(g, [curve[i]]), [full[i]], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(r.reduction(g, curve[[5, 30]]), full[[5, 30]], rtol=0, atol=1e-15)
