@@ -41,6 +41,21 @@ sys.path.insert(0, str(REPO / "bench"))
 from bench_metrics import median_time as timed  # noqa: E402  (median of repeats)
 
 
+def cpu_time(fn, repeats: int) -> float:
+    """Median CPU seconds of this process per call: on a machine whose cores other jobs share,
+    about what the call takes on a free core (the wall time there waits for a core)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return float(np.median(times))
+
+
+def load() -> str:
+    return "load average %.1f" % os.getloadavg()[0]
+
+
 def ms(s: float) -> str:
     return f"{s * 1000:8.1f} ms"
 
@@ -111,6 +126,8 @@ def paint_child(args) -> int:
 
     run_id, root = f"bench-{args.frames}", Path(args.data_root)
     t_a, t_s = PAPER_THRESHOLDS[0]  # the app's default threshold (ViewState)
+    print(f"({load()} at the start)")
+    c0 = time.process_time()
     t0 = time.perf_counter()
     run = open_run(run_id, data_root=root)
     if args.paint == "old":
@@ -124,11 +141,13 @@ def paint_child(args) -> int:
     ana.map.road_paths()
     ana.reduction_curves(t_a, t_s, [0.25])
     t_paint = time.perf_counter() - t1
+    cpu_paint = time.process_time() - c0
     rss_paint = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     print(f"{ana.n:,} frames, {len(ana.drive_ids)} drives, {len(run.columns)} columns in "
           f"{len(run.frame_files)} file(s)")
     print(f"  first map paint (server): {ms(t_open + t_paint)} = open {ms(t_open)} + map page "
-          f"{ms(t_paint)}; peak RSS so far {rss_paint:.2f} GB")
+          f"{ms(t_paint)}; CPU {ms(cpu_paint)} (all threads); peak RSS so far "
+          f"{rss_paint:.2f} GB")
     if args.paint == "old":
         return 0
     t1 = time.perf_counter()
@@ -195,11 +214,12 @@ def paint_child(args) -> int:
         ("drive filter (1/3 of drives): curves + map", drive_filter),
         ("gain table, 3 thresholds x 7 budgets", gain_table),
     ]
-    print(f"\nanalysis per interaction (median of {args.repeats}), goal <= 300 ms:")
+    print(f"\nanalysis per interaction (median of {args.repeats}, wall and CPU), goal <= 300 ms"
+          f" ({load()}):")
     results = {}
     for name, fn in rows:
         results[name] = timed(fn, args.repeats)
-        print(f"  {name:<52} {ms(results[name])}")
+        print(f"  {name:<52} {ms(results[name])}   CPU {ms(cpu_time(fn, args.repeats))}")
     base = timed(baseline_curves, args.repeats)
     cached = results["threshold move, budget page (curves + point)"]
     print(f"  {'baseline: same curves, public API, one sort per call':<52} {ms(base)}"

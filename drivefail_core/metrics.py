@@ -10,6 +10,7 @@ in O(N) each — what the app needs on a slider move.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import cached_property
 
 import numpy as np
 
@@ -148,8 +149,19 @@ class Ranking:
             s = s.astype(np.uint8)
         self.name = name
         self.scores = s
-        self.sorted = np.sort(s)  # ascending
         self.n = len(s)
+
+    @cached_property
+    def sorted(self) -> np.ndarray:
+        """The scores in ascending order (sorted on first use)."""
+        return np.sort(self.scores)
+
+    def _at_rank(self, idx: np.ndarray) -> np.ndarray:
+        """``sorted[idx]`` without sorting when it is not there yet: a partition per index."""
+        if "sorted" in self.__dict__ or len(idx) > FEW_BUDGETS:
+            return self.sorted[idx]
+        return np.array([np.partition(self.scores, int(i))[int(i)] for i in idx],
+                        dtype=self.scores.dtype)
 
     def _check_labels(self, labels, name: str) -> np.ndarray:
         g = _flags(labels, name)
@@ -180,13 +192,16 @@ class Ranking:
             return _out(np.full(len(b), np.nan), scalar)
         k = b * self.n
         rank = np.clip(np.ceil(k).astype(np.int64) - 1, 0, self.n - 1)
-        v = self.sorted[self.n - 1 - rank]
-        c_hi = self._count_ge(v)  # frames scored ≥ v: the group's end c_j
-        c_lo = self.n - np.searchsorted(self.sorted, v, side="right")  # > v: c_{j-1}
         if len(b) > FEW_BUDGETS:
+            v = self.sorted[self.n - 1 - rank]
+            c_hi = self._count_ge(v)  # frames scored ≥ v: the group's end c_j
+            c_lo = self.n - np.searchsorted(self.sorted, v, side="right")  # > v: c_{j-1}
             f_hi = total - np.searchsorted(pos, v, side="left")
             f_lo = total - np.searchsorted(pos, v, side="right")
-        else:
+        else:  # O(N) passes per budget, no sort
+            v = self._at_rank(self.n - 1 - rank)
+            c_hi = np.array([np.count_nonzero(self.scores >= x) for x in v])
+            c_lo = np.array([np.count_nonzero(self.scores > x) for x in v])
             f_hi = np.array([np.count_nonzero(pos >= x) for x in v])
             f_lo = np.array([np.count_nonzero(pos > x) for x in v])
         f = f_lo + (k - c_lo) / (c_hi - c_lo) * (f_hi - f_lo)

@@ -368,6 +368,9 @@ def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
     curve = np.linspace(0, 1, 41)
     assert len(curve) > FEW_BUDGETS
     full = r.reduction(g, curve)
-    for i in (0, 3, 10, 17, 40):
+    for i in (0, 3, 10, 17, 40):  # a fresh ranking (partition, no sort) and a sorted one
+        np.testing.assert_allclose(Ranking(scores).reduction(g, [curve[i]]), [full[i]], rtol=0,
+                                   atol=1e-15)
         np.testing.assert_allclose(r.reduction(g, [curve[i]]), [full[i]], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(r.reduction(g, curve[[5, 30]]), full[[5, 30]], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(Ranking(scores).reduction(g, curve[[5, 30]]), full[[5, 30]],
+                               rtol=0, atol=1e-15)
