@@ -164,11 +164,6 @@ class MapGrid:
         self.ok = np.isfinite(self.lat) & np.isfinite(self.lon)
         self.n = len(self.lat)
         self.has_gps = bool(self.ok.any())
-        # equirectangular metres around the mean position (enough for city-sized runs)
-        lat0 = float(np.mean(self.lat[self.ok])) if self.has_gps else 0.0
-        lon0 = float(np.mean(self.lon[self.ok])) if self.has_gps else 0.0
-        self.x = (self.lon - lon0) * EARTH_M_PER_DEG * math.cos(math.radians(lat0))
-        self.y = (self.lat - lat0) * EARTH_M_PER_DEG
         self._roads: list[np.ndarray] | None = None
         self._base: tuple[np.ndarray, np.ndarray] | None = None
         self._cells = Memo(16)
@@ -200,9 +195,22 @@ class MapGrid:
         """Per-frame (ix, iy) on the finest grid (``FIRST_CELL_M``), from 0 (int32, cached);
         the grid of level L (cells of FIRST_CELL_M·2^L) is (ix >> L, iy >> L) — nested grids."""
         if self._base is None:
-            ix = np.where(self.ok, np.floor(np.nan_to_num(self.x) / FIRST_CELL_M), 0)
-            iy = np.where(self.ok, np.floor(np.nan_to_num(self.y) / FIRST_CELL_M), 0)
-            self._base = ((ix - ix.min()).astype(np.int32), (iy - iy.min()).astype(np.int32))
+            # equirectangular metres around the mean position (enough for city-sized runs)
+            every = bool(self.ok.all())
+            lat, lon = (self.lat, self.lon) if every else (self.lat[self.ok], self.lon[self.ok])
+            lat0 = float(np.mean(lat)) if len(lat) else 0.0
+            k = EARTH_M_PER_DEG * math.cos(math.radians(lat0)) / FIRST_CELL_M
+
+            def cells(v, scale):
+                c = np.floor(v * scale)
+                if len(c):
+                    c -= c.min()  # cells from 0: a bounded key range
+                if every:
+                    return c.astype(np.int32)
+                out = np.zeros(self.n, dtype=np.int32)
+                out[self.ok] = c
+                return out
+            self._base = (cells(lon, k), cells(lat, EARTH_M_PER_DEG / FIRST_CELL_M))
             self._base_max = (int(self._base[0].max(initial=0)), int(self._base[1].max(initial=0)))
         return self._base
 
