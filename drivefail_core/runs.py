@@ -393,11 +393,11 @@ def write_run_sharded(data_root, run_id: str, frames: pd.DataFrame, meta: dict |
         return final
 
     def commit() -> None:
-        full_meta = _run_meta(run_id, meta)
-        with atomic.staged_dir(final) as tmp:
+        with atomic.staged_dir(final) as tmp:  # every rank writes first: none waits on a raise
             err = shards.run_all(write_mine, Path(shards.broadcast(str(tmp))))
             if err is not None:
                 raise err
+            full_meta = _run_meta(run_id, meta)
             whole = read_frame_parts(tmp)
             _dump_json(full_meta, tmp / RUN_JSON)
             _dump_json(compute_metrics(whole, full_meta), tmp / METRICS)  # validates all frames

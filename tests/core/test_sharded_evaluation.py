@@ -70,3 +70,59 @@ def test_blocks_are_contiguous_balanced_and_cover_every_drive():
     two = [Shards(r, 2).block(sizes) for r in range(2)]
     assert [sum(sizes[b]) for b in two] == [130, 150]
     assert Shards().block([]) == slice(0, 0)
+
+
+SHARDED_WRITE = """
+import sys
+import numpy as np, pandas as pd
+import torch.distributed as dist
+from drivefail_core.errors import DrivefailError
+from drivefail_core.runs import write_run_sharded
+from drivefail_core.sharding import Shards
+from drivefail_core.testing import synthetic_frames, synthetic_heads
+
+dist.init_process_group("gloo")
+rank, world = dist.get_rank(), dist.get_world_size()
+frames = synthetic_frames(800, n_drives=4, seed=1, grid=False)
+ids = list(pd.unique(frames["drive_id"]))
+block = Shards(rank, world).block([int((frames["drive_id"] == d).sum()) for d in ids])
+mine = frames[frames["drive_id"].isin(ids[block])].copy()
+if sys.argv[2] == "bad" and rank == 1:
+    mine.iloc[3, mine.columns.get_loc("steer_deg")] = np.nan
+meta = {"source": "test", "hazard_heads": synthetic_heads(grid=False)} if rank == 0 else None
+try:
+    write_run_sharded(sys.argv[1], "s", mine, meta, None, Shards(rank, world))
+    print(f"rank {rank} ok")
+except DrivefailError as e:
+    print(f"rank {rank} error: {e}")
+dist.destroy_process_group()
+"""
+
+
+def _sharded_write(tmp_path, mode: str) -> str:
+    script = tmp_path / "write.py"
+    script.write_text(SHARDED_WRITE)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                        "--nproc_per_node", "2", str(script), str(tmp_path / "data"), mode],
+                       capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+def test_a_failing_rank_leaves_the_previous_run_and_no_half_run(tmp_path):
+    from drivefail_core import compute_metrics
+    from drivefail_core.testing import synthetic_frames
+
+    out = _sharded_write(tmp_path, "good")
+    assert "rank 0 ok" in out and "rank 1 ok" in out
+    run = open_run("s", data_root=tmp_path / "data")
+    assert [p.name for p in run.frame_files] == ["part-00000-00000.parquet", "part-00001-00000.parquet"]
+    pd.testing.assert_frame_equal(run.frames, synthetic_frames(800, n_drives=4, seed=1, grid=False))
+    assert compute_metrics(run.frames, run.meta) == run.metrics
+    before = (run.path / "metrics.json").read_text()
+
+    out = _sharded_write(tmp_path, "bad")  # rank 1's frames have a NaN: rank 0's check refuses
+    assert "rank 0 error:" in out and "steer_deg" in out and "rank 1 error:" in out
+    assert (run.path / "metrics.json").read_text() == before  # the previous version stays
+    assert sorted(p.name for p in (tmp_path / "data" / "runs").iterdir()) == ["s"]  # no temp left
