@@ -41,17 +41,6 @@ sys.path.insert(0, str(REPO / "bench"))
 from bench_metrics import median_time as timed  # noqa: E402  (median of repeats)
 
 
-def cpu_time(fn, repeats: int) -> float:
-    """Median CPU seconds of this process per call: on a machine whose cores other jobs share,
-    about what the call takes on a free core (the wall time there waits for a core)."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.process_time()
-        fn()
-        times.append(time.process_time() - t0)
-    return float(np.median(times))
-
-
 def load() -> str:
     return "load average %.1f" % os.getloadavg()[0]
 
@@ -219,7 +208,7 @@ def paint_child(args) -> int:
     results = {}
     for name, fn in rows:
         results[name] = timed(fn, args.repeats)
-        print(f"  {name:<52} {ms(results[name])}   CPU {ms(cpu_time(fn, args.repeats))}")
+        print(f"  {name:<52} {ms(results[name])}   CPU {ms(timed(fn, args.repeats, time.process_time))}")
     base = timed(baseline_curves, args.repeats)
     cached = results["threshold move, budget page (curves + point)"]
     print(f"  {'baseline: same curves, public API, one sort per call':<52} {ms(base)}"

@@ -36,12 +36,14 @@ def sort_baseline(a, ap_, s, sp, scores) -> None:
         np.cumsum(g[np.argsort(v)])
 
 
-def median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Median seconds per call of ``fn`` by ``clock`` (wall time; ``time.process_time``: the
+    process's CPU time, about what a call takes on a free core of a shared machine)."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times))
 
 
