@@ -24,6 +24,7 @@ SAFE, HUMAN_DRIVEN, HAZARDOUS = 0, 1, 2   # a point's category
 EARTH_M_PER_DEG = 111_320.0               # metres per degree of latitude
 ROAD_TOL_M = 1.5                          # how far a road outline may stray from the frames
 FIRST_CELL_M = 5.0                        # the finest aggregation grid; then 10, 20, 40 m …
+MAX_LEVEL = 14                            # … up to 5 m · 2^14 ≈ 82 km cells
 # what one map sends at most (more frames are aggregated into cells), by page layout: two maps
 # side by side share a smaller budget so the page opens about as fast as one map. The same for
 # both engines, so pydeck and folium draw the same points (keyed (engine, layout) for callers)
@@ -163,12 +164,8 @@ class MapGrid:
         self.ok = np.isfinite(self.lat) & np.isfinite(self.lon)
         self.n = len(self.lat)
         self.has_gps = bool(self.ok.any())
-        # equirectangular metres around the mean position (enough for city-sized runs)
-        lat0 = float(np.mean(self.lat[self.ok])) if self.has_gps else 0.0
-        lon0 = float(np.mean(self.lon[self.ok])) if self.has_gps else 0.0
-        self.x = (self.lon - lon0) * EARTH_M_PER_DEG * math.cos(math.radians(lat0))
-        self.y = (self.lat - lat0) * EARTH_M_PER_DEG
         self._roads: list[np.ndarray] | None = None
+        self._base: tuple[np.ndarray, np.ndarray] | None = None
         self._cells = Memo(16)
         self._grids = Memo(8)
 
@@ -194,13 +191,85 @@ class MapGrid:
                    math.log2(height_px * 360 / (512 * d_lat))) - 0.2  # a margin
         return lat_c, float((lo.min() + lo.max()) / 2), float(np.clip(zoom, 1, 18))
 
+    def _base_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-frame (ix, iy) on the finest grid (``FIRST_CELL_M``), from 0 (int32, cached);
+        the grid of level L (cells of FIRST_CELL_M·2^L) is (ix >> L, iy >> L) — nested grids."""
+        if self._base is None:
+            # equirectangular metres around the mean position (enough for city-sized runs)
+            every = bool(self.ok.all())
+            lat, lon = (self.lat, self.lon) if every else (self.lat[self.ok], self.lon[self.ok])
+            lat0 = float(np.mean(lat)) if len(lat) else 0.0
+            k = EARTH_M_PER_DEG * math.cos(math.radians(lat0)) / FIRST_CELL_M
+
+            def cells(v, scale):
+                c = np.floor(v * scale)
+                if len(c):
+                    c -= c.min()  # cells from 0: a bounded key range
+                if every:
+                    return c.astype(np.int32)
+                out = np.zeros(self.n, dtype=np.int32)
+                out[self.ok] = c
+                return out
+            self._base = (cells(lon, k), cells(lat, EARTH_M_PER_DEG / FIRST_CELL_M))
+            self._base_max = (int(self._base[0].max(initial=0)), int(self._base[1].max(initial=0)))
+        return self._base
+
+    def _keys(self, level: int, rows=None) -> tuple[np.ndarray, int]:
+        """A cell key per frame (of ``rows``) at ``level``, < the returned bound."""
+        ix, iy = self._base_cells()
+        if rows is not None and len(rows) < self.n:  # all frames: no gather
+            ix, iy = ix[rows], iy[rows]
+        nx, ny = ((m >> level) + 1 for m in self._base_max)
+        return (ix >> level).astype(np.int64) * ny + (iy >> level), nx * ny
+
+    def _occupied(self, level: int, rows: np.ndarray) -> int:
+        """Occupied cells of ``rows`` at ``level``, counted directly (one pass over the rows)."""
+        return len(_distinct(*self._keys(level, rows)))
+
+    def _level(self, rows: np.ndarray, max_points: int) -> int:
+        """The finest level whose grid has at most ``max_points`` occupied cells (MAX_LEVEL at
+        most). One pass over the frames finds their occupied finest cells; the coarser levels
+        are counted on those cells only (the grids are nested), in a binary search (occupancy
+        only falls as cells grow)."""
+        self._base_cells()
+
+        def bound(level: int) -> int:
+            return ((self._base_max[0] >> level) + 1) * ((self._base_max[1] >> level) + 1)
+        # the first pass at the finest level whose grid a bincount covers (no sort of N keys)
+        first = next((lv for lv in range(MAX_LEVEL + 1) if bound(lv) <= _bincount_max(len(rows))),
+                     MAX_LEVEL)
+        fine = _distinct(*self._keys(first, rows))
+        if len(fine) <= max_points and first > 0:  # tightly packed: look finer, with a sort
+            first = 0
+            fine = _distinct(*self._keys(0, rows))
+        ny0 = (self._base_max[1] >> first) + 1
+        fx, fy = fine // ny0, fine % ny0
+
+        def occupied(level: int) -> int:
+            ny = (self._base_max[1] >> level) + 1
+            return len(_distinct((fx >> (level - first)) * ny + (fy >> (level - first)),
+                                 bound(level)))
+        lo, hi = first, MAX_LEVEL
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if occupied(mid) <= max_points:
+                hi = mid
+            else:
+                lo = mid + 1
+        return lo
+
     def _cell_ids(self, cell_m: float) -> tuple[np.ndarray, int]:
         """Per-frame cell id on a square grid of ``cell_m`` metres, and the number of cells."""
         def make():
-            ix = np.where(self.ok, np.floor(np.nan_to_num(self.x) / cell_m), 0).astype(np.int64)
-            iy = np.where(self.ok, np.floor(np.nan_to_num(self.y) / cell_m), 0).astype(np.int64)
-            _, inverse = np.unique((ix << 32) ^ (iy & 0xFFFFFFFF), return_inverse=True)
-            return inverse.astype(np.int64).ravel(), int(inverse.max() + 1)
+            level = int(round(math.log2(cell_m / FIRST_CELL_M)))
+            key, bound = self._keys(level)
+            if bound <= _bincount_max(len(key)):
+                present = np.bincount(key, minlength=bound) > 0
+                ids = np.cumsum(present, dtype=np.int64) - 1
+                inverse = ids[key]
+            else:
+                inverse = np.searchsorted(_distinct(key, bound), key)
+            return inverse.astype(np.int32).ravel(), int(inverse.max() + 1) if len(inverse) else 0
         return self._cells(cell_m, make)
 
     def grid(self, mask, max_points: int) -> dict:
@@ -216,13 +285,9 @@ class MapGrid:
                 "n_no_gps": int((~self.ok if mask is None else (~self.ok & mask)).sum())}
         if not grid["aggregated"]:
             return grid
-        cell_m = FIRST_CELL_M
-        while True:
-            cell, n_cells = self._cell_ids(cell_m)
-            counts = np.bincount(cell[rows], minlength=n_cells)
-            if np.count_nonzero(counts) <= max_points or cell_m > 50_000:
-                break
-            cell_m *= 2
+        cell_m = FIRST_CELL_M * 2 ** self._level(rows, max_points)  # the finest grid that fits
+        cell, n_cells = self._cell_ids(cell_m)
+        counts = np.bincount(cell[rows], minlength=n_cells)
         cells = np.flatnonzero(counts)
         w = counts[cells].astype(np.float64)
         cell_sel = cell[rows]
@@ -235,14 +300,20 @@ class MapGrid:
                     rep=rep, lon=mean(self.lon), lat=mean(self.lat))
         return grid
 
-    def layer(self, hazardous: np.ndarray, handed: np.ndarray, *, mask=None,
+    def layer(self, hazardous: np.ndarray, handed: np.ndarray | None, *, mask=None,
               max_points: int = 20_000) -> MapLayer:
         """The points of one map: per frame (or cell) its category from the per-frame masks
-        ``hazardous`` and ``handed`` (frames driven by the human), at most ``max_points``."""
+        ``hazardous`` and ``handed`` (frames driven by the human; None: none), at most
+        ``max_points``."""
         grid = self.grid(mask, max_points)
         sel, rows = grid["sel"], grid["rows"]
-        haz_rows = np.flatnonzero(hazardous & sel)
-        hand_rows = np.flatnonzero(handed & sel)
+        every = len(rows) == self.n  # all frames selected: no mask pass
+        haz_rows = np.flatnonzero(hazardous if every else hazardous & sel)
+        if handed is None:  # ``None``: no frame handed over
+            handed = np.zeros(self.n, dtype=bool) if not grid["aggregated"] else None
+            hand_rows = np.zeros(0, dtype=np.int64)
+        else:
+            hand_rows = np.flatnonzero(handed if every else handed & sel)
         counts = (len(rows), len(haz_rows), len(hand_rows), grid["n_no_gps"])
         if not grid["aggregated"]:
             h = hazardous[rows]
@@ -253,7 +324,8 @@ class MapGrid:
             return MapLayer(_hazardous_last(pts), False, 0.0, *counts)
         cell, n_cells, cells = grid["cell"], grid["n_cells"], grid["cells"]
         haz_counts = np.bincount(cell[haz_rows], minlength=n_cells)[cells]
-        hand_counts = np.bincount(cell[hand_rows], minlength=n_cells)[cells]
+        hand_counts = (np.bincount(cell[hand_rows], minlength=n_cells)[cells] if len(hand_rows)
+                       else np.zeros(len(cells), dtype=np.int64))
         rep = grid["rep"].copy()
         rep[cell[haz_rows]] = haz_rows  # a cell with hazardous frames opens one of them
         pts = pd.DataFrame({"lon": grid["lon"], "lat": grid["lat"],
@@ -261,6 +333,20 @@ class MapGrid:
                             "n_frames": grid["counts"], "n_hazardous": haz_counts,
                             "row": rep[cells]})
         return MapLayer(_hazardous_last(pts), True, grid["cell_m"], *counts)
+
+
+def _bincount_max(n: int) -> int:
+    """The largest key bound counted with a bincount for ``n`` keys (else a sort)."""
+    return max(2 * n, 1 << 22)
+
+
+def _distinct(key: np.ndarray, bound: int) -> np.ndarray:
+    """The distinct values of ``key`` (all in [0, bound)), sorted: a bincount when the bound is
+    small next to the keys, else a sort (numpy 2's hashing ``np.unique`` is far slower here)."""
+    if bound <= _bincount_max(len(key)):
+        return np.flatnonzero(np.bincount(key, minlength=bound))
+    k = np.sort(key)
+    return k[np.concatenate(([True], k[1:] != k[:-1]))] if len(k) else k
 
 
 def _hazardous_last(pts: pd.DataFrame) -> pd.DataFrame:

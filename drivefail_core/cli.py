@@ -160,7 +160,7 @@ def cmd_evaluate(args) -> int:
     ids = [run_id] if len(folders) == 1 else [f"{run_id}-s{k}" for k in range(len(folders))]
     paths = [_evaluate_one(args, drives, splits, folder, rid, k)
              for k, (folder, rid) in enumerate(zip(folders, ids))]
-    if len(paths) > 1:
+    if len(paths) > 1 and int(os.environ.get("RANK", "0")) == 0:  # under torchrun, rank 0
         summary = seed_summary(paths)
         out = _data_root(args) / "runs" / f"{run_id}-seeds.json"
         atomic.write_json(out, summary)
@@ -185,19 +185,27 @@ def _evaluate_one(args, drives, splits, models, run_id, k: int = 0) -> Path:
     from .constants import Threshold
     from .evaluation import evaluate
     from .imported import INPUT_NAMES
+    from .sharding import Shards
 
     source = str(Path(args.dataset).resolve())
+    # under torchrun (WORLD_SIZE > 1) the drives are split across the ranks, rank 0 commits
+    shards = Shards.from_env() if int(os.environ.get("WORLD_SIZE", "1")) > 1 else Shards()
     if models is None:  # imported predictions: a failure predictor is trained on them first
         from .imported import evaluate_imported
         from .training import get_preset
 
+        if shards.world > 1:
+            raise DrivefailError("--predictions runs in one process: launch it without torchrun")
         path = evaluate_imported(drives, splits, args.predictions, _data_root(args),
                                  run_id=run_id, source=source, seed=args.seed + k,
                                  preset=get_preset(args.preset), epochs=args.epochs,
                                  pretrained=args.pretrained)
     else:
         path = evaluate(drives, splits, models, _data_root(args), run_id=run_id, source=source,
+                        shards=shards,
                         **({} if args.mc_passes is None else {"mc_passes": args.mc_passes}))
+    if shards.rank != 0:
+        return path
     metrics = json.loads((path / "metrics.json").read_text())
     inputs = json.loads((path / "run.json").read_text())["config"].get("failure_inputs")
     m = metrics["mae"]

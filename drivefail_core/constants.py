@@ -63,3 +63,8 @@ HOTSPOT_H3_RES = 10
 HOTSPOT_GRID_M = 100.0
 ALARM_BUDGET = 0.25     # the "warned" columns of hotspots, causes and episodes: top-25 % alarms
 WILSON_Z = 1.959963984540054  # the normal quantile of a 95 % two-sided interval
+
+# The run store's frames dataset (docs/run-store.md): whole drives per file, files of at most
+# this many rows (a longer drive gets a file of its own), row groups of at most this many rows.
+FRAME_PART_ROWS = 1_000_000
+FRAME_ROW_GROUP_ROWS = 65_536
