@@ -96,7 +96,8 @@ def map_panel() -> None:
         st.caption(present.md(note))
 
     sentence = present.map_sentence(
-        ana.reduction_curves(*ctx.threshold, [budget], ctx.mask).iloc[0].to_dict(), budget)
+        ana.reduction_curves(*ctx.threshold, [budget], ctx.mask, methods=("learned",))
+        .iloc[0].to_dict(), budget)
     if sentence:
         st.markdown(sentence)
     widgets.sync_url()  # a fragment rerun skips app.py, which mirrors the state otherwise

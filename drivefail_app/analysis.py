@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from drivefail_core.baselines import (consecutive_segments, method_scores, previous_errors,
-                                      shared_scores)
-from drivefail_core.constants import FPS, HORIZON, K, METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold
+from drivefail_core.baselines import (MC_SIGMA_COLUMNS, consecutive_segments, method_scores,
+                                      previous_errors, shared_scores)
+from drivefail_core.constants import (ENSEMBLE_COLUMN, FPS, HORIZON, LEARNED_COLUMNS, K,
+                                      METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold)
 from drivefail_core.errors import BadDataError, NotFoundError
 from drivefail_core.events import fresh_onsets
 from drivefail_core.failures import nearest_head
@@ -198,6 +199,7 @@ class RunAnalysis:
         self._methods = Memo(16)
         self._onsets = Memo(16)
         self._evidence = Memo(16)
+        self._method_frames = Memo(2)  # out of core: a few score columns beside the eager ones
         self._history = None
 
     @classmethod
@@ -358,23 +360,42 @@ class RunAnalysis:
     def _method_arrays(self, col, t_a: float, t_s: float) -> dict:
         """{method: (cache key, scores)} of ``baselines.method_scores``; the key names the
         column, or the method and threshold for the scores computed from the signals."""
-        if not self.has_mc:  # frames from elsewhere, without the run store's mc_score
-            return {} if col is None else {"learned": (col, self.score(col))}
-
         def make():
-            if self._history is None:
-                past = consecutive_segments(self.frames, FPS)
-                self._history = (past, previous_errors(self.frames, past))
-            past, errors = self._history
+            past, errors = self._past()
             # no head: "" names no column, so the learned scores are left out
-            scores = method_scores(self.frames, col or "", float(t_a), float(t_s), segment=past,
-                                   errors=errors, shared=self._shared())
+            scores = method_scores(self.method_frames(col), col or "", float(t_a), float(t_s),
+                                   segment=past, errors=errors, shared=self._shared())
             return {name: (_score_key(name, col, t_a, t_s), v) for name, v in scores.items()}
         return self._methods((col, float(t_a), float(t_s)), make)
 
+    def _past(self):
+        """The heuristics' history: consecutive stretches and the previous frame's errors."""
+        if self._history is None:
+            past = consecutive_segments(self.frames, FPS)
+            self._history = (past, previous_errors(self.frames, past))
+        return self._history
+
     def _shared(self) -> dict:
         return self._scores(("shared",), lambda: shared_scores(
-            self.frames, segment=consecutive_segments(self.frames, FPS)))
+            self.method_frames(None), segment=self._past()[0]))
+
+    def method_frames(self, column: str | None) -> pd.DataFrame:
+        """``frames`` with the score columns the handover methods of head ``column`` read
+        (``baselines.method_scores``): all of them in memory; out of core (:meth:`from_run`)
+        the eager columns plus just those, read on first use."""
+        wanted = ["mc_score", ENSEMBLE_COLUMN, *MC_SIGMA_COLUMNS]
+        if column:
+            wanted += [prefix + column for _, prefix in LEARNED_COLUMNS]
+        return self.frames_with(wanted)
+
+    def frames_with(self, columns) -> pd.DataFrame:
+        """``frames`` plus those of ``columns`` the run has (read on first use out of core;
+        the last two such tables kept)."""
+        extra = tuple(c for c in columns if c in self.columns and c not in self.frames.columns)
+        if not extra:
+            return self.frames
+        return self._method_frames(extra, lambda: self.frames.assign(
+            **{c: self.column(c) for c in extra}))
 
     def _rank(self, key, values, mask) -> Ranking:
         def make():
@@ -415,7 +436,7 @@ class RunAnalysis:
         ``intervals`` only when ``intervals`` (a few seconds on a large run; kept). None
         without a hazard head."""
         choice = self.hazard_choice(t_a, t_s)
-        if choice.column is None or not self.has_mc:
+        if choice.column is None:
             return None, "frames"
         stored = metrics_entry(metrics, (t_a, t_s)) if mask is None else None
         if (stored and stored.get("column") == choice.column and "events" in stored
@@ -428,7 +449,8 @@ class RunAnalysis:
                 return done, "frames"
 
         def make():
-            frames = self.frames if mask is None else self.frames[mask]
+            frames = self.method_frames(choice.column)
+            frames = frames if mask is None else frames[mask]
             head = {"column": choice.column, "t_a": float(t_a), "t_s": float(t_s), "kind": "paper"}
             return threshold_metrics(frames, head, {"fps": FPS}, intervals=intervals)
         return self._evidence(key, make), "frames"

@@ -91,7 +91,8 @@ class WhyWhere:
     @property
     def conditions(self) -> pd.DataFrame:
         """Every condition label per frame (``scene_*`` and derived), once per run."""
-        return self._once("conditions", lambda: condition_columns(self.ana.frames))
+        return self._once("conditions", lambda: condition_columns(self.ana.frames_with(
+            [c for c in self.ana.columns if c.startswith("scene_")])))
 
     @property
     def encoded(self) -> EncodedConditions:
@@ -105,7 +106,7 @@ class WhyWhere:
         th = Threshold._make(threshold)
         col = self.ana.hazard_choice(*th).column
         return self._ff(_key(th, budget), lambda: FailureFrames(
-            self.ana.frames, th, col, budget, segments=self.segments,
+            self.ana.frames_with([col] if col else []), th, col, budget, segments=self.segments,
             ranking=None if col is None else self.ana.ranking(col)))
 
     def _quick_causes(self, threshold, budget: float) -> pd.DataFrame:
