@@ -9,6 +9,11 @@ fresh onsets the steering-rate heuristic |A(t−1) − A(t−2)| ranks in its to
 
     python docs/world_hazards.py DATASET            # a folder written by `drivefail generate`
     python docs/world_hazards.py --simulate 6x10    # simulate (signals only, no video), seed 0
+    python docs/world_hazards.py --run DATA_ROOT    # the demo run's driving model, Dataset 3
+
+``--run``: the same breakdown for the trained driving model on a run's Dataset 3
+(``frames.parquet``), with each kind's onset recall: the share of its fresh onsets that land in
+the top 25 % of frames of the learned onset head, its signals-only twin, and the steering rate.
 """
 from __future__ import annotations
 
@@ -119,6 +124,64 @@ def analyse(tables: dict[str, pd.DataFrame], d3: set[str]) -> str:
     return "\n".join(out)
 
 
+def _taken(score: np.ndarray, budget: float) -> np.ndarray:
+    """Each frame's chance to be among the budget·N highest scores, ties in random order."""
+    k = budget * len(score)
+    cut = np.sort(score)[::-1][min(len(score) - 1, int(np.ceil(k)) - 1)]
+    above, tied = (score > cut).sum(), (score == cut).sum()
+    return np.where(score > cut, 1.0, np.where(score == cut, (k - above) / tied, 0.0))
+
+
+def run_table(frames: pd.DataFrame) -> str:
+    """Per ``scene_hazard`` kind of a run's frames: share of frames, failure rate and fresh
+    onsets per paper threshold, and the onsets the learned heads and the steering rate catch in
+    their top 25 % (over all of Dataset 3, ties in expectation)."""
+    from drivefail_core.baselines import consecutive_segments, steer_rate
+    from drivefail_core.evaluation import learned_scores
+    from drivefail_core.events import fresh_onsets as onsets_of
+    f = frames
+    drive = pd.factorize(f["drive_id"])[0]
+    kind = np.where((f["scene_hazard"] == "none") & f["scene_route_choice"].astype(bool),
+                    "none, route choice", f["scene_hazard"].astype(str))
+    order = pd.Series(kind).value_counts().index
+    rate = steer_rate(f["steer_deg"].to_numpy(), consecutive_segments(f))
+    out = [f"Dataset 3: {f['drive_id'].nunique()} drives, {len(f):,} frames\n",
+           "| scene_hazard | frames | " + " | ".join(f"fail {th.label} | onsets" for th in
+                                                   PAPER_THRESHOLDS) + " |",
+           "|---|---|" + "---|---|" * len(PAPER_THRESHOLDS)]
+    per = {}
+    for th in PAPER_THRESHOLDS:
+        g = failure_flags(f["steer_deg"], f["steer_pred_deg"], f["speed_kmh"], f["speed_pred_kmh"],
+                          th.t_a_deg, th.t_s_kmh)
+        learned = learned_scores(f, th.column)
+        head = "learned_onset" if "learned_onset" in learned else "learned_now"
+        scores = {"learned": learned[head],
+                  "signals": learned["signals_only" + head.removeprefix("learned")],
+                  "steer rate": rate}
+        # each frame's chance of being handed over at a 25 % budget (ties in expectation)
+        taken = {k: _taken(np.asarray(v, float), BUDGET) for k, v in scores.items()}
+        per[th] = (np.asarray(g), onsets_of(g, drive), taken, head)
+    for k in list(order) + ["**all**"]:
+        sel = np.ones(len(f), bool) if k == "**all**" else kind == k
+        cells = [f"{100 * g[sel].mean():.1f} % | {int(o[sel].sum())}" for g, o, _, _ in per.values()]
+        out.append(f"| {k} | {sel.sum():,} | " + " | ".join(cells) + " |")
+    head = next(iter(per.values()))[3]
+    out += ["", f"Onset recall per kind at a {BUDGET:.0%} budget (fresh onsets in the top "
+            f"{BUDGET:.0%} of frames): learned ({head.replace('learned_', '')} head) / signals "
+            "only / steering rate\n",
+            "| scene_hazard | " + " | ".join(th.label for th in PAPER_THRESHOLDS) + " |",
+            "|---|" + "---|" * len(PAPER_THRESHOLDS)]
+    for k in list(order) + ["**all**"]:
+        sel = np.ones(len(f), bool) if k == "**all**" else kind == k
+        cells = []
+        for g, o, taken, _ in per.values():
+            on = o & sel
+            cells.append(f"{on.sum()}: " + " / ".join(f"{100 * t[on].mean():.0f}" for t in
+                                                     taken.values()) if on.any() else "0")
+        out.append(f"| {k} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def _from_folder(folder: Path):
     splits = json.loads((folder / "splits.json").read_text())
     tables = {p.parent.name: pd.read_parquet(p) for p in sorted(folder.glob("*/signals.parquet"))}
@@ -138,7 +201,13 @@ def main() -> None:
     ap.add_argument("dataset", nargs="?")
     ap.add_argument("--simulate", help="DRIVESxMINUTES, signals only (no rendering)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--run", help="a data root with the demo run: its driving model's failures")
     args = ap.parse_args()
+    if args.run:
+        from drivefail_core import open_run
+
+        print(run_table(open_run("demo", data_root=args.run).frames))
+        return
     tables, d3 = _simulated(args.simulate, args.seed) if args.simulate else \
         _from_folder(Path(args.dataset))
     print(analyse(tables, d3))

@@ -32,6 +32,7 @@ from .training.stages import FAILURE_NAMES, ensemble_members
 DEFAULT_MC_PASSES = 20
 SIGNALS_PREFIX = "signals_"  # the signals-only predictor's column of head c: signals_ + c
 NOW_PREFIX = "now_"  # a "now" head's column (a failure at t itself): now_ + c, signals_now_ + c
+ONSET_PREFIX = "onset_"  # an "onset" head's (a fresh onset at t): onset_ + c, signals_onset_ + c
 ALARM_FAR_PER_HOUR = (1.0, 5.0, 10.0)  # false alarms per hour the alarm thresholds are set at
 PRIMARY_FAR_PER_HOUR = 5.0  # the one metrics.json applies (alarm_thresholds["heads"])
 
@@ -114,11 +115,15 @@ class _Models:
         """run.json ``now_heads``: the columns of the heads for a failure at t itself (horizon
         0), of the failure predictor (kind ``now``) and of the signals-only one."""
         out = []
-        for model, prefix, kind in ((self.fmodel, "", "now"),
-                                    (self.smodel, SIGNALS_PREFIX, "signals_only_now")):
-            if model is not None and model.config.now_heads:
-                out += [{**h, "column": prefix + NOW_PREFIX + h["column"], "kind": kind,
-                         "horizon": 0} for h in self.paper]
+        for model, prefix, signals in ((self.fmodel, "", ""),
+                                       (self.smodel, SIGNALS_PREFIX, "signals_only_")):
+            for on, head, kind in ((model is not None and model.config.now_heads, NOW_PREFIX,
+                                    "now"),
+                                   (model is not None and model.config.onset_heads,
+                                    ONSET_PREFIX, "onset")):
+                if on:
+                    out += [{**h, "column": prefix + head + h["column"], "kind": signals + kind,
+                             "horizon": 0} for h in self.paper]
         return out
 
     def _run(self, model, drive: Drive, frames, start: int, **kw) -> dict[str, np.ndarray]:
@@ -151,19 +156,23 @@ class _Models:
             for i, h in enumerate(self.paper):
                 if prefix:
                     cols[prefix + h["column"]] = out["paper_prob"][:, i]
-                if "now_prob" in out:
-                    cols[prefix + NOW_PREFIX + h["column"]] = out["now_prob"][:, i]
+                for key, head in (("now_prob", NOW_PREFIX), ("onset_prob", ONSET_PREFIX)):
+                    if key in out:
+                        cols[prefix + head + h["column"]] = out[key][:, i]
         return {k: np.asarray(v, np.float64) for k, v in cols.items()}
 
 
 # the learned scores of a paper threshold: method name, prefix of its column to the head's
-LEARNED_COLUMNS = (("learned", ""), ("signals_only", SIGNALS_PREFIX), ("learned_now", NOW_PREFIX),
-                   ("signals_only_now", SIGNALS_PREFIX + NOW_PREFIX))
+LEARNED_COLUMNS = (("learned", ""), ("signals_only", SIGNALS_PREFIX),
+                   ("learned_now", NOW_PREFIX), ("signals_only_now", SIGNALS_PREFIX + NOW_PREFIX),
+                   ("learned_onset", ONSET_PREFIX),
+                   ("signals_only_onset", SIGNALS_PREFIX + ONSET_PREFIX))
 
 
 def learned_scores(frames: pd.DataFrame, column: str) -> dict[str, np.ndarray]:
     """The learned scores for paper head ``column`` that a frames table has, by method name:
-    ``learned`` (the head), ``signals_only``, ``learned_now``, ``signals_only_now``."""
+    ``learned`` (the head), ``signals_only``, ``learned_now``, ``signals_only_now``,
+    ``learned_onset``, ``signals_only_onset``."""
     return {name: frames[prefix + column].to_numpy() for name, prefix in LEARNED_COLUMNS
             if prefix + column in frames.columns}
 
@@ -223,20 +232,35 @@ def alarm_thresholds(models: _Models, val: pd.DataFrame,
 
 
 def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict, folder: Path,
-                      resize: int) -> pd.DataFrame | None:
-    """The frames table of Dataset 2's validation part (rows the failure predictor held out);
-    None for models trained before there was one."""
-    rows = (models.failure.get("validation") or {}).get("rows") or {}
-    set2 = [d for d in split_drives(drives, splits, "2") if d.drive_id in rows
+                      resize: int, dataset: str = "2") -> pd.DataFrame | None:
+    """The frames table of the validation part of Dataset ``dataset`` ("2": the rows the failure
+    predictor held out; "1": the rows the driving model held out, which the failure predictor
+    never saw either); None for models trained before there was one."""
+    state = models.failure if dataset == "2" else models.driving
+    rows = (state.get("validation") or {}).get("rows") or {}
+    part = [d for d in split_drives(drives, splits, dataset) if d.drive_id in rows
             and rows[d.drive_id][1] > rows[d.drive_id][0]]
-    if not set2:
+    if not part:
         return None
-    frames = load_frames(set2, resize, folder / "cache", desc="frames (Dataset 2, validation)")
+    frames = load_frames(part, resize, folder / "cache",
+                         desc=f"frames (Dataset {dataset}, validation)")
     tables = []
-    for d, fr in zip(set2, frames):
+    for d, fr in zip(part, frames):
         start = max(FIRST_T, rows[d.drive_id][0])
         tables.append(pd.DataFrame({**_signal_columns(d, start), **models.columns(d, fr, start)}))
     return pd.concat(tables, ignore_index=True)
+
+
+def validation_table(drives: dict[str, Drive], splits: dict, models_dir, *,
+                     mc_passes: int = DEFAULT_MC_PASSES, device: str | None = None) -> pd.DataFrame:
+    """Every score column of a run, on the validation parts of Datasets 1 and 2 (what the models
+    of ``models_dir`` never trained on): where choices are made, never on Dataset 3."""
+    models_dir = Path(models_dir)
+    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+    models = _Models(models_dir, mc_passes, device)
+    parts = [_validation_table(models, drives, splits, models_dir,
+                               models.driving["config"]["resize"], k) for k in ("1", "2")]
+    return pd.concat([p for p in parts if p is not None], ignore_index=True)
 
 
 def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, run_id: str,

@@ -26,7 +26,7 @@ from .errors import DrivefailError, IncompleteError, NotFoundError
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 RUN_ID = "demo"
-DEMO_DATASET = {"drives": 6, "minutes": 10.0, "seed": 0}  # ≈ 14,400 frames at 4 Hz
+DEMO_DATASET = {"drives": 9, "minutes": 10.0, "seed": 0, "splits": [2, 2, 5]}  # 21,600 frames at 4 Hz
 DEMO_PRESET = "cpu"
 DEMO_MC_PASSES = 20
 STAMP = ".drivefail-demo.json"
@@ -86,7 +86,8 @@ def _generate(folder: Path) -> None:
     from .world.generate import generate_dataset
 
     generate_dataset(folder, drives=DEMO_DATASET["drives"], minutes=DEMO_DATASET["minutes"],
-                     seed=DEMO_DATASET["seed"], osm=None, workers=None, overwrite=True)
+                     seed=DEMO_DATASET["seed"], osm=None, workers=None, overwrite=True,
+                     splits=DEMO_DATASET.get("splits"))
 
 
 def _dataset(root: Path, force: bool, st: _Stages) -> dict:

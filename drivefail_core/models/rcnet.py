@@ -83,6 +83,9 @@ class RCNetConfig:
     grid_t_s: tuple = GRID_T_S_KMH
     camera: bool = True  # False: signals only (no CNN, visual FC or visual LSTM), the ablation
     now_heads: bool = False  # failure task: also a head per paper threshold for g_t (horizon 0)
+    # failure task: also a head per paper threshold for a *fresh onset* at t (g_t = 1 after 2 s
+    # without failure): what the onset curve ranks by; a now head ranks failures under way first
+    onset_heads: bool = False
     signal_features: str = "plain"  # "plain" (the paper) | "rates": see SignalFeatures
     # steering mean, std (deg), speed mean, std (km/h) of the normalised inputs (the training
     # data's Norm): "rates" reads the past signals in degrees and km/h
@@ -176,6 +179,9 @@ class RCNet(nn.Module):
             if c.now_heads:
                 self.now_heads = nn.ModuleList(_mlp(d, 512, 2, dropout)
                                                for _ in c.paper_thresholds)
+            if c.onset_heads:
+                self.onset_heads = nn.ModuleList(_mlp(d, 512, 2, dropout)
+                                                 for _ in c.paper_thresholds)
             self.grid_head = _mlp(d, 512, len(self.grid_t_a) * len(self.grid_t_s), dropout)
             with torch.no_grad():  # start with small steps between cells: softplus(-3) ≈ 0.05
                 self.grid_head[-1].bias.fill_(-3.0)
@@ -214,6 +220,8 @@ class RCNet(nn.Module):
                "grid_logits": monotone_grid(raw)}  # (B, n_a, n_s)
         if self.config.now_heads:
             out["now_logits"] = torch.stack([h(z) for h in self.now_heads], dim=1)  # (B, P, 2)
+        if self.config.onset_heads:
+            out["onset_logits"] = torch.stack([h(z) for h in self.onset_heads], dim=1)
         return out
 
     @classmethod
@@ -235,7 +243,7 @@ class RCNet(nn.Module):
         """Encoder, visual FC and LSTMs: what the failure predictor inherits (paper §IV-A)."""
         return {k: v for k, v in self.state_dict().items()
                 if not k.startswith(("steer_head", "speed_head", "paper_heads", "grid_head",
-                                     "now_heads"))}
+                                     "now_heads", "onset_heads"))}
 
 
 def hazard_probabilities(out: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

@@ -33,8 +33,10 @@ class Preset:
     failure_signals: str = "plain"  # their RCNetConfig.signal_features ("plain" | "rates")
     failure_horizon: int = HORIZON  # their labels: a failure within this many frames (paper: 8)
     now_heads: bool = False  # RCNetConfig.now_heads: also heads for a failure at t itself
-    # what picks their best epoch: "val_loss" (all heads) or "val_now" (the now heads' CE: the
-    # 2 s heads stop improving after a few epochs, the now heads after tens)
+    onset_heads: bool = False  # RCNetConfig.onset_heads: also heads for a fresh onset at t
+    # what picks their best epoch: "val_loss" (all heads), "val_now" (the now heads' CE: the
+    # 2 s heads stop improving after a few epochs, the now heads after tens) or a sum of parts
+    # ("val_now+val_onset")
     failure_val_key: str = "val_loss"
     pos_weight: bool = False  # class-balanced losses: a positive weighs negatives / positives
     failure_batch_size: int | None = None  # their batches (None: batch_size, run_length)

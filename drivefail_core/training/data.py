@@ -186,8 +186,12 @@ def failure_labels(drive: Drive, steer_pred_deg: np.ndarray, speed_pred_kmh: np.
                    paper_thresholds=PAPER_THRESHOLDS, grid_t_a=GRID_T_A_DEG,
                    grid_t_s=GRID_T_S_KMH, m: int = HORIZON) -> dict[str, np.ndarray]:
     """Labels per signal row (rows < FIRST_T are padding): g_[t,t+m] for each paper threshold
-    ``paper`` (n, P) and each grid cell ``grid`` (n, n_a, n_s), cut at the end of the drive; and
-    g_t itself per paper threshold, ``now`` (n, P), for the "now" heads."""
+    ``paper`` (n, P) and each grid cell ``grid`` (n, n_a, n_s), cut at the end of the drive;
+    g_t itself per paper threshold, ``now`` (n, P), for the "now" heads; and the fresh onsets
+    (``events.fresh_onsets`` over the rows a run holds, FIRST_T on), ``onset`` (n, P), for the
+    "onset" heads."""
+    from ..events import fresh_onsets
+
     sig = drive.signals.iloc[FIRST_T:]
     a, s = sig["steer_deg"].to_numpy(), sig["speed_kmh"].to_numpy()
 
@@ -198,7 +202,9 @@ def failure_labels(drive: Drive, steer_pred_deg: np.ndarray, speed_pred_kmh: np.
     paper = np.stack([h(ta, ts) for ta, ts in paper_thresholds], axis=1)
     grid = np.stack([np.stack([h(ta, ts) for ts in grid_t_s], axis=1) for ta in grid_t_a], axis=1)
     now = np.stack([h(ta, ts, 0) for ta, ts in paper_thresholds], axis=1)
-    return {"paper": paper, "grid": grid, "now": now}
+    onset = np.stack([np.r_[np.zeros(FIRST_T, bool), fresh_onsets(g[FIRST_T:])]
+                      for g in now.T], axis=1)
+    return {"paper": paper, "grid": grid, "now": now, "onset": onset}
 
 
 def split_drives(drives: dict[str, Drive], splits: dict, key: str) -> list[Drive]:

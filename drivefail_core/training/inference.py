@@ -46,7 +46,7 @@ def predict(model: RCNet, frames: np.ndarray | None, steer_n: np.ndarray, speed_
     over the same encoder features and returns ``mc_steer_std``/``mc_speed_std`` in normalised
     units (= divided by the training-set std). Failure outputs: logits, and P(Hazardous) in
     float64 from them (``paper_prob`` (n, P), ``grid_prob`` (n, n_a, n_s), ``now_prob`` (n, P)
-    with ``now_heads``).
+    with ``now_heads``, ``onset_prob`` (n, P) with ``onset_heads``).
     """
     model.eval().to(device)
     n = len(steer_n)
@@ -75,7 +75,7 @@ def predict(model: RCNet, frames: np.ndarray | None, steer_n: np.ndarray, speed_
 
     res = {k: torch.cat(v).numpy() for k, v in run_all().items()}
     if model.task == "failure":
-        for key in ("paper", "now"):
+        for key in ("paper", "now", "onset"):
             if f"{key}_logits" in res:
                 logits = res[f"{key}_logits"].astype(np.float64)
                 res[f"{key}_prob"] = sigmoid64(logits[..., 1] - logits[..., 0])  # softmax[..., 1]

@@ -48,8 +48,8 @@ def _head_ce(logits, y, pos_weight=None):
 
 
 def failure_loss(out, batch, pos_weight: dict | None = None):
-    """CE per paper head + BCE over the grid cells (+ CE per "now" head, when the model has
-    them). ``pos_weight`` {"paper": (P,), "grid": (n_a, n_s), "now": (P,)} multiplies the loss of
+    """CE per paper head + BCE over the grid cells (+ CE per "now" and "onset" head, when the
+    model has them). ``pos_weight`` {"paper": (P,), "grid": (n_a, n_s), "now": (P,)} multiplies the loss of
     each positive (class-balanced: negatives / positives)."""
     pw = pos_weight or {}
     ce = _head_ce(out["paper_logits"], batch["paper"], pw.get("paper"))
@@ -57,9 +57,10 @@ def failure_loss(out, batch, pos_weight: dict | None = None):
                                              pos_weight=pw.get("grid"))
     parts = {"ce": ce.item(), "bce": bce.item()}
     loss = ce + bce
-    if "now_logits" in out:
-        now = _head_ce(out["now_logits"], batch["now"], pw.get("now"))
-        loss, parts["now"] = loss + now, now.item()
+    for key in ("now", "onset"):  # the optional heads for a failure / a fresh onset at t
+        if f"{key}_logits" in out:
+            part = _head_ce(out[f"{key}_logits"], batch[key], pw.get(key))
+            loss, parts[key] = loss + part, part.item()
     return loss, parts
 
 
@@ -202,7 +203,8 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
         progress: Callable[[float], None] | None = None, dist: Dist | None = None) -> list:
     """Adam on ``data`` (the parameters that require grad); returns the per-epoch history.
     Checkpoints go to ``ckpt``; with ``val``, the weights of the epoch with the lowest
-    ``val_key`` (``val_loss`` or ``val_<part>`` of the loss) are kept (see above)."""
+    ``val_key`` (``val_loss``, ``val_<part>`` of the loss, or a sum ``val_a+val_b``) are kept
+    (see above)."""
     dist = dist or Dist()
     model.to(dist.device)
     net = model
@@ -283,8 +285,9 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
         record = _epoch_record(epoch, acc, global_step, preset.lr, dist)
         if validate:  # every rank computes the same numbers: they stop together
             record.update(validation_loss(model, val, loss_fn, preset.crop, dist.device))
-            if best is None or record[val_key] < best["val_loss"]:
-                best = {"epoch": epoch + 1, "val_loss": record[val_key], "key": val_key,
+            score = sum(record[k] for k in val_key.split("+"))  # "val_now+val_onset": a sum
+            if best is None or score < best["val_loss"]:
+                best = {"epoch": epoch + 1, "val_loss": score, "key": val_key,
                         "model": {k: v.detach().clone() for k, v in model.state_dict().items()}}
         history.append(record)
         acc = _new_acc()

@@ -136,7 +136,7 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     # the same network with failure heads; its trunk starts from the driving model's
     model = RCNet(replace(driving_model.config, task="failure", dropout=preset.dropout,
                           residual=False, camera=camera, signal_features=preset.failure_signals,
-                          now_heads=preset.now_heads,
+                          now_heads=preset.now_heads, onset_heads=preset.onset_heads,
                           signal_norm=(norm.steer_mean, norm.steer_std, norm.speed_mean,
                                        norm.speed_std)))
     own = model.state_dict()

@@ -177,6 +177,10 @@ def test_signals_only_model_has_no_camera_branch_and_needs_no_frames():
     out = now(None, None, torch.randn(5, 4), torch.randn(5, 4))
     assert out["now_logits"].shape == out["paper_logits"].shape
     assert "now_heads.0.0.weight" not in now.trunk_state_dict()
+    onset = RCNet(RCNetConfig(task="failure", camera=False, onset_heads=True)).eval()
+    out = onset(None, None, torch.randn(5, 4), torch.randn(5, 4))
+    assert out["onset_logits"].shape == out["paper_logits"].shape and "now_logits" not in out
+    assert "onset_heads.0.0.weight" not in onset.trunk_state_dict()
 
 
 def test_probabilities_keep_the_order_of_large_logits():

@@ -22,7 +22,8 @@ def trained(tmp_path_factory):
     drives, splits = load_dataset(ds)
     for member in (0, 1):  # an ensemble of two driving models
         training.train_driving(drives, splits, root / "models", preset=tiny_preset(), member=member)
-    preset = training.get_preset(tiny_preset(), now_heads=True, failure_signals="rates")
+    preset = training.get_preset(tiny_preset(), now_heads=True, onset_heads=True,
+                                 failure_signals="rates")
     for camera in (True, False):
         training.train_failure(drives, splits, root / "models", preset=preset, camera=camera)
     return root, ds, drives, splits
@@ -85,10 +86,12 @@ def test_evaluation_writes_the_baselines_and_alarm_thresholds(trained):
     for h in meta["baseline_heads"]:
         assert ((f[h["column"]] >= 0) & (f[h["column"]] <= 1)).all()
         assert not np.allclose(f[h["column"]], f[h["column"].removeprefix("signals_")])
-    # the heads for a failure at t itself, of both predictors
-    assert [h["column"] for h in meta["now_heads"]] == (
-        ["now_" + h["column"] for h in paper] + ["signals_now_" + h["column"] for h in paper])
-    assert {h["kind"] for h in meta["now_heads"]} == {"now", "signals_only_now"}
+    # the heads for a failure and a fresh onset at t itself, of both predictors
+    assert [h["column"] for h in meta["now_heads"]] == [
+        prefix + h["column"] for prefix in ("now_", "onset_", "signals_now_", "signals_onset_")
+        for h in paper]
+    assert {h["kind"] for h in meta["now_heads"]} == {"now", "onset", "signals_only_now",
+                                                      "signals_only_onset"}
     for h in meta["now_heads"]:
         assert h["horizon"] == 0 and ((f[h["column"]] >= 0) & (f[h["column"]] <= 1)).all()
     # MC dropout per channel (deg, km/h), and the ensemble's spread
@@ -122,6 +125,16 @@ def test_evaluation_writes_the_baselines_and_alarm_thresholds(trained):
     want = alarm_threshold_for_far(val[col].to_numpy(), g, val["drive_id"].to_numpy(), 1.0)
     got = alarms["by_far"]["1"][col]["learned"]
     assert (got is None and not np.isfinite(want)) or got == pytest.approx(want)
+    # where the preset's choices are made: the held-out rows of Datasets 1 and 2, nothing else
+    from drivefail_core.evaluation import validation_table
+
+    both = validation_table(drives, splits, root / "models", mc_passes=3)
+    drv = training.load_checkpoint(root / "models" / "driving.pt")["validation"]["rows"]
+    held = {**drv, **fail["validation"]["rows"]}
+    assert set(both["drive_id"]) == set(held) and not set(both["drive_id"]) & set(splits["3"])
+    for d, rows in both.groupby("drive_id"):
+        assert (rows["frame"].to_numpy() == np.arange(max(4, held[d][0]), held[d][1])).all()
+    assert "onset_" + col in both.columns
 
 
 def test_build_demo_is_idempotent_and_force_rebuilds(tmp_path, monkeypatch):

@@ -216,6 +216,14 @@ def test_failure_labels_are_the_paper_horizon_of_the_failures(tiny):
     # the "now" labels: the failure at t itself
     np.testing.assert_array_equal(lab["now"][K:, 0], failure_flags(a, pred_a, s, pred_s, 5, 2))
     assert lab["now"][K:, 0].sum() == 2 and not lab["now"][:K].any()
+    # the "onset" labels: the fresh onsets of those failures (both ≥ 8 frames after the start of
+    # the rows and after each other), computed as the run's onsets are
+    from drivefail_core.events import fresh_onsets
+    np.testing.assert_array_equal(lab["onset"][K:, 0], fresh_onsets(lab["now"][K:, 0]))
+    assert np.flatnonzero(lab["onset"][K:, 0]).tolist() == [10, 30]
+    pred_a[11] += 6.0  # a failure under way is not a fresh onset
+    assert np.flatnonzero(training.failure_labels(d, pred_a, pred_s)["onset"][K:, 0]).tolist() \
+        == [10, 30]
 
 
 def test_cli_pretrained_weights_reach_the_encoder(tiny, tmp_path):

@@ -1,0 +1,75 @@
+"""Choose the ``cpu`` preset's failure-predictor settings on the validation parts of Datasets 1
+and 2, never on Dataset 3: train each variant's failure predictors (camera and signals-only)
+beside a trained driving model, score them on the held-out rows, print the figures of
+``bench/demo_claims.py`` for each.
+
+    python bench/select_on_validation.py DATA_ROOT [--variants base,no_onset,...]
+
+``DATA_ROOT`` is a `drivefail demo` data root (``demo-dataset/``, ``demo-models/driving.pt``).
+Each variant trains into ``DATA_ROOT/select/<variant>/``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from demo_claims import claims, markdown  # noqa: E402
+
+# preset overrides per variant (None: the preset as it is)
+VARIANTS = {
+    "no_onset": {"onset_heads": False},
+    "onset": {"onset_heads": True, "failure_val_key": "val_now+val_onset"},
+    "onset_e25": {"onset_heads": True, "failure_val_key": "val_now+val_onset",
+                  "failure_epochs": 25, "signals_epochs": 25, "patience": 5},
+    "onset_e25_pw": {"onset_heads": True, "failure_val_key": "val_now+val_onset",
+                     "failure_epochs": 25, "signals_epochs": 25, "patience": 5,
+                     "pos_weight": True},
+}
+
+
+def main(argv=None) -> None:
+    from drivefail_core.constants import PAPER_THRESHOLDS
+    from drivefail_core.evaluation import validation_table
+    from drivefail_core.sources import load_dataset
+    from drivefail_core.training import get_preset, train_failure
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data_root")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--preset", default="cpu")
+    a = ap.parse_args(argv)
+    root = Path(a.data_root)
+    drives, splits = load_dataset(root / "demo-dataset")
+    heads = [{"column": th.column, "t_a": th.t_a_deg, "t_s": th.t_s_kmh, "kind": "paper"}
+             for th in PAPER_THRESHOLDS]
+    results = {}
+    for name in a.variants.split(","):
+        out = root / "select" / name
+        out.mkdir(parents=True, exist_ok=True)
+        for f in ("driving.pt", "history.json"):
+            if not (out / f).exists():
+                shutil.copy(root / "demo-models" / f, out / f)
+        if not (out / "cache").exists() and (root / "demo-models" / "cache").exists():
+            (out / "cache").symlink_to((root / "demo-models" / "cache").resolve())
+        preset = get_preset(a.preset, **VARIANTS[name])
+        t0 = time.perf_counter()
+        for camera in (True, False):
+            train_failure(drives, splits, out, preset=preset, camera=camera, resume=True)
+        val = validation_table(drives, splits, out)
+        c = claims(val, heads)
+        c["train_s"] = time.perf_counter() - t0
+        results[name] = c
+        print(f"## {name} {VARIANTS[name]} ({c['train_s']:.0f} s)\n")
+        print(markdown(c, "validation (Datasets 1 and 2)"), flush=True)
+    (root / "select" / "results.json").write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
