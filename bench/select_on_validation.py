@@ -22,15 +22,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from demo_claims import claims, markdown  # noqa: E402
 
-# preset overrides per variant (None: the preset as it is)
+# preset overrides per variant, every setting that differs between them spelled out (so each
+# names the same training whatever the preset's defaults are today)
+BEFORE = dict(onset_heads=False, failure_val_key="val_now", failure_epochs=10, signals_epochs=15,
+              patience=3, pos_weight=False)  # the cpu preset before this comparison
+ONSET = dict(BEFORE, onset_heads=True, failure_val_key="val_now+val_onset")
+LONGER = dict(ONSET, failure_epochs=25, signals_epochs=25, patience=5)
+CHOSEN = dict(LONGER, failure_epochs=20, signals_epochs=20, pos_weight=True)
 VARIANTS = {
-    "no_onset": {"onset_heads": False},
-    "onset": {"onset_heads": True, "failure_val_key": "val_now+val_onset"},
-    "onset_e25": {"onset_heads": True, "failure_val_key": "val_now+val_onset",
-                  "failure_epochs": 25, "signals_epochs": 25, "patience": 5},
-    "onset_e25_pw": {"onset_heads": True, "failure_val_key": "val_now+val_onset",
-                     "failure_epochs": 25, "signals_epochs": 25, "patience": 5,
-                     "pos_weight": True},
+    "no_onset": BEFORE,                              # round 1: the onset heads, epochs, balance
+    "onset": ONSET,
+    "onset_e25": LONGER,
+    "onset_e25_pw": dict(LONGER, pos_weight=True),
+    "chosen": CHOSEN,                                # round 2: the earlier Dataset-3 choices
+    "chosen_plain": dict(CHOSEN, failure_signals="plain"),
 }
 
 
@@ -68,7 +73,9 @@ def main(argv=None) -> None:
         results[name] = c
         print(f"## {name} {VARIANTS[name]} ({c['train_s']:.0f} s)\n")
         print(markdown(c, "validation (Datasets 1 and 2)"), flush=True)
-    (root / "select" / "results.json").write_text(json.dumps(results, indent=1))
+    old = root / "select" / "results.json"
+    merged = {**(json.loads(old.read_text()) if old.exists() else {}), **results}
+    old.write_text(json.dumps(merged, indent=1))
 
 
 if __name__ == "__main__":

@@ -53,13 +53,16 @@ PRESETS = {
     "paper": Preset("paper", "resnet34", 240, 224, 32, 8, 1e-5, 10, 10, 0.5,
                     checkpoint_steps=1000),
     # the demo on a laptop CPU: ResNet at width/4, 64 px, a larger step size to learn in minutes;
-    # the failure predictors read steering and speed as rates, also predict a failure at t
-    # itself (picked on that head's validation loss), keep the driving model's CNN (its
-    # features cached) and train longer on larger batches (see docs/models.md: the A/B figures)
-    "cpu": Preset("cpu", "small", 72, 64, 32, 16, 1e-3, 3, 10, 0.3, residual=True,
-                  checkpoint_steps=100, patience=3, failure_signals="rates", now_heads=True,
-                  failure_val_key="val_now", failure_batch_size=64, failure_run_length=32,
-                  failure_lr=3e-3, frozen_encoder=True, signals_epochs=15),
+    # the failure predictors read steering and speed as rates, also predict a failure and a
+    # fresh onset at t itself (the epoch picked on those heads' validation loss), keep the
+    # driving model's CNN (its features cached) and train longer on larger batches with
+    # class-balanced losses (onsets are 2 % of the frames). Chosen on
+    # the validation parts of Datasets 1 and 2 (docs/models.md, bench/select_on_validation.py)
+    "cpu": Preset("cpu", "small", 72, 64, 32, 16, 1e-3, 3, 20, 0.3, residual=True,
+                  checkpoint_steps=100, patience=5, failure_signals="rates", now_heads=True,
+                  onset_heads=True, failure_val_key="val_now+val_onset", failure_batch_size=64,
+                  failure_run_length=32, failure_lr=3e-3, frozen_encoder=True, signals_epochs=20,
+                  pos_weight=True),
 }
 
 
