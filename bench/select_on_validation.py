@@ -36,6 +36,9 @@ VARIANTS = {
     "onset_e25_pw": dict(LONGER, pos_weight=True),
     "chosen": CHOSEN,                                # round 2: the earlier Dataset-3 choices
     "chosen_plain": dict(CHOSEN, failure_signals="plain"),
+    "chosen_small_steps": dict(CHOSEN, failure_batch_size=32, failure_run_length=16,
+                               failure_lr=1e-3),  # the driving model's batches and step
+    "chosen_finetuned": dict(CHOSEN, frozen_encoder=False),
 }
 
 
