@@ -166,6 +166,8 @@ CURVE_STYLE = {  # plotly line per method, in the legend's order
     "signals_only": dict(color=css(SIGNALS_RGB), width=2.2),
     "learned_now": dict(color=css(HAZARD_RGB), width=1.5, dash="dot"),
     "signals_only_now": dict(color=css(SIGNALS_RGB), width=1.5, dash="dot"),
+    "learned_onset": dict(color=css(HAZARD_RGB), width=2, dash="dash"),
+    "signals_only_onset": dict(color=css(SIGNALS_RGB), width=1.5, dash="dash"),
     "mc_dropout": dict(color=css(MC_RGB), width=2),
     "mc_sigma": dict(color=css(MC_RGB), width=1.5, dash="dot"),
     "ensemble": dict(color=css(ENSEMBLE_RGB), width=1.8),
@@ -184,7 +186,7 @@ BAND_ALPHA = 0.12  # the 95 % bands under the curves
 BAND_METHODS = ("learned", "signals_only", "steer_rate", "mc_dropout")
 # drawn when the page opens; the others are in the legend, a click draws them (fewer lines keep
 # the chart readable and a slider move fast in the browser)
-SHOWN_METHODS = (*BAND_METHODS, "persistence", "regular_interval", "oracle")
+SHOWN_METHODS = (*BAND_METHODS, "learned_onset", "persistence", "regular_interval", "oracle")
 
 
 def pct(v, digits: int = 0) -> str:

@@ -46,6 +46,7 @@ SHADOW_ONLY = frozenset(SHADOW_BASELINES)
 METHOD_LABELS = {
     "learned": "learned (2 s head)", "signals_only": "signals-only learned (no camera)",
     "learned_now": "learned, now head", "signals_only_now": "signals-only, now head",
+    "learned_onset": "learned, onset head", "signals_only_onset": "signals-only, onset head",
     "mc_dropout": "MC dropout (σ sum)", "mc_sigma": "MC dropout σ_A/T_a + σ_S/T_s",
     "ensemble": "deep-ensemble disagreement",
     "steer_rate": "steering rate |A(t−1)−A(t−2)|", "steer_mag": "steering magnitude |A(t−1)|",
@@ -206,7 +207,8 @@ def baseline_scores(frames: pd.DataFrame, t_a: float, t_s: float, *, fps: float 
 
 def learned_scores(frames: pd.DataFrame, column: str) -> dict[str, np.ndarray]:
     """The learned scores for paper head ``column`` that a frames table has, by method name:
-    ``learned`` (the head), ``signals_only``, ``learned_now``, ``signals_only_now``
+    ``learned`` (the head), ``signals_only``, ``learned_now``, ``signals_only_now``,
+    ``learned_onset``, ``signals_only_onset``
     (``constants.LEARNED_COLUMNS``)."""
     return {name: frames[prefix + column].to_numpy() for name, prefix in LEARNED_COLUMNS
             if prefix + column in frames.columns}

@@ -17,9 +17,12 @@ METRICS_HORIZONS_S = (1, 2, 3)         # warning metrics are reported at these h
 # Score columns of frames.parquet beside a paper head's column c (docs/run-store.md)
 SIGNALS_PREFIX = "signals_"  # the signals-only predictor's column of head c: signals_ + c
 NOW_PREFIX = "now_"  # a "now" head's column (a failure at t itself): now_ + c, signals_now_ + c
+ONSET_PREFIX = "onset_"  # an "onset" head's (a fresh onset at t): onset_ + c, signals_onset_ + c
 # the learned scores of a paper threshold: method name, prefix of its column to the head's
 LEARNED_COLUMNS = (("learned", ""), ("signals_only", SIGNALS_PREFIX), ("learned_now", NOW_PREFIX),
-                   ("signals_only_now", SIGNALS_PREFIX + NOW_PREFIX))
+                   ("signals_only_now", SIGNALS_PREFIX + NOW_PREFIX),
+                   ("learned_onset", ONSET_PREFIX),
+                   ("signals_only_onset", SIGNALS_PREFIX + ONSET_PREFIX))
 ENSEMBLE_COLUMN = "ensemble_score"  # a deep ensemble's disagreement, when one was trained
 
 

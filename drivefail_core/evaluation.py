@@ -28,7 +28,7 @@ import pandas as pd
 import torch
 
 from .baselines import learned_scores
-from .constants import FIRST_T, FPS, HORIZON, K, NOW_PREFIX, SIGNALS_PREFIX, Threshold
+from .constants import FIRST_T, FPS, HORIZON, K, NOW_PREFIX, ONSET_PREFIX, SIGNALS_PREFIX, Threshold
 from .drive import Drive
 from .errors import DrivefailError
 from .frames import load_frames
@@ -132,11 +132,15 @@ class _Models:
         """run.json ``now_heads``: the columns of the heads for a failure at t itself (horizon
         0), of the failure predictor (kind ``now``) and of the signals-only one."""
         out = []
-        for model, prefix, kind in ((self.fmodel, "", "now"),
-                                    (self.smodel, SIGNALS_PREFIX, "signals_only_now")):
-            if model is not None and model.config.now_heads:
-                out += [{**h, "column": prefix + NOW_PREFIX + h["column"], "kind": kind,
-                         "horizon": 0} for h in self.paper]
+        for model, prefix, signals in ((self.fmodel, "", ""),
+                                       (self.smodel, SIGNALS_PREFIX, "signals_only_")):
+            for on, head, kind in ((model is not None and model.config.now_heads, NOW_PREFIX,
+                                    "now"),
+                                   (model is not None and model.config.onset_heads,
+                                    ONSET_PREFIX, "onset")):
+                if on:
+                    out += [{**h, "column": prefix + head + h["column"], "kind": signals + kind,
+                             "horizon": 0} for h in self.paper]
         return out
 
     def _run(self, model, drive: Drive, frames, start: int, **kw) -> dict[str, np.ndarray]:
@@ -188,8 +192,9 @@ class _Models:
             for i, h in enumerate(self.paper):
                 if prefix:
                     cols[prefix + h["column"]] = out["paper_prob"][:, i]
-                if "now_prob" in out:
-                    cols[prefix + NOW_PREFIX + h["column"]] = out["now_prob"][:, i]
+                for key, head in (("now_prob", NOW_PREFIX), ("onset_prob", ONSET_PREFIX)):
+                    if key in out:
+                        cols[prefix + head + h["column"]] = out[key][:, i]
         return {k: np.asarray(v, np.float64) for k, v in cols.items()}
 
 
@@ -246,21 +251,34 @@ def alarm_thresholds(models: _Models, val: pd.DataFrame,
             "failure_free_hours": hours, "heads": by_far[f"{primary:g}"], "by_far": by_far}
 
 
-def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict,
-                      folder: Path) -> pd.DataFrame | None:
-    """The frames table of Dataset 2's validation part (rows the failure predictor held out);
-    None for models trained before there was one."""
-    rows = (models.failure.get("validation") or {}).get("rows") or {}
-    set2 = [d for d in split_drives(drives, splits, "2") if d.drive_id in rows
+def _validation_table(models: _Models, drives: dict[str, Drive], splits: dict, folder: Path,
+                      dataset: str = "2") -> pd.DataFrame | None:
+    """The frames table of the validation part of Dataset ``dataset`` ("2": the rows the failure
+    predictor held out; "1": the rows the driving model held out, which the failure predictor
+    never saw either); None for models trained before there was one."""
+    state = models.failure if dataset == "2" else (models.driving or {})
+    rows = (state.get("validation") or {}).get("rows") or {}
+    part = [d for d in split_drives(drives, splits, dataset) if d.drive_id in rows
             and rows[d.drive_id][1] > rows[d.drive_id][0]]
-    if not set2:
+    if not part:
         return None
-    frames = models.frames(set2, folder / "cache", desc="frames (Dataset 2, validation)")
+    frames = models.frames(part, folder / "cache", desc=f"frames (Dataset {dataset}, validation)")
     tables = []
-    for d, fr in zip(set2, frames):
+    for d, fr in zip(part, frames):
         start = max(FIRST_T, rows[d.drive_id][0])
         tables.append(pd.DataFrame({**_signal_columns(d, start), **models.columns(d, fr, start)}))
     return pd.concat(tables, ignore_index=True)
+
+
+def validation_table(drives: dict[str, Drive], splits: dict, models_dir, *,
+                     mc_passes: int = DEFAULT_MC_PASSES, device: str | None = None) -> pd.DataFrame:
+    """Every score column of a run, on the validation parts of Datasets 1 and 2 (what the models
+    of ``models_dir`` never trained on): where choices are made, never on Dataset 3."""
+    models_dir = Path(models_dir)
+    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+    models = _Models(models_dir, mc_passes, device)
+    parts = [_validation_table(models, drives, splits, models_dir, k) for k in ("1", "2")]
+    return pd.concat([p for p in parts if p is not None], ignore_index=True)
 
 
 def evaluate(drives: dict[str, Drive], splits: dict, models_dir, data_root, *, run_id: str,
