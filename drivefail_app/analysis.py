@@ -329,7 +329,7 @@ class RunAnalysis:
         if k == 0:
             return out
         s = self.score(col)
-        cut = r.sorted[r.n - k]  # the k-th highest score
+        cut = r.value_at(r.n - k)  # the k-th highest score (a partition until a curve sorts)
         out = s > cut
         if mask is not None:
             out &= mask

@@ -156,6 +156,10 @@ class Ranking:
         """The scores in ascending order (sorted on first use)."""
         return np.sort(self.scores)
 
+    def value_at(self, i: int) -> float:
+        """``sorted[i]``, the i-th lowest score, without a sort when none was needed yet."""
+        return self._at_rank(np.array([int(i)]))[0]
+
     def _at_rank(self, idx: np.ndarray) -> np.ndarray:
         """``sorted[idx]`` without sorting when it is not there yet: a partition per index."""
         if "sorted" in self.__dict__ or len(idx) > FEW_BUDGETS:

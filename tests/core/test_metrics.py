@@ -374,3 +374,6 @@ def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
         np.testing.assert_allclose(r.reduction(g, [curve[i]]), [full[i]], rtol=0, atol=1e-15)
     np.testing.assert_allclose(Ranking(scores).reduction(g, curve[[5, 30]]), full[[5, 30]],
                                rtol=0, atol=1e-15)
+    fresh = Ranking(scores)
+    assert [fresh.value_at(i) for i in (0, 17, 4999)] == list(np.sort(scores)[[0, 17, 4999]])
+    assert "sorted" not in fresh.__dict__  # no sort was needed
