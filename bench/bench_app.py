@@ -255,7 +255,7 @@ def apptest(root: Path, run_id: str, repeats: int) -> None:
 
 
 def browser_load(root: Path, run_id: str) -> None:
-    from browser_util import CHROMIUM, READY, browser, streamlit_server, wait_ready
+    from drivefail_app.browser import CHROMIUM, READY, browser, streamlit_server, wait_ready
 
     if not Path(CHROMIUM).exists():
         print(f"\nChromium: {CHROMIUM} missing, skipped")
