@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import write_json, write_with
-from .constants import FPS
 from .errors import BadDataError, NotFoundError
 
 __all__ = ["EMBED_DIM", "compute_embeddings", "write_embeddings", "read_embeddings", "nearest",
