@@ -110,7 +110,9 @@ def user(args: tuple) -> dict[str, list[float]]:
             page.mouse.move(x, y)
             try:
                 page.wait_for_selector(".deck-tooltip", state="visible", timeout=5_000)
-                note("map click → explorer", timed(page, lambda: page.mouse.click(x, y)))
+                s = timed(page, lambda: page.mouse.click(x, y))
+                if s > 0:  # 0: the click found no point (no rerun), nothing was opened
+                    note("map click → explorer", s)
             except Exception:  # noqa: BLE001 - nothing under the pointer: skip this round
                 pass
             page.goto(f"{url}/failure_map?run={run_id}")
