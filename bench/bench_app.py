@@ -256,16 +256,18 @@ def why_where(ana, thresholds, repeats: int) -> None:
         th, b = fresh()
         why.cause_display(ww.causes(th, b))
 
-    def episodes_move():
+    def episodes_move():  # as the page: the sentence, the filter, the first EPISODE_ROWS shown
         th, b = fresh()
-        why.episode_display(ww.episodes(th, b), {})
+        table = ww.episodes(th, b)
+        why.episode_sentence(table)
+        why.episode_display(why.filter_episodes(table, {}).head(why.EPISODE_ROWS), {})
 
     eps = ww.episodes(thresholds[0], 0.25)
 
     def episodes_filter():
         notes = read_notes(Path(tempfile.gettempdir()))  # no notes folder: the empty case
-        why.episode_display(why.filter_episodes(eps, notes, which="missed", min_duration_s=0.5),
-                            notes)
+        why.episode_display(why.filter_episodes(eps, notes, which="missed", min_duration_s=0.5)
+                            .head(why.EPISODE_ROWS), notes)
 
     def explorer_bands():
         rows = ana.drive_rows(ana.drive_ids[0])

@@ -21,14 +21,17 @@ from drivefail_core.constants import HORIZON, Threshold
 from drivefail_core.events import Segments, budget_threshold
 from drivefail_core.failures import FailureFrames
 from drivefail_core.hotspots import road_cells, hotspot_table
-from drivefail_core.triage import episode_table
+from drivefail_core.triage import episode_table, with_warnings
 
 from .memo import Memo
 from .present import pct
 
 CAUSE_INTERVAL_ROWS = 10       # the causes table's first rows get bootstrap intervals (and
 CAUSE_REDUCTION_ROWS = 40      # reductions), besides every row of the attribute picked
-HOTSPOT_SORTS = {               # the hotspot table's orders: label -> (column, descending)
+HOTSPOT_SORTS = {               # the hotspot table's orders: label -> column (descending)
+    # first (the default, hotspot_table's order): the pass rate's Wilson low end — a cell passed
+    # once does not top the list, nor does the most-driven cell by its count
+    "failing passes, surely (95 % low end)": "pass_lo",
     "failing frames": "failing_frames", "failure rate": "failure_rate",
     "failing passes": "failing_passes", "exposure (frames)": "frames",
     "exposure (passes)": "passes", "episodes": "episodes", "onsets warned": "warned",
@@ -130,8 +133,11 @@ class WhyWhere:
     def episodes(self, threshold, budget: float) -> pd.DataFrame:
         def make():
             ff = self.failures(threshold, budget)
-            return episode_table(ff, self.encoded, self.cells, likely_cause(
-                self._quick_causes(threshold, budget), self.encoded, ff.start))
+            # all but the warnings depend on the threshold only: a budget move redoes those
+            table = self._tables(("eps-of-threshold",) + _key(threshold, 0.0)[:2], lambda: (
+                episode_table(ff, self.encoded, self.cells, likely_cause(
+                    self._quick_causes(threshold, budget), self.encoded, ff.start))))
+            return table if table.attrs["budget"] == ff.budget else with_warnings(table, ff)
         return self._tables(("eps",) + _key(threshold, budget), make)
 
     def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float] | None:

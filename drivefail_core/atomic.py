@@ -134,9 +134,39 @@ def clean_stale_temps(parent: Path, name: str) -> None:
 
 
 @contextlib.contextmanager
-def staged_dir(final) -> Iterator[Path]:
+def locked(folder) -> Iterator[Path]:
+    """Hold an exclusive ``flock`` on ``folder/.lock`` (made if missing): one writer at a time
+    (read-merge-write of notes; a run rewrite carrying them over). Not POSIX: no lock."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "a+") as fh:
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: one writer per folder is assumed
+            yield folder
+            return
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield folder
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _carry(old: Path, new: Path) -> None:
+    """Copy the files of ``old`` (not those starting with ".") into ``new``."""
+    new.mkdir(parents=True, exist_ok=True)
+    for p in old.iterdir():
+        if p.is_file() and not p.name.startswith("."):
+            shutil.copy2(p, new / p.name)
+
+
+@contextlib.contextmanager
+def staged_dir(final, keep: tuple[str, ...] = ()) -> Iterator[Path]:
     """Build folder ``final`` in a temp folder beside it; on a clean exit it replaces ``final``
     in one step (fsynced first), on an error the temp folder is removed and ``final`` is kept.
+    ``keep``: sub-folders of the previous ``final`` that the new one carries over (what people
+    wrote into it, e.g. notes), copied under their :func:`locked` lock, held through the swap,
+    so a write to them is either copied or lands in the new folder.
 
         with staged_dir(out) as tmp:
             (tmp / "a.json").write_text(...)
@@ -149,9 +179,14 @@ def staged_dir(final) -> Iterator[Path]:
     tmp.mkdir()
     try:
         yield tmp
-        fsync_tree(tmp)
-        swap_dir(tmp, final)
-        _fsync(final.parent)
+        with contextlib.ExitStack() as held:
+            for name in keep:
+                if (final / name).is_dir():
+                    held.enter_context(locked(final / name))
+                    _carry(final / name, tmp / name)
+            fsync_tree(tmp)
+            swap_dir(tmp, final)
+            _fsync(final.parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

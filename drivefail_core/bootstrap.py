@@ -46,6 +46,9 @@ def cluster_codes(clusters) -> tuple[np.ndarray, int]:
         raise DrivefailError(f"clusters: expected one id per item, got shape {c.shape}")
     if len(c) == 0:
         return np.zeros(0, dtype=np.int64), 0
+    if c.dtype.kind in "iu" and np.all(c[1:] >= c[:-1]):  # sorted codes (drives in row order)
+        code = np.concatenate(([0], np.cumsum(c[1:] != c[:-1])))
+        return code.astype(np.int64), int(code[-1]) + 1
     _, first, inverse = np.unique(c, return_index=True, return_inverse=True)
     rank = np.empty(len(first), dtype=np.int64)
     rank[np.argsort(first, kind="stable")] = np.arange(len(first))
@@ -215,7 +218,7 @@ class RankBins:
         self.n_bins = g_bins = len(edges) - 1
         binned = np.repeat(np.arange(g_bins, dtype=np.int64), np.diff(edges))  # from the top
         self.bin = np.empty(n, dtype=np.int64)
-        self.bin[np.argsort(s)] = binned[::-1]  # ties share a bin: their order does not matter
+        self.bin[ranking.order] = binned[::-1]  # ties share a bin: their order does not matter
         self._key = resamples.codes * g_bins + self.bin
         counts = np.bincount(self._key, minlength=resamples.n_clusters * g_bins)
         cum_n = self._cumulative(counts)

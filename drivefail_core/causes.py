@@ -42,15 +42,23 @@ MIN_FAILURES = 10        # the sentence names only conditions with at least this
 EARTH_M_PER_DEG = 111_320.0
 
 
-def _bands(values: np.ndarray, edges, unit: str) -> np.ndarray:
+def _category(codes: np.ndarray, names) -> pd.Categorical:
+    """Labels as a categorical from value codes into ``names`` (no string per frame); duplicate
+    names (two cuts that print alike) are merged."""
+    names = [str(v) for v in names]
+    if len(set(names)) < len(names):
+        return pd.Categorical(np.asarray(names, dtype=object)[codes])
+    return pd.Categorical.from_codes(np.asarray(codes, dtype=np.int64), categories=names)
+
+
+def _bands(values: np.ndarray, edges, unit: str) -> pd.Categorical:
     """Labels "a–b unit" (last "≥ a unit") of ``values`` cut at ``edges``; "" for NaN."""
     labels = [f"≥ {edges[i]:g} {unit}" if math.isinf(edges[i + 1]) else
               f"{edges[i]:g}–{edges[i + 1]:g} {unit}" for i in range(len(edges) - 1)]
     idx = np.clip(np.searchsorted(np.asarray(edges[1:-1], float), values, side="right"),
                   0, len(labels) - 1)
-    out = np.array(labels, dtype=object)[idx]
-    out[~np.isfinite(values)] = ""
-    return out
+    idx[~np.isfinite(values)] = len(labels)
+    return _category(idx, labels + [""])
 
 
 def gps_curvature(lat, lon, segment) -> np.ndarray:
@@ -87,7 +95,7 @@ def derived_attributes(frames: pd.DataFrame) -> pd.DataFrame:
                                 STEER_BANDS_DEG, "°")}
     if {"lat", "lon"} <= set(frames.columns) and frames["lat"].notna().any():
         out["gps_curvature"] = _bands(gps_curvature(frames["lat"], frames["lon"],
-                                                    frames["drive_id"].astype(str)),
+                                                    pd.factorize(frames["drive_id"])[0]),
                                       CURVATURE_BANDS_1PM, "1/m")
     if "scene_dist_to_intersection_m" in frames.columns:
         out["junction"] = _bands(frames["scene_dist_to_intersection_m"].to_numpy(np.float64),
@@ -100,16 +108,18 @@ def derived_attributes(frames: pd.DataFrame) -> pd.DataFrame:
         hour = (ts.dt.hour + ts.dt.minute / 60).to_numpy(np.float64)
     if hour is not None:
         out["time_of_day"] = _bands(hour, HOUR_BANDS, "h")
-    out["drive"] = frames["drive_id"].astype(str).to_numpy(dtype=object)
+    codes, uniques = pd.factorize(frames["drive_id"])
+    out["drive"] = _category(codes, uniques)
     return pd.DataFrame(out, index=frames.index)
 
 
-def _labels(col: pd.Series) -> np.ndarray:
+def _labels(col: pd.Series) -> pd.Categorical:
     """A scene column as text labels: bools and few-valued columns as they are, other numbers
-    cut at their quartiles ("q1 a–b" …), the rarest categories beyond MAX_LEVELS as "other"."""
+    cut at their quartiles ("q1 a–b" …), the rarest categories beyond MAX_LEVELS as "other"
+    (a categorical: the labels are made per value, not per frame)."""
     s = col
     if s.dtype == bool or s.dtype.name == "boolean":
-        return np.where(s.fillna(False).to_numpy(bool), "yes", "no").astype(object)
+        return _category(s.fillna(False).to_numpy(bool).astype(np.int64), ["no", "yes"])
     if pd.api.types.is_numeric_dtype(s) and s.nunique(dropna=True) > MAX_LEVELS:
         v = s.to_numpy(np.float64)
         qs = np.unique(np.nanquantile(v, [0.25, 0.5, 0.75]))
@@ -120,15 +130,19 @@ def _labels(col: pd.Series) -> np.ndarray:
             lo, hi = edges[i], edges[i + 1]
             names.append(f"< {hi:.3g}" if math.isinf(lo) else f"≥ {lo:.3g}" if math.isinf(hi)
                          else f"{lo:.3g}–{hi:.3g}")
-        out = np.array(names, dtype=object)[idx]
-        out[~np.isfinite(v)] = ""
-        return out
-    text = s.astype(str).where(s.notna(), "").to_numpy(dtype=object)
-    counts = pd.Series(text).value_counts()
-    if len(counts) > MAX_LEVELS:
-        rare = set(counts.index[MAX_LEVELS - 1:])
-        text = np.where(pd.Series(text).isin(rare).to_numpy(), "other", text).astype(object)
-    return text
+        idx[~np.isfinite(v)] = len(names)
+        return _category(idx, names + [""])
+    codes, uniques = pd.factorize(s)          # missing values: code −1, shown as ""
+    names = [str(u) for u in uniques] + [""]
+    codes = np.where(codes < 0, len(names) - 1, codes)
+    counts = np.bincount(codes, minlength=len(names))
+    present = [i for i in np.argsort(-counts, kind="stable") if counts[i]]
+    if len(present) > MAX_LEVELS:             # the most frequent keep their name
+        rare = np.zeros(len(names), dtype=bool)
+        rare[present[MAX_LEVELS - 1:]] = True
+        names.append("other")
+        codes = np.where(rare[codes], len(names) - 1, codes)
+    return _category(codes, names)
 
 
 def condition_columns(frames: pd.DataFrame) -> pd.DataFrame:
@@ -153,12 +167,21 @@ class EncodedConditions:
         self.attributes = list(conditions.columns)
         self.values, self.codes, self.members = {}, {}, {}
         for attr in self.attributes:
-            codes, values = pd.factorize(pd.Series(conditions[attr].to_numpy(dtype=object)).astype(str),
-                                         sort=True)
-            self.values[attr] = np.asarray(values, dtype=object)
-            self.codes[attr] = codes.astype(np.int64)
+            col = conditions[attr]
+            if not isinstance(col.dtype, pd.CategoricalDtype):
+                col = col.astype(str).astype("category")
+            # the values present, in text order; each frame's code into them
+            cats = np.asarray(col.cat.categories.astype(str), dtype=object)
+            raw = col.cat.codes.to_numpy(np.int64)
+            used = np.flatnonzero(np.bincount(raw, minlength=len(cats)))
+            used = used[np.argsort(cats[used], kind="stable")]
+            remap = np.full(len(cats), -1, dtype=np.int64)
+            remap[used] = np.arange(len(used))
+            codes = remap[raw]
+            self.values[attr] = cats[used]
+            self.codes[attr] = codes
             order = np.argsort(codes, kind="stable")
-            bounds = np.concatenate(([0], np.cumsum(np.bincount(codes, minlength=len(values)))))
+            bounds = np.concatenate(([0], np.cumsum(np.bincount(codes, minlength=len(used)))))
             self.members[attr] = (order, bounds)
 
     def rows(self, attr: str, j: int) -> np.ndarray:
@@ -196,14 +219,15 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
     enc = conditions if isinstance(conditions, EncodedConditions) else EncodedConditions(conditions)
     g, onsets = ff.g, ff.onsets
     onset_rows = np.flatnonzero(onsets)
+    failing_rows = np.flatnonzero(g)
     warned = ff.warned(lead_frames)
     base = float(g.mean()) if ff.n else math.nan
     parts = []
     for attr in enc.attributes:
         values, inv = enc.values[attr], enc.codes[attr]
         m = len(values)
-        n_v = np.bincount(inv, minlength=m)
-        k_v = np.bincount(inv, weights=g, minlength=m).astype(np.int64)
+        n_v = np.diff(enc.members[attr][1])                    # frames per value, once per run
+        k_v = np.bincount(inv[failing_rows], minlength=m)       # a pass over the failing only
         on_inv = inv[onset_rows]
         on_v = np.bincount(on_inv, minlength=m)
         w_v = np.bincount(on_inv, weights=warned, minlength=m).astype(np.int64)
@@ -234,8 +258,9 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
             sel = enc.rows(t.at[i, "attribute"], int(t.at[i, "_j"]))
             if t.at[i, "failing_frames"] > 0:
                 t.at[i, "reduction"] = float(failure_reduction(ff.score[sel], g[sel], ff.budget))
-                if want_iv[i]:
-                    lo, hi = reduction_interval(ff.score[sel], g[sel], ff.seg.code[sel],
+                if want_iv[i]:  # an interval sorts the value's frames: off the run's order if many
+                    mine = ff.ranking.subset(sel) if 5 * len(sel) > ff.n else ff.score[sel]
+                    lo, hi = reduction_interval(mine, g[sel], ff.seg.code[sel],
                                                 [ff.budget], n_boot=n_boot)
                     t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
             if want_iv[i] and t.at[i, "onsets"] > 0:
@@ -304,16 +329,21 @@ def likely_cause(table: pd.DataFrame, conditions, rows) -> list[tuple[str, str, 
             present = ~np.isin(values, ["none", "", "nan"])[c]
             lifts[i] = np.where(present & np.isfinite(lifts[i]), np.inf, lifts[i])
     best = np.argmax(lifts, axis=0)
-    out = []
-    for j, b in enumerate(best):
+    # the answer depends only on (best attribute, its value code): made once per such pair
+    pair = best * (1 + int(codes.max(initial=0))) + codes[best, np.arange(len(rows))]
+    uniq, first, inverse = np.unique(pair, return_index=True, return_inverse=True)
+    answers = []
+    for j in first:
+        b = best[j]
         lv = lifts[b, j]
         if lv == -np.inf:
-            out.append(("", "", math.nan))
+            answers.append(("", "", math.nan))
             continue
         a = attrs[b]
         v = str(enc.values[a][codes[b, j]])
         if lv == np.inf:
             sub = gt[(gt["attribute"] == a) & (gt["value"] == v)]["lift"]
             lv = float(sub.iloc[0]) if len(sub) else math.nan
-        out.append((a, v, float(lv)))
+        answers.append((a, v, float(lv)))
+    out = [answers[i] for i in inverse.reshape(-1)]
     return out

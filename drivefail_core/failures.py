@@ -87,7 +87,12 @@ class FailureFrames:
     def drive(self) -> np.ndarray:
         """The drive id of every row, as text (made on first use)."""
         if self._drive is None:
-            self._drive = self.frames["drive_id"].astype(str).to_numpy()
+            col = self.frames["drive_id"]
+            if isinstance(col.dtype, pd.CategoricalDtype):   # a gather, not a string per row
+                names = np.asarray(col.cat.categories.astype(str), dtype=object)
+                self._drive = names[col.cat.codes.to_numpy()]
+            else:
+                self._drive = col.astype(str).to_numpy()
         return self._drive
 
     @classmethod

@@ -29,6 +29,7 @@ ROUND_DEG = 1e-5     # coordinates are rounded to ~1 m before the H3 lookup (one
 def _h3():
     try:
         import h3
+        import h3.api.basic_int  # noqa: F401  (the integer API road_cells uses)
     except ImportError:
         return None
     return h3
@@ -77,12 +78,12 @@ def road_cells(lat, lon, *, resolution: int = HOTSPOT_H3_RES, grid_m: float = HO
         places, inverse = np.unique(key, return_inverse=True)
         p_lat = (places // 40_000_000 - 9_000_000) * ROUND_DEG
         p_lon = (places % 40_000_000 - 18_000_000) * ROUND_DEG
-        res = int(resolution)
-        names = np.array([h3.latlng_to_cell(a, b, res) for a, b in zip(p_lat.tolist(),
-                                                                      p_lon.tolist())], dtype=object)
-        ids, place_code = np.unique(names, return_inverse=True)
+        res, to_cell = int(resolution), h3.api.basic_int.latlng_to_cell   # ints: 2× the text API
+        cell_int = np.fromiter((to_cell(a, b, res) for a, b in zip(p_lat.tolist(), p_lon.tolist())),
+                               dtype=np.uint64, count=len(places))
+        uniq, place_code = np.unique(cell_int, return_inverse=True)
         codes[ok] = place_code[inverse.reshape(-1)]
-        ids = [str(c) for c in ids]
+        ids = [h3.int_to_str(int(c)) for c in uniq]
         centres = np.array([h3.cell_to_latlng(c) for c in ids])
         return CellIndex(codes, ids, "h3", centres[:, 0], centres[:, 1], grid_m)
     lat0, lon0 = float(np.floor(lat[ok].min())), float(np.floor(lon[ok].min()))
@@ -186,8 +187,11 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
         "pass_hi": pass_hi, "episodes": episodes, "onsets": onsets, "warned": warned,
         "warned_share": share, "warned_lo": w_lo, "warned_hi": w_hi, "worst_row": worst,
     }, columns=list(HOTSPOT_COLUMNS))
+    # ranked by the low end of the pass rate's interval: a place that surely fails on many of its
+    # passes, not the most-driven one (most failing frames) nor one passed once (highest rate);
+    # passes, not frames, since a pass's frames are not independent
     table = table[table["frames"] > 0].sort_values(
-        ["failing_frames", "failure_rate", "cell"], ascending=[False, False, True],
+        ["pass_lo", "failing_frames", "cell"], ascending=[False, False, True],
         kind="stable").reset_index(drop=True)
     table.attrs.update(base_rate=base, cell_kind=cells.kind, n_frames=int(len(rows)),
                        n_failing=int(g.sum()), alarm_budget=ff.budget, column=ff.column)

@@ -143,18 +143,36 @@ class Ranking:
     costs one gather and a sort of its positives only, never a sort of N with an index payload.
     """
 
-    def __init__(self, scores, name: str = "scores"):
+    def __init__(self, scores, name: str = "scores", order: np.ndarray | None = None):
         s = _vector(scores, name, finite=False)
         if s.dtype == bool:
             s = s.astype(np.uint8)
         self.name = name
         self.scores = s
         self.n = len(s)
+        if order is not None:
+            self.__dict__["order"] = np.asarray(order, dtype=np.int64)
+
+    @cached_property
+    def order(self) -> np.ndarray:
+        """The frames in ascending score order (an argsort, on first use)."""
+        return np.argsort(self.scores)
 
     @cached_property
     def sorted(self) -> np.ndarray:
         """The scores in ascending order (sorted on first use)."""
+        if "order" in self.__dict__:
+            return self.scores[self.order]
         return np.sort(self.scores)
+
+    def subset(self, rows) -> "Ranking":
+        """The ranking of ``scores[rows]`` (distinct rows), its order read off this one's: a
+        pass over N instead of a sort (a condition's frames, again and again)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        pos = np.full(self.n, -1, dtype=np.int64)
+        pos[rows] = np.arange(len(rows))
+        p = pos[self.order]
+        return Ranking(self.scores[rows], self.name, order=p[p >= 0])
 
     def value_at(self, i: int) -> float:
         """``sorted[i]``, the i-th lowest score, without a sort when none was needed yet."""
@@ -254,9 +272,10 @@ def failure_reduction(scores, flags, budgets):
 
     Ties and fractional b·N take the expectation over random tie order (interpolation through
     the tie-group points (0, 0), (c_1, f_1), …, (N, F)). With no failures the result is NaN.
-    A scalar budget gives a float, an array of budgets an array.
+    A scalar budget gives a float, an array of budgets an array. ``scores`` may be a
+    :class:`Ranking` already.
     """
-    return Ranking(scores).reduction(flags, budgets)
+    return (scores if isinstance(scores, Ranking) else Ranking(scores)).reduction(flags, budgets)
 
 
 def reduction_curves(scores: Mapping, flags, budgets) -> dict:

@@ -37,6 +37,7 @@ from .metrics import (
 
 RUN_JSON, FRAMES, METRICS = "run.json", "frames.parquet", "metrics.json"
 FRAMES_DIR = "frames"  # the partitioned frames dataset; FRAMES is the single file of older runs
+NOTES_DIR = "notes"    # the analysts' notes (triage): a rewrite of the run carries them over
 # Budgets of metrics.json: 0, 5, …, 100 % (the gain table reads 10 … 40 %).
 BUDGETS = tuple(round(0.05 * i, 2) for i in range(21))
 FRAME_COLUMNS = ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "steer_pred_deg",
@@ -374,7 +375,8 @@ def write_frame_parts(folder, frames: pd.DataFrame, shard: int = 0) -> list[Path
 
 def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
               media: dict | None = None) -> Path:
-    """Write run ``run_id`` under ``<data_root>/runs/``, replacing an existing one atomically.
+    """Write run ``run_id`` under ``<data_root>/runs/``, replacing an existing one atomically
+    (its analysts' ``notes/`` are carried over).
 
     ``frames``: the frames table (docs/design.md's columns + one column per hazard head);
     ``meta``: run.json (must have ``hazard_heads``; ``run_id``, ``created``,
@@ -389,7 +391,7 @@ def write_run(data_root, run_id: str, frames: pd.DataFrame, meta: dict,
     metrics = compute_metrics(frames, meta)  # validates frames too
     media = _check_media(media, frames)
     runs_dir = Path(data_root) / "runs"
-    with atomic.staged_dir(runs_dir / run_id) as tmp:
+    with atomic.staged_dir(runs_dir / run_id, keep=(NOTES_DIR,)) as tmp:
         _copy_media(tmp, media)
         write_frame_parts(tmp, frames)
         _dump_json(meta, tmp / RUN_JSON)
@@ -422,7 +424,8 @@ def write_run_sharded(data_root, run_id: str, frames: pd.DataFrame, meta: dict |
         return final
 
     def commit() -> None:
-        with atomic.staged_dir(final) as tmp:  # every rank writes first: none waits on a raise
+        # every rank writes first: none waits on a raise
+        with atomic.staged_dir(final, keep=(NOTES_DIR,)) as tmp:
             err = shards.run_all(write_mine, Path(shards.broadcast(str(tmp))))
             if err is not None:
                 raise err

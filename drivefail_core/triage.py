@@ -21,16 +21,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import write_json
+from .atomic import locked, write_json
+from .runs import NOTES_DIR
 from .constants import FPS, HORIZON
 from .errors import BadDataError, DrivefailError
 from .causes import EncodedConditions
 from .failures import FailureFrames
 
-__all__ = ["episode_table", "episode_key", "read_notes", "update_note", "notes_table",
+__all__ = ["episode_table", "episode_warnings", "with_warnings", "episode_key", "read_notes", "update_note", "notes_table",
            "notes_json", "NOTES_DIR", "NOTE_SCHEMA", "EPISODE_COLUMNS"]
 
-NOTES_DIR = "notes"
 NOTE_SCHEMA = 1
 MAX_TAG_CHARS = 40
 MAX_TAGS = 20
@@ -48,6 +48,33 @@ def episode_key(drive_id: str, frame: int) -> str:
     return f"{drive_id}@{int(frame)}"
 
 
+def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
+    """Per failure episode of ``ff``: (warned, lead_s) — an alarm on one of the ``lead_frames``
+    frames before its first frame (same drive), and the time from the earliest such alarm to
+    the start (NaN: missed)."""
+    start, n = ff.start, ff.n
+    idx = np.arange(n)
+    # the first alarm at or after each row (n: none)
+    nxt = np.minimum.accumulate(np.where(ff.alarms, idx, n)[::-1])[::-1] if n else idx
+    lo = np.maximum(start - int(lead_frames), ff.seg.start[start]) if len(start) else start
+    first = nxt[lo] if len(start) else lo
+    warned = first < start
+    return warned, np.where(warned, (start - first) / FPS, np.nan)
+
+
+def with_warnings(table: pd.DataFrame, ff: FailureFrames) -> pd.DataFrame:
+    """``table`` (an :func:`episode_table` of ``ff``'s threshold, at any budget) with the
+    warnings of ``ff``'s alarms: what a budget move changes, without remaking the rest."""
+    lead_frames = int(table.attrs.get("lead_frames", HORIZON))
+    if len(table) != len(ff.start) or not np.array_equal(table["row"].to_numpy(), ff.start):
+        raise DrivefailError("with_warnings: the table is not of these failure episodes")
+    warned, lead_s = episode_warnings(ff, lead_frames)
+    out = table.copy()
+    out["warned"], out["lead_s"] = warned, lead_s
+    out.attrs.update(table.attrs, n_warned=int(warned.sum()), budget=ff.budget, column=ff.column)
+    return out
+
+
 def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cells=None,
                   causes: list | None = None, lead_frames: int = HORIZON) -> pd.DataFrame:
     """One row per failure episode (columns :data:`EPISODE_COLUMNS`), in drive and time order.
@@ -62,12 +89,7 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
     start, stop = ff.start, ff.stop
     n = ff.n
     idx = np.arange(n)
-    # the first alarm at or after each row (n: none)
-    nxt = np.minimum.accumulate(np.where(ff.alarms, idx, n)[::-1])[::-1] if n else idx
-    lo = np.maximum(start - int(lead_frames), ff.seg.start[start]) if len(start) else start
-    first = nxt[lo] if len(start) else lo
-    warned = first < start
-    lead_s = np.where(warned, (start - first) / FPS, np.nan)
+    warned, lead_s = episode_warnings(ff, lead_frames)
     frame = f["frame"].to_numpy() if "frame" in f.columns else idx - ff.seg.start
     t = f["t"].to_numpy(np.float64) if "t" in f.columns else idx / FPS
     worst_a = worst_s = np.zeros(0)
@@ -81,12 +103,22 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
         encoded = isinstance(conditions, EncodedConditions)
         names = conditions.attributes if encoded else list(conditions.columns)
         attrs = [a for a in CONDITION_ATTRS if a in names]
-        if attrs:
-            vals = [conditions.values[a][conditions.codes[a][start]] if encoded
-                    else conditions[a].to_numpy(dtype=object)[start] for a in attrs]
-            cond_text = [", ".join(f"{a.removeprefix('scene_')} {v[i]}" for a, v in zip(attrs, vals)
-                                   if str(v[i]) not in ("", "none", "nan"))
-                         for i in range(len(start))]
+        if attrs and len(start):
+            # the text is made once per combination of values, not once per episode
+            values, codes = [], []
+            for a in attrs:
+                if encoded:
+                    values.append(conditions.values[a])
+                    codes.append(conditions.codes[a][start])
+                else:
+                    c, v = pd.factorize(conditions[a].to_numpy(dtype=object)[start])
+                    values.append(np.asarray(v, dtype=object))
+                    codes.append(c)
+            combos, inverse = np.unique(np.stack(codes), axis=1, return_inverse=True)
+            texts = [", ".join(f"{a.removeprefix('scene_')} {v[j]}" for a, v, j in
+                               zip(attrs, values, combo) if str(v[j]) not in ("", "none", "nan"))
+                     for combo in combos.T]
+            cond_text = np.asarray(texts, dtype=object)[inverse.reshape(-1)]
     if cells is not None and len(cells.ids):
         cell = np.append(np.asarray(cells.ids, dtype=object), "")[cells.codes[start]]
     else:
@@ -142,22 +174,6 @@ def read_notes(run_path) -> dict[str, dict]:
     return out
 
 
-@contextlib.contextmanager
-def _locked(folder: Path):
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / ".lock", "a+") as fh:
-        try:
-            import fcntl
-        except ImportError:  # not POSIX: one writer per run is assumed
-            yield
-            return
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def _clean_tag(tag) -> str:
     t = " ".join(str(tag).split())
     if not t or len(t) > MAX_TAG_CHARS:
@@ -176,7 +192,7 @@ def update_note(run_path, key: str, *, drive_id: str, frame: int, threshold=None
     if note is not None and len(note) > MAX_NOTE_CHARS:
         raise DrivefailError(f"note: at most {MAX_NOTE_CHARS} characters, got {len(note)}")
     path = _note_file(run_path, key)
-    with _locked(path.parent):
+    with locked(path.parent):
         current = None
         if path.exists():
             current = _check_note(json.loads(path.read_text(encoding="utf-8")), path)

@@ -269,6 +269,39 @@ def test_ranking_reused_across_flags_and_curves(sf1, sf2):
         np.testing.assert_array_equal(curves["c"], failure_reduction(np.asarray(scores)[::-1], g, budgets))
 
 
+@given(scores_and_flags(), st.data())
+def test_ranking_subset_is_the_ranking_of_the_subset(sf, data):
+    """A subset's ranking read off the run's order equals one sorted from scratch, and the
+    bootstrap (which reads its order) gives the same interval."""
+    from drivefail_core.bootstrap import reduction_interval
+
+    scores, flags = sf
+    n = len(scores)
+    rows = sorted(data.draw(st.sets(st.integers(0, n - 1), min_size=1, max_size=n)))
+    sub = Ranking(scores).subset(rows)
+    s, g = np.asarray(scores, np.float64)[rows], np.asarray(flags, bool)[rows]
+    np.testing.assert_array_equal(sub.scores, s)
+    np.testing.assert_array_equal(sub.sorted, np.sort(s))
+    assert np.array_equal(np.sort(sub.order), np.arange(len(rows)))
+    budgets = np.linspace(0, 1, 5)
+    np.testing.assert_array_equal(sub.reduction(g, budgets), failure_reduction(s, g, budgets))
+    drives = np.arange(len(rows)) // 3
+    if g.any():
+        a = reduction_interval(sub, g, drives, [0.25], n_boot=20)
+        b = reduction_interval(s, g, drives, [0.25], n_boot=20)
+        np.testing.assert_allclose(a, b)
+
+
+@given(st.lists(st.integers(0, 5), min_size=1, max_size=40))
+def test_cluster_codes_sorted_fast_path_matches_the_general_one(ids):
+    from drivefail_core.bootstrap import cluster_codes
+
+    ids = np.sort(np.asarray(ids))
+    codes, n = cluster_codes(ids)
+    general, m = cluster_codes(ids.astype(str))   # text ids: the general path
+    assert n == m and codes.tolist() == general.tolist()
+
+
 # --- regular_interval_reduction --------------------------------------------------------------------
 
 @given(st.lists(st.booleans(), min_size=1, max_size=60), budget, st.integers(1, 12), st.integers(-20, 20))

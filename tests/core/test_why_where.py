@@ -82,7 +82,10 @@ def test_hotspots_brute_force(frames, ff, use_h3):
     assert table.set_index("cell")["passes"].to_dict() == passes
     assert table.set_index("cell")["failing_passes"].to_dict() == failing_passes
     top = table.iloc[0]
-    assert top.failing_frames == table.failing_frames.max()
+    assert top.pass_lo == table.pass_lo.max()   # ranked by the pass rate's low end
+    assert (table.pass_lo.diff().dropna() <= 0).all()
+    assert (top.pass_lo, top.pass_hi) == pytest.approx(
+        wilson_interval(top.failing_passes, top.passes))
     assert (top.rate_lo, top.rate_hi) == pytest.approx(wilson_interval(top.failing_frames, top.frames))
     assert top.lift == pytest.approx(top.failure_rate / ff.g.mean())
     # warned: onset recall 2 s ahead of the onsets in the cell
@@ -212,3 +215,31 @@ def test_notes_merge_and_reopen(tmp_path):
     (tmp_path / "notes" / "bad.json").write_text("{")
     with pytest.raises(BadDataError, match="bad.json"):
         read_notes(tmp_path)
+
+
+def test_a_rewrite_of_the_run_keeps_its_notes(tmp_path, monkeypatch):
+    """`drivefail evaluate` / `demo --force` swap the whole run folder: the analysts' notes come
+    along (a note written while the new run is being written lands in it too); embeddings, made
+    from the old frames, do not."""
+    from drivefail_core import open_run
+    from drivefail_core.testing import write_synthetic_run
+
+    path = write_synthetic_run(tmp_path, "r", n_frames=120, n_drives=2).path
+    key = episode_key("sim-0001", 40)
+    update_note(path, key, drive_id="sim-0001", frame=40, threshold=TH, add_tags=["kerb"],
+                note="parked van")
+    (path / "embeddings.npy").write_bytes(b"old")
+    calls = []
+    import drivefail_core.runs as runs_mod
+    real = runs_mod.write_frame_parts
+
+    def write_parts_and_tag(folder, frames, shard=0):  # a second session tags meanwhile
+        calls.append(update_note(path, key, drive_id="sim-0001", frame=40, threshold=TH,
+                                 add_tags=["during"]))
+        return real(folder, frames, shard)
+    monkeypatch.setattr(runs_mod, "write_frame_parts", write_parts_and_tag)
+    write_synthetic_run(tmp_path, "r", n_frames=120, n_drives=2)
+    assert calls
+    notes = read_notes(open_run("r", data_root=tmp_path).path)
+    assert sorted(notes[key]["tags"]) == ["during", "kerb"] and notes[key]["note"] == "parked van"
+    assert not (path / "embeddings.npy").exists()
