@@ -41,6 +41,16 @@ class Shards:
         edges = np.maximum.accumulate(np.concatenate(([0], inner, [len(sizes)])))
         return slice(int(edges[self.rank]), int(edges[self.rank + 1]))
 
+    def all_gather(self, obj) -> list:
+        """Every rank's ``obj`` (a picklable value), in rank order."""
+        if self.world == 1:
+            return [obj]
+        import torch.distributed as dist
+
+        out = [None] * self.world
+        dist.all_gather_object(out, obj)
+        return out
+
     def broadcast(self, obj):
         """Rank 0's ``obj`` on every rank (a picklable value)."""
         if self.world == 1:

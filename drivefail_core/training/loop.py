@@ -180,8 +180,11 @@ def _forward(net, b: dict):
 
 
 @torch.no_grad()
-def validation_loss(model: RCNet, val: Windows, loss_fn, crop: int, device) -> dict:
-    """The mean loss (and its parts) over every window of ``val``, in evaluation mode."""
+def validation_loss(model: RCNet, val: Windows, loss_fn, crop: int, device,
+                    dist: Dist | None = None) -> dict:
+    """The mean loss (and its parts) over every window of ``val``, in evaluation mode; under
+    DDP, over the windows of every rank (each holds its own drives), the same on all ranks."""
+    dist = dist or Dist()
     was_training = model.training
     model.eval()
     total, n, parts = 0.0, 0, {}
@@ -193,7 +196,24 @@ def validation_loss(model: RCNet, val: Windows, loss_fn, crop: int, device) -> d
         for k, v in p.items():
             parts[k] = parts.get(k, 0.0) + v * m
     model.train(was_training)
-    return {"val_loss": total / max(n, 1), **{f"val_{k}": v / max(n, 1) for k, v in parts.items()}}
+    names = sorted(parts)
+    if dist.world > 1:  # a rank without a window knows no part: the union of every rank's
+        import torch.distributed as tdist
+        every = [None] * dist.world
+        tdist.all_gather_object(every, names)
+        names = sorted(set().union(*every))
+    total, n, *sums = _sum_over_ranks([total, float(n)] + [parts.get(k, 0.0) for k in names],
+                                      dist)
+    return {"val_loss": total / max(n, 1), **{f"val_{k}": v / max(n, 1) for k, v in zip(names, sums)}}
+
+
+def _min_over_ranks(value: int, d: Dist) -> int:
+    if d.world == 1:
+        return value
+    import torch.distributed as dist
+    t = torch.tensor([value], dtype=torch.int64, device=d.device)
+    dist.all_reduce(t, op=dist.ReduceOp.MIN)
+    return int(t.item())
 
 
 def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, seed: int,
@@ -215,7 +235,8 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=preset.lr,
                            weight_decay=preset.weight_decay, fused=True)
     loss_fn = loss or LOSSES[task]
-    validate = val is not None and val.n_windows > 0
+    # under DDP each rank validates its own drives: validate when any rank has a window
+    validate = val is not None and _sum_over_ranks([float(val.n_windows)], dist)[0] > 0
 
     # start from scratch, or where the last checkpoint left off
     start_epoch, start_step, global_step, history, acc = 0, 0, 0, [], _new_acc()
@@ -247,9 +268,11 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
         checkpoint(epochs, 0, complete=True)
         return history
     for epoch in range(start_epoch, epochs):
+        # under DDP each rank's ``data`` holds its own drives (its shard of the frame cache):
+        # its batches, cut to the fewest any rank has, since equal counts keep DDP in step
         batches = data.epoch_batches(preset.batch_size, preset.run_length, seed, epoch)
-        steps = len(batches) // dist.world
-        batches = batches[dist.rank::dist.world][:steps]  # equal counts keep DDP in step
+        steps = _min_over_ranks(len(batches), dist)
+        batches = batches[:steps]
         first = start_step if epoch == start_epoch else 0
         net.train()
         bar = tqdm(total=steps, initial=first, desc=f"{task} epoch {epoch + 1}/{epochs}",
@@ -284,7 +307,7 @@ def fit(model: RCNet, data: Windows, *, task: str, preset: Preset, epochs: int, 
         bar.close()
         record = _epoch_record(epoch, acc, global_step, preset.lr, dist)
         if validate:  # every rank computes the same numbers: they stop together
-            record.update(validation_loss(model, val, loss_fn, preset.crop, dist.device))
+            record.update(validation_loss(model, val, loss_fn, preset.crop, dist.device, dist))
             score = sum(record[k] for k in val_key.split("+"))  # "val_now+val_onset": a sum
             if best is None or score < best["val_loss"]:
                 best = {"epoch": epoch + 1, "val_loss": score, "key": val_key,

@@ -7,6 +7,12 @@ deep ensemble).
 Each writes ``<out>/<name>.pt`` and its part of ``<out>/history.json``; every frame is decoded
 once into ``<out>/cache/`` (``frames.load_frames``). The last part of every drive validates
 (``data.validation_split``): Dataset 3 decides nothing.
+
+Under ``torchrun`` each rank holds only its own block of the drives (``sharding.Shards.block``,
+as evaluation splits them): it decodes and keeps their frames (its shard of the frame cache),
+trains on their windows and validates on theirs, the losses summed over ranks. What is small and
+must be the same everywhere — the signal normalisation, the driving model's predictions on
+Dataset 2 (gathered), the labels and their class weights — covers every drive on every rank.
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from ..drive import Drive
 from ..errors import BadDataError
 from ..frames import load_frames
 from ..metrics import mae
+from ..sharding import Shards
 from ..models import RCNet, RCNetConfig, load_torchvision_weights
 from .config import Preset, get_preset
 from .data import VAL_GAP, Norm, Windows, crop_frames, failure_labels, split_drives, validation_split
@@ -84,10 +91,12 @@ def train_driving(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     epochs = epochs or preset.epochs
     name, seed = ensemble_names(member + 1)[member], seed + member
     train = split_drives(drives, splits, "1")
-    frames = load_frames(train, preset.resize, out / "cache", desc="frames (Dataset 1)")
+    mine = _shard(train, dist)  # this rank's drives (all of them in one process)
+    frames = load_frames(train[mine], preset.resize, out / "cache", desc="frames (Dataset 1)")
     norm = Norm.fit(train)
     spans, val_spans, val_info = _validation(train, preset)
-    data = Windows(train, frames, norm, spans=spans)
+    data = Windows(train[mine], frames, norm, spans=spans[mine])
+    val_spans = val_spans[mine]
 
     torch.manual_seed(seed)
     model = RCNet(RCNetConfig(encoder=preset.encoder, task="driving", dropout=preset.dropout,
@@ -105,6 +114,19 @@ def train_driving(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     if dist.main:
         update_history(out, name, history, {"config": config, **_best(ckpt)})
     return ckpt
+
+
+def _shard(drives: list[Drive], dist: Dist) -> slice:
+    """This rank's contiguous block of ``drives``, of about equal frames (all in one process).
+    Every rank needs a drive: a rank without one would hold every other back (DDP steps
+    together, as many as the rank with the fewest batches)."""
+    blocks = [Shards(r, dist.world).block([len(d) for d in drives]) for r in range(dist.world)]
+    empty = [r for r, b in enumerate(blocks) if b.stop <= b.start]
+    if drives and empty:
+        raise BadDataError(f"{dist.world} ranks need at least {dist.world} drives of about equal "
+                           f"length to train on (each rank trains on its own drives); got "
+                           f"{len(drives)}, none for rank(s) {', '.join(map(str, empty))}")
+    return blocks[dist.rank]
 
 
 def _best(ckpt: Path) -> dict:
@@ -130,14 +152,17 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     name = FAILURE_NAMES[camera]
     driving = load_checkpoint(out / "driving.pt", complete=True) if predictions is None else None
     set2 = split_drives(drives, splits, "2")
-    frames = load_frames(set2, preset.resize, out / "cache", desc="frames (Dataset 2)") \
-        if camera or predictions is None else [None] * len(set2)
+    mine = _shard(set2, dist)  # this rank's drives: their frames only (all in one process)
+    frames = load_frames(set2[mine], preset.resize, out / "cache", desc="frames (Dataset 2)") \
+        if camera or predictions is None else [None] * len(set2[mine])
     if driving is not None:
         driving_model = model_from_checkpoint(driving)
         dcfg, norm_state = driving["config"], driving["norm"]
-        # the labels: where the driving model fails on Dataset 2, over the next HORIZON frames
-        preds = driving_predictions(driving, set2, frames, device=dist.device,
-                                    desc="driving model on Dataset 2")
+        # the labels: where the driving model fails on Dataset 2, over the next HORIZON frames;
+        # each rank predicts its drives, every rank gets all (two numbers per frame)
+        preds = [p for part in Shards(dist.rank, dist.world).all_gather(driving_predictions(
+            driving, set2[mine], frames, device=dist.device, desc="driving model on Dataset 2"))
+            for p in part]
         base, trunk = driving_model.config, driving_model.trunk_state_dict()
     else:
         norm_state = asdict(Norm.fit(split_drives(drives, splits, "1")))
@@ -171,8 +196,8 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
             p.requires_grad_(False)
         features = encoder_features(model, frames, dcfg["crop"], preset.feature_crops, seed,
                                     dist.device)
-    data = Windows(set2, frames if camera and features is None else None, norm, labels,
-                   spans=spans, features=features)
+    data = Windows(set2[mine], frames if camera and features is None else None, norm,
+                   labels[mine], spans=spans[mine], features=features)
 
     loss = None
     if preset.pos_weight:
@@ -193,7 +218,7 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
                     run_length=preset.failure_run_length or preset.run_length)
     history = fit(model, data, task="failure", preset=steps,
                   epochs=epochs, seed=seed + 1, ckpt=ckpt, config=config, resume=resume,
-                  on_step=on_step, progress=progress, dist=dist, val=data.part(val_spans),
+                  on_step=on_step, progress=progress, dist=dist, val=data.part(val_spans[mine]),
                   val_key=preset.failure_val_key if mc.now_heads else "val_loss", loss=loss,
                   extra_state={"norm": norm_state, "labels": label_info,
                                "validation": val_info,

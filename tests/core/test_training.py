@@ -160,36 +160,79 @@ def test_empty_split_is_a_clear_error(tiny, tmp_path):
 
 
 DDP_SCRIPT = """
-import sys, torch, torch.distributed as dist
+import json, sys, torch, torch.distributed as dist
 from drivefail_core import training
+import drivefail_core.training.stages as stages
 from drivefail_core.sources import load_dataset
 drives, splits = load_dataset(sys.argv[1])
 preset = training.get_preset("cpu", resize=20, crop=16, batch_size=4, run_length=2, epochs=1,
                              checkpoint_steps=0, threads=1)
+loaded = []
+real = stages.load_frames
+def load_frames(ds, *a, **kw):  # which drives' frames this rank decodes and keeps
+    loaded.extend(d.drive_id for d in ds)
+    return real(ds, *a, **kw)
+stages.load_frames = load_frames
 training.train_driving(drives, splits, sys.argv[2], preset=preset, seed=0)
+if len(sys.argv) > 3:  # then the failure predictor: labels from every rank's predictions
+    training.train_failure(drives, splits, sys.argv[2], preset=preset, seed=0)
 model = training.load_checkpoint(sys.argv[2] + "/driving.pt")
-torch.save(training.model_from_checkpoint(model).state_dict(), f"{sys.argv[2]}/rank{dist.get_rank()}.pt")
+rank = dist.get_rank()
+torch.save(training.model_from_checkpoint(model).state_dict(), f"{sys.argv[2]}/rank{rank}.pt")
+open(f"{sys.argv[2]}/rank{rank}.json", "w").write(json.dumps(loaded))
 """
 
 
-def test_ddp_two_cpu_processes_over_gloo(tiny, tmp_path):
+def _torchrun(script: Path, *args, nproc: int = 2) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                           "--nproc_per_node", str(nproc), str(script), *map(str, args)],
+                          capture_output=True, text=True, timeout=180, env=env, cwd=REPO)
+
+
+def test_ddp_two_cpu_processes_over_gloo(tmp_path):
+    """Two ranks train one model: the same weights on both, each rank holding only its own
+    drives' frames (its shard of the frame cache), the history counting both ranks' samples."""
+    tiny = make_tiny_dataset(tmp_path / "tiny6", n_drives=6)  # 2 drives per Dataset
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT)
     out = tmp_path / "ddp"
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
-                        "--nproc_per_node", "2", str(script), str(tiny), str(out)],
-                       capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
+    r = _torchrun(script, tiny, out, "failure")
     assert r.returncode == 0, r.stderr[-3000:]
     state = training.load_checkpoint(out / "driving.pt")
     assert state["complete"]
     r0, r1 = torch.load(out / "rank0.pt", weights_only=True), torch.load(out / "rank1.pt", weights_only=True)
     assert all(torch.equal(v, r1[k]) for k, v in r0.items())
-    # each rank took half of the batches: the history counts both ranks' samples
     drives, splits = load_dataset(tiny)
+    set1 = [drives[i].drive_id for i in splits["1"]]
+    mine0, mine1 = (json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1))
+    # disjoint blocks: Dataset 1's for the driving model, then Dataset 2's
+    assert sorted(mine0 + mine1) == sorted(set1 + [drives[i].drive_id for i in splits["2"]])
+    assert mine0 and mine1 and not set(mine0) & set(mine1)
     spans, _ = training.validation_split([len(drives[i]) for i in splits["1"]])
     n_windows = sum(b - a for a, b in spans)
     assert 0.5 * n_windows <= state["history"][0]["samples"] <= n_windows
+    assert "val_loss" in state["history"][0]   # summed over both ranks' validation windows
+    # the failure predictor's labels cover Dataset 2 whole (each rank predicted its drives):
+    # the same as one process labelling from the same driving model
+    import shutil
+    one = tmp_path / "one"
+    one.mkdir()
+    shutil.copy(out / "driving.pt", one / "driving.pt")
+    preset = training.get_preset("cpu", resize=20, crop=16, batch_size=4, run_length=2,
+                                 epochs=1, checkpoint_steps=0, threads=1)
+    training.train_failure(drives, splits, one, preset=preset, seed=0)
+    two_labels = training.load_checkpoint(out / "failure.pt")["labels"]
+    one_labels = training.load_checkpoint(one / "failure.pt")["labels"]
+    for part in ("dataset2_mae", "dataset2_hazard_rate"):
+        assert two_labels[part] == pytest.approx(one_labels[part])
+
+
+def test_ddp_with_fewer_drives_than_ranks_is_a_clear_error(tiny, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(DDP_SCRIPT)
+    r = _torchrun(script, tiny, tmp_path / "out")   # Dataset 1 has one drive
+    assert r.returncode != 0 and "2 ranks need at least 2 drives" in r.stderr
 
 
 def test_failure_labels_are_the_paper_horizon_of_the_failures(tiny):
