@@ -21,6 +21,7 @@ from drivefail_core.baselines import (MC_SIGMA_COLUMNS, consecutive_segments, me
                                       previous_errors, shared_scores)
 from drivefail_core.constants import (ENSEMBLE_COLUMN, FPS, HORIZON, LEARNED_COLUMNS, K,
                                       METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold)
+from drivefail_core.causes import category_codes
 from drivefail_core.errors import BadDataError, NotFoundError
 from drivefail_core.events import fresh_onsets
 from drivefail_core.failures import nearest_head
@@ -720,16 +721,11 @@ def _drive_codes(drive: pd.Series) -> tuple[np.ndarray, list]:
     if not isinstance(drive.dtype, pd.CategoricalDtype):
         codes, uniques = pd.factorize(drive.astype(str), sort=True)
         return codes, list(uniques)
-    cats = np.array([str(c) for c in drive.cat.categories], dtype=object)
-    raw = drive.cat.codes.to_numpy()
-    if (raw < 0).any():
-        raise BadDataError(f"column drive_id: empty at row {int(np.flatnonzero(raw < 0)[0])}",
-                           column="drive_id", row=int(np.flatnonzero(raw < 0)[0]))
-    used = np.flatnonzero(np.bincount(raw, minlength=len(cats)))
-    used = used[np.argsort(cats[used], kind="stable")]
-    recode = np.full(len(cats), -1, dtype=np.int64)
-    recode[used] = np.arange(len(used))
-    return recode[raw], list(cats[used])
+    codes, ids = category_codes(drive)
+    if (codes < 0).any():
+        raise BadDataError(f"column drive_id: empty at row {int(np.flatnonzero(codes < 0)[0])}",
+                           column="drive_id", row=int(np.flatnonzero(codes < 0)[0]))
+    return codes, ids
 
 
 def _to_frame(table) -> pd.DataFrame:

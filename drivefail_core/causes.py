@@ -29,7 +29,7 @@ from .failures import FailureFrames
 from .metrics import failure_reduction
 from .rates import lift, wilson_interval
 
-__all__ = ["derived_attributes", "condition_columns", "cause_table", "top_conditions",
+__all__ = ["derived_attributes", "condition_columns", "category_codes", "cause_table", "top_conditions",
            "cause_sentence", "likely_cause", "CAUSE_COLUMNS", "MIN_FAILURES"]
 
 SPEED_BANDS_KMH = (0, 10, 30, 50, 70, math.inf)
@@ -158,6 +158,19 @@ CAUSE_COLUMNS = (
     "reduction", "reduction_lo", "reduction_hi")
 
 
+def category_codes(col: pd.Series) -> tuple[np.ndarray, list[str]]:
+    """A categorical column's values present, in text order, and each row's code into them
+    (``pd.factorize(..., sort=True)`` of its text, without a string per row). A missing value
+    has code −1."""
+    cats = np.asarray([str(c) for c in col.cat.categories], dtype=object)
+    raw = col.cat.codes.to_numpy(np.int64)
+    used = np.flatnonzero(np.bincount(raw[raw >= 0], minlength=len(cats)))
+    used = used[np.argsort(cats[used], kind="stable")]
+    recode = np.full(len(cats) + 1, -1, dtype=np.int64)   # the last: a missing value's −1
+    recode[used] = np.arange(len(used))
+    return recode[raw], list(cats[used])
+
+
 class EncodedConditions:
     """:func:`condition_columns` as codes, once per run: per attribute its values (text), each
     frame's value code, and the frames grouped by value (what every threshold reuses)."""
@@ -170,18 +183,11 @@ class EncodedConditions:
             col = conditions[attr]
             if not isinstance(col.dtype, pd.CategoricalDtype):
                 col = col.astype(str).astype("category")
-            # the values present, in text order; each frame's code into them
-            cats = np.asarray(col.cat.categories.astype(str), dtype=object)
-            raw = col.cat.codes.to_numpy(np.int64)
-            used = np.flatnonzero(np.bincount(raw, minlength=len(cats)))
-            used = used[np.argsort(cats[used], kind="stable")]
-            remap = np.full(len(cats), -1, dtype=np.int64)
-            remap[used] = np.arange(len(used))
-            codes = remap[raw]
-            self.values[attr] = cats[used]
+            codes, values = category_codes(col)
+            self.values[attr] = np.asarray(values, dtype=object)
             self.codes[attr] = codes
             order = np.argsort(codes, kind="stable")
-            bounds = np.concatenate(([0], np.cumsum(np.bincount(codes, minlength=len(used)))))
+            bounds = np.concatenate(([0], np.cumsum(np.bincount(codes, minlength=len(values)))))
             self.members[attr] = (order, bounds)
 
     def rows(self, attr: str, j: int) -> np.ndarray:
