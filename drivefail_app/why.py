@@ -29,9 +29,9 @@ from .present import pct
 CAUSE_INTERVAL_ROWS = 10       # the causes table's first rows get bootstrap intervals (and
 CAUSE_REDUCTION_ROWS = 40      # reductions), besides every row of the attribute picked
 HOTSPOT_SORTS = {               # the hotspot table's orders: label -> column (descending)
-    # first (the default, hotspot_table's order): the pass rate's Wilson low end — a cell passed
+    # first (the default, hotspot_table's order): the failure rate's low end — a cell passed
     # once does not top the list, nor does the most-driven cell by its count
-    "failing passes, surely (95 % low end)": "pass_lo",
+    "failure rate, surely (95 % low end)": "rate_lo",
     "failing frames": "failing_frames", "failure rate": "failure_rate",
     "failing passes": "failing_passes", "exposure (frames)": "frames",
     "exposure (passes)": "passes", "episodes": "episodes", "onsets warned": "warned",

@@ -176,7 +176,9 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
         rate = failing / frames
         pass_rate = failing_passes / passes
         share = np.where(onsets > 0, warned / np.maximum(onsets, 1), np.nan)
-    rate_lo, rate_hi = wilson_interval(failing, frames)
+    # the failure rate's interval with the cell's passes as its sample size: the frames of one
+    # pass are not independent (a failure lasts seconds), a pass is what repeats
+    rate_lo, rate_hi = wilson_interval(rate * passes, passes)
     pass_lo, pass_hi = wilson_interval(failing_passes, passes)
     w_lo, w_hi = wilson_interval(warned, onsets)
     table = pd.DataFrame({
@@ -187,11 +189,10 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
         "pass_hi": pass_hi, "episodes": episodes, "onsets": onsets, "warned": warned,
         "warned_share": share, "warned_lo": w_lo, "warned_hi": w_hi, "worst_row": worst,
     }, columns=list(HOTSPOT_COLUMNS))
-    # ranked by the low end of the pass rate's interval: a place that surely fails on many of its
-    # passes, not the most-driven one (most failing frames) nor one passed once (highest rate);
-    # passes, not frames, since a pass's frames are not independent
+    # ranked by the low end of the failure rate's interval: a place that surely fails often, not
+    # the most-driven one (most failing frames) nor one passed once (highest raw rate)
     table = table[table["frames"] > 0].sort_values(
-        ["pass_lo", "failing_frames", "cell"], ascending=[False, False, True],
+        ["rate_lo", "failing_frames", "cell"], ascending=[False, False, True],
         kind="stable").reset_index(drop=True)
     table.attrs.update(base_rate=base, cell_kind=cells.kind, n_frames=int(len(rows)),
                        n_failing=int(g.sum()), alarm_budget=ff.budget, column=ff.column)

@@ -82,11 +82,13 @@ def test_hotspots_brute_force(frames, ff, use_h3):
     assert table.set_index("cell")["passes"].to_dict() == passes
     assert table.set_index("cell")["failing_passes"].to_dict() == failing_passes
     top = table.iloc[0]
-    assert top.pass_lo == table.pass_lo.max()   # ranked by the pass rate's low end
-    assert (table.pass_lo.diff().dropna() <= 0).all()
+    assert top.rate_lo == table.rate_lo.max()   # ranked by the failure rate's low end
+    assert (table.rate_lo.diff().dropna() <= 0).all()
+    # its interval has the passes as the sample size; the pass rate's, the passes too
+    assert (top.rate_lo, top.rate_hi) == pytest.approx(
+        wilson_interval(top.failure_rate * top.passes, top.passes))
     assert (top.pass_lo, top.pass_hi) == pytest.approx(
         wilson_interval(top.failing_passes, top.passes))
-    assert (top.rate_lo, top.rate_hi) == pytest.approx(wilson_interval(top.failing_frames, top.frames))
     assert top.lift == pytest.approx(top.failure_rate / ff.g.mean())
     # warned: onset recall 2 s ahead of the onsets in the cell
     in_cell = cell == top.cell
