@@ -195,6 +195,17 @@ class Ranking:
         """Sorted scores of the positive frames."""
         return np.sort(self.scores[self._check_labels(labels, name)])
 
+    def _positive_scores(self, flags) -> np.ndarray:
+        """Scores of the positive frames, kept for the last read-only ``flags`` array (a
+        cached threshold's flags, asked again at every budget move: no gather over N)."""
+        last = self.__dict__.get("_last_positives")
+        if last is not None and last[0] is flags:
+            return last[1]
+        pos = self.scores[self._check_labels(flags, "flags")]
+        if isinstance(flags, np.ndarray) and not flags.flags.writeable:  # cannot change later
+            self._last_positives = (flags, pos)
+        return pos
+
     def _count_ge(self, v) -> np.ndarray:
         return self.n - np.searchsorted(self.sorted, v, side="left")
 
@@ -208,7 +219,7 @@ class Ranking:
         if len(b) > FEW_BUDGETS:
             pos = self._positives(flags, "flags")
         else:  # a point or two (a slider move): count the positives, no sort of them
-            pos = self.scores[self._check_labels(flags, "flags")]
+            pos = self._positive_scores(flags)
         total = len(pos)
         if total == 0:
             return _out(np.full(len(b), np.nan), scalar)
@@ -220,10 +231,14 @@ class Ranking:
             c_lo = self.n - np.searchsorted(self.sorted, v, side="right")  # > v: c_{j-1}
             f_hi = total - np.searchsorted(pos, v, side="left")
             f_lo = total - np.searchsorted(pos, v, side="right")
-        else:  # O(N) passes per budget, no sort
+        else:  # a pass over the positives per budget; over all frames only when not sorted yet
             v = self._at_rank(self.n - 1 - rank)
-            c_hi = np.array([np.count_nonzero(self.scores >= x) for x in v])
-            c_lo = np.array([np.count_nonzero(self.scores > x) for x in v])
+            if "sorted" in self.__dict__:  # the counts by binary search (the same numbers)
+                c_hi = self._count_ge(v)
+                c_lo = self.n - np.searchsorted(self.sorted, v, side="right")
+            else:
+                c_hi = np.array([np.count_nonzero(self.scores >= x) for x in v])
+                c_lo = np.array([np.count_nonzero(self.scores > x) for x in v])
             f_hi = np.array([np.count_nonzero(pos >= x) for x in v])
             f_lo = np.array([np.count_nonzero(pos > x) for x in v])
         f = f_lo + (k - c_lo) / (c_hi - c_lo) * (f_hi - f_lo)
