@@ -32,6 +32,22 @@ from drivefail_core.constants import FIRST_T, HORIZON, PAPER_THRESHOLDS  # noqa:
 
 ALPHA = 0.5
 BUDGET = 0.25
+# an onset is "announced" at t − 1 when the step into t − 1 is beyond the noise: about twice the
+# std of the 4 Hz changes on straights (0.70° and 0.54 km/h, docs/world.md "The noise floor")
+ANNOUNCED_DEG, ANNOUNCED_KMH = 1.5, 1.0
+
+
+def announced(steer: np.ndarray, speed: np.ndarray, first: np.ndarray | None = None) -> np.ndarray:
+    """|A(t−1) − A(t−2)| ≥ 1.5° or |S(t−1) − S(t−2)| ≥ 1 km/h: what the past signals show at t.
+
+    ``first``: True on each drive's first row (a step across two drives is no step)."""
+    first = np.zeros(len(steer), bool) if first is None else np.asarray(first, bool)
+    first = first.copy()
+    first[0] = True
+    step_a = np.where(first, 0.0, np.abs(np.diff(steer, prepend=steer[:1])))
+    step_s = np.where(first, 0.0, np.abs(np.diff(speed, prepend=speed[:1])))
+    prev = lambda x: np.concatenate([[0.0], x[:-1]]) * ~first  # noqa: E731
+    return (prev(step_a) >= ANNOUNCED_DEG) | (prev(step_s) >= ANNOUNCED_KMH)
 
 
 def stand_in(steer: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,6 +77,7 @@ def analyse(tables: dict[str, pd.DataFrame], d3: set[str]) -> str:
         rate = np.concatenate([[0, 0], np.abs(a[1:-1] - a[:-2])])  # |A(t−1) − A(t−2)|
         none = pd.Series("none", index=t.index)
         df = pd.DataFrame({"drive": drive_id, "d3": drive_id in d3, "rate": rate,
+                           "announced": announced(a, s),
                            "hazard": t.get("scene_hazard", none).astype(str),
                            "route": t.get("scene_route_choice", none == "").astype(bool)})
         for th in PAPER_THRESHOLDS:
@@ -121,6 +138,9 @@ def analyse(tables: dict[str, pd.DataFrame], d3: set[str]) -> str:
                    + " | ".join(f"{100 * c:.0f} %" for c in caught) + " |")
         out.append(f"| … during a scene hazard, {name} | "
                    + " | ".join(f"{100 * (1 - h):.0f} %" for h in hazard_share) + " |")
+        told = [sub.loc[sub[f"o{th.label}"], "announced"].mean() for th in PAPER_THRESHOLDS]
+        out.append(f"| … announced at t − 1 (a step ≥ {ANNOUNCED_DEG}° or ≥ {ANNOUNCED_KMH:g} "
+                   f"km/h), {name} | " + " | ".join(f"{100 * x:.0f} %" for x in told) + " |")
     return "\n".join(out)
 
 
@@ -179,6 +199,24 @@ def run_table(frames: pd.DataFrame) -> str:
             cells.append(f"{on.sum()}: " + " / ".join(f"{100 * t[on].mean():.0f}" for t in
                                                      taken.values()) if on.any() else "0")
         out.append(f"| {k} | " + " | ".join(cells) + " |")
+    # what the camera could add: the onsets the past signals do not announce
+    told = announced(f["steer_deg"].to_numpy(float), f["speed_kmh"].to_numpy(float),
+                     np.concatenate([[True], drive[1:] != drive[:-1]]))
+    out += ["", "Onset recall of the learned / signals-only head, split by what the signals "
+            f"show at t − 1 (announced: a step ≥ {ANNOUNCED_DEG}° or ≥ {ANNOUNCED_KMH:g} km/h "
+            "into t − 1; calm: neither), at 10 % and 25 % budgets\n",
+            "| onsets | " + " | ".join(th.label for th in PAPER_THRESHOLDS) + " |",
+            "|---|" + "---|" * len(PAPER_THRESHOLDS)]
+    for name, mask in (("calm at t − 1", ~told), ("announced at t − 1", told)):
+        for budget in (0.10, BUDGET):
+            cells = []
+            for th, (g, o, _, hd) in per.items():
+                on = o & mask
+                learned = learned_scores(f, th.column)
+                pair = [learned[hd], learned["signals_only" + hd.removeprefix("learned")]]
+                got = [100 * _taken(np.asarray(v, float), budget)[on].mean() for v in pair]
+                cells.append(f"{on.sum()}: {got[0]:.0f} / {got[1]:.0f}" if on.any() else "0")
+            out.append(f"| {name}, {budget:.0%} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
