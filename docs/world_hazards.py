@@ -4,8 +4,9 @@ The stand-in sees only the past signals: Â(t) = exponential low-pass (α = 0.5)
 Ŝ(t) = S(t−1). It fails (``failure_flags``, the paper's ≥) where the human does something the
 past signals do not show. Printed as markdown, per paper threshold: the failure share per
 ``scene_hazard`` kind (turns with ``scene_route_choice`` apart), the fresh onsets (g = 1 after
-≥ 8 failure-free frames in the same drive) in all drives and in Dataset 3, and the share of
-fresh onsets the steering-rate heuristic |A(t−1) − A(t−2)| ranks in its top 25 % of frames.
+≥ 8 failure-free frames in the same drive) in all drives and in Dataset 3, the share of
+fresh onsets the steering-rate heuristic |A(t−1) − A(t−2)| ranks in its top 25 % of frames, and
+the share the past signals announce (the step into t − 1 ≥ 1.5° or ≥ 1 km/h).
 
     python docs/world_hazards.py DATASET            # a folder written by `drivefail generate`
     python docs/world_hazards.py --simulate 6x10    # simulate (signals only, no video), seed 0
@@ -13,7 +14,9 @@ fresh onsets the steering-rate heuristic |A(t−1) − A(t−2)| ranks in its to
 
 ``--run``: the same breakdown for the trained driving model on a run's Dataset 3
 (``frames.parquet``), with each kind's onset recall: the share of its fresh onsets that land in
-the top 25 % of frames of the learned onset head, its signals-only twin, and the steering rate.
+the top 25 % of frames of the learned onset head, its signals-only twin, and the steering rate;
+then the two heads' onset recall at 10 and 25 % on the onsets the signals announce at t − 1 and on
+the calm ones (what only the camera could foresee).
 """
 from __future__ import annotations
 
