@@ -130,7 +130,7 @@ def paint_child(args) -> int:
     ana.map.view_centre(None)
     ana.map_layer(t_a, t_s, max_points=LAYOUT_POINTS["toggle"])
     ana.map.road_paths()
-    ana.reduction_curves(t_a, t_s, [0.25])
+    ana.reduction_curves(t_a, t_s, [0.25], methods=("learned",))  # the page's sentence: learned
     t_paint = time.perf_counter() - t1
     cpu_paint = time.process_time() - c0
     rss_paint = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
@@ -160,7 +160,7 @@ def paint_child(args) -> int:
         ana._flags.clear()  # a threshold never seen before: nothing cached for it
         ana.map_layer(t_a, t_s, max_points=10_000)
         ana.map_layer(t_a, t_s, budget=0.25, max_points=10_000)
-        ana.reduction_curves(t_a, t_s, [0.25])
+        ana.reduction_curves(t_a, t_s, [0.25], methods=("learned",))  # as the map page
 
     def threshold_move_budget_page():
         t_a, t_s = next_threshold()
