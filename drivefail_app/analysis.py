@@ -352,6 +352,13 @@ class RunAnalysis:
         (``baselines.method_scores``). Each is sorted once per run, threshold (where it depends
         on it) and drive selection. ``methods``: only these (None: all)."""
         col = self.hazard_choice(t_a, t_s).column
+        learned = dict(LEARNED_COLUMNS)
+        if methods is not None and set(methods) <= set(learned):
+            # learned heads only (the map page's sentence): their columns, without computing
+            # the heuristics (a second at 10M frames) — the same Rankings as below
+            return {name: self._rank(prefix + col, self.score(prefix + col), mask)
+                    for name, prefix in LEARNED_COLUMNS
+                    if name in methods and col and prefix + col in self.columns}
         scores = {}
         for name, (key, values) in self._method_arrays(col, t_a, t_s).items():
             if methods is None or name in methods:

@@ -218,7 +218,10 @@ class RankBins:
         self.n_bins = g_bins = len(edges) - 1
         binned = np.repeat(np.arange(g_bins, dtype=np.int64), np.diff(edges))  # from the top
         self.bin = np.empty(n, dtype=np.int64)
-        self.bin[ranking.order] = binned[::-1]  # ties share a bin: their order does not matter
+        # ties share a bin: their order does not matter; the ranking's argsort when it has one
+        # (not kept otherwise: at 10M frames it is 80 MB per score)
+        order = ranking.__dict__.get("order")
+        self.bin[np.argsort(s) if order is None else order] = binned[::-1]
         self._key = resamples.codes * g_bins + self.bin
         counts = np.bincount(self._key, minlength=resamples.n_clusters * g_bins)
         cum_n = self._cumulative(counts)
