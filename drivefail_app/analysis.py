@@ -12,6 +12,9 @@ The handover curves come from :func:`drivefail_core.metrics.handover_table`, the
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from functools import cache
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +28,7 @@ from drivefail_core.causes import category_codes
 from drivefail_core.errors import BadDataError, NotFoundError
 from drivefail_core.events import fresh_onsets
 from drivefail_core.failures import nearest_head
-from drivefail_core.metrics import (Ranking, handover_table, horizon_flags, safety_gain,
+from drivefail_core.metrics import (FEW_BUDGETS, Ranking, handover_table, horizon_flags, safety_gain,
                                     warning_metrics)
 from drivefail_core.runs import BUDGETS, threshold_metrics
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
@@ -102,6 +105,14 @@ def _has_curve_intervals(entry: dict, metrics: dict) -> bool:
     10 / 25 / 40 % only: the app then computes them from the frames)."""
     budgets = ((metrics or {}).get("evidence") or {}).get("bootstrap", {}).get("budgets") or []
     return "intervals" in entry and len(budgets) == len(BUDGETS)
+
+
+@cache
+def _sort_pool() -> ThreadPoolExecutor:
+    """The threads a curve's rankings sort in (NumPy's sorts release the GIL): one per core,
+    two at most — the browser and the other sessions need the rest."""
+    return ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
+                              thread_name_prefix="drivefail-sort")
 
 
 def _score_key(name: str, col, t_a: float, t_s: float):
@@ -247,7 +258,8 @@ class RunAnalysis:
             col = self.hazard_choice(*th).column
             if col is not None:
                 self.ranking(col)
-            self.handover_scores(*th)  # every method's ranking (the budget page's curves)
+            for r in self.handover_scores(*th).values():  # the budget page's curves: sorted
+                r.prepare(self.flags(*th))
             self.onsets(*th)
         if self.has_mc:
             self.ranking("mc_score")
@@ -309,7 +321,11 @@ class RunAnalysis:
 
     def _selected_flags(self, t_a: float, t_s: float, mask) -> np.ndarray:
         g = self.flags(t_a, t_s)
-        return g if mask is None else g[mask]
+        if mask is None:
+            return g
+        g = g[mask]
+        g.flags.writeable = False  # a curve's rankings keep their positives for these flags
+        return g
 
     def n_failures(self, t_a: float, t_s: float, mask=None) -> int:
         return int(self._selected_flags(t_a, t_s, mask).sum())
@@ -328,10 +344,12 @@ class RunAnalysis:
         return None if col is None else self.score(col)
 
     def score(self, column: str) -> np.ndarray:
-        """A score column as float64 (converted once per run)."""
+        """A score column as floats: float32 stays float32 (exact, and half the memory and
+        sort time of float64 at 10M frames), anything else float64 (converted once per run)."""
         def make():
-            v = (self.frames[column].to_numpy(dtype=np.float64) if column in self.frames.columns
-                 else self._read(column).astype(np.float64, copy=False))
+            v = np.asarray(self.column(column))  # one read, shared with method_frames
+            if v.dtype != np.float32:
+                v = v.astype(np.float64, copy=False)
             v.flags.writeable = False
             return v
         return self._scores(column, make)
@@ -402,12 +420,16 @@ class RunAnalysis:
         extra = tuple(c for c in columns if c in self.columns and c not in self.frames.columns)
         if not extra:
             return self.frames
-        return self._method_frames(extra, lambda: self.frames.assign(
-            **{c: self.column(c) for c in extra}))
+        # the read columns themselves beside the eager ones, not copies (80 MB each at 10M)
+        return self._method_frames(extra, lambda: pd.concat(
+            [self.frames, pd.DataFrame({c: self.column(c) for c in extra},
+                                       index=self.frames.index, copy=False)], axis=1))
 
     def _rank(self, key, values, mask) -> Ranking:
         def make():
-            v = np.asarray(values, dtype=np.float64)
+            v = np.asarray(values)
+            if v.dtype != np.float32:
+                v = v.astype(np.float64, copy=False)
             return Ranking(v if mask is None else v[mask], name=f"{self.source}: {key}")
         return self._rankings((key, mask_key(mask)), make)
 
@@ -430,8 +452,10 @@ class RunAnalysis:
 
     def _curves(self, labels, t_a, t_s, budgets, mask, methods=None) -> pd.DataFrame:
         budgets = np.asarray(budgets, dtype=np.float64)
-        table = handover_table(labels, budgets,
-                               scores=self.handover_scores(t_a, t_s, mask, methods))
+        scores = self.handover_scores(t_a, t_s, mask, methods)
+        if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core
+            list(_sort_pool().map(lambda r: r.prepare(labels), scores.values()))
+        table = handover_table(labels, budgets, scores=scores)
         return pd.DataFrame({"budget": budgets, **table})
 
     # -- the evidence: events and intervals -----------------------------------------------------

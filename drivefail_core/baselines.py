@@ -134,9 +134,15 @@ class PreviousErrors:
         self.speed = _shift(np.abs(s - sp), segment, 1, np.nan)
 
     def persistence(self, t_a: float, t_s: float) -> np.ndarray:
-        e = np.maximum(_ratio(self.steer, t_a), _ratio(self.speed, t_s))
+        e = _ratio(self.steer, t_a)
+        np.maximum(e, _ratio(self.speed, t_s), out=e)
+        # (e ≥ 1) + (1 − 1/(1+e)), in place (the same operations in the same order: the same
+        # numbers, a few passes fewer over 10M frames); 1 − 1/(1+e): e = inf gives 1
         with np.errstate(invalid="ignore"):
-            score = (e >= 1.0) + (1.0 - 1.0 / (1.0 + e))  # 1 − 1/(1+e): e = inf gives 1
+            score = np.add(e, 1.0)
+            np.divide(1.0, score, out=score)
+            np.subtract(1.0, score, out=score)
+            score += e >= 1.0
         score[np.isnan(e)] = MISSING_SCORE
         return score
 

@@ -165,6 +165,17 @@ class Ranking:
             return self.scores[self.order]
         return np.sort(self.scores)
 
+    def prepare(self, labels=None) -> "Ranking":
+        """Sort now what a curve will read: the scores, and the positives of ``labels`` when
+        they are read-only (kept for the next curve). Not through ``cached_property``, whose
+        lock (Python ≤ 3.11) is shared by every Ranking: several can sort in threads at once."""
+        if "sorted" not in self.__dict__:
+            self.__dict__["sorted"] = (self.scores[self.order] if "order" in self.__dict__
+                                       else np.sort(self.scores))
+        if isinstance(labels, np.ndarray) and not labels.flags.writeable:
+            self._positives(labels, "labels")
+        return self
+
     def subset(self, rows) -> "Ranking":
         """The ranking of ``scores[rows]`` (distinct rows), its order read off this one's: a
         pass over N instead of a sort (a condition's frames, again and again)."""
@@ -192,19 +203,29 @@ class Ranking:
         return g
 
     def _positives(self, labels, name: str) -> np.ndarray:
-        """Sorted scores of the positive frames."""
-        return np.sort(self.scores[self._check_labels(labels, name)])
+        """Sorted scores of the positive frames (kept for the last read-only ``labels`` array,
+        like :meth:`_positive_scores`)."""
+        last = self.__dict__.get("_last_positives")
+        if last is not None and last[0] is labels and last[2]:
+            return last[1]
+        pos = np.sort(self.scores[self._check_labels(labels, name)])
+        self._keep_positives(labels, pos, True)
+        return pos
 
-    def _positive_scores(self, flags) -> np.ndarray:
-        """Scores of the positive frames, kept for the last read-only ``flags`` array (a
-        cached threshold's flags, asked again at every budget move: no gather over N)."""
+    def _positive_scores(self, flags) -> tuple[np.ndarray, bool]:
+        """Scores of the positive frames and whether they are sorted, kept for the last
+        read-only ``flags`` array (a cached threshold's flags, asked again at every budget
+        move: no gather over N; sorted when a curve sorted them already)."""
         last = self.__dict__.get("_last_positives")
         if last is not None and last[0] is flags:
-            return last[1]
+            return last[1], last[2]
         pos = self.scores[self._check_labels(flags, "flags")]
+        self._keep_positives(flags, pos, False)
+        return pos, False
+
+    def _keep_positives(self, flags, pos: np.ndarray, is_sorted: bool) -> None:
         if isinstance(flags, np.ndarray) and not flags.flags.writeable:  # cannot change later
-            self._last_positives = (flags, pos)
-        return pos
+            self._last_positives = (flags, pos, is_sorted)
 
     def _count_ge(self, v) -> np.ndarray:
         return self.n - np.searchsorted(self.sorted, v, side="left")
@@ -217,9 +238,9 @@ class Ranking:
         """
         b, scalar = _budgets(budgets)
         if len(b) > FEW_BUDGETS:
-            pos = self._positives(flags, "flags")
+            pos, pos_sorted = self._positives(flags, "flags"), True
         else:  # a point or two (a slider move): count the positives, no sort of them
-            pos = self._positive_scores(flags)
+            pos, pos_sorted = self._positive_scores(flags)
         total = len(pos)
         if total == 0:
             return _out(np.full(len(b), np.nan), scalar)
@@ -239,8 +260,12 @@ class Ranking:
             else:
                 c_hi = np.array([np.count_nonzero(self.scores >= x) for x in v])
                 c_lo = np.array([np.count_nonzero(self.scores > x) for x in v])
-            f_hi = np.array([np.count_nonzero(pos >= x) for x in v])
-            f_lo = np.array([np.count_nonzero(pos > x) for x in v])
+            if pos_sorted:  # by a curve of the same flags
+                f_hi = total - np.searchsorted(pos, v, side="left")
+                f_lo = total - np.searchsorted(pos, v, side="right")
+            else:
+                f_hi = np.array([np.count_nonzero(pos >= x) for x in v])
+                f_lo = np.array([np.count_nonzero(pos > x) for x in v])
         f = f_lo + (k - c_lo) / (c_hi - c_lo) * (f_hi - f_lo)
         return _out(f / total, scalar)
 

@@ -269,6 +269,26 @@ def test_ranking_reused_across_flags_and_curves(sf1, sf2):
         np.testing.assert_array_equal(curves["c"], failure_reduction(np.asarray(scores)[::-1], g, budgets))
 
 
+@given(scores_and_flags(), st.sampled_from([np.float32, np.float64]), st.booleans())
+def test_ranking_prepared_and_kept_positives_give_the_same_numbers(sf, dtype, prepare):
+    """A curve after ``prepare`` (the app's threads), then a slider's point or two read off the
+    kept sorted positives of the same read-only flags, equal a fresh ranking's numbers."""
+    scores, flags = sf
+    s = np.asarray(scores, dtype=dtype)
+    g = np.asarray(flags, bool).copy()
+    g.flags.writeable = False
+    ranking = Ranking(s)
+    if prepare:
+        assert ranking.prepare(g) is ranking
+        np.testing.assert_array_equal(ranking.sorted, np.sort(s))
+    curve = np.linspace(0, 1, 11)
+    np.testing.assert_array_equal(ranking.reduction(g, curve), Ranking(s).reduction(g, curve))
+    for point in ([0.25], [0.1, 0.9], 0.5):
+        np.testing.assert_array_equal(ranking.reduction(g, point), Ranking(s).reduction(g, point))
+    other = np.asarray(flags, bool)[::-1].copy()  # other flags: nothing kept is reused for them
+    np.testing.assert_array_equal(ranking.reduction(other, [0.3]), Ranking(s).reduction(other, [0.3]))
+
+
 @given(scores_and_flags(), st.data())
 def test_ranking_subset_is_the_ranking_of_the_subset(sf, data):
     """A subset's ranking read off the run's order equals one sorted from scratch, and the
