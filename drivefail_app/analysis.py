@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from functools import cache
+from functools import cache, cached_property
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +26,7 @@ from drivefail_core.constants import (ENSEMBLE_COLUMN, FPS, HORIZON, LEARNED_COL
                                       METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold)
 from drivefail_core.causes import category_codes
 from drivefail_core.errors import BadDataError, NotFoundError
-from drivefail_core.events import fresh_onsets
+from drivefail_core.events import Segments, fresh_onsets
 from drivefail_core.failures import nearest_head
 from drivefail_core.metrics import (FEW_BUDGETS, Ranking, handover_table, horizon_flags, safety_gain,
                                     warning_metrics)
@@ -286,6 +286,11 @@ class RunAnalysis:
         lo, hi = np.searchsorted(self.drive_codes, [code, code + 1])
         return np.arange(lo, hi)
 
+    @cached_property
+    def segments(self) -> Segments:
+        """Where each frame's drive starts and ends (``events.Segments``), made once per run."""
+        return Segments(self.drive_codes, self.n)
+
     # -- thresholds -----------------------------------------------------------------------------
     def flags(self, t_a: float, t_s: float) -> np.ndarray:
         """g_t = (|A − Â| ≥ T_a) OR (|S − Ŝ| ≥ T_s) per frame (≥, as docs/design.md says)."""
@@ -438,7 +443,7 @@ class RunAnalysis:
         (``events.fresh_onsets``, per drive)."""
         def make():
             g = self._selected_flags(t_a, t_s, mask)
-            seg = self.drive_codes if mask is None else self.drive_codes[mask]
+            seg = self.segments if mask is None else self.drive_codes[mask]
             o = fresh_onsets(g, seg)
             o.flags.writeable = False
             return o

@@ -64,7 +64,7 @@ class WhyWhere:
     def __init__(self, ana):
         self.ana = ana
         self._once = Memo(6)
-        self._ff = Memo(8)
+        self._ff = Memo(16)  # per threshold and per (threshold, budget)
         self._tables = Memo(24)
         self._labels_ready = threading.Event()
         if ana.n <= INLINE_FRAMES:
@@ -103,14 +103,23 @@ class WhyWhere:
 
     @property
     def segments(self) -> Segments:
-        return self._once("segments", lambda: Segments(self.ana.drive_codes, self.ana.n))
+        return self.ana.segments
 
     def failures(self, threshold, budget: float) -> FailureFrames:
+        """The failures of ``threshold`` (made once per threshold from the analysis' errors,
+        flags and onsets) with the alarms of ``budget`` (a budget move redoes only those)."""
         th = Threshold._make(threshold)
-        col = self.ana.hazard_choice(*th).column
-        return self._ff(_key(th, budget), lambda: FailureFrames(
-            self.ana.frames_with([col] if col else []), th, col, budget, segments=self.segments,
-            ranking=None if col is None else self.ana.ranking(col)))
+        ana = self.ana
+
+        def base():
+            col = ana.hazard_choice(*th).column
+            return FailureFrames(
+                ana.frames_with([col] if col else []), th, col, budget, segments=self.segments,
+                ranking=None if col is None else ana.ranking(col),
+                errors=(ana.steer_err_deg, ana.speed_err_kmh), flags=ana.flags(*th),
+                onsets=ana.onsets(*th))
+        ff = self._ff(("threshold",) + _key(th, 0.0)[:2], base)
+        return self._ff(_key(th, budget), lambda: ff.at_budget(budget))
 
     def _quick_causes(self, threshold, budget: float) -> pd.DataFrame:
         """Rates and lift only (no reduction, no interval): what likely causes need."""

@@ -215,13 +215,13 @@ class RankBins:
                 [0, n], n - np.searchsorted(asc, value, side="right"),
                 n - np.searchsorted(asc, cut_value, side="right"),
                 n - np.searchsorted(asc, cut_value, side="left"))))
+        self.edges = edges  # ranks from the top where the bins start (and n)
         self.n_bins = g_bins = len(edges) - 1
-        binned = np.repeat(np.arange(g_bins, dtype=np.int64), np.diff(edges))  # from the top
-        self.bin = np.empty(n, dtype=np.int64)
-        # ties share a bin: their order does not matter; the ranking's argsort when it has one
-        # (not kept otherwise: at 10M frames it is 80 MB per score)
-        order = ranking.__dict__.get("order")
-        self.bin[np.argsort(s) if order is None else order] = binned[::-1]
+        # every edge starts a tie group, so a frame's bin follows from its score alone: bin k
+        # (from the top) holds the scores ≤ top[k], the highest score in it, and > top[k + 1] —
+        # a binary search among the bins' tops per frame, no argsort of the scores
+        top = asc[n - 1 - edges[1:-1]] if n else asc      # bins 1 … g−1, descending
+        self.bin = (len(top) - np.searchsorted(top[::-1], s, side="left")).astype(np.int64)
         self._key = resamples.codes * g_bins + self.bin
         counts = np.bincount(self._key, minlength=resamples.n_clusters * g_bins)
         cum_n = self._cumulative(counts)

@@ -264,9 +264,8 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
             sel = enc.rows(t.at[i, "attribute"], int(t.at[i, "_j"]))
             if t.at[i, "failing_frames"] > 0:
                 t.at[i, "reduction"] = float(failure_reduction(ff.score[sel], g[sel], ff.budget))
-                if want_iv[i]:  # an interval sorts the value's frames: off the run's order if many
-                    mine = ff.ranking.subset(sel) if 5 * len(sel) > ff.n else ff.score[sel]
-                    lo, hi = reduction_interval(mine, g[sel], ff.seg.code[sel],
+                if want_iv[i]:  # an interval sorts the value's scores (no argsort)
+                    lo, hi = reduction_interval(ff.score[sel], g[sel], ff.seg.code[sel],
                                                 [ff.budget], n_boot=n_boot)
                     t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
             if want_iv[i] and t.at[i, "onsets"] > 0:

@@ -113,9 +113,10 @@ def episodes(flags, segment=None) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _runs(g: np.ndarray, seg: Segments) -> tuple[np.ndarray, np.ndarray]:
-    prev = _shift(g, seg, 1, False)
-    nxt = _shift(g, seg, -1, False)
-    return np.flatnonzero(g & ~prev), np.flatnonzero(g & ~nxt) + 1
+    # over the failing rows only (a fraction of N): a run breaks at a gap or a new drive
+    f = np.flatnonzero(g)
+    brk = (np.diff(f) > 1) | (seg.code[f[1:]] != seg.code[f[:-1]])
+    return f[np.r_[True, brk]] if len(f) else f, (f[np.r_[brk, True]] + 1) if len(f) else f
 
 
 def fresh_onsets(flags, segment=None, gap: int = HORIZON) -> np.ndarray:
@@ -129,12 +130,13 @@ def fresh_onsets(flags, segment=None, gap: int = HORIZON) -> np.ndarray:
     g = _flags(flags)
     gap = _whole(gap, "gap")
     seg = Segments.of(segment, len(g))
-    idx = np.arange(len(g))
-    cum = np.concatenate(([0], np.cumsum(g)))
-    lo = idx - gap
-    inside = lo >= seg.start
-    before = cum[idx] - cum[np.maximum(lo, 0)]
-    return g & inside & (before == 0)
+    # over the failing rows only: fresh when the previous failing row is more than ``gap``
+    # back (a failure in the window would be it) and the window lies inside the drive
+    f = np.flatnonzero(g)
+    fresh = (f - gap >= seg.start[f]) & np.r_[True, np.diff(f) > gap]
+    out = np.zeros(len(g), dtype=bool)
+    out[f[fresh]] = True
+    return out
 
 
 def _whole(v, name: str) -> int:
@@ -158,10 +160,11 @@ def onset_lead(alarms, onsets, segment=None) -> np.ndarray:
     o = _flags(onsets, "onsets")
     _same_length(alarms=a, onsets=o)
     seg = Segments.of(segment, len(a))
-    idx = np.arange(len(a))
-    last = np.maximum.accumulate(np.where(a, idx, -1)) if len(a) else idx
     rows = np.flatnonzero(o)
-    before = np.where(rows > 0, last[np.maximum(rows - 1, 0)], -1)
+    alarm_rows = np.flatnonzero(a)
+    # the last alarm strictly before each onset: a binary search in the alarms' rows
+    j = np.searchsorted(alarm_rows, rows, side="left") - 1
+    before = np.where(j >= 0, alarm_rows[np.maximum(j, 0)] if len(alarm_rows) else -1, -1)
     return np.where(before >= seg.start[rows], (rows - before).astype(np.float64), np.inf)
 
 

@@ -9,7 +9,9 @@ alarms the top-b frames by the hazard head (:func:`~drivefail_core.events.budget
 """
 from __future__ import annotations
 
+import copy
 import math
+
 import numpy as np
 import pandas as pd
 
@@ -49,7 +51,9 @@ class FailureFrames:
     """
 
     def __init__(self, frames: pd.DataFrame, threshold, column: str | None, budget: float, *,
-                 segments: Segments | None = None, ranking: Ranking | None = None):
+                 segments: Segments | None = None, ranking: Ranking | None = None,
+                 errors: tuple[np.ndarray, np.ndarray] | None = None,
+                 flags: np.ndarray | None = None, onsets: np.ndarray | None = None):
         f = self.frames = frames
         for col in ("drive_id", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"):
             if col not in f.columns:
@@ -63,25 +67,43 @@ class FailureFrames:
                 raise BadDataError("frames: each drive's rows must be contiguous (drive, time "
                                    "order)", column="drive_id")
         self.seg = segments
-        self.steer_err_deg = np.abs(f["steer_deg"].to_numpy(np.float64)
-                                    - f["steer_pred_deg"].to_numpy(np.float64))
-        self.speed_err_kmh = np.abs(f["speed_kmh"].to_numpy(np.float64)
-                                    - f["speed_pred_kmh"].to_numpy(np.float64))
-        self.g = (self.steer_err_deg >= self.threshold.t_a_deg) | \
-            (self.speed_err_kmh >= self.threshold.t_s_kmh)   # failure_flags, on the errors
-        self.onsets = fresh_onsets(self.g, self.seg)
+        if errors is None:
+            errors = (np.abs(f["steer_deg"].to_numpy(np.float64)
+                             - f["steer_pred_deg"].to_numpy(np.float64)),
+                      np.abs(f["speed_kmh"].to_numpy(np.float64)
+                             - f["speed_pred_kmh"].to_numpy(np.float64)))
+        self.steer_err_deg, self.speed_err_kmh = errors
+        self.g = flags if flags is not None else (
+            (self.steer_err_deg >= self.threshold.t_a_deg)
+            | (self.speed_err_kmh >= self.threshold.t_s_kmh))   # failure_flags, on the errors
+        self.onsets = onsets if onsets is not None else fresh_onsets(self.g, self.seg)
         self.column = column if column is not None and column in f.columns else None
         if self.column is not None:
             self.ranking = ranking if ranking is not None else Ranking(f[self.column])
             self.score = self.ranking.scores
+        else:
+            self.ranking, self.score = None, None
+        self.start, self.stop = episodes(self.g, self.seg)
+        self._drive = None
+        self.per_threshold: dict = {}  # what depends on the threshold only, shared by at_budget
+        self._alarm(self.budget)
+
+    def _alarm(self, budget: float) -> None:
+        self.budget = float(budget)
+        if self.ranking is not None:
             self.alarm_threshold = budget_threshold(self.ranking, self.budget)
             self.alarms = self.score >= self.alarm_threshold
         else:
-            self.ranking, self.score, self.alarm_threshold = None, None, math.inf
-            self.alarms = np.zeros(len(f), dtype=bool)
+            self.alarm_threshold = math.inf
+            self.alarms = np.zeros(len(self.g), dtype=bool)
         self.lead = onset_lead(self.alarms, self.onsets, self.seg)
-        self.start, self.stop = episodes(self.g, self.seg)
-        self._drive = None
+
+    def at_budget(self, budget: float) -> "FailureFrames":
+        """The same failures with the alarms of another budget: only the alarms and the leads
+        are redone (the failures, onsets, episodes and ``per_threshold`` are shared)."""
+        out = copy.copy(self)
+        out._alarm(budget)
+        return out
 
     @property
     def drive(self) -> np.ndarray:

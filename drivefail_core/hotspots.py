@@ -123,16 +123,73 @@ class _Exposure:
         pairs = np.unique(seg_code[rows].astype(np.int64) * max(n_cells, 1) + c)
         self.drives = np.bincount(pairs % max(n_cells, 1), minlength=n_cells)
         self.order = np.argsort(c, kind="stable")      # rows grouped by cell
+        self.ordered_rows = rows[self.order]
         self.group_start = np.searchsorted(c[self.order], np.arange(n_cells))
 
 
 def _exposure(cells: CellIndex, seg_code: np.ndarray) -> _Exposure:
-    key = hash(seg_code.tobytes())
-    cache = cells.__dict__.setdefault("_exposure", {})
-    if key not in cache:
-        cache.clear()
-        cache[key] = _Exposure(cells, seg_code)
-    return cache[key]
+    kept = cells.__dict__.get("_exposure")
+    # the same segmentation: the same array (the app's), else equal codes (no 80 MB key at 10M)
+    if kept is None or not (kept[0] is seg_code or np.array_equal(kept[0], seg_code)):
+        kept = cells.__dict__["_exposure"] = (seg_code, _Exposure(cells, seg_code))
+    return kept[1]
+
+
+def _cell_max(ex: _Exposure, values: np.ndarray, n_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell the largest of ``values`` and the first row holding it (−1 for a cell without
+    frames), kept on ``ex`` for this array (the run's errors: once per run)."""
+    kept = ex.__dict__.setdefault("_max", {})
+    hit = kept.get(id(values))
+    if hit is not None and hit[0] is values:
+        return hit[1], hit[2]
+    top = np.full(n_cells, -np.inf)
+    worst = np.full(n_cells, -1, dtype=np.int64)
+    if len(ex.rows):
+        v = values[ex.ordered_rows]
+        filled = ex.group_start < len(v)
+        starts = ex.group_start[filled]
+        group_top = np.maximum.reduceat(v, starts)
+        cell_of = ex.c[ex.order]
+        is_top = v == np.repeat(group_top, np.diff(np.append(starts, len(v))))
+        # the first hit per cell (rows within a cell are in row order: a stable sort)
+        first = np.flatnonzero(is_top & np.r_[True, ~(is_top[:-1] & (cell_of[1:] == cell_of[:-1]))])
+        hit_cells = cell_of[first]
+        _, idx = np.unique(hit_cells, return_index=True)
+        worst[hit_cells[idx]] = ex.ordered_rows[first[idx]]
+        top[np.flatnonzero(filled)] = group_top
+    kept[id(values)] = (values, top, worst)
+    return top, worst
+
+
+def _by_cell(ff: FailureFrames, cells: CellIndex, ex: _Exposure) -> dict:
+    """What a hotspot table needs of the threshold alone (its failures, episodes, onsets and
+    worst frames per cell): once per threshold, kept in ``ff.per_threshold`` for every budget."""
+    kept = ff.per_threshold.get("hotspots")
+    if kept is not None and kept[0] is cells:
+        return kept[1]
+    codes, n_cells = cells.codes, len(cells.ids)
+    rows, c = ex.rows, ex.c
+    g = ff.g[rows]
+    failing = np.bincount(c, weights=g, minlength=n_cells).astype(np.int64)
+    pass_fail = np.bincount(ex.pass_id, weights=g, minlength=len(ex.pass_cell)) > 0
+    failing_passes = np.bincount(ex.pass_cell, weights=pass_fail, minlength=n_cells).astype(np.int64)
+    ep_cells = codes[ff.start]
+    episodes = np.bincount(ep_cells[ep_cells >= 0], minlength=n_cells)
+    on_cells = codes[np.flatnonzero(ff.onsets)]
+    keep = on_cells >= 0
+    onsets = np.bincount(on_cells[keep], minlength=n_cells)
+    # the worst frame per cell (the largest error ratio max(|A−Â|/T_a, |S−Ŝ|/T_s)): the frame
+    # of the cell's largest steering error or of its largest speed error, whichever ratio is
+    # larger (the earlier on a tie) — per cell maxima made once per run, not a pass per threshold
+    a_max, a_row = _cell_max(ex, ff.steer_err_deg, n_cells)
+    s_max, s_row = _cell_max(ex, ff.speed_err_kmh, n_cells)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ra, rs = a_max / ff.threshold.t_a_deg, s_max / ff.threshold.t_s_kmh
+    worst = np.where((ra > rs) | ((ra == rs) & (a_row <= s_row)), a_row, s_row)
+    part = {"g": g, "failing": failing, "failing_passes": failing_passes, "episodes": episodes,
+            "on_cells": on_cells, "keep": keep, "onsets": onsets, "worst": worst}
+    ff.per_threshold["hotspots"] = (cells, part)
+    return part
 
 
 def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZON) -> pd.DataFrame:
@@ -140,36 +197,16 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
     first (ties: higher failure rate first). ``attrs["base_rate"]`` is the failure rate of all
     frames with GPS. ``worst_row``: the cell's frame with the largest error ratio (the one to
     open in the explorer)."""
-    codes, n_cells = cells.codes, len(cells.ids)
+    n_cells = len(cells.ids)
     ex = _exposure(cells, ff.seg.code)
-    rows, c = ex.rows, ex.c
-    g = ff.g[rows]
+    rows = ex.rows
     frames, passes, drives = ex.frames, ex.passes, ex.drives
-    failing = np.bincount(c, weights=g, minlength=n_cells).astype(np.int64)
-    pass_fail = np.bincount(ex.pass_id, weights=g, minlength=len(ex.pass_cell)) > 0
-    failing_passes = np.bincount(ex.pass_cell, weights=pass_fail, minlength=n_cells).astype(np.int64)
-    ep_cells = codes[ff.start]
-    episodes = np.bincount(ep_cells[ep_cells >= 0], minlength=n_cells)
-    onset_rows = np.flatnonzero(ff.onsets)
-    on_cells = codes[onset_rows]
-    warned_flags = ff.warned(lead_frames)
-    keep = on_cells >= 0
-    onsets = np.bincount(on_cells[keep], minlength=n_cells)
-    warned = np.bincount(on_cells[keep], weights=warned_flags[keep], minlength=n_cells).astype(np.int64)
-    # the worst frame per cell: the first row of the cell's group with the cell's largest ratio
-    worst = np.full(n_cells, -1, dtype=np.int64)
-    if len(rows):
-        ratio = ff.error_ratio()[rows][ex.order]
-        filled = ex.group_start < len(rows)
-        starts = ex.group_start[filled]
-        top = np.maximum.reduceat(ratio, starts)
-        cell_of = c[ex.order]
-        is_top = ratio == top[np.searchsorted(starts, np.arange(len(ratio)), side="right") - 1]
-        first = np.flatnonzero(is_top & np.r_[True, ~(is_top[:-1] & (cell_of[1:] == cell_of[:-1]))])
-        # first hit per cell (later hits of the same cell follow a hit: the mask above drops them)
-        hit_cells = cell_of[first]
-        _, idx = np.unique(hit_cells, return_index=True)
-        worst[hit_cells[idx]] = rows[ex.order][first[idx]]
+    part = _by_cell(ff, cells, ex)
+    g, failing, failing_passes = part["g"], part["failing"], part["failing_passes"]
+    episodes, onsets, worst = part["episodes"], part["onsets"], part["worst"]
+    on_cells, keep = part["on_cells"], part["keep"]
+    warned = np.bincount(on_cells[keep], weights=ff.warned(lead_frames)[keep],
+                         minlength=n_cells).astype(np.int64)
 
     base = float(g.mean()) if len(g) else math.nan
     with np.errstate(divide="ignore", invalid="ignore"):

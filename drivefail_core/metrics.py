@@ -176,15 +176,6 @@ class Ranking:
             self._positives(labels, "labels")
         return self
 
-    def subset(self, rows) -> "Ranking":
-        """The ranking of ``scores[rows]`` (distinct rows), its order read off this one's: a
-        pass over N instead of a sort (a condition's frames, again and again)."""
-        rows = np.asarray(rows, dtype=np.int64)
-        pos = np.full(self.n, -1, dtype=np.int64)
-        pos[rows] = np.arange(len(rows))
-        p = pos[self.order]
-        return Ranking(self.scores[rows], self.name, order=p[p >= 0])
-
     def value_at(self, i: int) -> float:
         """``sorted[i]``, the i-th lowest score, without a sort when none was needed yet."""
         return self._at_rank(np.array([int(i)]))[0]

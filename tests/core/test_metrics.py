@@ -289,29 +289,6 @@ def test_ranking_prepared_and_kept_positives_give_the_same_numbers(sf, dtype, pr
     np.testing.assert_array_equal(ranking.reduction(other, [0.3]), Ranking(s).reduction(other, [0.3]))
 
 
-@given(scores_and_flags(), st.data())
-def test_ranking_subset_is_the_ranking_of_the_subset(sf, data):
-    """A subset's ranking read off the run's order equals one sorted from scratch, and the
-    bootstrap (which reads its order) gives the same interval."""
-    from drivefail_core.bootstrap import reduction_interval
-
-    scores, flags = sf
-    n = len(scores)
-    rows = sorted(data.draw(st.sets(st.integers(0, n - 1), min_size=1, max_size=n)))
-    sub = Ranking(scores).subset(rows)
-    s, g = np.asarray(scores, np.float64)[rows], np.asarray(flags, bool)[rows]
-    np.testing.assert_array_equal(sub.scores, s)
-    np.testing.assert_array_equal(sub.sorted, np.sort(s))
-    assert np.array_equal(np.sort(sub.order), np.arange(len(rows)))
-    budgets = np.linspace(0, 1, 5)
-    np.testing.assert_array_equal(sub.reduction(g, budgets), failure_reduction(s, g, budgets))
-    drives = np.arange(len(rows)) // 3
-    if g.any():
-        a = reduction_interval(sub, g, drives, [0.25], n_boot=20)
-        b = reduction_interval(s, g, drives, [0.25], n_boot=20)
-        np.testing.assert_allclose(a, b)
-
-
 @given(st.lists(st.integers(0, 5), min_size=1, max_size=40))
 def test_cluster_codes_sorted_fast_path_matches_the_general_one(ids):
     from drivefail_core.bootstrap import cluster_codes
@@ -430,3 +407,19 @@ def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
     fresh = Ranking(scores)
     assert [fresh.value_at(i) for i in (0, 17, 4999)] == list(np.sort(scores)[[0, 17, 4999]])
     assert "sorted" not in fresh.__dict__  # no sort was needed
+
+
+@given(st.integers(1, 3000), st.integers(1, 5000), st.integers(0, 2**16))
+def test_rank_bins_follow_the_scores_as_an_argsort_would(n, distinct, seed):
+    """A frame's bin from a binary search among the bins' top scores equals its bin by rank
+    (the argsort it replaced): few distinct scores (a bin per tie group) and many (coarse and
+    fine bins around each budget's cut)."""
+    from drivefail_core.bootstrap import ClusterResamples, RankBins
+
+    rng = np.random.default_rng(seed)
+    s = rng.integers(0, distinct, n).astype(np.float64) / distinct
+    bins = RankBins(ClusterResamples(np.arange(n) // 7, n_boot=5), s, [0.1, 0.25])
+    binned = np.repeat(np.arange(bins.n_bins), np.diff(bins.edges))
+    by_rank = np.empty(n, dtype=np.int64)
+    by_rank[np.argsort(s, kind="stable")] = binned[::-1]
+    np.testing.assert_array_equal(bins.bin, by_rank)

@@ -56,6 +56,26 @@ def test_failure_frames_match_public_api(frames, ff):
                       TH, None, 0.25)
 
 
+@pytest.mark.parametrize("t_a, t_s", [(5.0, 2.0), (1.0, 20.0), (40.0, 0.5)])
+def test_worst_row_of_every_cell_is_its_first_largest_ratio(frames, t_a, t_s):
+    """The per-cell maxima made once per run give, at any threshold, the cell's first frame with
+    the largest max(|A−Â|/T_a, |S−Ŝ|/T_s) — the budget and threshold shared by at_budget."""
+    f = frames.copy()
+    f["speed_pred_kmh"] = f["speed_kmh"] + np.round(f["speed_pred_kmh"] - f["speed_kmh"])  # ties
+    base = FailureFrames(f, (t_a, t_s), head_column(synthetic_heads(), (t_a, t_s)), 0.1)
+    cells = road_cells(f.lat, f.lon, use_h3=False)
+    for ff in (base, base.at_budget(0.4)):
+        table = hotspot_table(ff, cells).set_index("cell")
+        ratio = ff.error_ratio()
+        for code, cell in enumerate(cells.ids):
+            rows = np.flatnonzero(cells.codes == code)
+            if len(rows):
+                assert table.at[cell, "worst_row"] == rows[np.argmax(ratio[rows])]
+    again = FailureFrames(f, (t_a, t_s), base.column, 0.4)
+    pd.testing.assert_frame_equal(hotspot_table(base.at_budget(0.4), cells),
+                                  hotspot_table(again, cells))
+
+
 @pytest.mark.parametrize("use_h3", [True, False])
 def test_hotspots_brute_force(frames, ff, use_h3):
     cells = road_cells(frames.lat, frames.lon, use_h3=use_h3)
