@@ -228,8 +228,8 @@ def paint_child(args) -> int:
 
 def why_where(ana, thresholds, repeats: int) -> None:
     """The why-and-where pages (issue 12): per-run work once, then what each interaction
-    computes. Every interaction is at a threshold or budget not seen before (caches cold for it),
-    except the episode filter, which re-reads a cached table."""
+    computes: a budget move at a threshold seen before, a move to a threshold never seen before
+    (its failures, onsets and episodes made anew), the episode filter (a cached table)."""
     from drivefail_app import why
     from drivefail_core.triage import read_notes
 
@@ -242,25 +242,34 @@ def why_where(ana, thresholds, repeats: int) -> None:
     t_cond = time.perf_counter() - t0
     print(f"\nwhy and where, per run once: road cells {ms(t_cells)}; condition labels {ms(t_cond)}")
     budgets = iter(np.tile(np.linspace(0.05, 0.95, 91), 1000))
-    state = {"i": 0}
+    # a threshold move goes to a threshold never seen before (its failures, onsets, episodes
+    # made anew); a budget move stays at [7°, 3 km/h], seen before (only the alarms change)
+    new_thresholds = iter([(t_a, t_s) for t_s in (1.5, 2.5, 3.5, 4.5, 6.0)
+                           for t_a in (4.5, 5.5, 6.5, 8.0, 9.0, 11.0, 13.0)])
+    steady = (7.0, 3.0)
 
-    def fresh():
-        state["i"] += 1
-        return thresholds[state["i"] % len(thresholds)], round(float(next(budgets)), 4)
+    def threshold_move():
+        return next(new_thresholds), 0.25
 
-    def hotspots_move():
-        th, b = fresh()
+    def budget_move():
+        return steady, round(float(next(budgets)), 4)
+
+    def hotspots(move):
+        th, b = move()
         why.hotspot_display(ww.hotspots(th, b), "failing frames")
 
-    def causes_move():
-        th, b = fresh()
+    def causes(move):
+        th, b = move()
         why.cause_display(ww.causes(th, b))
 
-    def episodes_move():  # as the page: the sentence, the filter, the first EPISODE_ROWS shown
-        th, b = fresh()
+    def episodes(move):  # as the page: the sentence, the filter, the first EPISODE_ROWS shown
+        th, b = move()
         table = ww.episodes(th, b)
         why.episode_sentence(table)
         why.episode_display(why.filter_episodes(table, {}).head(why.EPISODE_ROWS), {})
+
+    for page in (hotspots, causes, episodes):
+        page(lambda: (steady, 0.25))  # the page opened once at the steady threshold
 
     eps = ww.episodes(thresholds[0], 0.25)
 
@@ -275,9 +284,12 @@ def why_where(ana, thresholds, repeats: int) -> None:
         ww.likely_cause(thresholds[0], 0.25, int(rows[10]))
 
     print(f"why and where per interaction (median of {repeats}), goal <= 300 ms:")
-    for name, fn in (("hotspots: threshold or budget move", hotspots_move),
-                     ("causes: threshold or budget move (10 rows intervals)", causes_move),
-                     ("episodes: threshold or budget move", episodes_move),
+    for name, fn in (("hotspots: budget move", lambda: hotspots(budget_move)),
+                     ("hotspots: move to a new threshold", lambda: hotspots(threshold_move)),
+                     ("causes: budget move (10 rows intervals)", lambda: causes(budget_move)),
+                     ("causes: move to a new threshold", lambda: causes(threshold_move)),
+                     ("episodes: budget move", lambda: episodes(budget_move)),
+                     ("episodes: move to a new threshold", lambda: episodes(threshold_move)),
                      ("episodes: a filter change", episodes_filter),
                      ("explorer: bands + likely cause", explorer_bands)):
         print(f"  {name:<52} {ms(timed(fn, repeats))}")

@@ -64,7 +64,8 @@ class WhyWhere:
     def __init__(self, ana):
         self.ana = ana
         self._once = Memo(6)
-        self._ff = Memo(16)  # per threshold and per (threshold, budget)
+        self._ff_base = Memo(4)  # per threshold: its failures and what hangs on them
+        self._ff = Memo(8)  # per (threshold, budget): the alarms
         self._tables = Memo(24)
         self._labels_ready = threading.Event()
         if ana.n <= INLINE_FRAMES:
@@ -118,7 +119,7 @@ class WhyWhere:
                 ranking=None if col is None else ana.ranking(col),
                 errors=(ana.steer_err_deg, ana.speed_err_kmh), flags=ana.flags(*th),
                 onsets=ana.onsets(*th))
-        ff = self._ff(("threshold",) + _key(th, 0.0)[:2], base)
+        ff = self._ff_base(_key(th, 0.0)[:2], base)
         return self._ff(_key(th, budget), lambda: ff.at_budget(budget))
 
     def _quick_causes(self, threshold, budget: float) -> pd.DataFrame:

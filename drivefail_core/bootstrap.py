@@ -321,12 +321,15 @@ def rank_metric_samples(resamples: ClusterResamples, scores, labels, chunk: int 
 def reduction_interval(scores, flags, clusters, budgets, n_boot: int = N_BOOT, seed: int = SEED,
                        level: float = LEVEL):
     """(lo, hi) per budget of :func:`~drivefail_core.metrics.failure_reduction`, resampling the
-    clusters (drives) of the frames: the fast path of :func:`cluster_bootstrap` for it."""
+    clusters (drives) of the frames: the fast path of :func:`cluster_bootstrap` for it.
+    ``clusters`` may be their :class:`ClusterResamples` already (then its own ``n_boot``, seed
+    and level hold)."""
     from .metrics import _flags
 
     ranking = scores if isinstance(scores, Ranking) else Ranking(scores)
     g = _flags(flags)
-    boot = ClusterResamples(clusters, n_boot, seed, level)
+    boot = clusters if isinstance(clusters, ClusterResamples) else ClusterResamples(
+        clusters, n_boot, seed, level)
     bins = RankBins(boot, ranking, budgets)
     return boot.interval(bins.reduction_samples(np.flatnonzero(g)), ranking.reduction(g, budgets))
 

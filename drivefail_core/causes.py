@@ -26,7 +26,7 @@ import pandas as pd
 from .bootstrap import N_BOOT, ClusterResamples, reduction_interval
 from .constants import HORIZON
 from .failures import FailureFrames
-from .metrics import failure_reduction
+from .metrics import Ranking
 from .rates import lift, wilson_interval
 
 __all__ = ["derived_attributes", "condition_columns", "category_codes", "cause_table", "top_conditions",
@@ -212,6 +212,50 @@ def _pick(spec, table: pd.DataFrame) -> np.ndarray:
     return table["attribute"].isin(list(spec)).to_numpy()
 
 
+def _resamples(enc: EncodedConditions, key, clusters: np.ndarray, n_boot: int) -> ClusterResamples:
+    """Drive resamples of a set of frames, kept on ``enc`` (the run's): they do not depend on
+    the threshold or the budget."""
+    cache = enc.__dict__.setdefault("_resamples", {})
+    hit = cache.get((key, n_boot))
+    if hit is None or not np.array_equal(hit[0], clusters):
+        hit = cache[(key, n_boot)] = (clusters, ClusterResamples(clusters, n_boot))
+    return hit[1]
+
+
+def _threshold_table(ff: FailureFrames, enc: EncodedConditions) -> pd.DataFrame:
+    """The cause table's columns that depend on the threshold only (frames, failing frames,
+    rates, lift, onsets), in its order: once per threshold, kept in ``ff.per_threshold``."""
+    kept = ff.per_threshold.get("causes")
+    if kept is not None and kept[0] is enc:
+        return kept[1]
+    g = ff.g
+    onset_rows = np.flatnonzero(ff.onsets)
+    failing_rows = np.flatnonzero(g)
+    base = float(g.mean()) if ff.n else math.nan
+    parts = []
+    for attr in enc.attributes:
+        values, inv = enc.values[attr], enc.codes[attr]
+        m = len(values)
+        n_v = np.diff(enc.members[attr][1])                    # frames per value, once per run
+        k_v = np.bincount(inv[failing_rows], minlength=m)       # a pass over the failing only
+        parts.append(pd.DataFrame({
+            "attribute": attr, "value": values, "ground_truth": attr.startswith("scene_"),
+            "frames": n_v, "share": n_v / max(ff.n, 1), "failing_frames": k_v,
+            "failure_rate": k_v / np.maximum(n_v, 1),
+            "onsets": np.bincount(inv[onset_rows], minlength=m), "_j": np.arange(m)}))
+    t = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
+        columns=["attribute", "value", "frames", "failing_frames", "failure_rate", "onsets", "_j"])
+    t = t[t["value"] != ""]
+    lo, hi = wilson_interval(t["failing_frames"].to_numpy(), t["frames"].to_numpy())
+    t["rate_lo"], t["rate_hi"] = lo, hi
+    t["lift"] = lift(t["failure_rate"].to_numpy(), base)
+    t = t.sort_values(["lift", "failing_frames"], ascending=[False, False],
+                      kind="stable").reset_index(drop=True)
+    t.attrs["base_rate"] = base
+    ff.per_threshold["causes"] = (enc, t)
+    return t
+
+
 def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=True,
                 n_boot: int = N_BOOT, lead_frames: int = HORIZON) -> pd.DataFrame:
     """One row per (attribute, value) (columns :data:`CAUSE_COLUMNS`), highest lift first.
@@ -223,34 +267,20 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
     a tuple of these; the other rows are NaN there (each costs a sort of the value's frames, an
     interval a bootstrap). ``attrs["base_rate"]``: the failure rate of all frames."""
     enc = conditions if isinstance(conditions, EncodedConditions) else EncodedConditions(conditions)
-    g, onsets = ff.g, ff.onsets
-    onset_rows = np.flatnonzero(onsets)
-    failing_rows = np.flatnonzero(g)
+    g = ff.g
+    t = _threshold_table(ff, enc).copy()
+    base = t.attrs["base_rate"]
+    # the budget's part: warned onsets per value (a pass over the onsets), reductions, intervals
+    onset_rows = np.flatnonzero(ff.onsets)
     warned = ff.warned(lead_frames)
-    base = float(g.mean()) if ff.n else math.nan
-    parts = []
-    for attr in enc.attributes:
-        values, inv = enc.values[attr], enc.codes[attr]
-        m = len(values)
-        n_v = np.diff(enc.members[attr][1])                    # frames per value, once per run
-        k_v = np.bincount(inv[failing_rows], minlength=m)       # a pass over the failing only
-        on_inv = inv[onset_rows]
-        on_v = np.bincount(on_inv, minlength=m)
-        w_v = np.bincount(on_inv, weights=warned, minlength=m).astype(np.int64)
-        parts.append(pd.DataFrame({
-            "attribute": attr, "value": values, "ground_truth": attr.startswith("scene_"),
-            "frames": n_v, "share": n_v / max(ff.n, 1), "failing_frames": k_v,
-            "failure_rate": k_v / np.maximum(n_v, 1), "onsets": on_v, "warned": w_v,
-            "onset_recall": np.where((on_v > 0) & (ff.score is not None), w_v / np.maximum(on_v, 1),
-                                     np.nan),
-            "_j": np.arange(m)}))
-    t = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["attribute", "value", "_j"])
-    t = t[t["value"] != ""]
-    lo, hi = wilson_interval(t["failing_frames"].to_numpy(), t["frames"].to_numpy())
-    t["rate_lo"], t["rate_hi"] = lo, hi
-    t["lift"] = lift(t["failure_rate"].to_numpy(), base)
-    t = t.sort_values(["lift", "failing_frames"], ascending=[False, False],
-                      kind="stable").reset_index(drop=True)
+    w = np.zeros(len(t), dtype=np.int64)
+    for attr, rows in t.groupby("attribute", sort=False).indices.items():
+        w_v = np.bincount(enc.codes[attr][onset_rows], weights=warned,
+                          minlength=len(enc.values[attr])).astype(np.int64)
+        w[rows] = w_v[t["_j"].to_numpy()[rows]]
+    on = t["onsets"].to_numpy()
+    t["warned"] = w
+    t["onset_recall"] = np.where((on > 0) & (ff.score is not None), w / np.maximum(on, 1), np.nan)
     for c in ("reduction", "recall_lo", "recall_hi", "reduction_lo", "reduction_hi"):
         t[c] = math.nan
     if ff.score is not None:
@@ -258,22 +288,29 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
         want_iv = _pick(intervals, t)
         boot = hits = None
         if want_iv.any() and len(onset_rows):  # one set of drive resamples for every recall
-            boot = ClusterResamples(ff.seg.code, n_boot)
+            boot = _resamples(enc, "all", ff.seg.code, n_boot)
             hits = warned.astype(np.float64)
+        rankings = ff.per_threshold.setdefault("cause_rankings", {})  # the value's scores, sorted
         for i in np.flatnonzero(want_red | want_iv):
-            sel = enc.rows(t.at[i, "attribute"], int(t.at[i, "_j"]))
+            attr, j = t.at[i, "attribute"], int(t.at[i, "_j"])
+            sel = enc.rows(attr, j)
             if t.at[i, "failing_frames"] > 0:
-                t.at[i, "reduction"] = float(failure_reduction(ff.score[sel], g[sel], ff.budget))
-                if want_iv[i]:  # an interval sorts the value's scores (no argsort)
-                    lo, hi = reduction_interval(ff.score[sel], g[sel], ff.seg.code[sel],
-                                                [ff.budget], n_boot=n_boot)
+                if (attr, j) not in rankings:
+                    g_sel = g[sel]
+                    g_sel.flags.writeable = False  # its positives are kept for the next budget
+                    rankings[(attr, j)] = (Ranking(ff.score[sel]), g_sel)
+                mine, g_sel = rankings[(attr, j)]
+                t.at[i, "reduction"] = float(mine.reduction(g_sel, ff.budget))
+                if want_iv[i]:
+                    vb = _resamples(enc, (attr, j), ff.seg.code[sel], n_boot)
+                    lo, hi = reduction_interval(mine, g_sel, vb, [ff.budget])
                     t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
             if want_iv[i] and t.at[i, "onsets"] > 0:
                 # onset_recall_interval of the value's onsets, on the shared resamples
-                mine = enc.codes[t.at[i, "attribute"]][onset_rows] == int(t.at[i, "_j"])
+                mine_on = enc.codes[attr][onset_rows] == j
                 t.at[i, "recall_lo"], t.at[i, "recall_hi"] = boot.interval(
-                    boot.ratio_samples(hits[mine], boot.codes[onset_rows[mine]]),
-                    hits[mine].mean())
+                    boot.ratio_samples(hits[mine_on], boot.codes[onset_rows[mine_on]]),
+                    hits[mine_on].mean())
     t = t[list(CAUSE_COLUMNS)]
     t.attrs.update(base_rate=base, n_frames=ff.n, n_failing=int(g.sum()), budget=ff.budget,
                    column=ff.column)

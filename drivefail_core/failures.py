@@ -117,6 +117,16 @@ class FailureFrames:
                 self._drive = col.astype(str).to_numpy()
         return self._drive
 
+    def drive_of(self, rows) -> np.ndarray:
+        """The drive id of ``rows``, as text (a gather of those rows only)."""
+        if self._drive is not None:
+            return self._drive[rows]
+        col = self.frames["drive_id"]
+        if isinstance(col.dtype, pd.CategoricalDtype):
+            names = np.asarray(col.cat.categories.astype(str), dtype=object)
+            return names[col.cat.codes.to_numpy()[rows]]
+        return col.iloc[rows].astype(str).to_numpy()
+
     @classmethod
     def of_run(cls, run, threshold, budget: float = ALARM_BUDGET) -> "FailureFrames":
         """For an opened run (``open_run``): its frames, the head for ``threshold``."""

@@ -48,16 +48,28 @@ def episode_key(drive_id: str, frame: int) -> str:
     return f"{drive_id}@{int(frame)}"
 
 
+def episode_keys(drive_ids, frames) -> np.ndarray:
+    """:func:`episode_key` of many episodes at once (Arrow's string kernels, no Python loop)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    if not len(drive_ids):
+        return np.zeros(0, dtype=object)
+    d = pa.array(np.asarray(drive_ids, dtype=object), type=pa.string())
+    fr = pc.cast(pa.array(np.asarray(frames, dtype=np.int64)), pa.string())
+    return pc.binary_join_element_wise(d, fr, "@").to_numpy(zero_copy_only=False).astype(object)
+
+
 def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
     """Per failure episode of ``ff``: (warned, lead_s) — an alarm on one of the ``lead_frames``
     frames before its first frame (same drive), and the time from the earliest such alarm to
     the start (NaN: missed)."""
     start, n = ff.start, ff.n
-    idx = np.arange(n)
-    # the first alarm at or after each row (n: none)
-    nxt = np.minimum.accumulate(np.where(ff.alarms, idx, n)[::-1])[::-1] if n else idx
     lo = np.maximum(start - int(lead_frames), ff.seg.start[start]) if len(start) else start
-    first = nxt[lo] if len(start) else lo
+    # the first alarm at or after each window's start (n: none): a binary search in the alarms
+    alarm_rows = np.flatnonzero(ff.alarms)
+    j = np.searchsorted(alarm_rows, lo, side="left")
+    first = np.append(alarm_rows, n)[j]
     warned = first < start
     return warned, np.where(warned, (start - first) / FPS, np.nan)
 
@@ -87,17 +99,17 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
     ``(attribute, value, lift)`` of :func:`~.causes.likely_cause` at its start."""
     f = ff.frames
     start, stop = ff.start, ff.stop
-    n = ff.n
-    idx = np.arange(n)
     warned, lead_s = episode_warnings(ff, lead_frames)
-    frame = f["frame"].to_numpy() if "frame" in f.columns else idx - ff.seg.start
-    t = f["t"].to_numpy(np.float64) if "t" in f.columns else idx / FPS
+    # everything below reads the episodes' rows only, never a pass over all frames
+    frame = (f["frame"].to_numpy()[start] if "frame" in f.columns else start - ff.seg.start[start])
+    t = f["t"].to_numpy(np.float64)[start] if "t" in f.columns else start / FPS
     worst_a = worst_s = np.zeros(0)
-    if len(start):  # reduceat runs to the next start: only failing rows count (the episode's)
-        ea = np.where(ff.g, ff.steer_err_deg, -np.inf)
-        es = np.where(ff.g, ff.speed_err_kmh, -np.inf)
-        worst_a, worst_s = np.maximum.reduceat(ea, start), np.maximum.reduceat(es, start)
-    drive = ff.drive[start]
+    if len(start):  # the failing rows are the episodes' rows, back to back, in order
+        failing = np.flatnonzero(ff.g)
+        at = np.concatenate(([0], np.cumsum(stop - start)[:-1]))
+        worst_a = np.maximum.reduceat(ff.steer_err_deg[failing], at)
+        worst_s = np.maximum.reduceat(ff.speed_err_kmh[failing], at)
+    drive = ff.drive_of(start)
     cond_text = [""] * len(start)
     if conditions is not None:
         encoded = isinstance(conditions, EncodedConditions)
@@ -123,11 +135,16 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
         cell = np.append(np.asarray(cells.ids, dtype=object), "")[cells.codes[start]]
     else:
         cell = [""] * len(start)
-    cause = ["" if not a else f"{a} = {v}" for a, v, _ in causes] if causes else [""] * len(start)
+    if causes:  # likely_cause repeats one tuple per (attribute, value): a text per tuple
+        text = {c: "" if not c[0] else f"{c[0]} = {c[1]}" for c in set(causes)}
+        cause = [text[c] for c in causes]
+    else:
+        cause = [""] * len(start)
+    frame = np.asarray(frame).astype(np.int64)
     table = pd.DataFrame({
-        "key": [episode_key(d, fr) for d, fr in zip(drive, frame[start])],
-        "drive_id": drive, "row": start, "frame": frame[start].astype(np.int64),
-        "start_s": t[start], "duration_s": (stop - start) / FPS, "frames": stop - start,
+        "key": episode_keys(drive, frame),
+        "drive_id": drive, "row": start, "frame": frame,
+        "start_s": t, "duration_s": (stop - start) / FPS, "frames": stop - start,
         "worst_steer_err_deg": worst_a, "worst_speed_err_kmh": worst_s, "warned": warned,
         "lead_s": lead_s, "conditions": cond_text, "cell": cell, "cause": cause,
     }, columns=list(EPISODE_COLUMNS))

@@ -123,6 +123,22 @@ def test_hotspots_brute_force(frames, ff, use_h3):
     assert len(poly) >= 4 and all(np.isfinite(p).all() for p in poly)
 
 
+def test_tables_at_another_budget_equal_a_fresh_computation(frames):
+    """What the app keeps per threshold (FailureFrames.at_budget, the cause table's threshold
+    part, the values' rankings and drive resamples) gives the numbers of a fresh computation."""
+    from drivefail_core.causes import EncodedConditions
+
+    enc = EncodedConditions(condition_columns(frames))
+    base = FailureFrames(frames, TH, head_column(synthetic_heads(), TH), 0.1)
+    cause_table(base, enc, n_boot=30)  # fills the caches at 10 %
+    for b in (0.4, 0.1, 0.25):
+        kept = base.at_budget(b)
+        fresh = FailureFrames(frames, TH, base.column, b)
+        assert np.array_equal(kept.alarms, fresh.alarms) and np.array_equal(kept.lead, fresh.lead)
+        pd.testing.assert_frame_equal(cause_table(kept, enc, n_boot=30),
+                                      cause_table(fresh, condition_columns(frames), n_boot=30))
+
+
 def test_causes_brute_force(frames, ff):
     cond = condition_columns(frames)
     assert {"scene_weather", "speed_band", "steer_band", "gps_curvature", "drive"} <= set(cond)
