@@ -175,6 +175,67 @@ class ClusterResamples:
         return out
 
 
+def _exact_edges(asc: np.ndarray) -> np.ndarray | None:
+    """A bin per tie group (ranks from the top where each starts, and n) when there are at most
+    ``EXACT_BINS`` of them; None otherwise."""
+    n = len(asc)
+    new = asc[1:] != asc[:-1]
+    if n and np.count_nonzero(new) + 1 > EXACT_BINS:
+        return None
+    distinct = asc[np.concatenate(([True], new))] if n else asc
+    return np.append(n - np.searchsorted(asc, distinct[::-1], side="right"), n)
+
+
+def _coarse_edges(asc: np.ndarray) -> np.ndarray:
+    """``COARSE_BINS`` quantile edges (ranks from the top, at tie-group starts), with 0 and n."""
+    n = len(asc)
+    value = asc[n - 1 - np.linspace(0, n - 1, COARSE_BINS + 1).astype(np.int64)]
+    return np.unique(np.concatenate(([0, n], n - np.searchsorted(asc, value, side="right"))))
+
+
+def _bins_of(asc: np.ndarray, edges: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The bin (from the top) of scores ``s``. Every edge starts a tie group, so a frame's bin
+    follows from its score alone: bin k holds the scores ≤ top[k], the highest score in it, and
+    > top[k + 1] — a binary search among the bins' tops per frame, no argsort of the scores."""
+    n = len(asc)
+    top = asc[n - 1 - edges[1:-1]] if n else asc      # bins 1 … g−1, descending
+    return (len(top) - np.searchsorted(top[::-1], s, side="left")).astype(np.int64)
+
+
+class ScoreCells:
+    """A score's frames in coarse cells per cluster, made once, for the :class:`RankBins` of
+    any budget: the bins a budget adds split a few cells, and only those cells' frames are
+    binned again (a cause's interval at every budget move: a tenth of its frames, not all).
+    With few distinct scores the cells are the exact bins themselves."""
+
+    def __init__(self, resamples: ClusterResamples, ranking: Ranking):
+        asc, s = ranking.sorted, ranking.scores
+        exact = _exact_edges(asc)
+        self.exact = exact is not None
+        self.edges = exact if self.exact else _coarse_edges(asc)
+        n_cells = len(self.edges) - 1
+        self.cell = _bins_of(asc, self.edges, s)
+        self.counts = np.bincount(resamples.codes * n_cells + self.cell,
+                                  minlength=resamples.n_clusters * n_cells
+                                  ).reshape(resamples.n_clusters, n_cells)
+        self._order = np.argsort(self.cell, kind="stable")   # frames grouped by cell
+        self._start = np.searchsorted(self.cell[self._order], np.arange(n_cells + 1))
+
+    def rows_in(self, cells: np.ndarray) -> np.ndarray:
+        """The frames of ``cells``."""
+        if not len(cells):
+            return np.zeros(0, dtype=np.int64)
+        return np.concatenate([self._order[self._start[c]:self._start[c + 1]] for c in cells])
+
+
+def score_cells(resamples: ClusterResamples, ranking: Ranking) -> ScoreCells:
+    """The :class:`ScoreCells` of ``ranking`` for ``resamples``, kept on the ranking."""
+    kept = ranking.__dict__.get("_cells")
+    if kept is None or kept[0] is not resamples:
+        kept = ranking.__dict__["_cells"] = (resamples, ScoreCells(resamples, ranking))
+    return kept[1]
+
+
 class RankBins:
     """A score's frames in rank bins per cluster, and where every resample's budget cut falls.
 
@@ -186,7 +247,7 @@ class RankBins:
     one bin that holds the cut.
     """
 
-    def __init__(self, resamples: ClusterResamples, scores, budgets):
+    def __init__(self, resamples: ClusterResamples, scores, budgets, cells: "ScoreCells | None" = None):
         ranking = scores if isinstance(scores, Ranking) else Ranking(scores)
         s = ranking.scores
         n = len(s)
@@ -195,15 +256,12 @@ class RankBins:
         self.resamples = resamples
         self.budgets, _ = _budgets(budgets)
         asc = ranking.sorted
-        new = asc[1:] != asc[:-1]
-        # bins are read from the top; an edge e is a rank (frames above it), always at the start
-        # of a tie group: the frames scored above value x are n − #(≤ x)
-        if n == 0 or np.count_nonzero(new) + 1 <= EXACT_BINS:
-            distinct = asc[np.concatenate(([True], new))] if n else asc
-            edges = np.append(n - np.searchsorted(asc, distinct[::-1], side="right"), n)
+        self._asc, self._scores, self._cells = asc, s, cells
+        exact = _exact_edges(asc) if cells is None else (cells.edges if cells.exact else None)
+        if exact is not None:
+            edges = exact
         else:
-            pos = [np.linspace(0, n - 1, COARSE_BINS + 1)]
-            cuts = []
+            pos, cuts = [], []
             for b in self.budgets:
                 pos.append(np.clip(np.linspace((b - FINE_HALF_WIDTH) * n, (b + FINE_HALF_WIDTH) * n,
                                                FINE_BINS + 1), 0, n - 1))
@@ -212,18 +270,29 @@ class RankBins:
             cut_value = asc[n - 1 - np.array(cuts, dtype=np.int64)]
             # never split a tie group; each budget's cut group is a bin of its own (exact estimate)
             edges = np.unique(np.concatenate((
-                [0, n], n - np.searchsorted(asc, value, side="right"),
+                _coarse_edges(asc), n - np.searchsorted(asc, value, side="right"),
                 n - np.searchsorted(asc, cut_value, side="right"),
                 n - np.searchsorted(asc, cut_value, side="left"))))
         self.edges = edges  # ranks from the top where the bins start (and n)
         self.n_bins = g_bins = len(edges) - 1
-        # every edge starts a tie group, so a frame's bin follows from its score alone: bin k
-        # (from the top) holds the scores ≤ top[k], the highest score in it, and > top[k + 1] —
-        # a binary search among the bins' tops per frame, no argsort of the scores
-        top = asc[n - 1 - edges[1:-1]] if n else asc      # bins 1 … g−1, descending
-        self.bin = (len(top) - np.searchsorted(top[::-1], s, side="left")).astype(np.int64)
-        self._key = resamples.codes * g_bins + self.bin
-        counts = np.bincount(self._key, minlength=resamples.n_clusters * g_bins)
+        n_c = resamples.n_clusters
+        if cells is None:
+            self.bin = _bins_of(asc, edges, s)
+            counts = np.bincount(resamples.codes * g_bins + self.bin, minlength=n_c * g_bins)
+        elif exact is not None:  # the cells are these bins
+            self.bin, counts = cells.cell, cells.counts.ravel()
+        else:
+            # a coarse cell holds one bin unless a budget's fine edges split it: its frames'
+            # counts move as they are; only the split cells' frames are binned again
+            ce = cells.edges
+            first = np.searchsorted(edges, ce[:-1])
+            self._lut, self._split = first, np.searchsorted(edges, ce[1:]) - first > 1
+            c = np.zeros((n_c, g_bins), dtype=np.int64)
+            c[:, first[~self._split]] = cells.counts[:, ~self._split]
+            rows = cells.rows_in(np.flatnonzero(self._split))
+            c += np.bincount(resamples.codes[rows] * g_bins + _bins_of(asc, edges, s[rows]),
+                             minlength=n_c * g_bins).reshape(n_c, g_bins)
+            counts = c.ravel()
         cum_n = self._cumulative(counts)
         wn = resamples.weights @ cum_n  # (resamples, bins + 1): frames above each edge
         k = self.budgets[None, :] * wn[:, -1:]  # (resamples, budgets)
@@ -233,6 +302,17 @@ class RankBins:
         c_hi = np.take_along_axis(wn, self.j + 1, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             self.frac = np.where(c_hi > c_lo, (k - c_lo) / (c_hi - c_lo), 0.0)
+
+    def bin_of(self, rows) -> np.ndarray:
+        """The bin (from the top) of the frames ``rows``."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if "bin" in self.__dict__:
+            return self.bin[rows]
+        cell = self._cells.cell[rows]
+        out = self._lut[cell]
+        again = self._split[cell]
+        out[again] = _bins_of(self._asc, self.edges, self._scores[rows[again]])
+        return out
 
     def _cumulative(self, counts: np.ndarray) -> np.ndarray:
         c = counts.reshape(self.resamples.n_clusters, self.n_bins).astype(np.float64)
@@ -245,7 +325,8 @@ class RankBins:
         top b·N_r frames (NaN where a resample has no positive)."""
         rows = np.asarray(rows, dtype=np.int64)
         r = self.resamples
-        cum_f = self._cumulative(np.bincount(self._key[rows], minlength=r.n_clusters * self.n_bins))
+        key = r.codes[rows] * self.n_bins + self.bin_of(rows)
+        cum_f = self._cumulative(np.bincount(key, minlength=r.n_clusters * self.n_bins))
         w = r.weights
         f_r = w @ cum_f[:, -1]
         lo = np.einsum("rc,crb->rb", w, cum_f[:, self.j])
@@ -330,7 +411,9 @@ def reduction_interval(scores, flags, clusters, budgets, n_boot: int = N_BOOT, s
     g = _flags(flags)
     boot = clusters if isinstance(clusters, ClusterResamples) else ClusterResamples(
         clusters, n_boot, seed, level)
-    bins = RankBins(boot, ranking, budgets)
+    # kept resamples (a caller asking again at other budgets): keep the score's cells too
+    cells = score_cells(boot, ranking) if clusters is boot else None
+    bins = RankBins(boot, ranking, budgets, cells)
     return boot.interval(bins.reduction_samples(np.flatnonzero(g)), ranking.reduction(g, budgets))
 
 

@@ -212,13 +212,15 @@ def _pick(spec, table: pd.DataFrame) -> np.ndarray:
     return table["attribute"].isin(list(spec)).to_numpy()
 
 
-def _resamples(enc: EncodedConditions, key, clusters: np.ndarray, n_boot: int) -> ClusterResamples:
-    """Drive resamples of a set of frames, kept on ``enc`` (the run's): they do not depend on
-    the threshold or the budget."""
+def _resamples(enc: EncodedConditions, key, seg_code: np.ndarray, rows, n_boot: int
+               ) -> ClusterResamples:
+    """Drive resamples of the frames ``rows`` (None: all), kept on ``enc`` (the run's) for
+    these drive codes: they depend on neither the threshold nor the budget."""
     cache = enc.__dict__.setdefault("_resamples", {})
     hit = cache.get((key, n_boot))
-    if hit is None or not np.array_equal(hit[0], clusters):
-        hit = cache[(key, n_boot)] = (clusters, ClusterResamples(clusters, n_boot))
+    if hit is None or hit[0] is not seg_code:
+        clusters = seg_code if rows is None else seg_code[rows]
+        hit = cache[(key, n_boot)] = (seg_code, ClusterResamples(clusters, n_boot))
     return hit[1]
 
 
@@ -288,7 +290,7 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
         want_iv = _pick(intervals, t)
         boot = hits = None
         if want_iv.any() and len(onset_rows):  # one set of drive resamples for every recall
-            boot = _resamples(enc, "all", ff.seg.code, n_boot)
+            boot = _resamples(enc, "all", ff.seg.code, None, n_boot)
             hits = warned.astype(np.float64)
         rankings = ff.per_threshold.setdefault("cause_rankings", {})  # the value's scores, sorted
         for i in np.flatnonzero(want_red | want_iv):
@@ -302,7 +304,7 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
                 mine, g_sel = rankings[(attr, j)]
                 t.at[i, "reduction"] = float(mine.reduction(g_sel, ff.budget))
                 if want_iv[i]:
-                    vb = _resamples(enc, (attr, j), ff.seg.code[sel], n_boot)
+                    vb = _resamples(enc, (attr, j), ff.seg.code, sel, n_boot)
                     lo, hi = reduction_interval(mine, g_sel, vb, [ff.budget])
                     t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
             if want_iv[i] and t.at[i, "onsets"] > 0:

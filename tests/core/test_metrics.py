@@ -414,12 +414,23 @@ def test_rank_bins_follow_the_scores_as_an_argsort_would(n, distinct, seed):
     """A frame's bin from a binary search among the bins' top scores equals its bin by rank
     (the argsort it replaced): few distinct scores (a bin per tie group) and many (coarse and
     fine bins around each budget's cut)."""
-    from drivefail_core.bootstrap import ClusterResamples, RankBins
+    from drivefail_core.bootstrap import ClusterResamples, RankBins, score_cells
 
     rng = np.random.default_rng(seed)
     s = rng.integers(0, distinct, n).astype(np.float64) / distinct
-    bins = RankBins(ClusterResamples(np.arange(n) // 7, n_boot=5), s, [0.1, 0.25])
-    binned = np.repeat(np.arange(bins.n_bins), np.diff(bins.edges))
-    by_rank = np.empty(n, dtype=np.int64)
-    by_rank[np.argsort(s, kind="stable")] = binned[::-1]
-    np.testing.assert_array_equal(bins.bin, by_rank)
+    boot = ClusterResamples(np.arange(n) // 7, n_boot=5)
+    ranking = Ranking(s)
+    positives = np.flatnonzero(rng.random(n) < 0.3)
+    for budgets in ([0.1, 0.25], [0.4], [0.0, 0.97]):
+        bins = RankBins(boot, ranking, budgets)
+        binned = np.repeat(np.arange(bins.n_bins), np.diff(bins.edges))
+        by_rank = np.empty(n, dtype=np.int64)
+        by_rank[np.argsort(s, kind="stable")] = binned[::-1]
+        np.testing.assert_array_equal(bins.bin, by_rank)
+        # the same bins from the score's cells kept across budgets (only split cells re-binned)
+        kept = RankBins(boot, ranking, budgets, score_cells(boot, ranking))
+        np.testing.assert_array_equal(kept.bin_of(np.arange(n)), by_rank)
+        np.testing.assert_array_equal(kept.j, bins.j)
+        np.testing.assert_array_equal(kept.frac, bins.frac)
+        np.testing.assert_array_equal(kept.reduction_samples(positives),
+                                      bins.reduction_samples(positives))
