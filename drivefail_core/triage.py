@@ -15,6 +15,7 @@ import contextlib
 import datetime as _dt
 import hashlib
 import json
+import math
 import os
 from pathlib import Path
 
@@ -87,6 +88,22 @@ def with_warnings(table: pd.DataFrame, ff: FailureFrames) -> pd.DataFrame:
     return out
 
 
+def _combinations(codes: list[np.ndarray], sizes: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct combinations of per-row codes (attributes × rows) and each row's index into
+    them: ``np.unique(np.stack(codes), axis=1, return_inverse=True)``, by one integer key per
+    row (a sort of integers, not of columns) when the combinations fit in one."""
+    stacked = np.stack(codes).astype(np.int64)
+    radix = [max(int(n), 1) + 1 for n in sizes]  # + 1: a missing value's code −1
+    if math.prod(radix) >= 2**62:
+        combos, inverse = np.unique(stacked, axis=1, return_inverse=True)
+        return combos, inverse.reshape(-1)
+    key = np.zeros(stacked.shape[1], dtype=np.int64)
+    for row, r in zip(stacked, radix):
+        key = key * r + (row + 1)
+    uniq, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    return stacked[:, first], inverse.reshape(-1)
+
+
 def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cells=None,
                   causes: list | None = None, lead_frames: int = HORIZON) -> pd.DataFrame:
     """One row per failure episode (columns :data:`EPISODE_COLUMNS`), in drive and time order.
@@ -126,7 +143,7 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
                     c, v = pd.factorize(conditions[a].to_numpy(dtype=object)[start])
                     values.append(np.asarray(v, dtype=object))
                     codes.append(c)
-            combos, inverse = np.unique(np.stack(codes), axis=1, return_inverse=True)
+            combos, inverse = _combinations(codes, [len(v) for v in values])
             texts = [", ".join(f"{a.removeprefix('scene_')} {v[j]}" for a, v, j in
                                zip(attrs, values, combo) if str(v[j]) not in ("", "none", "nan"))
                      for combo in combos.T]

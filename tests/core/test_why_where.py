@@ -281,3 +281,14 @@ def test_a_rewrite_of_the_run_keeps_its_notes(tmp_path, monkeypatch):
     notes = read_notes(open_run("r", data_root=tmp_path).path)
     assert sorted(notes[key]["tags"]) == ["during", "kerb"] and notes[key]["note"] == "parked van"
     assert not (path / "embeddings.npy").exists()
+
+
+def test_combinations_match_unique_over_columns():
+    from drivefail_core.triage import _combinations
+
+    rng = np.random.default_rng(5)
+    codes = [rng.integers(-1, n, 500) for n in (3, 1, 7, 2)]
+    want, want_inv = np.unique(np.stack(codes), axis=1, return_inverse=True)
+    got, got_inv = _combinations(codes, [3, 1, 7, 2])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_inv, want_inv.reshape(-1))
