@@ -218,7 +218,8 @@ class ScoreCells:
         self.counts = np.bincount(resamples.codes * n_cells + self.cell,
                                   minlength=resamples.n_clusters * n_cells
                                   ).reshape(resamples.n_clusters, n_cells)
-        self._order = np.argsort(self.cell, kind="stable")   # frames grouped by cell
+        small = np.uint8 if n_cells <= 2**8 else np.uint16 if n_cells <= 2**16 else np.int64
+        self._order = np.argsort(self.cell.astype(small), kind="stable")  # a radix sort: by cell
         self._start = np.searchsorted(self.cell[self._order], np.arange(n_cells + 1))
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
