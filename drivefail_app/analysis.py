@@ -16,6 +16,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from functools import cache, cached_property
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -159,6 +160,7 @@ class RunAnalysis:
                  *, source: str = "frames.parquet", columns=None, load=None):
         self.columns = list(frames.columns) if columns is None else list(columns)
         self._load = load
+        self.run_path, self.frames_stamp = None, ""  # set by from_run
         missing = [c for c in REQUIRED if c not in frames.columns]
         if missing:
             raise BadDataError(f"{source}: missing column(s) {', '.join(missing)}; "
@@ -215,17 +217,23 @@ class RunAnalysis:
         self._history = None
 
     @classmethod
-    def from_run(cls, run) -> "RunAnalysis":
+    def from_run(cls, run, *, keep_derived: bool = True) -> "RunAnalysis":
         """The analysis of an opened run (``drivefail_core.runs.Run``), reading only the
         :data:`EAGER` columns now (``drive_id`` dictionary-encoded: no string per frame) and any
-        other column when a view first needs it — a 10M-frame run opens in a few GB."""
+        other column when a view first needs it — a 10M-frame run opens in a few GB.
+        ``keep_derived``: derived per-run data (the road cells) may be kept in the run folder
+        for the next session (off in a shared deployment, which writes nothing)."""
         eager = [c for c in EAGER if c in run.columns]
         frames = _to_frame(run.read_columns(eager, dictionary=True))
 
         def load(column: str, drive_ids=None) -> np.ndarray:
             return run.read_columns([column], drive_ids).column(0).to_numpy()
-        return cls(frames, run.hazard_heads, source=str(run.frames_path), columns=run.columns,
-                   load=load)
+        ana = cls(frames, run.hazard_heads, source=str(run.frames_path), columns=run.columns,
+                  load=load)
+        if keep_derived:  # where per-run derived data is kept (road cells), and of which frames
+            stat = Path(run.frames_path).stat()
+            ana.run_path, ana.frames_stamp = Path(run.path), f"{stat.st_ino}:{stat.st_mtime_ns}"
+        return ana
 
     def column(self, name: str) -> np.ndarray:
         """Column ``name`` in this analysis' row order: from ``frames`` when loaded, else read

@@ -20,7 +20,7 @@ from drivefail_core.causes import EncodedConditions, cause_table, condition_colu
 from drivefail_core.constants import HORIZON, Threshold
 from drivefail_core.events import Segments, budget_threshold
 from drivefail_core.failures import FailureFrames
-from drivefail_core.hotspots import road_cells, hotspot_table
+from drivefail_core.hotspots import hotspot_table, road_cells, stored_road_cells
 from drivefail_core.triage import episode_table, with_warnings
 
 from .memo import Memo
@@ -90,7 +90,8 @@ class WhyWhere:
         ana = self.ana
         lat = ana.frames["lat"] if ana.has_gps else np.full(ana.n, np.nan)
         lon = ana.frames["lon"] if ana.has_gps else np.full(ana.n, np.nan)
-        return self._once("cells", lambda: road_cells(lat, lon))
+        return self._once("cells", lambda: road_cells(lat, lon) if ana.run_path is None else
+                          stored_road_cells(ana.run_path, lat, lon, ana.frames_stamp))
 
     @property
     def conditions(self) -> pd.DataFrame:

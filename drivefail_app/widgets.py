@@ -71,7 +71,8 @@ def load_run(root: str, run_id: str, stamp: float):
     if run_folder(root, run_id) is None:
         raise NotFoundError(f"run {run_id!r}: not a run folder under {Path(root) / 'runs'}")
     run = open_run(run_id, data_root=root)
-    ana = RunAnalysis.from_run(run)  # only the columns a view needs, when it needs them
+    # only the columns a view needs, when it needs them; a shared deployment writes nothing
+    ana = RunAnalysis.from_run(run, keep_derived=not shared())
     # sorts and map grids for the first clicks, without holding up this page
     threading.Thread(target=ana.warm, name=f"warm-{run_id}", daemon=True).start()
     return run, ana

@@ -12,17 +12,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .atomic import write_with
 from .constants import HORIZON, HOTSPOT_GRID_M, HOTSPOT_H3_RES
 from .failures import FailureFrames
 from .rates import lift, wilson_interval
 
-__all__ = ["CellIndex", "road_cells", "hotspot_table", "HOTSPOT_COLUMNS"]
+__all__ = ["CellIndex", "road_cells", "stored_road_cells", "hotspot_table", "HOTSPOT_COLUMNS"]
 
 EARTH_M_PER_DEG = 111_320.0
+CELLS_FILE = "cache/road_cells.npz"  # in the run folder: a rewrite of the run drops it
 ROUND_DEG = 1e-5     # coordinates are rounded to ~1 m before the H3 lookup (one per place)
 
 
@@ -96,6 +99,39 @@ def road_cells(lat, lon, *, resolution: int = HOTSPOT_H3_RES, grid_m: float = HO
     c_lat = lat0 + (pairs[:, 1] + 0.5) * grid_m / EARTH_M_PER_DEG
     c_lon = lon0 + (pairs[:, 0] + 0.5) * grid_m / k
     return CellIndex(codes, ids, "grid", c_lat, c_lon, grid_m, (lat0, lon0))
+
+
+def stored_road_cells(run_path, lat, lon, stamp: str, **kw) -> CellIndex:
+    """:func:`road_cells`, kept in the run folder (:data:`CELLS_FILE`) for the next session:
+    a fleet run's cells take seconds to find (one H3 lookup per place), once. ``stamp`` says
+    which frames they are of (their count and files; the caller's row order); a file of other
+    frames, settings or an unreadable one is made again. A read-only run folder is not written."""
+    lat = np.asarray(lat, dtype=np.float64)
+    lon = np.asarray(lon, dtype=np.float64)
+    use_h3 = kw.get("use_h3")
+    kind = "h3" if (_h3() is not None and use_h3 is not False) else "grid"
+    key = (f"{stamp}|n={len(lat)}|{kind}|res={kw.get('resolution', HOTSPOT_H3_RES)}"
+           f"|grid={kw.get('grid_m', HOTSPOT_GRID_M)}")
+    path = Path(run_path) / CELLS_FILE
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) == key and len(z["codes"]) == len(lat):
+                return CellIndex(z["codes"].astype(np.int64), z["ids"].tolist(), kind,
+                                 z["lat"], z["lon"], float(z["grid_m"]), tuple(z["origin"]))
+    except (OSError, KeyError, ValueError):
+        pass  # none yet, or not readable: make them
+    cells = road_cells(lat, lon, **kw)
+
+    def save(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, key=np.array(key), codes=cells.codes.astype(np.int32),
+                     ids=np.array(cells.ids, dtype=str), lat=cells.lat, lon=cells.lon,
+                     grid_m=np.array(cells.grid_m), origin=np.array(cells.origin))
+    try:
+        write_with(path, save)
+    except OSError:
+        pass  # a read-only run (a shared deployment): made per process instead
+    return cells
 
 
 HOTSPOT_COLUMNS = (

@@ -292,3 +292,28 @@ def test_combinations_match_unique_over_columns():
     got, got_inv = _combinations(codes, [3, 1, 7, 2])
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got_inv, want_inv.reshape(-1))
+
+
+def test_stored_road_cells_are_kept_for_the_same_frames_only(frames, tmp_path):
+    from drivefail_core.hotspots import CELLS_FILE, stored_road_cells
+
+    fresh = road_cells(frames.lat, frames.lon)
+    first = stored_road_cells(tmp_path, frames.lat, frames.lon, "a")
+    assert (tmp_path / CELLS_FILE).exists()
+    again = stored_road_cells(tmp_path, frames.lat, frames.lon, "a")
+    for c in (first, again):
+        np.testing.assert_array_equal(c.codes, fresh.codes)
+        assert c.ids == fresh.ids and c.kind == fresh.kind and c.origin == fresh.origin
+        np.testing.assert_array_equal(c.lat, fresh.lat)
+    # other frames (a stamp or a count that differs): made again, never the kept ones
+    half = stored_road_cells(tmp_path, frames.lat[:100], frames.lon[:100], "a")
+    np.testing.assert_array_equal(half.codes, road_cells(frames.lat[:100], frames.lon[:100]).codes)
+    moved = frames.lat + 0.01
+    np.testing.assert_array_equal(stored_road_cells(tmp_path, moved, frames.lon, "b").codes,
+                                  road_cells(moved, frames.lon).codes)
+    grid = stored_road_cells(tmp_path, frames.lat, frames.lon, "b", use_h3=False)
+    assert grid.kind == "grid" and grid.origin == road_cells(frames.lat, frames.lon,
+                                                            use_h3=False).origin
+    (tmp_path / CELLS_FILE).write_bytes(b"not a zip")  # damaged: made again
+    np.testing.assert_array_equal(stored_road_cells(tmp_path, frames.lat, frames.lon, "a").codes,
+                                  fresh.codes)
