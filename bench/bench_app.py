@@ -233,6 +233,10 @@ def why_where(ana, thresholds, repeats: int) -> None:
     from drivefail_app import why
     from drivefail_core.triage import read_notes
 
+    from drivefail_core.hotspots import CELLS_FILE, stored_road_cells
+
+    if ana.run_path is not None:  # the first session on this run: the cells are made
+        (ana.run_path / CELLS_FILE).unlink(missing_ok=True)
     ww = why.of(ana)
     t0 = time.perf_counter()
     ww.cells
@@ -241,6 +245,11 @@ def why_where(ana, thresholds, repeats: int) -> None:
     ww.conditions
     t_cond = time.perf_counter() - t0
     print(f"\nwhy and where, per run once: road cells {ms(t_cells)}; condition labels {ms(t_cond)}")
+    if ana.run_path is not None:
+        t0 = time.perf_counter()
+        stored_road_cells(ana.run_path, ana.frames["lat"], ana.frames["lon"], ana.frames_stamp)
+        print(f"  road cells in a later session (kept in the run folder): "
+              f"{ms(time.perf_counter() - t0)}")
     budgets = iter(np.tile(np.linspace(0.05, 0.95, 91), 1000))
     # a threshold move goes to a threshold never seen before (its failures, onsets, episodes
     # made anew); a budget move stays at [7°, 3 km/h], seen before (only the alarms change)
