@@ -123,7 +123,8 @@ def test_maps_work_offline(server, page):
     page.on("request", lambda r: remote.append(r.url) if "127.0.0.1" not in r.url
             and not r.url.startswith(("data:", "blob:")) else None)
     visit(page, f"{url}/failure_map", settle_ms=1500)
-    assert page.query_selector_all("[data-testid='stDeckGlJsonChart'] canvas")
+    # drawn once its chunk has loaded: seconds on a busy machine, so wait for it, then count
+    page.wait_for_selector("[data-testid='stDeckGlJsonChart'] canvas", timeout=30_000)
     visit(page, f"{url}/failure_map?engine=folium", settle_ms=3000)
     frame = next(f for f in page.frames if "streamlit_folium" in f.url)
     frame.wait_for_selector(".leaflet-container path, .leaflet-container canvas", timeout=30_000)
