@@ -214,12 +214,14 @@ class ScoreCells:
         self.exact = exact is not None
         self.edges = exact if self.exact else _coarse_edges(asc)
         n_cells = len(self.edges) - 1
-        self.cell = _bins_of(asc, self.edges, s)
-        self.counts = np.bincount(resamples.codes * n_cells + self.cell,
+        cell = _bins_of(asc, self.edges, s)
+        self.counts = np.bincount(resamples.codes * n_cells + cell,
                                   minlength=resamples.n_clusters * n_cells
                                   ).reshape(resamples.n_clusters, n_cells)
-        small = np.uint8 if n_cells <= 2**8 else np.uint16 if n_cells <= 2**16 else np.int64
-        self._order = np.argsort(self.cell.astype(small), kind="stable")  # a radix sort: by cell
+        # kept per score and threshold: small integers (1–2 bytes a frame, not 8)
+        self.cell = cell.astype(np.uint8 if n_cells <= 2**8 else np.uint16)  # ≤ EXACT_BINS cells
+        order = np.argsort(self.cell, kind="stable")  # a radix sort: frames grouped by cell
+        self._order = order.astype(np.int32) if len(s) < 2**31 else order
         self._start = np.searchsorted(self.cell[self._order], np.arange(n_cells + 1))
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
