@@ -181,9 +181,11 @@ class Ranking:
         return self._at_rank(np.array([int(i)]))[0]
 
     def _at_rank(self, idx: np.ndarray) -> np.ndarray:
-        """``sorted[idx]`` without sorting when it is not there yet: a partition per index."""
-        if "sorted" in self.__dict__ or len(idx) > FEW_BUDGETS:
-            return self.sorted[idx]
+        """``sorted[idx]`` without sorting when it is not there yet: a partition per index —
+        once; asked again (a slider moving), the scores are sorted for every later point."""
+        self._points = getattr(self, "_points", 0) + 1
+        if "sorted" in self.__dict__ or len(idx) > FEW_BUDGETS or self._points > 1:
+            return self.prepare().sorted[idx]
         return np.array([np.partition(self.scores, int(i))[int(i)] for i in idx],
                         dtype=self.scores.dtype)
 

@@ -405,8 +405,10 @@ def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
     np.testing.assert_allclose(Ranking(scores).reduction(g, curve[[5, 30]]), full[[5, 30]],
                                rtol=0, atol=1e-15)
     fresh = Ranking(scores)
-    assert [fresh.value_at(i) for i in (0, 17, 4999)] == list(np.sort(scores)[[0, 17, 4999]])
-    assert "sorted" not in fresh.__dict__  # no sort was needed
+    assert fresh.value_at(17) == np.sort(scores)[17]
+    assert "sorted" not in fresh.__dict__  # one point: a partition, no sort
+    assert [fresh.value_at(i) for i in (0, 4999)] == list(np.sort(scores)[[0, 4999]])
+    assert "sorted" in fresh.__dict__  # asked again (a slider): sorted once for every later point
 
 
 @given(st.integers(1, 3000), st.integers(1, 5000), st.integers(0, 2**16))
