@@ -9,6 +9,7 @@ them can foresee what that scene truth marks. Night, rain and fog, which change 
 are the controls. Markdown.
 
     python docs/encoder_probe.py DATA_ROOT      # after `drivefail demo --data-root DATA_ROOT`
+    python docs/encoder_probe.py DATA_ROOT --checkpoint OTHER/driving.pt   # another one's
 """
 from __future__ import annotations
 
@@ -81,11 +82,13 @@ def targets(t: pd.DataFrame) -> dict[str, np.ndarray]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data_root")
+    ap.add_argument("--checkpoint", help="a driving model (default: DATA_ROOT/demo-models/driving.pt)")
     a = ap.parse_args()
     root = Path(a.data_root)
     torch.set_num_threads(2)
     drives, splits = load_dataset(root / "demo-dataset")
-    state = load_checkpoint(root / "demo-models" / "driving.pt", complete=True)
+    state = load_checkpoint(Path(a.checkpoint or root / "demo-models" / "driving.pt"),
+                            complete=True)
     model = model_from_checkpoint(state).eval()
     resize, crop = state["config"]["resize"], state["config"]["crop"]
     x2, t2 = features(model, [drives[d] for d in splits["2"]], resize, crop)
