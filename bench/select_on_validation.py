@@ -39,14 +39,22 @@ VARIANTS = {
     "chosen_small_steps": dict(CHOSEN, failure_batch_size=32, failure_run_length=16,
                                failure_lr=1e-3),  # the driving model's batches and step
     "chosen_finetuned": dict(CHOSEN, frozen_encoder=False),
+    # round 3 (issue 16): a driving model whose CNN also learns to predict the human's steering
+    # and speed change over the next 2 s (a target from the log, never an input); the failure
+    # predictors read that CNN
+    "chosen_future8": dict(CHOSEN, future_steps=8),
+    "chosen_future8_w4": dict(CHOSEN, future_steps=8, future_weight=4.0),
 }
+# settings of the driving model: a variant that sets one trains its own beside its predictors
+DRIVING = {"future_steps", "future_weight", "epochs", "encoder", "resize", "crop", "lr",
+           "batch_size", "run_length", "residual"}
 
 
 def main(argv=None) -> None:
     from drivefail_core.constants import PAPER_THRESHOLDS
     from drivefail_core.evaluation import validation_table
     from drivefail_core.sources import load_dataset
-    from drivefail_core.training import get_preset, train_failure
+    from drivefail_core.training import get_preset, train_driving, train_failure
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data_root")
@@ -59,15 +67,24 @@ def main(argv=None) -> None:
              for th in PAPER_THRESHOLDS]
     results = {}
     for name in a.variants.split(","):
+        if name == "demo":  # the demo's own models as they are (the preset of today)
+            val = validation_table(drives, splits, root / "demo-models")
+            results[name] = claims(val, heads)
+            print("## demo (demo-models/)\n")
+            print(markdown(results[name], "validation (Datasets 1 and 2)"), flush=True)
+            continue
         out = root / "select" / name
         out.mkdir(parents=True, exist_ok=True)
+        own_driving = bool(DRIVING & set(VARIANTS[name]))
         for f in ("driving.pt", "history.json"):
-            if not (out / f).exists():
+            if not own_driving and not (out / f).exists():
                 shutil.copy(root / "demo-models" / f, out / f)
         if not (out / "cache").exists() and (root / "demo-models" / "cache").exists():
             (out / "cache").symlink_to((root / "demo-models" / "cache").resolve())
         preset = get_preset(a.preset, **VARIANTS[name])
         t0 = time.perf_counter()
+        if own_driving:
+            train_driving(drives, splits, out, preset=preset, resume=True)
         for camera in (True, False):
             train_failure(drives, splits, out, preset=preset, camera=camera, resume=True)
         val = validation_table(drives, splits, out)

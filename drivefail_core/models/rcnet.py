@@ -25,6 +25,9 @@ Two options beyond the paper (both in :class:`RCNetConfig`, so in every checkpoi
 ``camera=False`` drops the CNN, the visual FC and the visual LSTM (the signals-only ablation:
 the heads see the steering and speed LSTMs only), and ``signal_features="rates"`` feeds the
 signal LSTMs the asinh-scaled value and step of each past sample beside it (:class:`SignalFeatures`).
+A third, ``future_steps=F`` (driving task), adds a head for the human's steering and speed change
+from A_{t-1}, S_{t-1} to each of t+1 … t+F: a training target only (the inputs stay the past), so
+that the CNN the failure predictor inherits learns what comes before the human's manoeuvres.
 """
 from __future__ import annotations
 
@@ -48,6 +51,10 @@ _STD = (0.229, 0.224, 0.225)
 def _mlp(d_in: int, d_hidden: int, d_out: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d_in, d_hidden), nn.ReLU(inplace=True), nn.Dropout(dropout),
                          nn.Linear(d_hidden, d_out))
+
+
+# the future head's targets: asinh(change / unit), the change in degrees and km/h
+FUTURE_UNITS = (10.0, 2.0)
 
 
 def monotone_grid(raw: torch.Tensor) -> torch.Tensor:
@@ -90,10 +97,17 @@ class RCNetConfig:
     # steering mean, std (deg), speed mean, std (km/h) of the normalised inputs (the training
     # data's Norm): "rates" reads the past signals in degrees and km/h
     signal_norm: tuple = (0.0, 1.0, 0.0, 1.0)
+    # driving task: also a head for the human's steering and speed change from A_{t-1}, S_{t-1}
+    # to each of t+1 … t+future_steps (asinh-scaled, FUTURE_UNITS): a training target only, from
+    # signals a real log has, so the CNN learns what precedes what the human will do; the
+    # inputs stay the past (0: none, the paper)
+    future_steps: int = 0
 
     def __post_init__(self):
         if self.task not in ("driving", "failure"):
             raise ValueError(f"task {self.task!r}: expected 'driving' or 'failure'")
+        if self.future_steps and self.task != "driving":
+            raise ValueError("future_steps: a driving-model head (task='driving')")
         if self.signal_features not in SignalFeatures.KINDS:
             raise ValueError(f"signal_features {self.signal_features!r}: expected one of "
                              f"{sorted(SignalFeatures.KINDS)}")
@@ -172,6 +186,8 @@ class RCNet(nn.Module):
         if c.task == "driving":
             self.steer_head = _mlp(d, 512, 1, dropout)
             self.speed_head = _mlp(d, 512, 1, dropout)
+            if c.future_steps:  # (steering, speed) change to t+1 … t+future_steps
+                self.future_head = _mlp(d, 512, 2 * c.future_steps, dropout)
         else:
             self.paper_thresholds = c.paper_thresholds
             self.grid_t_a, self.grid_t_s = c.grid_t_a, c.grid_t_s
@@ -214,7 +230,10 @@ class RCNet(nn.Module):
             steer, speed = self.steer_head(z).squeeze(-1), self.speed_head(z).squeeze(-1)
             if self.residual:
                 steer, speed = steer + steer_past[:, -1], speed + speed_past[:, -1]
-            return {"steer": steer, "speed": speed}
+            out = {"steer": steer, "speed": speed}
+            if self.config.future_steps:
+                out["future"] = self.future_head(z).view(-1, self.config.future_steps, 2)
+            return out
         raw = self.grid_head(z).view(-1, len(self.grid_t_a), len(self.grid_t_s))
         out = {"paper_logits": torch.stack([h(z) for h in self.paper_heads], dim=1),  # (B, P, 2)
                "grid_logits": monotone_grid(raw)}  # (B, n_a, n_s)
@@ -243,7 +262,7 @@ class RCNet(nn.Module):
         """Encoder, visual FC and LSTMs: what the failure predictor inherits (paper §IV-A)."""
         return {k: v for k, v in self.state_dict().items()
                 if not k.startswith(("steer_head", "speed_head", "paper_heads", "grid_head",
-                                     "now_heads", "onset_heads"))}
+                                     "now_heads", "onset_heads", "future_head"))}
 
 
 def hazard_probabilities(out: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

@@ -46,6 +46,11 @@ class Preset:
     feature_crops: int = 4  # random crops cached per frame (+ the centred one) when frozen
     signals_epochs: int | None = None  # the signals-only predictor (None: failure_epochs)
     ensemble: int = 1  # driving models (seeds seed, seed + 1, …): ensemble_score when ≥ 2
+    # the driving model also predicts the human's steering and speed change to t+1 … t+F
+    # (RCNetConfig.future_steps; a training target, never an input), weighted future_weight in
+    # its loss; its epoch is then picked on the steering and speed parts alone. 0: off (paper)
+    future_steps: int = 0
+    future_weight: float = 1.0
 
 
 PRESETS = {

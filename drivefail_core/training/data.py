@@ -66,12 +66,18 @@ class Windows:
 
     ``frames`` per drive: uint8 (n, 3, H, W); or None for a signals-only model; or ``features``
     instead: a frozen encoder's outputs (C, n, D) for C crops of every frame (crop 0 centred,
-    the others random, one drawn per frame in training)."""
+    the others random, one drawn per frame in training).
+
+    ``future`` F > 0: batches also hold ``future`` (B, F, 2), the driving model's future-head
+    targets: asinh((A(t+j) − A(t−1)) / 10°) and asinh((S(t+j) − S(t−1)) / 2 km/h) for
+    j = 1 … F (``RCNetConfig.future_steps``; rows past the drive's end hold its last row). They
+    reach F rows past t: a validation part must start more than F rows after the last training
+    window (``VAL_GAP`` is 12)."""
 
     def __init__(self, drives: list[Drive], frames: list[np.ndarray] | None, norm: Norm,
                  labels: list[dict[str, np.ndarray]] | None = None,
                  spans: list[tuple[int, int]] | None = None,
-                 features: list[np.ndarray] | None = None):
+                 features: list[np.ndarray] | None = None, future: int = 0):
         short = [d.drive_id for d in drives if len(d) <= FIRST_T]
         if short:
             raise BadDataError(f"drives {short}: need more than {FIRST_T} samples (1 s) each")
@@ -83,6 +89,10 @@ class Windows:
                        / norm.speed_std).astype(np.float32) for d in drives]
         self.lengths = [len(d) for d in drives]
         self.spans = spans or [(FIRST_T, n) for n in self.lengths]
+        self.future = future
+        if future:
+            self.raw = [(d.signals["steer_deg"].to_numpy(np.float64),
+                         d.signals["speed_kmh"].to_numpy(np.float64)) for d in drives]
 
     def part(self, spans: list[tuple[int, int]]) -> "Windows":
         """The same drives, frames and labels, with only the windows of ``spans``."""
@@ -146,11 +156,24 @@ class Windows:
                                                         _groups(di, t)]))
         out["speed"] = torch.from_numpy(np.concatenate([self.speed[d][tt] for d, tt in
                                                         _groups(di, t)]))
+        if self.future:
+            out["future"] = torch.from_numpy(np.concatenate(
+                [self._future(d, tt) for d, tt in _groups(di, t)]))
         if self.labels is not None:
             for key in self.labels[0]:
                 out[key] = torch.from_numpy(np.concatenate(
                     [self.labels[d][key][tt] for d, tt in _groups(di, t)]).astype(np.float32))
         return out
+
+    def _future(self, di: int, t: np.ndarray) -> np.ndarray:
+        """The future head's targets at rows ``t`` of drive ``di``: (len(t), F, 2) float32."""
+        from ..models.rcnet import FUTURE_UNITS
+
+        a, s = self.raw[di]
+        ahead = np.minimum(t[:, None] + np.arange(1, self.future + 1), len(a) - 1)
+        return np.stack([np.arcsinh((a[ahead] - a[t - 1, None]) / FUTURE_UNITS[0]),
+                         np.arcsinh((s[ahead] - s[t - 1, None]) / FUTURE_UNITS[1])],
+                        axis=-1).astype(np.float32)
 
     def _rows(self, source: np.ndarray, rows: np.ndarray, train: bool) -> np.ndarray:
         """Frames ``rows`` of one drive; from cached features, a random crop's (torch RNG) in

@@ -34,10 +34,16 @@ CHECKPOINT_VERSION = 1  # model_config was added without a bump: older checkpoin
 
 # --- losses -------------------------------------------------------------------------------------
 
-def driving_loss(out, batch, lam: float = 1.0):
+def driving_loss(out, batch, lam: float = 1.0, future_weight: float = 1.0):
+    """L2 on steering and speed; with a future head (``RCNetConfig.future_steps``) plus
+    ``future_weight`` × its L2 on the asinh-scaled changes (part ``future``)."""
     ls = F.mse_loss(out["steer"], batch["steer"])
     lv = F.mse_loss(out["speed"], batch["speed"])
-    return ls + lam * lv, {"steer": ls.item(), "speed": lv.item()}
+    loss, parts = ls + lam * lv, {"steer": ls.item(), "speed": lv.item()}
+    if "future" in out:
+        lf = F.mse_loss(out["future"], batch["future"])
+        loss, parts["future"] = loss + future_weight * lf, lf.item()
+    return loss, parts
 
 
 def _head_ce(logits, y, pos_weight=None):

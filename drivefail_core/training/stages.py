@@ -33,8 +33,8 @@ from ..models import RCNet, RCNetConfig, load_torchvision_weights
 from .config import Preset, get_preset
 from .data import VAL_GAP, Norm, Windows, crop_frames, failure_labels, split_drives, validation_split
 from .inference import driving_predictions, model_from_checkpoint
-from .loop import (Dist, failure_loss, fit, load_checkpoint, positive_weights, set_deterministic,
-                   setup_distributed, update_history)
+from .loop import (Dist, driving_loss, failure_loss, fit, load_checkpoint, positive_weights,
+                   set_deterministic, setup_distributed, update_history)
 
 FAILURE_NAMES = {True: "failure", False: "failure-signals"}  # camera → checkpoint name
 
@@ -56,7 +56,8 @@ def _config(preset: Preset, seed: int, epochs: int, pretrained) -> dict:
 
 def _validation(drives: list[Drive], preset: Preset) -> tuple[list, list, dict]:
     """Training and validation spans of ``drives`` and what the checkpoint says about them."""
-    gap = max(VAL_GAP, preset.failure_horizon + K)  # a longer label horizon needs a longer gap
+    # a longer label horizon (or future head) needs a longer gap
+    gap = max(VAL_GAP, preset.failure_horizon + K, preset.future_steps + K)
     train, val = validation_split([len(d) for d in drives], preset.val_fraction, gap)
     if not sum(b - a for a, b in train):
         raise BadDataError(f"drives {[d.drive_id for d in drives]}: too short to hold out "
@@ -95,12 +96,12 @@ def train_driving(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     frames = load_frames(train[mine], preset.resize, out / "cache", desc="frames (Dataset 1)")
     norm = Norm.fit(train)
     spans, val_spans, val_info = _validation(train, preset)
-    data = Windows(train[mine], frames, norm, spans=spans[mine])
+    data = Windows(train[mine], frames, norm, spans=spans[mine], future=preset.future_steps)
     val_spans = val_spans[mine]
 
     torch.manual_seed(seed)
     model = RCNet(RCNetConfig(encoder=preset.encoder, task="driving", dropout=preset.dropout,
-                              residual=preset.residual))
+                              residual=preset.residual, future_steps=preset.future_steps))
     if pretrained:
         load_torchvision_weights(model.encoder, pretrained)
 
@@ -109,6 +110,10 @@ def train_driving(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     history = fit(model, data, task="driving", preset=preset, epochs=epochs, seed=seed, ckpt=ckpt,
                   config=config, resume=resume, on_step=on_step, progress=progress, dist=dist,
                   val=data.part(val_spans),
+                  # with a future head, the epoch is the one that drives best
+                  val_key="val_speed+val_steer" if preset.future_steps else "val_loss",
+                  loss=(lambda o, b: driving_loss(o, b, future_weight=preset.future_weight))
+                  if preset.future_steps else None,
                   extra_state={"norm": asdict(norm), "train_drives": [d.drive_id for d in train],
                                "validation": val_info})
     if dist.main:
@@ -175,7 +180,7 @@ def train_failure(drives: dict[str, Drive], splits: dict, out, *, preset: str | 
     norm = Norm(**norm_state)
     torch.manual_seed(seed + 1)
     # the same network with failure heads; its trunk starts from the driving model's
-    model = RCNet(replace(base, task="failure", dropout=preset.dropout,
+    model = RCNet(replace(base, task="failure", dropout=preset.dropout, future_steps=0,
                           residual=False, camera=camera, signal_features=preset.failure_signals,
                           now_heads=preset.now_heads, onset_heads=preset.onset_heads,
                           signal_norm=(norm.steer_mean, norm.steer_std, norm.speed_mean,

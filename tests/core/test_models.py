@@ -183,6 +183,19 @@ def test_signals_only_model_has_no_camera_branch_and_needs_no_frames():
     assert "onset_heads.0.0.weight" not in onset.trunk_state_dict()
 
 
+def test_future_head_is_a_driving_target_outside_the_trunk():
+    model = RCNet(RCNetConfig(task="driving", future_steps=8)).eval()
+    out = model(torch.zeros(4, 3, 32, 32, dtype=torch.uint8), torch.arange(4).view(1, 4),
+                torch.zeros(1, 4), torch.zeros(1, 4))
+    assert out["future"].shape == (1, 8, 2) and out["steer"].shape == (1,)
+    assert not any(k.startswith("future_head") for k in model.trunk_state_dict())
+    assert "future" not in RCNet(RCNetConfig(task="driving")).eval()(
+        torch.zeros(4, 3, 32, 32, dtype=torch.uint8), torch.arange(4).view(1, 4),
+        torch.zeros(1, 4), torch.zeros(1, 4))
+    with pytest.raises(ValueError, match="future_steps"):
+        RCNetConfig(task="failure", future_steps=8)
+
+
 def test_probabilities_keep_the_order_of_large_logits():
     p = sigmoid64(np.array([17.0, 20.0, 30.0, -30.0]))
     assert p.dtype == np.float64 and len(np.unique(p)) == 4 and (np.diff(p[:3]) > 0).all()
@@ -191,6 +204,7 @@ def test_probabilities_keep_the_order_of_large_logits():
 
 CAUSAL_MODELS = {
     "driving (camera)": RCNetConfig(task="driving", residual=True),
+    "driving (camera, future head)": RCNetConfig(task="driving", residual=True, future_steps=8),
     "failure (camera, rates, now heads)": RCNetConfig(task="failure", signal_features="rates",
                                                       signal_norm=(0.0, 30.0, 30.0, 10.0),
                                                       now_heads=True),

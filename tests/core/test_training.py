@@ -383,3 +383,31 @@ def test_ensemble_members_have_their_own_seed(tiny, tmp_path):
     assert (a["config"]["seed"], b["config"]["seed"]) == (3, 4)
     assert training.ensemble_members(tmp_path) == [tmp_path / "driving-e1.pt"]
     assert not torch.equal(a["model"]["visual_fc1.weight"], b["model"]["visual_fc1.weight"])
+
+
+def test_future_head_targets_and_training(tiny, tmp_path):
+    """``future_steps``: the driving model also predicts the human's change to t+1 … t+F (a
+    target only); the failure predictors built on it have no such head."""
+    d, frames = _first_drive(tiny, "1")
+    data = Windows([d], [frames], training.Norm.fit([d]), future=3)
+    b = data.batch([(0, 10, 4)], 16, train=False)
+    assert b["future"].shape == (4, 3, 2)
+    a, s = d.signals["steer_deg"].to_numpy(), d.signals["speed_kmh"].to_numpy()
+    # window t = 11, j = 2: the change from A(10) to A(13), asinh-scaled
+    assert b["future"][1, 1, 0].item() == pytest.approx(float(np.arcsinh((a[13] - a[10]) / 10)),
+                                                        rel=1e-5)
+    assert b["future"][1, 1, 1].item() == pytest.approx(float(np.arcsinh((s[13] - s[10]) / 2)),
+                                                        rel=1e-5)
+    end = data.batch([(0, len(d) - 2, 2)], 16, train=False)["future"]  # past the end: last row
+    assert torch.equal(end[1, 0], end[1, 2])
+    drives, splits = load_dataset(tiny)
+    preset = get_preset(tiny_preset(), future_steps=8, frozen_encoder=True, feature_crops=1,
+                        failure_epochs=1)
+    training.train_driving(drives, splits, tmp_path, preset=preset)
+    driving = training.load_checkpoint(tmp_path / "driving.pt", complete=True)
+    assert training.model_from_checkpoint(driving).config.future_steps == 8
+    assert "future" in driving["history"][0] and driving["best"]["key"] == "val_speed+val_steer"
+    training.train_failure(drives, splits, tmp_path, preset=preset)
+    fail = training.load_checkpoint(tmp_path / "failure.pt", complete=True)
+    assert training.model_from_checkpoint(fail).config.future_steps == 0
+    assert not any(k.startswith("future_head") for k in fail["model"])
