@@ -43,11 +43,13 @@ VARIANTS = {
     # and speed change over the next 2 s (a target from the log, never an input); the failure
     # predictors read that CNN
     "chosen_future8": dict(CHOSEN, future_steps=8),
-    "chosen_future8_w4": dict(CHOSEN, future_steps=8, future_weight=4.0),
+    # … and its CNN first pretrained that way on a separate generated corpus (--pretrained:
+    # docs/pretrain_encoder.py's encoder.pt; no scene labels), the driving model starting there
+    "chosen_pretrained_future8": dict(CHOSEN, future_steps=8, pretrained=True),
 }
 # settings of the driving model: a variant that sets one trains its own beside its predictors
-DRIVING = {"future_steps", "future_weight", "epochs", "encoder", "resize", "crop", "lr",
-           "batch_size", "run_length", "residual"}
+DRIVING = {"pretrained", "future_steps", "future_weight", "epochs", "encoder", "resize", "crop",
+           "lr", "batch_size", "run_length", "residual"}
 
 
 def main(argv=None) -> None:
@@ -60,6 +62,7 @@ def main(argv=None) -> None:
     ap.add_argument("data_root")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--pretrained", help="encoder weights for the variants that ask for them")
     a = ap.parse_args(argv)
     root = Path(a.data_root)
     drives, splits = load_dataset(root / "demo-dataset")
@@ -81,17 +84,21 @@ def main(argv=None) -> None:
                 shutil.copy(root / "demo-models" / f, out / f)
         if not (out / "cache").exists() and (root / "demo-models" / "cache").exists():
             (out / "cache").symlink_to((root / "demo-models" / "cache").resolve())
-        preset = get_preset(a.preset, **VARIANTS[name])
+        overrides = {k: v for k, v in VARIANTS[name].items() if k != "pretrained"}
+        pretrained = a.pretrained if VARIANTS[name].get("pretrained") else None
+        if VARIANTS[name].get("pretrained") and not pretrained:
+            raise SystemExit(f"variant {name}: needs --pretrained")
+        preset = get_preset(a.preset, **overrides)
         t0 = time.perf_counter()
         if own_driving:
-            train_driving(drives, splits, out, preset=preset, resume=True)
+            train_driving(drives, splits, out, preset=preset, resume=True, pretrained=pretrained)
         for camera in (True, False):
             train_failure(drives, splits, out, preset=preset, camera=camera, resume=True)
         val = validation_table(drives, splits, out)
         c = claims(val, heads)
         c["train_s"] = time.perf_counter() - t0
         results[name] = c
-        print(f"## {name} {VARIANTS[name]} ({c['train_s']:.0f} s)\n")
+        print(f"## {name} {VARIANTS[name]} {pretrained or ''} ({c['train_s']:.0f} s)\n")
         print(markdown(c, "validation (Datasets 1 and 2)"), flush=True)
     old = root / "select" / "results.json"
     merged = {**(json.loads(old.read_text()) if old.exists() else {}), **results}

@@ -12,6 +12,12 @@ view) says whether resolution is the limit. Scene truth exists only in the simul
 this is a probe of the pixels, not something the failure predictor may train on. Markdown.
 
     python docs/pixel_probe.py DATA_ROOT [--sizes 72:64,144:128] [--epochs 8] [--train 2]
+        [--extra DATASET[:2,3]]   # also train on another generated dataset (those Datasets)
+
+``--extra`` (e.g. ``drivefail generate DIR --seed 1``: another world seed, so other drives,
+light and weather; name its Datasets whose areas keep off the demo's Dataset 3) says whether
+more frames lift the AUC on Dataset 3: whether the limit is the pixels or what two drives can
+teach.
 """
 from __future__ import annotations
 
@@ -114,15 +120,21 @@ def main() -> None:
     ap.add_argument("--sizes", default="72:64,144:128", help="resize:crop pairs")
     ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--train", default="2", help="the Datasets to train on, e.g. 2 or 1,2")
+    ap.add_argument("--extra", help="a generated dataset folder: all its drives train too")
     a = ap.parse_args()
     root = Path(a.data_root)
     torch.set_num_threads(2)
     drives, splits = load_dataset(root / "demo-dataset")
-    train_ids = [i for k in a.train.split(",") for i in splits[k]]
+    train = [drives[i] for k in a.train.split(",") for i in splits[k]]
+    if a.extra:
+        folder, _, keys = a.extra.partition(":")
+        more, more_splits = load_dataset(Path(folder))
+        train += [more[i] for i in sorted(more) if not keys
+                  or any(i in more_splits[k] for k in keys.split(","))]
     cols, res = None, {}
     for pair in a.sizes.split(","):
         resize, crop = (int(v) for v in pair.split(":"))
-        x2, t2 = frames_and_labels([drives[d] for d in train_ids], resize)
+        x2, t2 = frames_and_labels(train, resize)
         x3, t3 = frames_and_labels([drives[d] for d in splits["3"]], resize)
         d2, d3 = targets(t2), targets(t3)
         cols = [k for k in d2 if 0 < d2[k].mean() < 1]
@@ -133,7 +145,9 @@ def main() -> None:
         res[pair], secs = train_and_score(x2, y2, x3, y3, crop, a.epochs, clear3)
         print(f"<!-- {pair}: {len(x2):,} training frames, {a.epochs} epochs, {secs:.0f} s -->",
               flush=True)
-    print(f"A CNN from scratch, supervised on the scene truth of Dataset(s) {a.train} "
+    n_extra = len(train) - sum(len(splits[k]) for k in a.train.split(","))
+    what = f"Dataset(s) {a.train}" + (f" and the {n_extra} drives of {a.extra}" if a.extra else "")
+    print(f"A CNN from scratch, supervised on the scene truth of {what} "
           f"({len(x2):,} frames, {a.epochs} epochs), AUC on Dataset 3 ({len(x3):,} frames; "
           f"clear daylight: {clear3.sum():,} of them). Per input size: AUC on the training "
           "frames (fit) / on Dataset 3 / on its clear-daylight frames\n")
