@@ -76,6 +76,11 @@ def main(argv=None) -> None:
             print("## demo (demo-models/)\n")
             print(markdown(results[name], "validation (Datasets 1 and 2)"), flush=True)
             continue
+        overrides = {k: v for k, v in VARIANTS[name].items() if k != "pretrained"}
+        pretrained = a.pretrained if VARIANTS[name].get("pretrained") else None
+        if VARIANTS[name].get("pretrained") and not pretrained:
+            print(f"## {name}: skipped (needs --pretrained, docs/pretrain_encoder.py)\n")
+            continue
         out = root / "select" / name
         out.mkdir(parents=True, exist_ok=True)
         own_driving = bool(DRIVING & set(VARIANTS[name]))
@@ -84,10 +89,6 @@ def main(argv=None) -> None:
                 shutil.copy(root / "demo-models" / f, out / f)
         if not (out / "cache").exists() and (root / "demo-models" / "cache").exists():
             (out / "cache").symlink_to((root / "demo-models" / "cache").resolve())
-        overrides = {k: v for k, v in VARIANTS[name].items() if k != "pretrained"}
-        pretrained = a.pretrained if VARIANTS[name].get("pretrained") else None
-        if VARIANTS[name].get("pretrained") and not pretrained:
-            raise SystemExit(f"variant {name}: needs --pretrained")
         preset = get_preset(a.preset, **overrides)
         t0 = time.perf_counter()
         if own_driving:
