@@ -39,19 +39,30 @@ VARIANTS = {
     "chosen_small_steps": dict(CHOSEN, failure_batch_size=32, failure_run_length=16,
                                failure_lr=1e-3),  # the driving model's batches and step
     "chosen_finetuned": dict(CHOSEN, frozen_encoder=False),
+    # round 3 (issue 16): a driving model whose CNN also learns to predict the human's steering
+    # and speed change over the next 2 s (a target from the log, never an input); the failure
+    # predictors read that CNN
+    "chosen_future8": dict(CHOSEN, future_steps=8),
+    # … and its CNN first pretrained that way on a separate generated corpus (--pretrained:
+    # docs/pretrain_encoder.py's encoder.pt; no scene labels), the driving model starting there
+    "chosen_pretrained_future8": dict(CHOSEN, future_steps=8, pretrained=True),
 }
+# settings of the driving model: a variant that sets one trains its own beside its predictors
+DRIVING = {"pretrained", "future_steps", "future_weight", "epochs", "encoder", "resize", "crop",
+           "lr", "batch_size", "run_length", "residual"}
 
 
 def main(argv=None) -> None:
     from drivefail_core.constants import PAPER_THRESHOLDS
     from drivefail_core.evaluation import validation_table
     from drivefail_core.sources import load_dataset
-    from drivefail_core.training import get_preset, train_failure
+    from drivefail_core.training import get_preset, train_driving, train_failure
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data_root")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--pretrained", help="encoder weights for the variants that ask for them")
     a = ap.parse_args(argv)
     root = Path(a.data_root)
     drives, splits = load_dataset(root / "demo-dataset")
@@ -59,22 +70,36 @@ def main(argv=None) -> None:
              for th in PAPER_THRESHOLDS]
     results = {}
     for name in a.variants.split(","):
+        if name == "demo":  # the demo's own models as they are (the preset of today)
+            val = validation_table(drives, splits, root / "demo-models")
+            results[name] = claims(val, heads)
+            print("## demo (demo-models/)\n")
+            print(markdown(results[name], "validation (Datasets 1 and 2)"), flush=True)
+            continue
+        overrides = {k: v for k, v in VARIANTS[name].items() if k != "pretrained"}
+        pretrained = a.pretrained if VARIANTS[name].get("pretrained") else None
+        if VARIANTS[name].get("pretrained") and not pretrained:
+            print(f"## {name}: skipped (needs --pretrained, docs/pretrain_encoder.py)\n")
+            continue
         out = root / "select" / name
         out.mkdir(parents=True, exist_ok=True)
+        own_driving = bool(DRIVING & set(VARIANTS[name]))
         for f in ("driving.pt", "history.json"):
-            if not (out / f).exists():
+            if not own_driving and not (out / f).exists():
                 shutil.copy(root / "demo-models" / f, out / f)
         if not (out / "cache").exists() and (root / "demo-models" / "cache").exists():
             (out / "cache").symlink_to((root / "demo-models" / "cache").resolve())
-        preset = get_preset(a.preset, **VARIANTS[name])
+        preset = get_preset(a.preset, **overrides)
         t0 = time.perf_counter()
+        if own_driving:
+            train_driving(drives, splits, out, preset=preset, resume=True, pretrained=pretrained)
         for camera in (True, False):
             train_failure(drives, splits, out, preset=preset, camera=camera, resume=True)
         val = validation_table(drives, splits, out)
         c = claims(val, heads)
         c["train_s"] = time.perf_counter() - t0
         results[name] = c
-        print(f"## {name} {VARIANTS[name]} ({c['train_s']:.0f} s)\n")
+        print(f"## {name} {VARIANTS[name]} {pretrained or ''} ({c['train_s']:.0f} s)\n")
         print(markdown(c, "validation (Datasets 1 and 2)"), flush=True)
     old = root / "select" / "results.json"
     merged = {**(json.loads(old.read_text()) if old.exists() else {}), **results}
