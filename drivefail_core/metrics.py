@@ -150,6 +150,7 @@ class Ranking:
         self.name = name
         self.scores = s
         self.n = len(s)
+        self._points = 0  # points read off it before it was sorted (the second one sorts)
         if order is not None:
             self.__dict__["order"] = np.asarray(order, dtype=np.int64)
 
@@ -183,7 +184,7 @@ class Ranking:
     def _at_rank(self, idx: np.ndarray) -> np.ndarray:
         """``sorted[idx]`` without sorting when it is not there yet: a partition per index —
         once; asked again (a slider moving), the scores are sorted for every later point."""
-        self._points = getattr(self, "_points", 0) + 1
+        self._points += 1
         if "sorted" in self.__dict__ or len(idx) > FEW_BUDGETS or self._points > 1:
             return self.prepare().sorted[idx]
         return np.array([np.partition(self.scores, int(i))[int(i)] for i in idx],
