@@ -121,7 +121,8 @@ class WhyWhere:
                 errors=(ana.steer_err_deg, ana.speed_err_kmh), flags=ana.flags(*th),
                 onsets=ana.onsets(*th))
         ff = self._ff_base(_key(th, 0.0)[:2], base)
-        return self._ff(_key(th, budget), lambda: ff.at_budget(budget))
+        return self._ff(_key(th, budget), lambda: ff if ff.budget == round(float(budget), 6)
+                        else ff.at_budget(budget))
 
     def _quick_causes(self, threshold, budget: float) -> pd.DataFrame:
         """Rates and lift only (no reduction, no interval): what likely causes need."""

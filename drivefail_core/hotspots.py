@@ -206,9 +206,10 @@ def _by_cell(ff: FailureFrames, cells: CellIndex, ex: _Exposure) -> dict:
     codes, n_cells = cells.codes, len(cells.ids)
     rows, c = ex.rows, ex.c
     g = ff.g[rows]
-    failing = np.bincount(c, weights=g, minlength=n_cells).astype(np.int64)
-    pass_fail = np.bincount(ex.pass_id, weights=g, minlength=len(ex.pass_cell)) > 0
-    failing_passes = np.bincount(ex.pass_cell, weights=pass_fail, minlength=n_cells).astype(np.int64)
+    failing = np.bincount(c[g], minlength=n_cells)              # the failing frames' cells only
+    pass_fail = np.zeros(len(ex.pass_cell), dtype=bool)
+    pass_fail[ex.pass_id[g]] = True                              # a pass with a failing frame
+    failing_passes = np.bincount(ex.pass_cell[pass_fail], minlength=n_cells)
     ep_cells = codes[ff.start]
     episodes = np.bincount(ep_cells[ep_cells >= 0], minlength=n_cells)
     on_cells = codes[np.flatnonzero(ff.onsets)]
