@@ -38,6 +38,7 @@ from .mapgrid import MAX_POINTS, MapGrid, MapLayer
 from .memo import Memo, mask_key
 
 CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
+HEADS_AHEAD_BYTES = 2**30  # head columns the warm-up reads ahead (10M frames: 25 float32 heads)
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use
 SIGNALS = ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
@@ -260,8 +261,8 @@ class RunAnalysis:
     def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"])
              ) -> None:
         """Do the per-run work of the first clicks ahead (rankings of every method at the paper
-        thresholds, their fresh onsets, the map grids and roads); the app runs it in a
-        background thread."""
+        thresholds, their fresh onsets, the map grids and roads, the other heads' columns);
+        the app runs it in a background thread."""
         for th in PAPER_THRESHOLDS:
             col = self.hazard_choice(*th).column
             if col is not None:
@@ -275,6 +276,23 @@ class RunAnalysis:
             self.map.road_paths()
             for m in max_points:
                 self.map.grid(None, m)
+        self._read_heads_ahead()
+
+    def _read_heads_ahead(self, max_bytes: int = HEADS_AHEAD_BYTES) -> None:
+        """Read the other hazard heads' columns now, nearest to a paper threshold first, up to
+        ``max_bytes`` (every float32 head of a 10M-frame run): a threshold move onto one of
+        them then waits on no disk read (0.1–0.4 s a column at 10M)."""
+        if self._load is None:
+            return
+
+        def distance(h):
+            return min((math.log(h["t_a"] / th.t_a_deg)) ** 2 + (math.log(h["t_s"] / th.t_s_kmh)) ** 2
+                       for th in PAPER_THRESHOLDS)
+        left = max_bytes
+        for h in sorted(self.heads, key=distance):
+            left -= self.score(h["column"]).nbytes
+            if left <= 0:
+                break
 
     # -- selection ------------------------------------------------------------------------------
     def drive_mask(self, drive_ids=None) -> np.ndarray | None:

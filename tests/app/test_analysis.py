@@ -645,3 +645,20 @@ def test_map_grid_levels_match_the_linear_search(ana):
         assert ana.map._occupied(level, rows) <= max_points
         assert level == 0 or ana.map._occupied(level - 1, rows) > max_points
         assert len(grid["cells"]) == ana.map._occupied(level, rows)
+
+
+def test_warm_up_reads_the_heads_ahead_nearest_first_within_its_bytes(tmp_path):
+    """After the warm-up every head's column is in memory (no disk read on a threshold move);
+    with a small allowance only the heads nearest a paper threshold, the paper heads first."""
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "ahead", n_frames=2000, n_drives=2, seed=4)
+    ana = RunAnalysis.from_run(run, keep_derived=False)
+    ana.warm()
+    heads = [h["column"] for h in ana.heads]
+    assert len(heads) > 3 and all(ana._scores.peek(c) is not None for c in heads)
+    few = RunAnalysis.from_run(run, keep_derived=False)
+    few._read_heads_ahead(max_bytes=3 * few.score(heads[0]).nbytes)
+    kept = [c for c in heads if few._scores.peek(c) is not None]
+    assert 3 <= len(kept) < len(heads)
+    assert {th.column for th in PAPER_THRESHOLDS} <= set(kept)
