@@ -205,6 +205,7 @@ class RunAnalysis:
         self.map = MapGrid(frames["lat"].to_numpy() if self.has_gps else nan,
                            frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes)
         self._columns = Memo(8)
+        self._ahead_columns: dict[str, np.ndarray] = {}  # head columns the warm-up read ahead
         self._flags = Memo(8)
         self._ahead = Memo(8)
         self._rankings = Memo(16)
@@ -241,6 +242,9 @@ class RunAnalysis:
         once (the last few kept)."""
         if name in self.frames.columns:
             return self.frames[name].to_numpy()
+        ahead = self._ahead_columns.get(name)
+        if ahead is not None:
+            return ahead
         return self._columns(name, lambda: self._read(name))
 
     def _read(self, name: str, drive_id=None) -> np.ndarray:
@@ -290,7 +294,12 @@ class RunAnalysis:
                        for th in PAPER_THRESHOLDS)
         left = max_bytes
         for h in sorted(self.heads, key=distance):
-            left -= self.score(h["column"]).nbytes
+            col = h["column"]
+            if col not in self._ahead_columns and col not in self.frames.columns:
+                v = self.column(col)
+                v.flags.writeable = False
+                self._ahead_columns[col] = v  # kept for the run's life, beside the few recent
+            left -= self.column(col).nbytes
             if left <= 0:
                 break
 

@@ -656,9 +656,10 @@ def test_warm_up_reads_the_heads_ahead_nearest_first_within_its_bytes(tmp_path):
     ana = RunAnalysis.from_run(run, keep_derived=False)
     ana.warm()
     heads = [h["column"] for h in ana.heads]
-    assert len(heads) > 3 and all(ana._scores.peek(c) is not None for c in heads)
+    assert len(heads) > 3 and set(heads) <= set(ana._ahead_columns)
+    np.testing.assert_array_equal(ana.column(heads[-1]), run.frames[heads[-1]].to_numpy())
     few = RunAnalysis.from_run(run, keep_derived=False)
-    few._read_heads_ahead(max_bytes=3 * few.score(heads[0]).nbytes)
-    kept = [c for c in heads if few._scores.peek(c) is not None]
-    assert 3 <= len(kept) < len(heads)
+    few._read_heads_ahead(max_bytes=3 * few.column(heads[0]).nbytes)
+    kept = list(few._ahead_columns)
+    assert len(kept) == 3
     assert {th.column for th in PAPER_THRESHOLDS} <= set(kept)
