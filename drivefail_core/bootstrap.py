@@ -31,12 +31,11 @@ N_BOOT = 200      # resamples: enough for 2.5 / 97.5 % percentiles at the precis
 SEED = 0
 LEVEL = 0.95
 # RankBins: up to EXACT_BINS tie groups every tie group is a bin and resampled reductions are
-# exact; beyond, COARSE_BINS equal-count bins plus FINE_BINS bins over ±FINE_HALF_WIDTH·N ranks
-# around each budget's cut (a tie group is never split).
+# exact; beyond, COARSE_BINS equal-count bins, each that holds a resample's cut split in
+# FINE_BINS (a tie group is never split), and each budget's own cut group a bin.
 EXACT_BINS = 2048
 COARSE_BINS = 128
-FINE_BINS = 128
-FINE_HALF_WIDTH = 0.05
+FINE_BINS = 16
 
 
 def cluster_codes(clusters) -> tuple[np.ndarray, int]:
@@ -219,16 +218,61 @@ class ScoreCells:
                                   minlength=resamples.n_clusters * n_cells
                                   ).reshape(resamples.n_clusters, n_cells)
         # kept per score and threshold: small integers (1–2 bytes a frame, not 8)
+        self.resamples = resamples
         self.cell = cell.astype(np.uint8 if n_cells <= 2**8 else np.uint16)  # ≤ EXACT_BINS cells
         order = np.argsort(self.cell, kind="stable")  # a radix sort: frames grouped by cell
         self._order = order.astype(np.int32) if len(s) < 2**31 else order
         self._start = np.searchsorted(self.cell[self._order], np.arange(n_cells + 1))
+        # every resample's frames above each cell (integer counts and weights: exact in float64)
+        self.above = resamples.weights @ _cumulative(self.counts)
+        self._positives = None
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
         """The frames of ``cells``."""
-        if not len(cells):
-            return np.zeros(0, dtype=np.int64)
-        return np.concatenate([self._order[self._start[c]:self._start[c + 1]] for c in cells])
+        return _rows_in(self._order, self._start, cells)
+
+    def positives(self, rows, flags=None) -> "_CellPositives":
+        """The positive frames ``rows`` by cell, kept for the last read-only ``flags`` they
+        came from (a cached threshold's failures, asked again at every budget move)."""
+        kept = self._positives
+        if kept is not None and flags is not None and kept[0] is flags:
+            return kept[1]
+        out = _CellPositives(self, np.asarray(rows, dtype=np.int64))
+        if isinstance(flags, np.ndarray) and not flags.flags.writeable:
+            self._positives = (flags, out)
+        return out
+
+
+class _CellPositives:
+    """Positive frames by cell: every resample's positives above each cell, and each cell's
+    positives (to bin again those of the cells a budget splits)."""
+
+    def __init__(self, cells: ScoreCells, rows: np.ndarray):
+        r = cells.resamples
+        n_cells = len(cells.edges) - 1
+        cell = cells.cell[rows]
+        self.above = r.weights @ _cumulative(np.bincount(
+            r.codes[rows] * n_cells + cell, minlength=r.n_clusters * n_cells
+        ).reshape(r.n_clusters, n_cells))
+        order = np.argsort(cell, kind="stable")
+        self._order = rows[order]
+        self._start = np.searchsorted(cell[order], np.arange(n_cells + 1))
+
+    def rows_in(self, cells: np.ndarray) -> np.ndarray:
+        return _rows_in(self._order, self._start, cells)
+
+
+def _rows_in(order: np.ndarray, start: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    if not len(cells):
+        return np.zeros(0, dtype=np.int64)
+    return np.concatenate([order[start[c]:start[c + 1]] for c in cells])
+
+
+def _cumulative(counts: np.ndarray) -> np.ndarray:
+    """(rows, k + 1): counts (rows, k) summed over the columns before each edge (0 first)."""
+    out = np.zeros((counts.shape[0], counts.shape[1] + 1))
+    np.cumsum(counts, axis=1, out=out[:, 1:])
+    return out
 
 
 def score_cells(resamples: ClusterResamples, ranking: Ranking) -> ScoreCells:
@@ -242,12 +286,14 @@ def score_cells(resamples: ClusterResamples, ranking: Ranking) -> ScoreCells:
 class RankBins:
     """A score's frames in rank bins per cluster, and where every resample's budget cut falls.
 
-    Built once per score (one argsort); :meth:`reduction_samples` then costs one bincount of the
-    positive frames for any labels (another threshold, the onsets). The bins follow the ranking
-    from the highest score; a resample's b·N_r cut is interpolated inside its bin as a tie group,
-    docs/design.md's expectation over random tie order — exact when every tie group is its own bin
-    (at most ``EXACT_BINS`` distinct scores), and otherwise off by at most the positives of the
-    one bin that holds the cut.
+    The bins follow the ranking from the highest score: the score's :class:`ScoreCells` (kept
+    across budgets, made here when not given), and inside each cell that holds some resample's
+    cut at a budget, ``FINE_BINS`` finer ones. A resample's b·N_r cut is interpolated inside its
+    bin as a tie group, docs/design.md's expectation over random tie order — exact when every
+    tie group is its own bin (at most ``EXACT_BINS`` distinct scores) and at each budget's own
+    cut (its tie group is a bin), otherwise off by at most the positives of the one bin that
+    holds the cut. A budget costs a pass over the frames of the cells it splits only;
+    :meth:`reduction_samples` then one over the positives in them, for any labels.
     """
 
     def __init__(self, resamples: ClusterResamples, scores, budgets, cells: "ScoreCells | None" = None):
@@ -258,46 +304,21 @@ class RankBins:
             raise DrivefailError(f"scores: expected {len(resamples.codes)} values (one per item), got {n}")
         self.resamples = resamples
         self.budgets, _ = _budgets(budgets)
+        cells = ScoreCells(resamples, ranking) if cells is None else cells
         asc = ranking.sorted
         self._asc, self._scores, self._cells = asc, s, cells
-        exact = _exact_edges(asc) if cells is None else (cells.edges if cells.exact else None)
-        if exact is not None:
-            edges = exact
-        else:
-            pos, cuts = [], []
-            for b in self.budgets:
-                pos.append(np.clip(np.linspace((b - FINE_HALF_WIDTH) * n, (b + FINE_HALF_WIDTH) * n,
-                                               FINE_BINS + 1), 0, n - 1))
-                cuts.append(min(max(math.ceil(b * n) - 1, 0), n - 1))
-            value = asc[n - 1 - np.concatenate(pos).astype(np.int64)]
-            cut_value = asc[n - 1 - np.array(cuts, dtype=np.int64)]
-            # never split a tie group; each budget's cut group is a bin of its own (exact estimate)
-            edges = np.unique(np.concatenate((
-                _coarse_edges(asc), n - np.searchsorted(asc, value, side="right"),
-                n - np.searchsorted(asc, cut_value, side="right"),
-                n - np.searchsorted(asc, cut_value, side="left"))))
+        ce = cells.edges
+        edges = ce if cells.exact else np.unique(np.concatenate((ce, self._fine_edges(cells))))
         self.edges = edges  # ranks from the top where the bins start (and n)
         self.n_bins = g_bins = len(edges) - 1
-        n_c = resamples.n_clusters
-        if cells is None:
-            self.bin = _bins_of(asc, edges, s)
-            counts = np.bincount(resamples.codes * g_bins + self.bin, minlength=n_c * g_bins)
-        elif exact is not None:  # the cells are these bins
-            self.bin, counts = cells.cell, cells.counts.ravel()
-        else:
-            # a coarse cell holds one bin unless a budget's fine edges split it: its frames'
-            # counts move as they are; only the split cells' frames are binned again
-            ce = cells.edges
-            first = np.searchsorted(edges, ce[:-1])
-            self._lut, self._split = first, np.searchsorted(edges, ce[1:]) - first > 1
-            c = np.zeros((n_c, g_bins), dtype=np.int64)
-            c[:, first[~self._split]] = cells.counts[:, ~self._split]
-            rows = cells.rows_in(np.flatnonzero(self._split))
-            c += np.bincount(resamples.codes[rows] * g_bins + _bins_of(asc, edges, s[rows]),
-                             minlength=n_c * g_bins).reshape(n_c, g_bins)
-            counts = c.ravel()
-        cum_n = self._cumulative(counts)
-        wn = resamples.weights @ cum_n  # (resamples, bins + 1): frames above each edge
+        # what lies above an edge: what lies above its cell (weighed once per score) plus, in a
+        # cell the bins split, the frames of the cell's bins before it
+        first = np.searchsorted(edges, ce[:-1])
+        self._lut, self._split = first, np.searchsorted(edges, ce[1:]) - first > 1
+        self._cell_of = np.searchsorted(ce, edges, side="right") - 1  # each edge's cell
+        self._fine = np.flatnonzero(self._split[self._cell_of[:-1]])  # the bins of split cells
+        wn = cells.above[:, self._cell_of] + self._within(
+            cells.rows_in(np.flatnonzero(self._split)))  # (resamples, bins + 1)
         k = self.budgets[None, :] * wn[:, -1:]  # (resamples, budgets)
         j = (wn[:, None, 1:] < k[:, :, None]).sum(axis=-1)
         self.j = np.minimum(j, g_bins - 1)
@@ -306,34 +327,60 @@ class RankBins:
         with np.errstate(invalid="ignore", divide="ignore"):
             self.frac = np.where(c_hi > c_lo, (k - c_lo) / (c_hi - c_lo), 0.0)
 
+    def _fine_edges(self, cells: ScoreCells) -> np.ndarray:
+        """Edges (at tie-group starts) splitting each cell that holds a resample's cut in
+        ``FINE_BINS``, and each budget's own cut group's."""
+        asc, ce, above = self._asc, cells.edges, cells.above
+        n = len(asc)
+        k = self.budgets[None, :] * above[:, -1:]
+        cut = np.minimum((above[:, None, 1:] < k[:, :, None]).sum(axis=-1), len(ce) - 2)
+        held = np.unique(cut)
+        lo, width = ce[held], ce[held + 1] - ce[held]
+        pos = lo[:, None] + (width[:, None] * np.arange(1, FINE_BINS)) // FINE_BINS
+        cuts = np.clip(np.ceil(self.budgets * n).astype(np.int64) - 1, 0, n - 1)
+        value = asc[n - 1 - np.minimum(pos.ravel(), n - 1)]
+        cut_value = asc[n - 1 - cuts]
+        return np.concatenate((n - np.searchsorted(asc, value, side="right"),
+                               n - np.searchsorted(asc, cut_value, side="right"),
+                               n - np.searchsorted(asc, cut_value, side="left")))
+
+    def _within(self, rows: np.ndarray) -> np.ndarray:
+        """(resamples, bins + 1): per resample, the frames ``rows`` (all in split cells) of
+        each edge's cell that come before the edge (0 at every cell's start)."""
+        r, fine = self.resamples, self._fine
+        out = np.zeros((r.n_boot, self.n_bins + 1))
+        if not len(fine):
+            return out
+        m = len(fine)
+        at = np.full(self.n_bins, -1, dtype=np.int64)
+        at[fine] = np.arange(m)
+        c = np.bincount(r.codes[rows] * m + at[_bins_of(self._asc, self.edges, self._scores[rows])],
+                        minlength=r.n_clusters * m).reshape(r.n_clusters, m).astype(np.float64)
+        before = np.cumsum(c, axis=1) - c  # the fine bins' frames before each, then per cell
+        cell = self._cell_of[fine]
+        starts = np.flatnonzero(np.concatenate(([True], cell[1:] != cell[:-1])))
+        before -= np.repeat(before[:, starts], np.diff(np.append(starts, m)), axis=1)
+        out[:, fine] = r.weights @ before
+        return out
+
     def bin_of(self, rows) -> np.ndarray:
         """The bin (from the top) of the frames ``rows``."""
         rows = np.asarray(rows, dtype=np.int64)
-        if "bin" in self.__dict__:
-            return self.bin[rows]
         cell = self._cells.cell[rows]
         out = self._lut[cell]
         again = self._split[cell]
         out[again] = _bins_of(self._asc, self.edges, self._scores[rows[again]])
         return out
 
-    def _cumulative(self, counts: np.ndarray) -> np.ndarray:
-        c = counts.reshape(self.resamples.n_clusters, self.n_bins).astype(np.float64)
-        out = np.zeros((c.shape[0], c.shape[1] + 1))
-        np.cumsum(c, axis=1, out=out[:, 1:])
-        return out
-
-    def reduction_samples(self, rows) -> np.ndarray:
+    def reduction_samples(self, rows, flags=None) -> np.ndarray:
         """(resamples, budgets): fraction of the positives at frames ``rows`` in each resample's
-        top b·N_r frames (NaN where a resample has no positive)."""
-        rows = np.asarray(rows, dtype=np.int64)
-        r = self.resamples
-        key = r.codes[rows] * self.n_bins + self.bin_of(rows)
-        cum_f = self._cumulative(np.bincount(key, minlength=r.n_clusters * self.n_bins))
-        w = r.weights
-        f_r = w @ cum_f[:, -1]
-        lo = np.einsum("rc,crb->rb", w, cum_f[:, self.j])
-        hi = np.einsum("rc,crb->rb", w, cum_f[:, self.j + 1])
+        top b·N_r frames (NaN where a resample has no positive). ``flags``: the read-only array
+        ``rows`` came from, if any (their cells are then kept for the next budget)."""
+        pos = self._cells.positives(rows, flags)
+        f = pos.above[:, self._cell_of] + self._within(pos.rows_in(np.flatnonzero(self._split)))
+        f_r = f[:, -1]
+        lo = np.take_along_axis(f, self.j, axis=1)
+        hi = np.take_along_axis(f, self.j + 1, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             out = (lo + self.frac * (hi - lo)) / f_r[:, None]
         out[f_r <= 0] = np.nan
@@ -417,7 +464,7 @@ def reduction_interval(scores, flags, clusters, budgets, n_boot: int = N_BOOT, s
     # kept resamples (a caller asking again at other budgets): keep the score's cells too
     cells = score_cells(boot, ranking) if clusters is boot else None
     bins = RankBins(boot, ranking, budgets, cells)
-    return boot.interval(bins.reduction_samples(np.flatnonzero(g)), ranking.reduction(g, budgets))
+    return boot.interval(bins.reduction_samples(np.flatnonzero(g), g), ranking.reduction(g, budgets))
 
 
 def onset_recall_interval(alarms, onsets, segment=None, lead_frames=8, clusters=None,

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from drivefail_core import (
@@ -411,28 +411,67 @@ def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
     assert "sorted" in fresh.__dict__  # asked again (a slider): sorted once for every later point
 
 
+def _resampled_by_bins(boot, bins_of_frames, n_bins, g, budgets):
+    """Each resample's reduction read off rank bins the plain way: weighed counts per bin,
+    the cut interpolated inside its bin (the reference for RankBins)."""
+    cnt = np.zeros((boot.n_clusters, n_bins))
+    pos = np.zeros((boot.n_clusters, n_bins))
+    np.add.at(cnt, (boot.codes, bins_of_frames), 1)
+    np.add.at(pos, (boot.codes[g], bins_of_frames[g]), 1)
+    cw = np.concatenate((np.zeros((boot.n_boot, 1)), np.cumsum(boot.weights @ cnt, axis=1)), axis=1)
+    cp = np.concatenate((np.zeros((boot.n_boot, 1)), np.cumsum(boot.weights @ pos, axis=1)), axis=1)
+    out = np.full((boot.n_boot, len(budgets)), np.nan)
+    for r in range(boot.n_boot):
+        for i, b in enumerate(budgets):
+            k = b * cw[r, -1]
+            j = min(int((cw[r, 1:] < k).sum()), n_bins - 1)
+            frac = (k - cw[r, j]) / (cw[r, j + 1] - cw[r, j]) if cw[r, j + 1] > cw[r, j] else 0.0
+            if cp[r, -1] > 0:
+                out[r, i] = (cp[r, j] + frac * (cp[r, j + 1] - cp[r, j])) / cp[r, -1]
+    return out
+
+
 @given(st.integers(1, 3000), st.integers(1, 5000), st.integers(0, 2**16))
+@example(3000, 5000, 1)  # binned: more distinct scores than EXACT_BINS
 def test_rank_bins_follow_the_scores_as_an_argsort_would(n, distinct, seed):
     """A frame's bin from a binary search among the bins' top scores equals its bin by rank
-    (the argsort it replaced): few distinct scores (a bin per tie group) and many (coarse and
-    fine bins around each budget's cut)."""
+    (the argsort it replaced), for few distinct scores (a bin per tie group) and many (coarse
+    cells, those holding a resample's cut split); each resample's reduction is the one its
+    bins give, and within one bin's positives of the reduction over its own frames."""
     from drivefail_core.bootstrap import ClusterResamples, RankBins, score_cells
 
     rng = np.random.default_rng(seed)
     s = rng.integers(0, distinct, n).astype(np.float64) / distinct
     boot = ClusterResamples(np.arange(n) // 7, n_boot=5)
     ranking = Ranking(s)
-    positives = np.flatnonzero(rng.random(n) < 0.3)
+    g = rng.random(n) < 0.3
+    positives = np.flatnonzero(g)
+    flags = g.copy()
+    flags.flags.writeable = False  # a cached threshold's: its positives by cell are kept
+    desc = np.sort(s)[::-1]
     for budgets in ([0.1, 0.25], [0.4], [0.0, 0.97]):
         bins = RankBins(boot, ranking, budgets)
         binned = np.repeat(np.arange(bins.n_bins), np.diff(bins.edges))
         by_rank = np.empty(n, dtype=np.int64)
         by_rank[np.argsort(s, kind="stable")] = binned[::-1]
-        np.testing.assert_array_equal(bins.bin, by_rank)
+        np.testing.assert_array_equal(bins.bin_of(np.arange(n)), by_rank)
+        inner = bins.edges[(bins.edges > 0) & (bins.edges < n)]
+        assert np.all(desc[inner - 1] > desc[inner])  # no tie group split
+        got = bins.reduction_samples(positives)
+        np.testing.assert_allclose(got, _resampled_by_bins(boot, by_rank, bins.n_bins, g, budgets),
+                                   rtol=1e-12, atol=1e-12)
+        for r in range(boot.n_boot):  # against the resample's own frames, ranked again
+            rows = np.concatenate([np.flatnonzero(boot.codes == c).repeat(int(w))
+                                   for c, w in enumerate(boot.weights[r]) if w])
+            if not g[rows].any():
+                continue
+            exact = Ranking(s[rows]).reduction(g[rows], budgets)
+            one_bin = np.bincount(by_rank[rows][g[rows]], minlength=bins.n_bins).max() / g[rows].sum()
+            assert np.all(np.abs(got[r] - exact) <= one_bin + 1e-12)
         # the same bins from the score's cells kept across budgets (only split cells re-binned)
         kept = RankBins(boot, ranking, budgets, score_cells(boot, ranking))
         np.testing.assert_array_equal(kept.bin_of(np.arange(n)), by_rank)
         np.testing.assert_array_equal(kept.j, bins.j)
         np.testing.assert_array_equal(kept.frac, bins.frac)
-        np.testing.assert_array_equal(kept.reduction_samples(positives),
-                                      bins.reduction_samples(positives))
+        np.testing.assert_array_equal(kept.reduction_samples(positives), got)
+        np.testing.assert_array_equal(kept.reduction_samples(positives, flags), got)  # kept, reused
