@@ -8,7 +8,10 @@ pages are in ``app_pages/``, their numbers and words in ``drivefail_app``.
 """
 import streamlit as st
 
+from drivefail_app.allocator import keep_freed_memory
 from drivefail_app.overlays import app_icon
+
+keep_freed_memory()  # a fresh 80 MB array costs ~100 ms on a VM that took freed memory back
 
 # the icon is drawn locally: a material/emoji favicon would be fetched from the internet
 st.set_page_config(page_title="drivefail", page_icon=app_icon(), layout="wide")

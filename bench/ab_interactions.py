@@ -7,11 +7,13 @@ back (PYTHONPATH picks the checkout).
 
 The run is the one ``bench/bench_app.py --frames N --data-root ROOT`` wrote (``bench-N``). A
 budget move stays at [7°, 3 km/h]; a new-threshold move goes to a threshold never seen before.
-Median of 5 per interaction, wall time; figures go in docs/benchmarks.md.
+Median of 5 per interaction, wall time; figures go in docs/benchmarks.md. ``--malloc default``
+measures with glibc's own policy (freed arrays unmapped), which the app changes.
 """
 from __future__ import annotations
 
 import argparse
+import ctypes
 import resource
 import statistics
 import time
@@ -38,7 +40,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-root", default="/tmp/bench10")
     ap.add_argument("--frames", type=int, default=10_000_000)
+    ap.add_argument("--malloc", choices=("keep", "default"), default="keep",
+                    help="keep: the process keeps freed memory, as app.py has it do "
+                         "(drivefail_app/allocator.py), for every checkout alike")
     args = ap.parse_args()
+    if args.malloc == "keep":  # inline, so that checkouts without the allocator module match
+        mallopt = ctypes.CDLL(None).mallopt
+        mallopt(-4, 0)          # M_MMAP_MAX: large arrays from the heap
+        mallopt(-1, 2**31 - 1)  # M_TRIM_THRESHOLD: keep what is freed
+    print(f"malloc: {args.malloc}")
     run = open_run(f"bench-{args.frames}", data_root=Path(args.data_root))
     ana = RunAnalysis.from_run(run)
     ana.reduction_curves(5, 2, [0.25], methods=("learned",))  # the map page's first paint

@@ -16,6 +16,7 @@ that tests and benchmarks import directly:
 - :mod:`.comparing` — the run comparison: cached comparisons, its map, curves and tables
 - :mod:`.clips` — an episode as an MP4 clip with overlays
 - :mod:`.widgets` — Streamlit: sidebar, bound widgets, caches, URL sync
+- :mod:`.allocator` — the server process keeps the memory it frees (fast fresh arrays)
 
 ``drivefail_core`` never imports this package.
 """
