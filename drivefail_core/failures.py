@@ -127,6 +127,16 @@ class FailureFrames:
             return names[col.cat.codes.to_numpy()[rows]]
         return col.iloc[rows].astype(str).to_numpy()
 
+    def drive_codes(self, rows) -> tuple[np.ndarray, np.ndarray]:
+        """(drive ids as text, each of ``rows``' index into them): :meth:`drive_of` without a
+        text per row."""
+        col = self.frames["drive_id"]
+        if isinstance(col.dtype, pd.CategoricalDtype):
+            return (np.asarray(col.cat.categories.astype(str), dtype=object),
+                    col.cat.codes.to_numpy()[rows])
+        names, codes = np.unique(self.drive_of(rows), return_inverse=True)
+        return names, codes.reshape(-1)
+
     @classmethod
     def of_run(cls, run, threshold, budget: float = ALARM_BUDGET) -> "FailureFrames":
         """For an opened run (``open_run``): its frames, the head for ``threshold``."""

@@ -51,14 +51,38 @@ def episode_key(drive_id: str, frame: int) -> str:
 
 def episode_keys(drive_ids, frames) -> np.ndarray:
     """:func:`episode_key` of many episodes at once (Arrow's string kernels, no Python loop)."""
+    if not len(drive_ids):
+        return np.zeros(0, dtype=object)
+    return _arrow_keys(drive_ids, frames).to_numpy(zero_copy_only=False).astype(object)
+
+
+def _arrow_keys(drive_ids, frames):
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    if not len(drive_ids):
-        return np.zeros(0, dtype=object)
-    d = pa.array(np.asarray(drive_ids, dtype=object), type=pa.string())
+    d = drive_ids if isinstance(drive_ids, (pa.Array, pa.ChunkedArray)) else pa.array(
+        np.asarray(drive_ids, dtype=object), type=pa.string())
     fr = pc.cast(pa.array(np.asarray(frames, dtype=np.int64)), pa.string())
-    return pc.binary_join_element_wise(d, fr, "@").to_numpy(zero_copy_only=False).astype(object)
+    return pc.binary_join_element_wise(d, fr, "@")
+
+
+_TEXT_DTYPE = pd.Series(["a"]).dtype  # pandas' own text column: "str" (pandas 3) or object
+
+
+def _text_column(texts):
+    """An Arrow string array as the column pandas makes of text (no Python string per row)."""
+    if _TEXT_DTYPE == object:
+        return texts.to_numpy(zero_copy_only=False).astype(object)
+    return pd.array(texts, dtype=_TEXT_DTYPE)
+
+
+def _gathered(values, codes):
+    """``values[codes]`` (a few distinct texts, a code per row) as Arrow strings."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    return pc.take(pa.array([str(v) for v in values], type=pa.string()),
+                   pa.array(np.asarray(codes, dtype=np.int64)))
 
 
 def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
@@ -126,8 +150,8 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
         at = np.concatenate(([0], np.cumsum(stop - start)[:-1]))
         worst_a = np.maximum.reduceat(ff.steer_err_deg[failing], at)
         worst_s = np.maximum.reduceat(ff.speed_err_kmh[failing], at)
-    drive = ff.drive_of(start)
-    cond_text = [""] * len(start)
+    drive = _gathered(*ff.drive_codes(start))
+    cond_text = _gathered([""], np.zeros(len(start), dtype=np.int64))
     if conditions is not None:
         encoded = isinstance(conditions, EncodedConditions)
         names = conditions.attributes if encoded else list(conditions.columns)
@@ -147,23 +171,27 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
             texts = [", ".join(f"{a.removeprefix('scene_')} {v[j]}" for a, v, j in
                                zip(attrs, values, combo) if str(v[j]) not in ("", "none", "nan"))
                      for combo in combos.T]
-            cond_text = np.asarray(texts, dtype=object)[inverse.reshape(-1)]
+            cond_text = _gathered(texts, inverse.reshape(-1))
     if cells is not None and len(cells.ids):
-        cell = np.append(np.asarray(cells.ids, dtype=object), "")[cells.codes[start]]
+        code = cells.codes[start]
+        cell = _gathered(list(cells.ids) + [""], np.where(code < 0, len(cells.ids), code))
     else:
-        cell = [""] * len(start)
+        cell = _gathered([""], np.zeros(len(start), dtype=np.int64))
     if causes:  # likely_cause repeats one tuple per (attribute, value): a text per tuple
-        text = {c: "" if not c[0] else f"{c[0]} = {c[1]}" for c in set(causes)}
-        cause = [text[c] for c in causes]
+        distinct = list(dict.fromkeys(causes))
+        at = {c: i for i, c in enumerate(distinct)}
+        cause = _gathered(["" if not c[0] else f"{c[0]} = {c[1]}" for c in distinct],
+                          np.fromiter((at[c] for c in causes), dtype=np.int64, count=len(causes)))
     else:
-        cause = [""] * len(start)
+        cause = _gathered([""], np.zeros(len(start), dtype=np.int64))
     frame = np.asarray(frame).astype(np.int64)
     table = pd.DataFrame({
-        "key": episode_keys(drive, frame),
-        "drive_id": drive, "row": start, "frame": frame,
+        "key": _text_column(_arrow_keys(drive, frame)),
+        "drive_id": _text_column(drive), "row": start, "frame": frame,
         "start_s": t, "duration_s": (stop - start) / FPS, "frames": stop - start,
         "worst_steer_err_deg": worst_a, "worst_speed_err_kmh": worst_s, "warned": warned,
-        "lead_s": lead_s, "conditions": cond_text, "cell": cell, "cause": cause,
+        "lead_s": lead_s, "conditions": _text_column(cond_text), "cell": _text_column(cell),
+        "cause": _text_column(cause),
     }, columns=list(EPISODE_COLUMNS))
     table.attrs.update(n_episodes=len(table), n_warned=int(warned.sum()), budget=ff.budget,
                        column=ff.column, lead_frames=int(lead_frames))
