@@ -52,6 +52,9 @@ def ms(s: float) -> str:
 
 
 def main() -> int:
+    from drivefail_app.allocator import keep_freed_memory
+
+    keep_freed_memory()  # as app.py has the server do (every process here: paint and interactions)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1_000_000,
                     help="frames in the synthetic run (e.g. 100000 for a quick look)")
