@@ -19,11 +19,13 @@ Definitions: ``docs/evaluation.md`` ("Causes").
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pandas as pd
 
-from .bootstrap import N_BOOT, ClusterResamples, reduction_interval
+from .bootstrap import N_BOOT, ClusterResamples, reduction_interval, score_cells
 from .constants import HORIZON
 from .failures import FailureFrames
 from .metrics import Ranking
@@ -293,14 +295,28 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
             boot = _resamples(enc, "all", ff.seg.code, None, n_boot)
             hits = warned.astype(np.float64)
         rankings = ff.per_threshold.setdefault("cause_rankings", {})  # the value's scores, sorted
-        for i in np.flatnonzero(want_red | want_iv):
+        rows = np.flatnonzero(want_red | want_iv)
+        new = [i for i in rows if t.at[i, "failing_frames"] > 0
+               and (t.at[i, "attribute"], int(t.at[i, "_j"])) not in rankings]
+
+        def ranked(i):  # a value's sort and cells: NumPy's sorts and searches release the GIL
+            attr, j = t.at[i, "attribute"], int(t.at[i, "_j"])
+            sel = enc.rows(attr, j)
+            mine = Ranking(ff.score[sel]).prepare()
+            if want_iv[i]:
+                score_cells(_resamples(enc, (attr, j), ff.seg.code, sel, n_boot), mine)
+            g_sel = g[sel]
+            g_sel.flags.writeable = False  # its positives are kept for the next budget
+            return (attr, j), (mine, g_sel)
+        if len(new) > 1:
+            with ThreadPoolExecutor(max(1, min(2, os.cpu_count() or 1))) as pool:
+                rankings.update(pool.map(ranked, new))
+        else:
+            rankings.update(map(ranked, new))
+        for i in rows:
             attr, j = t.at[i, "attribute"], int(t.at[i, "_j"])
             sel = enc.rows(attr, j)
             if t.at[i, "failing_frames"] > 0:
-                if (attr, j) not in rankings:
-                    g_sel = g[sel]
-                    g_sel.flags.writeable = False  # its positives are kept for the next budget
-                    rankings[(attr, j)] = (Ranking(ff.score[sel]), g_sel)
                 mine, g_sel = rankings[(attr, j)]
                 t.at[i, "reduction"] = float(mine.reduction(g_sel, ff.budget))
                 if want_iv[i]:
