@@ -493,8 +493,10 @@ class RunAnalysis:
     def _curves(self, labels, t_a, t_s, budgets, mask, methods=None) -> pd.DataFrame:
         budgets = np.asarray(budgets, dtype=np.float64)
         scores = self.handover_scores(t_a, t_s, mask, methods)
-        if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core
-            list(_sort_pool().map(lambda r: r.prepare(labels), scores.values()))
+        if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core,
+            # the full sorts first (the longest jobs first: the other core takes the short ones)
+            todo = sorted(scores.values(), key=lambda r: "sorted" in r.__dict__)
+            list(_sort_pool().map(lambda r: r.prepare(labels), todo))
         table = handover_table(labels, budgets, scores=scores)
         return pd.DataFrame({"budget": budgets, **table})
 

@@ -134,23 +134,41 @@ class PreviousErrors:
         self.speed = _shift(np.abs(s - sp), segment, 1, np.nan)
 
     def persistence(self, t_a: float, t_s: float) -> np.ndarray:
-        e = _ratio(self.steer, t_a)
-        np.maximum(e, _ratio(self.speed, t_s), out=e)
-        # (e ≥ 1) + (1 − 1/(1+e)), in place (the same operations in the same order: the same
-        # numbers, a few passes fewer over 10M frames); 1 − 1/(1+e): e = inf gives 1
-        with np.errstate(invalid="ignore"):
-            score = np.add(e, 1.0)
-            np.divide(1.0, score, out=score)
-            np.subtract(1.0, score, out=score)
-            score += e >= 1.0
-        score[np.isnan(e)] = MISSING_SCORE
+        t_a, t_s = _threshold(t_a), _threshold(t_s)
+        score = np.empty(len(self.steer))
+        # block by block, so that each block's temporaries stay in the CPU's cache: at 10M
+        # frames ~50 ms, against 60–250 ms over whole arrays (fresh memory for every temporary)
+        for lo in range(0, len(score), PERSISTENCE_BLOCK):
+            hi = lo + PERSISTENCE_BLOCK
+            _persistence(self.steer[lo:hi], self.speed[lo:hi], t_a, t_s, score[lo:hi])
         return score
 
 
-def _ratio(d: np.ndarray, th) -> np.ndarray:
+PERSISTENCE_BLOCK = 1 << 15  # frames per block of PreviousErrors.persistence
+
+
+def _persistence(steer_err, speed_err, t_a, t_s, out: np.ndarray) -> None:
+    e = _ratio(steer_err, t_a)
+    np.maximum(e, _ratio(speed_err, t_s), out=e)
+    # (e ≥ 1) + (1 − 1/(1+e)), in place (the same operations in the same order: the same
+    # numbers, a few passes fewer); 1 − 1/(1+e): e = inf gives 1
+    with np.errstate(invalid="ignore"):
+        np.add(e, 1.0, out=out)
+        np.divide(1.0, out, out=out)
+        np.subtract(1.0, out, out=out)
+        out += e >= 1.0
+    out[np.isnan(e)] = MISSING_SCORE
+
+
+def _threshold(th) -> float:
     th = float(th)
     if not np.isfinite(th) or th < 0:
         raise DrivefailError(f"threshold: expected a finite threshold ≥ 0, got {th}")
+    return th
+
+
+def _ratio(d: np.ndarray, th) -> np.ndarray:
+    th = _threshold(th)
     if th > 0:
         return d / th
     return np.where(np.isnan(d), np.nan, np.inf)

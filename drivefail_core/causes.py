@@ -40,6 +40,7 @@ CURVATURE_BANDS_1PM = (0, 0.005, 0.02, 0.05, math.inf)   # radius > 200 m, 50–
 JUNCTION_BANDS_M = (0, 10, 30, 80, math.inf)
 HOUR_BANDS = (0, 6, 10, 16, 20, 24)
 MAX_LEVELS = 12          # a category column with more values keeps its most frequent ones
+KEPT_HEADS = 2           # heads whose per-value rankings are kept (EncodedConditions)
 MIN_FAILURES = 10        # the sentence names only conditions with at least this many failing frames
 EARTH_M_PER_DEG = 111_320.0
 
@@ -196,6 +197,19 @@ class EncodedConditions:
         order, bounds = self.members[attr]
         return order[bounds[j]:bounds[j + 1]]
 
+    def value_rankings(self, score: np.ndarray) -> dict:
+        """{(attribute, value code): Ranking of ``score`` over the value's frames}, to fill and
+        reuse: they depend on the head's scores only, not on the threshold or the budget, so
+        every threshold that one head scores shares them (kept for the last
+        :data:`KEPT_HEADS` score arrays)."""
+        kept = self.__dict__.setdefault("_value_rankings", [])
+        for held, rankings in kept:
+            if held is score:
+                return rankings
+        kept.insert(0, (score, {}))
+        del kept[KEPT_HEADS:]
+        return kept[0][1]
+
 
 def _pick(spec, table: pd.DataFrame) -> np.ndarray:
     """Rows of ``table`` a ``reductions`` / ``intervals`` spec asks for: True all, False none,
@@ -294,7 +308,8 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
         if want_iv.any() and len(onset_rows):  # one set of drive resamples for every recall
             boot = _resamples(enc, "all", ff.seg.code, None, n_boot)
             hits = warned.astype(np.float64)
-        rankings = ff.per_threshold.setdefault("cause_rankings", {})  # the value's scores, sorted
+        rankings = ff.per_threshold.setdefault("cause_rankings", {})  # value: (ranking, flags)
+        sorted_values = enc.value_rankings(ff.score)  # the head's, shared by its thresholds
         rows = np.flatnonzero(want_red | want_iv)
         new = [i for i in rows if t.at[i, "failing_frames"] > 0
                and (t.at[i, "attribute"], int(t.at[i, "_j"])) not in rankings]
@@ -302,7 +317,9 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
         def ranked(i):  # a value's sort and cells: NumPy's sorts and searches release the GIL
             attr, j = t.at[i, "attribute"], int(t.at[i, "_j"])
             sel = enc.rows(attr, j)
-            mine = Ranking(ff.score[sel]).prepare()
+            mine = sorted_values.get((attr, j))
+            if mine is None:
+                mine = sorted_values[(attr, j)] = Ranking(ff.score[sel]).prepare()
             if want_iv[i]:
                 score_cells(_resamples(enc, (attr, j), ff.seg.code, sel, n_boot), mine)
             g_sel = g[sel]
