@@ -139,6 +139,33 @@ def test_tables_at_another_budget_equal_a_fresh_computation(frames):
                                       cause_table(fresh, condition_columns(frames), n_boot=30))
 
 
+def test_value_rankings_kept_per_head_give_every_threshold_its_own_numbers(frames):
+    """The values' sorted scores are kept per head and shared by its thresholds (the app's
+    thresholds that one head scores): each threshold's table is still a fresh computation's,
+    and only the last KEPT_HEADS heads are held."""
+    from drivefail_core.causes import KEPT_HEADS, EncodedConditions
+    from drivefail_core.metrics import Ranking
+
+    enc = EncodedConditions(condition_columns(frames))
+    heads = {c: Ranking(frames[c].to_numpy()) for c in
+             {head_column(synthetic_heads(), th) for th in [(5.0, 2.0), (10.0, 5.0)]}}
+    assert len(heads) == 2
+    for th, head in [((5.0, 2.0), (5.0, 2.0)), ((6.5, 2.5), (5.0, 2.0)), ((10.0, 5.0), (10.0, 5.0)),
+                     ((3.0, 9.0), (5.0, 2.0)), ((12.0, 6.0), (10.0, 5.0)), ((5.0, 2.0), (5.0, 2.0))]:
+        col = head_column(synthetic_heads(), head)  # the head that scores th here
+        shared = heads[col]
+        kept = FailureFrames(frames, th, col, 0.25, ranking=shared)
+        table = cause_table(kept, enc, n_boot=30)
+        assert enc.value_rankings(shared.scores), "the head's rankings were not kept"
+        pd.testing.assert_frame_equal(
+            table, cause_table(FailureFrames(frames, th, col, 0.25), condition_columns(frames),
+                               n_boot=30))
+    held = enc.value_rankings(shared.scores)
+    for k in range(KEPT_HEADS):
+        enc.value_rankings(shared.scores.copy())
+    assert enc.value_rankings(shared.scores) is not held, "more heads kept than KEPT_HEADS"
+
+
 def test_causes_brute_force(frames, ff):
     cond = condition_columns(frames)
     assert {"scene_weather", "speed_band", "steer_band", "gps_curvature", "drive"} <= set(cond)
