@@ -7,7 +7,8 @@ back (PYTHONPATH picks the checkout).
 
 The run is the one ``bench/bench_app.py --frames N --data-root ROOT`` wrote (``bench-N``). A
 budget move stays at [7°, 3 km/h]; a new-threshold move goes to a threshold never seen before.
-Median of 5 per interaction, wall time; figures go in docs/benchmarks.md. ``--malloc default``
+Median of 5 per interaction, wall time (a new threshold twice: on a head not seen yet, and on
+one another threshold just used); figures go in docs/benchmarks.md. ``--malloc default``
 measures with glibc's own policy (freed arrays unmapped), which the app changes.
 """
 from __future__ import annotations
@@ -67,8 +68,11 @@ def main() -> int:
     ww = why.of(ana)
     ww.cells, ww.conditions  # noqa: B018 - the per-run work, once
     steady = (7.0, 3.0)
-    new = iter([(t_a, t_s) for t_s in (1.5, 2.5, 3.5, 4.5, 6.0)
-                for t_a in (4.5, 5.5, 6.5, 8.0, 9.0, 11.0, 13.0)])
+    # pairs of thresholds never seen before that one head scores: the first pays for the head
+    # (its column read and sorted), the second finds it (what a real run's few heads give)
+    # (bench-N's heads: 15 distinct ones, none a paper threshold's)
+    pairs = iter([((a1, t_s), (a2, t_s)) for t_s in (1.2, 3.8, 6.5)
+                  for a1, a2 in ((4.5, 5.5), (6.5, 8.0), (9.0, 11.0), (13.0, 15.5), (2.1, 2.3))])
     budgets = iter(np.linspace(0.05, 0.95, 91))
     pages = {
         "hotspots": lambda th, b: why.hotspot_display(ww.hotspots(th, b), "failing frames"),
@@ -79,8 +83,13 @@ def main() -> int:
     for name, page in pages.items():
         page(steady, 0.25)  # the page opened once
         moved = median_ms(lambda i: page(steady, round(float(next(budgets)), 4)))
-        fresh = median_ms(lambda i: page(next(new), 0.25))
-        print(f"{name}: budget move {moved:.0f} ms, new threshold {fresh:.0f} ms")
+        fresh, seen = [], []
+        for _ in range(5):
+            first, second = next(pairs)
+            fresh.append(median_ms(lambda i: page(first, 0.25), repeats=1))
+            seen.append(median_ms(lambda i: page(second, 0.25), repeats=1))
+        print(f"{name}: budget move {moved:.0f} ms, new threshold {statistics.median(fresh):.0f} ms"
+              f" (new head), {statistics.median(seen):.0f} ms (head seen)")
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GB")
     return 0
 
