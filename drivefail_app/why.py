@@ -16,7 +16,8 @@ import weakref
 import numpy as np
 import pandas as pd
 
-from drivefail_core.causes import EncodedConditions, cause_table, condition_columns, likely_cause
+from drivefail_core.causes import (EncodedConditions, cause_table, condition_columns, likely_cause,
+                                   likely_causes)
 from drivefail_core.constants import HORIZON, Threshold
 from drivefail_core.events import Segments, budget_threshold
 from drivefail_core.failures import FailureFrames
@@ -147,7 +148,7 @@ class WhyWhere:
             ff = self.failures(threshold, budget)
             # all but the warnings depend on the threshold only: a budget move redoes those
             table = self._tables(("eps-of-threshold",) + _key(threshold, 0.0)[:2], lambda: (
-                episode_table(ff, self.encoded, self.cells, likely_cause(
+                episode_table(ff, self.encoded, self.cells, likely_causes(
                     self._quick_causes(threshold, budget), self.encoded, ff.start))))
             return table if table.attrs["budget"] == ff.budget else with_warnings(table, ff)
         return self._tables(("eps",) + _key(threshold, budget), make)

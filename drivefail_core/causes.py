@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -32,7 +33,7 @@ from .metrics import Ranking
 from .rates import lift, wilson_interval
 
 __all__ = ["derived_attributes", "condition_columns", "category_codes", "cause_table", "top_conditions",
-           "cause_sentence", "likely_cause", "CAUSE_COLUMNS", "MIN_FAILURES"]
+           "cause_sentence", "likely_cause", "likely_causes", "LikelyCauses", "CAUSE_COLUMNS", "MIN_FAILURES"]
 
 SPEED_BANDS_KMH = (0, 10, 30, 50, 70, math.inf)
 STEER_BANDS_DEG = (0, 10, 30, 90, math.inf)
@@ -378,6 +379,15 @@ def cause_sentence(table: pd.DataFrame, k: int = 3) -> str:
             f"{parts[-1]}; the base rate is {base:.1%} of {table.attrs.get('n_frames', 0):,} frames.")
 
 
+class LikelyCauses(NamedTuple):
+    """:func:`likely_causes`: the distinct answers, and each row's index into them."""
+    distinct: list
+    codes: np.ndarray
+
+    def per_row(self) -> list[tuple[str, str, float]]:
+        return [self.distinct[i] for i in self.codes]
+
+
 def likely_cause(table: pd.DataFrame, conditions, rows) -> list[tuple[str, str, float]]:
     """Per row of ``rows``: the ground-truth condition (a ``scene_*`` value) with the highest
     lift above 1 among the frame's own values — ``(attribute, value, lift)`` — or ("", "", nan)
@@ -385,12 +395,18 @@ def likely_cause(table: pd.DataFrame, conditions, rows) -> list[tuple[str, str, 
     rate. The hazard actually present (``scene_hazard`` other than "none") is named first when
     it fails above the base rate. ``conditions``: :func:`condition_columns`' table or its
     :class:`EncodedConditions`."""
+    return likely_causes(table, conditions, rows).per_row()
+
+
+def likely_causes(table: pd.DataFrame, conditions, rows) -> LikelyCauses:
+    """:func:`likely_cause` as its few distinct answers and a code per row (no tuple per row:
+    a 10M-frame run has about a million failure episodes)."""
     enc = conditions if isinstance(conditions, EncodedConditions) else EncodedConditions(conditions)
     rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
     gt = table[table["ground_truth"]]
     attrs = [c for c in enc.attributes if c.startswith("scene_") and c in set(gt["attribute"])]
     if not attrs or not len(rows):
-        return [("", "", math.nan)] * len(rows)
+        return LikelyCauses([("", "", math.nan)], np.zeros(len(rows), dtype=np.int64))
     codes = np.empty((len(attrs), len(rows)), dtype=np.int64)
     lifts = np.full((len(attrs), len(rows)), -np.inf)
     for i, a in enumerate(attrs):
@@ -422,5 +438,4 @@ def likely_cause(table: pd.DataFrame, conditions, rows) -> list[tuple[str, str, 
             sub = gt[(gt["attribute"] == a) & (gt["value"] == v)]["lift"]
             lv = float(sub.iloc[0]) if len(sub) else math.nan
         answers.append((a, v, float(lv)))
-    out = [answers[i] for i in inverse.reshape(-1)]
-    return out
+    return LikelyCauses(answers, inverse.reshape(-1).astype(np.int64, copy=False))

@@ -26,7 +26,7 @@ from .atomic import locked, write_json
 from .runs import NOTES_DIR
 from .constants import FPS, HORIZON
 from .errors import BadDataError, DrivefailError
-from .causes import EncodedConditions
+from .causes import EncodedConditions, LikelyCauses
 from .failures import FailureFrames
 
 __all__ = ["episode_table", "episode_warnings", "with_warnings", "episode_key", "read_notes", "update_note", "notes_table",
@@ -128,8 +128,12 @@ def _combinations(codes: list[np.ndarray], sizes: list[int]) -> tuple[np.ndarray
     return stacked[:, first], inverse.reshape(-1)
 
 
+def _cause_text(cause) -> str:
+    return "" if not cause[0] else f"{cause[0]} = {cause[1]}"
+
+
 def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cells=None,
-                  causes: list | None = None, lead_frames: int = HORIZON) -> pd.DataFrame:
+                  causes=None, lead_frames: int = HORIZON) -> pd.DataFrame:
     """One row per failure episode (columns :data:`EPISODE_COLUMNS`), in drive and time order.
 
     ``warned``: an alarm on one of the ``lead_frames`` frames before the episode's first frame
@@ -137,7 +141,8 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
     ``conditions``: the start frame's values of :data:`CONDITION_ATTRS` (where the run has them;
     :func:`~.causes.condition_columns`' table or its :class:`~.causes.EncodedConditions`);
     ``cell``: its hotspot cell (a :class:`~.hotspots.CellIndex`); ``cause``: per episode the
-    ``(attribute, value, lift)`` of :func:`~.causes.likely_cause` at its start."""
+    ``(attribute, value, lift)`` of :func:`~.causes.likely_cause` at its start, or
+    :func:`~.causes.likely_causes`' codes of them."""
     f = ff.frames
     start, stop = ff.start, ff.stop
     warned, lead_s = episode_warnings(ff, lead_frames)
@@ -177,10 +182,12 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
         cell = _gathered(list(cells.ids) + [""], np.where(code < 0, len(cells.ids), code))
     else:
         cell = _gathered([""], np.zeros(len(start), dtype=np.int64))
-    if causes:  # likely_cause repeats one tuple per (attribute, value): a text per tuple
+    if isinstance(causes, LikelyCauses):  # a text per distinct answer, a code per episode
+        cause = _gathered([_cause_text(c) for c in causes.distinct], causes.codes)
+    elif causes:  # a tuple per episode, one per (attribute, value) repeated: a text per tuple
         distinct = list(dict.fromkeys(causes))
         at = {c: i for i, c in enumerate(distinct)}
-        cause = _gathered(["" if not c[0] else f"{c[0]} = {c[1]}" for c in distinct],
+        cause = _gathered([_cause_text(c) for c in distinct],
                           np.fromiter((at[c] for c in causes), dtype=np.int64, count=len(causes)))
     else:
         cause = _gathered([""], np.zeros(len(start), dtype=np.int64))

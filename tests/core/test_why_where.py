@@ -12,7 +12,8 @@ import pytest
 from drivefail_core import (budget_threshold, episodes, failure_flags, failure_reduction,
                             fresh_onsets, onset_recall, onset_recall_interval, reduction_interval)
 from drivefail_core.causes import (cause_sentence, cause_table, condition_columns,
-                                   derived_attributes, likely_cause, top_conditions)
+                                   derived_attributes, likely_cause, likely_causes,
+                                   top_conditions)
 from drivefail_core.errors import BadDataError, DrivefailError
 from drivefail_core.failures import FailureFrames, head_column
 from drivefail_core.hotspots import road_cells, hotspot_table
@@ -247,6 +248,14 @@ def test_episode_table_brute_force(frames, ff):
         else:
             assert np.isnan(e.lead_s)
     assert ep.attrs["n_warned"] == ep.warned.sum()
+    # the causes as a tuple per episode or as likely_causes' codes: the same column
+    table = cause_table(ff, cond, reductions=False, intervals=False)
+    coded = likely_causes(table, cond, ff.start)
+    per_row = likely_cause(table, cond, ff.start)
+    assert coded.per_row() == per_row and len(set(per_row)) > 1
+    with_codes = episode_table(ff, cond, cells, coded)
+    pd.testing.assert_frame_equal(with_codes, episode_table(ff, cond, cells, per_row))
+    assert list(with_codes.cause) == ["" if not c[0] else f"{c[0]} = {c[1]}" for c in per_row]
 
 
 def test_notes_merge_and_reopen(tmp_path):
