@@ -168,6 +168,10 @@ def pydeck_deck(layer: MapLayer, roads: str, view: MapView) -> CompactDeck:
                        radius_units=pdk.types.String("pixels"), stroked=False,
                        pickable=True, opacity=OPACITY)
     return CompactDeck(raw=raw, layers=[road_layer, points],
+                       # deck.gl holds every click back ~300 ms to tell it from a double click
+                       # (zoom): a click on a frame opens it at once; the wheel zooms. On the
+                       # view: st.pydeck_chart sets the Deck's own controller to "on"
+                       views=[pdk.View(type="MapView", controller={"doubleClickZoom": False})],
                        initial_view_state=pdk.ViewState(latitude=view.lat, longitude=view.lon,
                                                         zoom=view.zoom),
                        # no basemap: leave map_style unset (pydeck's sentinel); map_style=None

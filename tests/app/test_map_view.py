@@ -81,6 +81,15 @@ def test_both_engines_draw_the_same_points_by_one_rule(ana, max_points):
         assert rule.startswith("Each dot is one frame")
 
 
+def test_a_click_on_the_deck_is_not_held_back_for_a_double_click(ana):
+    """deck.gl delays every click ~300 ms while double-click zoom is on; st.pydeck_chart turns
+    the Deck's own controller on, so the map's view carries the setting."""
+    layer = ana.map_layer(5, 2, budget=0.3)
+    spec = json.loads(deck_spec(layer, "[]", _view(ana)).json)
+    (view,) = spec["views"]
+    assert view["@@type"] == "MapView" and view["controller"] == {"doubleClickZoom": False}
+
+
 def test_one_point_budget_per_layout_for_both_engines():
     for layout in ("toggle", "side"):
         assert MAX_POINTS["pydeck", layout] == MAX_POINTS["folium", layout]
