@@ -38,6 +38,8 @@ from .mapgrid import MAX_POINTS, MapGrid, MapLayer
 from .memo import Memo, mask_key
 
 CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
+# the score columns every threshold's handover methods read besides the head's (baselines.method_scores)
+METHOD_SCORE_COLUMNS = ("mc_score", ENSEMBLE_COLUMN, *MC_SIGMA_COLUMNS)
 HEADS_AHEAD_BYTES = 2**30  # head columns the warm-up reads ahead (10M frames: 25 float32 heads)
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use
@@ -283,7 +285,9 @@ class RunAnalysis:
         self._read_heads_ahead()
 
     def _read_heads_ahead(self, max_bytes: int = HEADS_AHEAD_BYTES) -> None:
-        """Read the other hazard heads' columns now, nearest to a paper threshold first, up to
+        """Keep the score columns every threshold's handover methods read (MC dropout, the
+        ensemble, the σ scores: read again otherwise once the few recent columns let them go),
+        then read the other hazard heads' columns now, nearest to a paper threshold first, up to
         ``max_bytes`` (every float32 head of a 10M-frame run): a threshold move onto one of
         them then waits on no disk read (0.1–0.4 s a column at 10M)."""
         if self._load is None:
@@ -293,8 +297,8 @@ class RunAnalysis:
             return min((math.log(h["t_a"] / th.t_a_deg)) ** 2 + (math.log(h["t_s"] / th.t_s_kmh)) ** 2
                        for th in PAPER_THRESHOLDS)
         left = max_bytes
-        for h in sorted(self.heads, key=distance):
-            col = h["column"]
+        shared = [c for c in METHOD_SCORE_COLUMNS if c in self.columns]
+        for col in shared + [h["column"] for h in sorted(self.heads, key=distance)]:
             if col not in self._ahead_columns and col not in self.frames.columns:
                 v = self.column(col)
                 v.flags.writeable = False
@@ -449,7 +453,7 @@ class RunAnalysis:
         """``frames`` with the score columns the handover methods of head ``column`` read
         (``baselines.method_scores``): all of them in memory; out of core (:meth:`from_run`)
         the eager columns plus just those, read on first use."""
-        wanted = ["mc_score", ENSEMBLE_COLUMN, *MC_SIGMA_COLUMNS]
+        wanted = list(METHOD_SCORE_COLUMNS)
         if column:
             wanted += [prefix + column for _, prefix in LEARNED_COLUMNS]
         return self.frames_with(wanted)

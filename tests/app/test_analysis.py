@@ -648,8 +648,10 @@ def test_map_grid_levels_match_the_linear_search(ana):
 
 
 def test_warm_up_reads_the_heads_ahead_nearest_first_within_its_bytes(tmp_path):
-    """After the warm-up every head's column is in memory (no disk read on a threshold move);
-    with a small allowance only the heads nearest a paper threshold, the paper heads first."""
+    """After the warm-up every head's column is in memory (no disk read on a threshold move),
+    and so are the score columns every threshold's methods read (MC dropout); with a small
+    allowance those, then only the heads nearest a paper threshold, the paper heads first."""
+    from drivefail_app.analysis import METHOD_SCORE_COLUMNS
     from drivefail_core.testing import write_synthetic_run
 
     run = write_synthetic_run(tmp_path, "ahead", n_frames=2000, n_drives=2, seed=4)
@@ -657,9 +659,12 @@ def test_warm_up_reads_the_heads_ahead_nearest_first_within_its_bytes(tmp_path):
     ana.warm()
     heads = [h["column"] for h in ana.heads]
     assert len(heads) > 3 and set(heads) <= set(ana._ahead_columns)
+    assert "mc_score" in ana._ahead_columns
     np.testing.assert_array_equal(ana.column(heads[-1]), run.frames[heads[-1]].to_numpy())
     few = RunAnalysis.from_run(run, keep_derived=False)
-    few._read_heads_ahead(max_bytes=3 * few.column(heads[0]).nbytes)
+    shared = [c for c in METHOD_SCORE_COLUMNS if c in few.columns]
+    few._read_heads_ahead(max_bytes=sum(few.column(c).nbytes for c in shared)
+                          + 3 * few.column(heads[0]).nbytes)
     kept = list(few._ahead_columns)
-    assert len(kept) == 3
-    assert {th.column for th in PAPER_THRESHOLDS} <= set(kept)
+    assert kept[:len(shared)] == shared and len(kept) == len(shared) + 3
+    assert {th.column for th in PAPER_THRESHOLDS} <= set(kept[len(shared):])
