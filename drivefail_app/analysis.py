@@ -40,6 +40,7 @@ from .memo import Memo, mask_key
 CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
 # the score columns every threshold's handover methods read besides the head's (baselines.method_scores)
 METHOD_SCORE_COLUMNS = ("mc_score", ENSEMBLE_COLUMN, *MC_SIGMA_COLUMNS)
+SORTED_AHEAD_HEADS = 8  # the heads nearest a paper threshold the warm-up also sorts (10M: 40 MB each)
 HEADS_AHEAD_BYTES = 2**30  # head columns the warm-up reads ahead (10M frames: 25 float32 heads)
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use
@@ -208,6 +209,7 @@ class RunAnalysis:
                            frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes)
         self._columns = Memo(8)
         self._ahead_columns: dict[str, np.ndarray] = {}  # head columns the warm-up read ahead
+        self._ahead_rankings: dict[str, Ranking] = {}  # … and the nearest heads, sorted
         self._flags = Memo(8)
         self._ahead = Memo(8)
         self._rankings = Memo(16)
@@ -298,7 +300,8 @@ class RunAnalysis:
                        for th in PAPER_THRESHOLDS)
         left = max_bytes
         shared = [c for c in METHOD_SCORE_COLUMNS if c in self.columns]
-        for col in shared + [h["column"] for h in sorted(self.heads, key=distance)]:
+        heads = [h["column"] for h in sorted(self.heads, key=distance)]
+        for col in shared + heads:
             if col not in self._ahead_columns and col not in self.frames.columns:
                 v = self.column(col)
                 v.flags.writeable = False
@@ -306,6 +309,10 @@ class RunAnalysis:
             left -= self.column(col).nbytes
             if left <= 0:
                 break
+        # the heads a threshold move near a paper one lands on: sorted now, kept for the run
+        for col in heads[:SORTED_AHEAD_HEADS]:
+            if col in self._ahead_columns or col in self.frames.columns:
+                self._ahead_rankings[col] = self.ranking(col).prepare()
 
     # -- selection ------------------------------------------------------------------------------
     def drive_mask(self, drive_ids=None) -> np.ndarray | None:
@@ -401,6 +408,9 @@ class RunAnalysis:
     # -- rankings and handover ------------------------------------------------------------------
     def ranking(self, column: str, mask=None) -> Ranking:
         """``column`` sorted once per run (and per drive selection), for any threshold."""
+        if mask is None and column in self._ahead_rankings:
+            return self._ahead_rankings[column]
+
         def make():
             v = self.score(column)
             return Ranking(v if mask is None else v[mask], name=f"{self.source}: {column}")
@@ -470,6 +480,9 @@ class RunAnalysis:
                                        index=self.frames.index, copy=False)], axis=1))
 
     def _rank(self, key, values, mask) -> Ranking:
+        if mask is None and key in self._ahead_rankings:
+            return self._ahead_rankings[key]
+
         def make():
             v = np.asarray(values)
             if v.dtype != np.float32:

@@ -661,6 +661,17 @@ def test_warm_up_reads_the_heads_ahead_nearest_first_within_its_bytes(tmp_path):
     assert len(heads) > 3 and set(heads) <= set(ana._ahead_columns)
     assert "mc_score" in ana._ahead_columns
     np.testing.assert_array_equal(ana.column(heads[-1]), run.frames[heads[-1]].to_numpy())
+    # the nearest heads are sorted too, kept beside the cache of recent rankings
+    from drivefail_app.analysis import SORTED_AHEAD_HEADS
+    nearest = list(ana._ahead_rankings)
+    assert len(nearest) == min(SORTED_AHEAD_HEADS, len(heads))
+    assert {th.column for th in PAPER_THRESHOLDS} <= set(nearest)
+    for col in nearest:
+        r = ana.ranking(col)
+        assert r is ana._ahead_rankings[col] and "sorted" in r.__dict__
+        np.testing.assert_array_equal(r.sorted, np.sort(run.frames[col].to_numpy()))
+    far = heads[-1] if heads[-1] not in nearest else None
+    assert far is None or "sorted" not in ana.ranking(far).__dict__
     few = RunAnalysis.from_run(run, keep_derived=False)
     shared = [c for c in METHOD_SCORE_COLUMNS if c in few.columns]
     few._read_heads_ahead(max_bytes=sum(few.column(c).nbytes for c in shared)
