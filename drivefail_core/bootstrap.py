@@ -195,10 +195,50 @@ def _coarse_edges(asc: np.ndarray) -> np.ndarray:
 def _bins_of(asc: np.ndarray, edges: np.ndarray, s: np.ndarray) -> np.ndarray:
     """The bin (from the top) of scores ``s``. Every edge starts a tie group, so a frame's bin
     follows from its score alone: bin k holds the scores ≤ top[k], the highest score in it, and
-    > top[k + 1] — a binary search among the bins' tops per frame, no argsort of the scores."""
+    > top[k + 1] — a search among the bins' tops per frame, no argsort of the scores."""
     n = len(asc)
     top = asc[n - 1 - edges[1:-1]] if n else asc      # bins 1 … g−1, descending
-    return (len(top) - np.searchsorted(top[::-1], s, side="left")).astype(np.int64)
+    return len(top) - _searchsorted_many(top[::-1], s)
+
+
+# _searchsorted_many: a key's high bits pick a bucket whose answer one lookup gives, unless a
+# value of the sorted array falls inside it; the buckets are as fine as the keys' range allows
+# (at most _MAX_BUCKETS, a table of a few MB, and a quarter as many as keys)
+_MAX_BUCKETS = 1 << 20
+_FEW_KEYS = 1 << 16  # fewer keys: NumPy's own binary searches cost less than a table
+
+
+def _orderable(x: np.ndarray) -> np.ndarray:
+    """Unsigned keys in the floats' order (−0.0 as +0.0; no NaN)."""
+    u = (x + x.dtype.type(0)).view(np.uint32 if x.dtype.itemsize == 4 else np.uint64)
+    sign = u.dtype.type(1) << u.dtype.type(8 * x.dtype.itemsize - 1)
+    return np.where(u & sign, ~u, u | sign)
+
+
+def _searchsorted_many(a: np.ndarray, v: np.ndarray, side: str = "left") -> np.ndarray:
+    """``np.searchsorted(a, v, side)`` (int64) for a sorted ``a`` and many unsorted ``v`` of
+    the same float dtype: the same answer, several times faster. NumPy searches each key in all
+    of ``a``, a cache miss per step; here a table indexed by the key's high bits answers it, and
+    only the keys whose bucket holds a value of ``a`` are searched. NaN, other dtypes and few
+    keys: NumPy's search."""
+    a, v = np.asarray(a), np.asarray(v)
+    if (len(v) < max(_FEW_KEYS, 1) or v.dtype != a.dtype or v.dtype not in (np.float32, np.float64)
+            or np.isnan(a).any() or np.isnan(v).any()):
+        return np.searchsorted(a, v, side=side).astype(np.int64, copy=False)
+    key, ka = _orderable(v), _orderable(a)
+    lo, hi = int(key.min()), int(key.max())
+    buckets = max(2, min(_MAX_BUCKETS, len(v) // 4))
+    shift = min(max(0, (hi - lo).bit_length() - buckets.bit_length() + 1), 8 * v.dtype.itemsize - 1)
+    t = key.dtype.type
+    first = (t(lo >> shift) + np.arange((hi >> shift) - (lo >> shift) + 1, dtype=key.dtype)) << t(shift)
+    # the answer is monotone in the key: equal at a bucket's two ends, it holds inside
+    at_first = np.searchsorted(ka, first, side=side)
+    inside = at_first != np.searchsorted(ka, first | t((1 << shift) - 1), side=side)
+    b = ((key >> t(shift)) - t(lo >> shift)).astype(np.intp)
+    out = at_first[b]
+    again = np.flatnonzero(inside[b])
+    out[again] = np.searchsorted(ka, key[again], side=side)
+    return out
 
 
 class ScoreCells:

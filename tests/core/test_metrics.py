@@ -475,3 +475,43 @@ def test_rank_bins_follow_the_scores_as_an_argsort_would(n, distinct, seed):
         np.testing.assert_array_equal(kept.frac, bins.frac)
         np.testing.assert_array_equal(kept.reduction_samples(positives), got)
         np.testing.assert_array_equal(kept.reduction_samples(positives, flags), got)  # kept, reused
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.sampled_from([np.float32, np.float64]), st.integers(0, 400), st.integers(1, 3000),
+       st.sampled_from(["uniform", "ties", "wide", "narrow", "signed"]),
+       st.sampled_from(["left", "right"]), st.integers(0, 2**16))
+@example(np.float64, 128, 3000, "narrow", "left", 0)   # keys beyond int64: a bucket per key
+@example(np.float32, 0, 50, "uniform", "right", 1)     # nothing to search in
+def test_searchsorted_many_answers_as_numpy(dtype, n_sorted, n_keys, dist, side, seed):
+    """The table lookup of ``_searchsorted_many`` gives NumPy's answer for every key: ties with
+    the sorted values, −0.0 and +0.0, infinities, ranges wider than the table (buckets of many
+    keys) and narrower (a bucket per key); NaN falls back to NumPy's search."""
+    from drivefail_core import bootstrap
+
+    rng = np.random.default_rng(seed)
+    if dist == "uniform":
+        v = rng.random(n_keys)
+    elif dist == "ties":
+        v = rng.integers(0, 7, n_keys) / 7.0
+    elif dist == "wide":
+        v = np.exp(rng.normal(0, 30, n_keys))
+    elif dist == "narrow":
+        v = 0.5 + rng.integers(0, 50, n_keys) * np.finfo(np.float64).eps
+    else:
+        v = rng.choice([-np.inf, -1.5, -0.0, 0.0, 1e-30, 2.0, np.inf], n_keys) * rng.choice([1, -1], n_keys)
+    with np.errstate(over="ignore"):  # wide float32: infinities too
+        v = v.astype(dtype)
+    pool = np.concatenate((v, rng.random(8).astype(dtype), np.array([-0.0, 0.0], dtype)))
+    a = np.sort(rng.choice(pool, n_sorted)) if n_sorted else np.zeros(0, dtype)
+    v_nan = v.copy()
+    v_nan[0] = np.nan
+    few, bootstrap._FEW_KEYS = bootstrap._FEW_KEYS, 1  # the table path at any size
+    try:
+        got = bootstrap._searchsorted_many(a, v, side)
+        with_nan = bootstrap._searchsorted_many(a, v_nan, side)
+    finally:
+        bootstrap._FEW_KEYS = few
+    assert got.dtype == np.int64
+    np.testing.assert_array_equal(got, np.searchsorted(a, v, side=side))
+    np.testing.assert_array_equal(with_nan, np.searchsorted(a, v_nan, side=side))
