@@ -249,7 +249,7 @@ def _threshold_table(ff: FailureFrames, enc: EncodedConditions) -> pd.DataFrame:
         return kept[1]
     g = ff.g
     onset_rows = np.flatnonzero(ff.onsets)
-    failing_rows = np.flatnonzero(g)
+    failing_rows = ff.failing_rows
     base = float(g.mean()) if ff.n else math.nan
     parts = []
     for attr in enc.attributes:

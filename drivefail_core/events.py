@@ -112,9 +112,10 @@ def episodes(flags, segment=None) -> tuple[np.ndarray, np.ndarray]:
     return _runs(g, seg)
 
 
-def _runs(g: np.ndarray, seg: Segments) -> tuple[np.ndarray, np.ndarray]:
-    # over the failing rows only (a fraction of N): a run breaks at a gap or a new drive
-    f = np.flatnonzero(g)
+def _runs(g: np.ndarray, seg: Segments, f: np.ndarray | None = None
+          ) -> tuple[np.ndarray, np.ndarray]:
+    # over the failing rows ``f`` only (a fraction of N): a run breaks at a gap or a new drive
+    f = np.flatnonzero(g) if f is None else f
     brk = (np.diff(f) > 1) | (seg.code[f[1:]] != seg.code[f[:-1]])
     return f[np.r_[True, brk]] if len(f) else f, (f[np.r_[brk, True]] + 1) if len(f) else f
 
@@ -128,13 +129,14 @@ def fresh_onsets(flags, segment=None, gap: int = HORIZON) -> np.ndarray:
     ``gap=0``: every failing frame.
     """
     g = _flags(flags)
-    gap = _whole(gap, "gap")
-    seg = Segments.of(segment, len(g))
-    # over the failing rows only: fresh when the previous failing row is more than ``gap``
+    return _fresh_onsets(np.flatnonzero(g), Segments.of(segment, len(g)), _whole(gap, "gap"))
+
+
+def _fresh_onsets(f: np.ndarray, seg: Segments, gap: int) -> np.ndarray:
+    # over the failing rows ``f`` only: fresh when the previous failing row is more than ``gap``
     # back (a failure in the window would be it) and the window lies inside the drive
-    f = np.flatnonzero(g)
     fresh = (f - gap >= seg.start[f]) & np.r_[True, np.diff(f) > gap]
-    out = np.zeros(len(g), dtype=bool)
+    out = np.zeros(seg.n, dtype=bool)
     out[f[fresh]] = True
     return out
 

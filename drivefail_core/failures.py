@@ -17,7 +17,7 @@ import pandas as pd
 
 from .constants import ALARM_BUDGET, FPS, HORIZON, Threshold
 from .errors import BadDataError
-from .events import Segments, budget_threshold, episodes, fresh_onsets, onset_lead
+from .events import Segments, _fresh_onsets, _runs, budget_threshold, onset_lead
 from .metrics import Ranking
 
 __all__ = ["FailureFrames", "nearest_head", "head_column"]
@@ -42,7 +42,7 @@ def head_column(heads: list[dict], threshold) -> str | None:
 class FailureFrames:
     """Failures of one threshold, the onsets and the alarms of one score at one budget.
 
-    ``g`` failing frames; ``onsets`` fresh onsets; ``alarms`` score ≥ ``alarm_threshold`` (the
+    ``g`` failing frames (``failing_rows`` their rows); ``onsets`` fresh onsets; ``alarms`` score ≥ ``alarm_threshold`` (the
     top ``budget`` of frames; all False without a score); ``lead`` per onset (row order) the
     frames since the last alarm before it (inf: none in the drive); ``start``/``stop`` the
     failure episodes (rows, stop exclusive). ``segments`` (an :class:`~.events.Segments` of the
@@ -76,14 +76,16 @@ class FailureFrames:
         self.g = flags if flags is not None else (
             (self.steer_err_deg >= self.threshold.t_a_deg)
             | (self.speed_err_kmh >= self.threshold.t_s_kmh))   # failure_flags, on the errors
-        self.onsets = onsets if onsets is not None else fresh_onsets(self.g, self.seg)
+        self.failing_rows = np.flatnonzero(self.g)  # once per threshold: every analysis reads it
+        self.onsets = onsets if onsets is not None else _fresh_onsets(self.failing_rows, self.seg,
+                                                                      HORIZON)
         self.column = column if column is not None and column in f.columns else None
         if self.column is not None:
             self.ranking = ranking if ranking is not None else Ranking(f[self.column])
             self.score = self.ranking.scores
         else:
             self.ranking, self.score = None, None
-        self.start, self.stop = episodes(self.g, self.seg)
+        self.start, self.stop = _runs(self.g, self.seg, self.failing_rows)   # the episodes
         self._drive = None
         self.per_threshold: dict = {}  # what depends on the threshold only, shared by at_budget
         self._alarm(self.budget)

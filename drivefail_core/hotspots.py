@@ -205,10 +205,12 @@ def _by_cell(ff: FailureFrames, cells: CellIndex, ex: _Exposure) -> dict:
         return kept[1]
     codes, n_cells = cells.codes, len(cells.ids)
     rows, c = ex.rows, ex.c
-    g = ff.g[rows]
-    failing = np.bincount(c[g], minlength=n_cells)              # the failing frames' cells only
+    # the failing frames among those with a cell, as positions in ``rows`` (every frame has
+    # one in a run with GPS throughout: the threshold's own failing rows, no pass over N)
+    f = ff.failing_rows if len(rows) == ff.n else np.flatnonzero(ff.g[rows])
+    failing = np.bincount(c[f], minlength=n_cells)              # the failing frames' cells only
     pass_fail = np.zeros(len(ex.pass_cell), dtype=bool)
-    pass_fail[ex.pass_id[g]] = True                              # a pass with a failing frame
+    pass_fail[ex.pass_id[f]] = True                              # a pass with a failing frame
     failing_passes = np.bincount(ex.pass_cell[pass_fail], minlength=n_cells)
     ep_cells = codes[ff.start]
     episodes = np.bincount(ep_cells[ep_cells >= 0], minlength=n_cells)
@@ -223,7 +225,7 @@ def _by_cell(ff: FailureFrames, cells: CellIndex, ex: _Exposure) -> dict:
     with np.errstate(divide="ignore", invalid="ignore"):
         ra, rs = a_max / ff.threshold.t_a_deg, s_max / ff.threshold.t_s_kmh
     worst = np.where((ra > rs) | ((ra == rs) & (a_row <= s_row)), a_row, s_row)
-    part = {"g": g, "failing": failing, "failing_passes": failing_passes, "episodes": episodes,
+    part = {"n_failing": len(f), "failing": failing, "failing_passes": failing_passes, "episodes": episodes,
             "on_cells": on_cells, "keep": keep, "onsets": onsets, "worst": worst}
     ff.per_threshold["hotspots"] = (cells, part)
     return part
@@ -239,13 +241,13 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
     rows = ex.rows
     frames, passes, drives = ex.frames, ex.passes, ex.drives
     part = _by_cell(ff, cells, ex)
-    g, failing, failing_passes = part["g"], part["failing"], part["failing_passes"]
+    n_failing, failing, failing_passes = part["n_failing"], part["failing"], part["failing_passes"]
     episodes, onsets, worst = part["episodes"], part["onsets"], part["worst"]
     on_cells, keep = part["on_cells"], part["keep"]
     warned = np.bincount(on_cells[keep], weights=ff.warned(lead_frames)[keep],
                          minlength=n_cells).astype(np.int64)
 
-    base = float(g.mean()) if len(g) else math.nan
+    base = n_failing / len(rows) if len(rows) else math.nan
     with np.errstate(divide="ignore", invalid="ignore"):
         rate = failing / frames
         pass_rate = failing_passes / passes
@@ -269,5 +271,5 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
         ["rate_lo", "failing_frames", "cell"], ascending=[False, False, True],
         kind="stable").reset_index(drop=True)
     table.attrs.update(base_rate=base, cell_kind=cells.kind, n_frames=int(len(rows)),
-                       n_failing=int(g.sum()), alarm_budget=ff.budget, column=ff.column)
+                       n_failing=int(n_failing), alarm_budget=ff.budget, column=ff.column)
     return table

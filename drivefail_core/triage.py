@@ -151,7 +151,7 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
     t = f["t"].to_numpy(np.float64)[start] if "t" in f.columns else start / FPS
     worst_a = worst_s = np.zeros(0)
     if len(start):  # the failing rows are the episodes' rows, back to back, in order
-        failing = np.flatnonzero(ff.g)
+        failing = ff.failing_rows
         at = np.concatenate(([0], np.cumsum(stop - start)[:-1]))
         worst_a = np.maximum.reduceat(ff.steer_err_deg[failing], at)
         worst_s = np.maximum.reduceat(ff.speed_err_kmh[failing], at)
