@@ -189,10 +189,13 @@ class EncodedConditions:
                 col = col.astype(str).astype("category")
             codes, values = category_codes(col)
             self.values[attr] = np.asarray(values, dtype=object)
+            # the smallest integers that hold them (a 10M-frame run: 10–20 MB an attribute, not
+            # 80), and a radix sort groups the frames by value
+            codes = codes.astype(np.min_scalar_type(-max(len(values), 1)))
             self.codes[attr] = codes
             order = np.argsort(codes, kind="stable")
             bounds = np.concatenate(([0], np.cumsum(np.bincount(codes, minlength=len(values)))))
-            self.members[attr] = (order, bounds)
+            self.members[attr] = (order.astype(np.int32) if self.n < 2**31 else order, bounds)
 
     def rows(self, attr: str, j: int) -> np.ndarray:
         order, bounds = self.members[attr]
