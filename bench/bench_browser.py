@@ -84,11 +84,22 @@ def map_point(page, run_root: Path, run_id: str):
 
 def user(args: tuple) -> dict[str, list[float]]:
     """One person's session: the same actions, ``rounds`` times. Returns seconds per action."""
+    from playwright.sync_api import Error as PlaywrightError
+
     url, root, run_id, rounds, start_at = args
     out: dict[str, list[float]] = {}
 
     def note(name, s):
         out.setdefault(name, []).append(s)
+
+    def act(name, action):
+        # an action that cannot start (its widget disabled: the page lost its connection to
+        # the server, as under four users on two cores) counts as never settling, not as a crash
+        try:
+            note(name, timed(page, action))
+        except PlaywrightError as e:
+            print(f"  {name}: did not happen ({str(e).splitlines()[0]})", flush=True)
+            note(name, math.inf)
 
     with browser() as b:
         page = b.new_page(viewport={"width": 1500, "height": 1000})
@@ -99,12 +110,12 @@ def user(args: tuple) -> dict[str, list[float]]:
         page.evaluate(OBSERVE)
         for _ in range(rounds):
             for label in ("[7°, 3 km/h]", "[10°, 5 km/h]", "[5°, 2 km/h]"):
-                note("preset change", timed(page, lambda: page.get_by_text(label).first.click()))
+                act("preset change", lambda: page.get_by_text(label).first.click())
             thumb = page.locator("[data-testid='stSidebar'] input[type='range']").first
             for key in ("ArrowRight", "ArrowLeft"):
-                note("T_a arrow", timed(page, lambda: (thumb.focus(), thumb.press(key))))
+                act("T_a arrow", lambda: (thumb.focus(), thumb.press(key)))
             for text in ("Side by side", "One map, toggle"):
-                note("layout", timed(page, lambda: page.get_by_text(text).first.click()))
+                act("layout", lambda: page.get_by_text(text).first.click())
             page.wait_for_timeout(800)  # the deck paints before it can be hovered
             x, y = map_point(page, root, run_id)
             page.mouse.move(x, y)
