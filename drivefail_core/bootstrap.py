@@ -262,7 +262,7 @@ class ScoreCells:
         self.cell = cell.astype(np.uint8 if n_cells <= 2**8 else np.uint16)  # ≤ EXACT_BINS cells
         order = np.argsort(self.cell, kind="stable")  # a radix sort: frames grouped by cell
         self._order = order.astype(np.int32) if len(s) < 2**31 else order
-        self._start = np.searchsorted(self.cell[self._order], np.arange(n_cells + 1))
+        self._start = _starts(self.counts)  # where each cell's frames begin in ``_order``
         # every resample's frames above each cell (integer counts and weights: exact in float64)
         self.above = resamples.weights @ _cumulative(self.counts)
         self._positives = None
@@ -291,15 +291,20 @@ class _CellPositives:
         r = cells.resamples
         n_cells = len(cells.edges) - 1
         cell = cells.cell[rows]
-        self.above = r.weights @ _cumulative(np.bincount(
-            r.codes[rows] * n_cells + cell, minlength=r.n_clusters * n_cells
-        ).reshape(r.n_clusters, n_cells))
-        order = np.argsort(cell, kind="stable")
-        self._order = rows[order]
-        self._start = np.searchsorted(cell[order], np.arange(n_cells + 1))
+        counts = np.bincount(r.codes[rows] * n_cells + cell, minlength=r.n_clusters * n_cells
+                             ).reshape(r.n_clusters, n_cells)
+        self.above = r.weights @ _cumulative(counts)
+        self._order = rows[np.argsort(cell, kind="stable")]
+        self._start = _starts(counts)
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
         return _rows_in(self._order, self._start, cells)
+
+
+def _starts(counts: np.ndarray) -> np.ndarray:
+    """Where each cell's frames begin among the frames grouped by cell (and their number at
+    the end), from the (clusters, cells) counts: no search over the grouped frames."""
+    return np.concatenate(([0], np.cumsum(counts.sum(axis=0))))
 
 
 def _rows_in(order: np.ndarray, start: np.ndarray, cells: np.ndarray) -> np.ndarray:
