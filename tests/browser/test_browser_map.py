@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 
 import pytest
 
@@ -63,6 +64,18 @@ def folium_view(page) -> list[tuple[float, float, float]]:
             for f in folium_frames(page)]
 
 
+def folium_views_agreeing(page, timeout_s: float = 20.0) -> list[tuple[float, float, float]]:
+    """Both maps' views once they agree (a drag can end in an inertial glide: (b)'s last move
+    reaches (a) a rerun later), or the last pair seen when they never do."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        wait_ready(page)
+        a, b = views = folium_view(page)
+        if a == pytest.approx(b, abs=1e-6) or time.monotonic() > deadline:
+            return views
+        page.wait_for_timeout(250)
+
+
 def deck_pixel(page, ana, row: int) -> tuple[float, float]:
     """Page position of frame ``row`` on the one-map pydeck map: web-Mercator pixels (deck.gl:
     512·2^zoom round the world) from the map's centre, which is the canvas's centre."""
@@ -110,8 +123,7 @@ def test_side_by_side_folium_maps_move_together(app):
     for frame in folium_frames(page):  # (a) zooms, and (b) follows after a rerun
         frame.wait_for_function("(z) => window.map.getZoom() > z + 0.5", arg=first[2],
                                 timeout=20_000)
-    wait_ready(page)
-    a, b = folium_view(page)
+    a, b = folium_views_agreeing(page)
     assert a[2] > first[2] + 0.5 and b == pytest.approx(a, abs=1e-6)
     box = page.query_selector_all(FOLIUM)[1].bounding_box()  # drag (b): (a) follows
     x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
@@ -121,8 +133,7 @@ def test_side_by_side_folium_maps_move_together(app):
     page.mouse.up()
     folium_frames(page)[0].wait_for_function(
         "(c) => Math.abs(window.map.getCenter().lat - c) > 1e-6", arg=a[0], timeout=20_000)
-    wait_ready(page)
-    a2, b2 = folium_view(page)
+    a2, b2 = folium_views_agreeing(page)
     assert b2[:2] != pytest.approx(b[:2], abs=1e-7) and a2 == pytest.approx(b2, abs=1e-6)
     assert exceptions(page) == []
 
