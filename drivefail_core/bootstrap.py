@@ -294,10 +294,22 @@ class _CellPositives:
         counts = np.bincount(r.codes[rows] * n_cells + cell, minlength=r.n_clusters * n_cells
                              ).reshape(r.n_clusters, n_cells)
         self.above = r.weights @ _cumulative(counts)
-        self._order = rows[np.argsort(cell, kind="stable")]
+        self._rows, self._cell, self._n_cells = rows, cell, n_cells
         self._start = _starts(counts)
+        self._order = None
+        self._asked = False
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
+        """The positives in ``cells`` (in no set order: their bins are counted). The first
+        budget (a new threshold's) costs a pass over the positives' cells; from the second on
+        (a budget slider moving) they are grouped by cell once and read as slices."""
+        if self._order is None and not self._asked:
+            self._asked = True
+            want = np.zeros(self._n_cells, dtype=bool)
+            want[cells] = True
+            return self._rows[want[self._cell]]
+        if self._order is None:
+            self._order = self._rows[np.argsort(self._cell, kind="stable")]
         return _rows_in(self._order, self._start, cells)
 
 
