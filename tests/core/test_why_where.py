@@ -353,3 +353,25 @@ def test_stored_road_cells_are_kept_for_the_same_frames_only(frames, tmp_path):
     (tmp_path / CELLS_FILE).write_bytes(b"not a zip")  # damaged: made again
     np.testing.assert_array_equal(stored_road_cells(tmp_path, frames.lat, frames.lon, "a").codes,
                                   fresh.codes)
+
+
+def test_counts_per_value_from_the_shared_code_equal_one_bincount_per_attribute(frames, monkeypatch):
+    from drivefail_core import causes
+    from drivefail_core.causes import EncodedConditions
+
+    cond = condition_columns(frames)
+    rng = np.random.default_rng(0)
+    for limit in (causes.JOINT_CODES, 16):  # every attribute shares the code; some count apart
+        monkeypatch.setattr(causes, "JOINT_CODES", limit)
+        enc = EncodedConditions(cond)
+        assert enc._joint and (set(enc._joint) == set(enc.attributes)) == (limit > 16)
+        for rows in (np.arange(0), np.sort(rng.choice(len(frames), 700, replace=False)),
+                     np.arange(len(frames))):
+            weights = rng.random(len(rows))
+            got, got_w = enc.counts(rows), enc.counts(rows, weights=weights)
+            for attr in enc.attributes:
+                m = len(enc.values[attr])
+                np.testing.assert_array_equal(got[attr],
+                                              np.bincount(enc.codes[attr][rows], minlength=m))
+                np.testing.assert_allclose(got_w[attr], np.bincount(
+                    enc.codes[attr][rows], weights=weights, minlength=m), rtol=1e-12)
