@@ -260,16 +260,14 @@ class ScoreCells:
         # kept per score and threshold: small integers (1–2 bytes a frame, not 8)
         self.resamples = resamples
         self.cell = cell.astype(np.uint8 if n_cells <= 2**8 else np.uint16)  # ≤ EXACT_BINS cells
-        order = np.argsort(self.cell, kind="stable")  # a radix sort: frames grouped by cell
-        self._order = order.astype(np.int32) if len(s) < 2**31 else order
-        self._start = _starts(self.counts)  # where each cell's frames begin in ``_order``
+        self._by_cell = _ByCell(None, self.cell, self.counts)
         # every resample's frames above each cell (integer counts and weights: exact in float64)
         self.above = resamples.weights @ _cumulative(self.counts)
         self._positives = None
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
         """The frames of ``cells``."""
-        return _rows_in(self._order, self._start, cells)
+        return self._by_cell.rows_in(cells)
 
     def positives(self, rows, flags=None) -> "_CellPositives":
         """The positive frames ``rows`` by cell, kept for the last read-only ``flags`` they
@@ -294,35 +292,42 @@ class _CellPositives:
         counts = np.bincount(r.codes[rows] * n_cells + cell, minlength=r.n_clusters * n_cells
                              ).reshape(r.n_clusters, n_cells)
         self.above = r.weights @ _cumulative(counts)
-        self._rows, self._cell, self._n_cells = rows, cell, n_cells
-        self._start = _starts(counts)
+        self._by_cell = _ByCell(rows, cell, counts)
+
+    def rows_in(self, cells: np.ndarray) -> np.ndarray:
+        return self._by_cell.rows_in(cells)
+
+
+class _ByCell:
+    """Frames ``rows`` (None: 0..n-1) with their ``cell``, to hand out those of a few cells (in
+    no set order: their bins are counted). The first ask (a new threshold's budget) is a pass
+    over the cells; from the second on (a budget slider moving) the frames are grouped by cell
+    once (a radix sort) and read as slices."""
+
+    def __init__(self, rows: np.ndarray | None, cell: np.ndarray, counts: np.ndarray):
+        self._rows, self._cell, self._n_cells = rows, cell, counts.shape[1]
+        self._start = np.concatenate(([0], np.cumsum(counts.sum(axis=0))))  # each cell's start
         self._order = None
         self._asked = False
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
-        """The positives in ``cells`` (in no set order: their bins are counted). The first
-        budget (a new threshold's) costs a pass over the positives' cells; from the second on
-        (a budget slider moving) they are grouped by cell once and read as slices."""
         if self._order is None and not self._asked:
             self._asked = True
             want = np.zeros(self._n_cells, dtype=bool)
             want[cells] = True
-            return self._rows[want[self._cell]]
+            hit = want[self._cell]
+            return np.flatnonzero(hit) if self._rows is None else self._rows[hit]
         if self._order is None:
-            self._order = self._rows[np.argsort(self._cell, kind="stable")]
-        return _rows_in(self._order, self._start, cells)
-
-
-def _starts(counts: np.ndarray) -> np.ndarray:
-    """Where each cell's frames begin among the frames grouped by cell (and their number at
-    the end), from the (clusters, cells) counts: no search over the grouped frames."""
-    return np.concatenate(([0], np.cumsum(counts.sum(axis=0))))
-
-
-def _rows_in(order: np.ndarray, start: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    if not len(cells):
-        return np.zeros(0, dtype=np.int64)
-    return np.concatenate([order[start[c]:start[c + 1]] for c in cells])
+            order = np.argsort(self._cell, kind="stable")
+            if self._rows is not None:
+                order = self._rows[order]
+            elif len(order) < 2**31:
+                order = order.astype(np.int32)
+            self._order = order
+        if not len(cells):
+            return np.zeros(0, dtype=np.int64)
+        start = self._start
+        return np.concatenate([self._order[start[c]:start[c + 1]] for c in cells])
 
 
 def _cumulative(counts: np.ndarray) -> np.ndarray:
