@@ -222,11 +222,24 @@ def _searchsorted_many(a: np.ndarray, v: np.ndarray, side: str = "left") -> np.n
     only the keys whose bucket holds a value of ``a`` are searched. NaN, other dtypes and few
     keys: NumPy's search."""
     a, v = np.asarray(a), np.asarray(v)
-    if (len(v) < max(_FEW_KEYS, 1) or v.dtype != a.dtype or v.dtype not in (np.float32, np.float64)
-            or np.isnan(a).any() or np.isnan(v).any()):
+    if len(v) < max(_FEW_KEYS, 1) or v.dtype != a.dtype or v.dtype not in (np.float32, np.float64):
         return np.searchsorted(a, v, side=side).astype(np.int64, copy=False)
-    key, ka = _orderable(v), _orderable(a)
-    lo, hi = int(key.min()), int(key.max())
+    signed = np.int32 if v.dtype.itemsize == 4 else np.int64
+    iv, ia = v.view(signed), a.view(signed)
+    lo, hi = int(iv.min()), int(iv.max())
+    if lo >= 0 and (not len(a) or int(ia.min()) >= 0):
+        # no sign bit set (scores ≥ +0.0, the usual case): the bits are in the floats' order
+        # as they are, no keys to make; a NaN's bits lie above +inf's
+        inf = int(np.array(np.inf, dtype=v.dtype).view(signed))
+        if hi > inf or (len(a) and int(ia.max()) > inf):
+            return np.searchsorted(a, v, side=side).astype(np.int64, copy=False)
+        unsigned = np.uint32 if v.dtype.itemsize == 4 else np.uint64
+        key, ka = v.view(unsigned), a.view(unsigned)
+    else:
+        if np.isnan(a).any() or np.isnan(v).any():
+            return np.searchsorted(a, v, side=side).astype(np.int64, copy=False)
+        key, ka = _orderable(v), _orderable(a)
+        lo, hi = int(key.min()), int(key.max())
     buckets = max(2, min(_MAX_BUCKETS, len(v) // 4))
     shift = min(max(0, (hi - lo).bit_length() - buckets.bit_length() + 1), 8 * v.dtype.itemsize - 1)
     t = key.dtype.type
