@@ -66,7 +66,8 @@ def main() -> int:
 
     print(f"budget page: threshold move  {median_ms(budget_page):.0f} ms")
     ww = why.of(ana)
-    ww.cells, ww.conditions  # noqa: B018 - the per-run work, once
+    ww.cells, ww.conditions, ww.encoded  # noqa: B018 - the per-run work, once (the warm-up
+    # thread may still be coding the labels: wait for it, not time pages beside it)
     steady = (7.0, 3.0)
     # pairs of thresholds never seen before that one head scores: the first pays for the head
     # (its column read and sorted), the second finds it (what a real run's few heads give)

@@ -273,7 +273,8 @@ class ScoreCells:
         # kept per score and threshold: small integers (1–2 bytes a frame, not 8)
         self.resamples = resamples
         self.cell = cell.astype(np.uint8 if n_cells <= 2**8 else np.uint16)  # ≤ EXACT_BINS cells
-        self._by_cell = _ByCell(None, self.cell, self.counts)
+        # grouped by cell now: a score's cells are asked again at every threshold and budget
+        self._by_cell = _ByCell(None, self.cell, self.counts, group_now=True)
         # every resample's frames above each cell (integer counts and weights: exact in float64)
         self.above = resamples.weights @ _cumulative(self.counts)
         self._positives = None
@@ -313,15 +314,16 @@ class _CellPositives:
 
 class _ByCell:
     """Frames ``rows`` (None: 0..n-1) with their ``cell``, to hand out those of a few cells (in
-    no set order: their bins are counted). The first ask (a new threshold's budget) is a pass
-    over the cells; from the second on (a budget slider moving) the frames are grouped by cell
-    once (a radix sort) and read as slices."""
+    no set order: their bins are counted). Unless ``group_now``, the first ask (a threshold's
+    first budget) is a pass over the cells; from the second on (a budget slider moving) the
+    frames are grouped by cell once (a radix sort) and read as slices."""
 
-    def __init__(self, rows: np.ndarray | None, cell: np.ndarray, counts: np.ndarray):
+    def __init__(self, rows: np.ndarray | None, cell: np.ndarray, counts: np.ndarray,
+                 group_now: bool = False):
         self._rows, self._cell, self._n_cells = rows, cell, counts.shape[1]
         self._start = np.concatenate(([0], np.cumsum(counts.sum(axis=0))))  # each cell's start
         self._order = None
-        self._asked = False
+        self._asked = group_now
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
         if self._order is None and not self._asked:
