@@ -273,8 +273,7 @@ class ScoreCells:
         # kept per score and threshold: small integers (1–2 bytes a frame, not 8)
         self.resamples = resamples
         self.cell = cell.astype(np.uint8 if n_cells <= 2**8 else np.uint16)  # ≤ EXACT_BINS cells
-        # grouped by cell now: a score's cells are asked again at every threshold and budget
-        self._by_cell = _ByCell(None, self.cell, self.counts, group_now=True)
+        self._by_cell = _ByCell(None, self.cell, self.counts)
         # every resample's frames above each cell (integer counts and weights: exact in float64)
         self.above = resamples.weights @ _cumulative(self.counts)
         self._positives = None
@@ -313,25 +312,24 @@ class _CellPositives:
 
 
 class _ByCell:
-    """Frames ``rows`` (None: 0..n-1) with their ``cell``, to hand out those of a few cells (in
-    no set order: their bins are counted). Unless ``group_now``, the first ask (a threshold's
-    first budget) is a pass over the cells; from the second on (a budget slider moving) the
-    frames are grouped by cell once (a radix sort) and read as slices."""
+    """Frames with their ``cell``, to hand out those of a few cells (in no set order: their
+    bins are counted), grouped by cell (a radix sort) and read as slices. ``rows`` None: all of
+    a score's frames, asked at every threshold and budget, grouped at the first ask. Else a
+    threshold's positives: the first ask (its first budget) is a pass over their cells, and
+    they are grouped only when a second budget asks (a slider moving)."""
 
-    def __init__(self, rows: np.ndarray | None, cell: np.ndarray, counts: np.ndarray,
-                 group_now: bool = False):
+    def __init__(self, rows: np.ndarray | None, cell: np.ndarray, counts: np.ndarray):
         self._rows, self._cell, self._n_cells = rows, cell, counts.shape[1]
         self._start = np.concatenate(([0], np.cumsum(counts.sum(axis=0))))  # each cell's start
         self._order = None
-        self._asked = group_now
+        self._asked = rows is None
 
     def rows_in(self, cells: np.ndarray) -> np.ndarray:
         if self._order is None and not self._asked:
             self._asked = True
             want = np.zeros(self._n_cells, dtype=bool)
             want[cells] = True
-            hit = want[self._cell]
-            return np.flatnonzero(hit) if self._rows is None else self._rows[hit]
+            return self._rows[want[self._cell]]
         if self._order is None:
             order = np.argsort(self._cell, kind="stable")
             if self._rows is not None:
