@@ -178,7 +178,8 @@ def category_codes(col: pd.Series) -> tuple[np.ndarray, list[str]]:
 
 class EncodedConditions:
     """:func:`condition_columns` as codes, once per run: per attribute its values (text), each
-    frame's value code, and the frames grouped by value (what every threshold reuses)."""
+    frame's value code, and the frames grouped by value (what every threshold reuses); one code
+    per frame shared by the attributes with few values (:meth:`counts` of all in one pass)."""
 
     def __init__(self, conditions: pd.DataFrame):
         self.n = len(conditions)
