@@ -94,6 +94,15 @@ def wait_ready(page, timeout_ms: float = 60_000) -> None:
     page.wait_for_selector(READY, timeout=timeout_ms)
 
 
+def wait_for_url_parts(page, *parts: str, timeout_ms: float = 30_000) -> None:
+    """Wait until the address holds every part, then for the script: the app writes its
+    query params after a rerun starts, which on a loaded machine can take longer than
+    ``wait_ready``'s first pause."""
+    page.wait_for_function("parts => parts.every(p => window.location.href.includes(p))",
+                           arg=list(parts), timeout=timeout_ms)
+    wait_ready(page, timeout_ms)
+
+
 def exceptions(page) -> list[str]:
     return [e.inner_text()[:2000] for e in page.query_selector_all("[data-testid='stException']")]
 

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from drivefail_app.browser import CHROMIUM, PAGES, browser, exceptions, streamlit_server, visit, wait_ready  # noqa: E402
+from drivefail_app.browser import (CHROMIUM, PAGES, browser, exceptions, streamlit_server, visit,
+                                   wait_for_url_parts, wait_ready)  # noqa: E402
 
 # Skipped only on a developer machine without chromium; in CI (.ci/run installs it) a missing
 # browser is a failure, never a silent skip.
@@ -60,11 +61,9 @@ def test_thresholds_go_into_the_url_and_survive_navigation(server, page):
     server, _ = server
     visit(page, f"{server}/", settle_ms=200)
     page.get_by_text("[7°, 3 km/h]").first.click()
-    wait_ready(page)
-    assert "ta=7" in page.url and "ts=3" in page.url
+    wait_for_url_parts(page, "ta=7", "ts=3")
     page.get_by_text("Manual-driving budget").first.click()
-    wait_ready(page)
-    assert "/budget" in page.url and "ta=7" in page.url
+    wait_for_url_parts(page, "/budget", "ta=7")
     assert exceptions(page) == []
     # a shared link opens the same view in a fresh session
     visit(page, f"{server}/budget?ta=10&ts=5&budget=40", settle_ms=200)

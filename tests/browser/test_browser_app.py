@@ -64,10 +64,9 @@ def test_gallery_open_brings_the_frame_into_view(server, page):
     caption = page.locator("[data-testid='stCaptionContainer']", has_text="low confidence").last
     t = caption.inner_text().split(" at ")[1].split(" s")[0]
     last.click()
-    bu.wait_ready(page)
-    page.wait_for_timeout(800)
+    bu.wait_for_url_parts(page, f"t={float(t):g}")
+    page.wait_for_timeout(800)  # the scroll into view
     assert in_view(page, "#frame-view"), "after Open the frame view is out of sight"
-    assert f"t={float(t):g}" in page.url
     line = page.locator("[data-testid='stMarkdownContainer']", has_text="actual:").first
     assert f"at {t} s" in line.inner_text()
     assert bu.exceptions(page) == [] and page.remote == []

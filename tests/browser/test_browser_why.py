@@ -69,10 +69,9 @@ def test_hotspot_row_zooms_the_map_and_opens_the_explorer(server, page, data):
     assert not bu.visit(page, f"{server}/hotspots?run=a", settle_ms=2000)
     assert "Cell " not in main_text(page)
     click_first_row(page)
-    page.wait_for_timeout(1500)
+    bu.wait_for_url_parts(page, f"cell={top['cell']}")  # the pick is in the link
     assert f"Cell {top['cell']}: {int(top['failing_frames'])} of {int(top['frames'])} frames fail" \
         in main_text(page)
-    assert f"cell={top['cell']}" in page.url  # the pick is in the link
     page.get_by_role("button", name="Open its worst frame in the explorer").click()
     page.wait_for_url("**/frame_explorer**", timeout=30_000)
     bu.wait_ready(page)
@@ -87,8 +86,7 @@ def test_hotspot_row_zooms_the_map_and_opens_the_explorer(server, page, data):
 def test_tag_survives_a_reload_and_exports(server, page, data, tmp_path):
     assert not bu.visit(page, f"{server}/episodes?run=a", settle_ms=1000)
     click_first_row(page)
-    page.wait_for_timeout(800)
-    assert "ep=" in page.url
+    bu.wait_for_url_parts(page, "ep=")
     key = urllib.parse.unquote(urllib.parse.parse_qs(urllib.parse.urlsplit(page.url).query)["ep"][0])
     tags = page.locator("[data-testid='stMultiSelect']", has_text="Tags")
     tags.locator("input").click()
