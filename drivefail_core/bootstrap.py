@@ -203,8 +203,12 @@ def _bins_of(asc: np.ndarray, edges: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 # _searchsorted_many: a key's high bits pick a bucket whose answer one lookup gives, unless a
 # value of the sorted array falls inside it; the buckets are as fine as the keys' range allows
-# (at most _MAX_BUCKETS, a table of a few MB, and a quarter as many as keys)
+# (at most _MAX_BUCKETS, a table of a few MB, a quarter as many as keys, and _BUCKETS_PER_VALUE
+# per sorted value: a table that stays in cache when there are few, as a score's 128 cells —
+# a 2.65M-frame value's cells 24 → 16.5 ms — and fine enough that few keys share a bucket
+# with one)
 _MAX_BUCKETS = 1 << 20
+_BUCKETS_PER_VALUE = 512
 _FEW_KEYS = 1 << 16  # fewer keys: NumPy's own binary searches cost less than a table
 
 
@@ -240,7 +244,7 @@ def _searchsorted_many(a: np.ndarray, v: np.ndarray, side: str = "left") -> np.n
             return np.searchsorted(a, v, side=side).astype(np.int64, copy=False)
         key, ka = _orderable(v), _orderable(a)
         lo, hi = int(key.min()), int(key.max())
-    buckets = max(2, min(_MAX_BUCKETS, len(v) // 4))
+    buckets = max(2, min(_MAX_BUCKETS, len(v) // 4, _BUCKETS_PER_VALUE * len(a)))
     shift = min(max(0, (hi - lo).bit_length() - buckets.bit_length() + 1), 8 * v.dtype.itemsize - 1)
     t = key.dtype.type
     first = (t(lo >> shift) + np.arange((hi >> shift) - (lo >> shift) + 1, dtype=key.dtype)) << t(shift)

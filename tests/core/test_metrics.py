@@ -482,6 +482,8 @@ def test_rank_bins_follow_the_scores_as_an_argsort_would(n, distinct, seed):
        st.sampled_from(["uniform", "ties", "wide", "narrow", "signed"]),
        st.sampled_from(["left", "right"]), st.integers(0, 2**16))
 @example(np.float64, 128, 3000, "narrow", "left", 0)   # keys beyond int64: a bucket per key
+@example(np.float32, 1, 3000, "uniform", "right", 0)   # a table sized by the sorted values
+@example(np.float64, 1, 3000, "signed", "left", 1)
 @example(np.float32, 0, 50, "uniform", "right", 1)     # nothing to search in
 def test_searchsorted_many_answers_as_numpy(dtype, n_sorted, n_keys, dist, side, seed):
     """The table lookup of ``_searchsorted_many`` gives NumPy's answer for every key: ties with
