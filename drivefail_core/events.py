@@ -205,7 +205,7 @@ def budget_threshold(scores, budget: float) -> float:
     if ranking.n == 0 or b[0] <= 0:
         return math.inf
     rank = min(max(int(np.ceil(b[0] * ranking.n)) - 1, 0), ranking.n - 1)
-    return float(ranking.sorted[ranking.n - 1 - rank])
+    return float(ranking.value_at(ranking.n - 1 - rank))  # a partition while few are asked
 
 
 def _false_runs(start: np.ndarray, stop: np.ndarray, cum: np.ndarray, seg: Segments,

@@ -133,6 +133,11 @@ def horizon_flags(flags, m: int = HORIZON, segment=None) -> np.ndarray:
 # --- handover: failure reduction ----------------------------------------------------------------
 
 FEW_BUDGETS = 2  # reductions at this many budgets or fewer count positives instead of sorting
+# points read off a score not sorted yet by a partition each before it is sorted: a partition
+# costs about a quarter of a sort (10M float32: 32 against 136 ms), so renting until the rent
+# would reach the price (ski rental) — a threshold move onto a head waits on no sort, a slider
+# that keeps asking sorts at its fourth point
+PARTITIONS_BEFORE_SORT = 3
 
 
 class Ranking:
@@ -150,7 +155,7 @@ class Ranking:
         self.name = name
         self.scores = s
         self.n = len(s)
-        self._points = 0  # points read off it before it was sorted (the second one sorts)
+        self._points = 0  # points read off it before it was sorted (PARTITIONS_BEFORE_SORT)
         if order is not None:
             self.__dict__["order"] = np.asarray(order, dtype=np.int64)
 
@@ -182,10 +187,12 @@ class Ranking:
         return self._at_rank(np.array([int(i)]))[0]
 
     def _at_rank(self, idx: np.ndarray) -> np.ndarray:
-        """``sorted[idx]`` without sorting when it is not there yet: a partition per index —
-        once; asked again (a slider moving), the scores are sorted for every later point."""
+        """``sorted[idx]`` without sorting when it is not there yet: a partition per index for
+        the first :data:`PARTITIONS_BEFORE_SORT` points; asked more (a slider moving), the
+        scores are sorted for every later point."""
         self._points += 1
-        if "sorted" in self.__dict__ or len(idx) > FEW_BUDGETS or self._points > 1:
+        if ("sorted" in self.__dict__ or len(idx) > FEW_BUDGETS
+                or self._points > PARTITIONS_BEFORE_SORT):
             return self.prepare().sorted[idx]
         return np.array([np.partition(self.scores, int(i))[int(i)] for i in idx],
                         dtype=self.scores.dtype)

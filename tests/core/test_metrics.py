@@ -388,8 +388,10 @@ def test_warning_metrics_hand_example():
 
 def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
     """A slider's single budget (counted, no sort of the failures) equals the same budget on a
-    whole curve (sorted failures, binary searches), ties included."""
-    from drivefail_core.metrics import FEW_BUDGETS, Ranking
+    whole curve (sorted failures, binary searches), ties included; the first few points read
+    off a fresh ranking (budget cuts too) are partitions, and it sorts after them."""
+    from drivefail_core.events import budget_threshold
+    from drivefail_core.metrics import FEW_BUDGETS, PARTITIONS_BEFORE_SORT, Ranking
 
     rng = np.random.default_rng(4)
     scores = np.round(rng.random(5000), 2)  # heavy ties
@@ -405,10 +407,14 @@ def test_reduction_at_one_budget_counts_as_the_sorted_curve_does():
     np.testing.assert_allclose(Ranking(scores).reduction(g, curve[[5, 30]]), full[[5, 30]],
                                rtol=0, atol=1e-15)
     fresh = Ranking(scores)
-    assert fresh.value_at(17) == np.sort(scores)[17]
-    assert "sorted" not in fresh.__dict__  # one point: a partition, no sort
-    assert [fresh.value_at(i) for i in (0, 4999)] == list(np.sort(scores)[[0, 4999]])
-    assert "sorted" in fresh.__dict__  # asked again (a slider): sorted once for every later point
+    assert PARTITIONS_BEFORE_SORT >= 2
+    for k, i in enumerate([17, 0, 4999, 2500][:PARTITIONS_BEFORE_SORT - 1]):
+        assert fresh.value_at(i) == np.sort(scores)[i]  # the first few points: a partition each
+        assert "sorted" not in fresh.__dict__, f"sorted at point {k + 1}"
+    assert budget_threshold(fresh, 0.25) == np.sort(scores)[::-1][1249]  # a cut is a point too
+    assert "sorted" not in fresh.__dict__
+    assert fresh.value_at(4999) == np.sort(scores)[4999]
+    assert "sorted" in fresh.__dict__  # asked on (a slider): sorted once for every later point
 
 
 def _resampled_by_bins(boot, bins_of_frames, n_bins, g, budgets):
