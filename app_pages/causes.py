@@ -24,10 +24,10 @@ def causes() -> None:
     st.markdown(present.md(cause_sentence(table)))
     st.caption(present.md(
         f"{ctx.threshold.label}, {why.base_rate_text(table)}. Failure rate: Wilson 95 %. "
-        f"Onsets warned (an alarm in the 2 s before a fresh onset) and reduction (failing frames "
-        f"among the value's own top {budget:.0%} by the predictor): 95 % bootstrap over drives, "
-        f"for the first {why.CAUSE_INTERVAL_ROWS} rows and every value of the attribute picked "
-        f"(reductions for the first {why.CAUSE_REDUCTION_ROWS}; n/a: not computed or no failure). "
+        f"Alarms: the predictor's top {budget:.0%} of all frames, as on every page. Onsets "
+        "warned: its fresh onsets with an alarm in the 2 s before. Failures removed: its failing "
+        "frames among the alarms (the run's reduction, value by value). Both with a 95 % "
+        "bootstrap over drives, the alarms held fixed (n/a: no onset or no failing frame). "
         "Ground truth: the "
         "simulator's scene columns; derived: from the signals and GPS of any run."))
     shown = why.cause_display(table, picked)

@@ -27,8 +27,7 @@ from drivefail_core.triage import episode_table, with_warnings
 from .memo import Memo
 from .present import pct
 
-CAUSE_INTERVAL_ROWS = 10       # the causes table's first rows get bootstrap intervals (and
-CAUSE_REDUCTION_ROWS = 40      # reductions), besides every row of the attribute picked
+CAUSE_ROWS = 40                # the causes table shows this many rows, each with its intervals
 HOTSPOT_SORTS = {               # the hotspot table's orders: label -> column (descending)
     # first (the default, hotspot_table's order): the failure rate's low end — a cell passed
     # once does not top the list, nor does the most-driven cell by its count
@@ -135,13 +134,11 @@ class WhyWhere:
                             lambda: hotspot_table(self.failures(threshold, budget), self.cells))
 
     def causes(self, threshold, budget: float, attribute: str | None = None) -> pd.DataFrame:
-        """The cause table: reductions for the first :data:`CAUSE_REDUCTION_ROWS` rows,
-        bootstrap intervals for the first :data:`CAUSE_INTERVAL_ROWS`, both for every value
-        of ``attribute``."""
+        """The cause table: reductions for every row, bootstrap intervals for the first
+        :data:`CAUSE_ROWS` (the rows shown) and for every value of ``attribute``."""
         extra = [attribute] if attribute else []
         return self._tables(("why", attribute) + _key(threshold, budget), lambda: cause_table(
-            self.failures(threshold, budget), self.encoded,
-            reductions=(CAUSE_REDUCTION_ROWS, extra), intervals=(CAUSE_INTERVAL_ROWS, extra)))
+            self.failures(threshold, budget), self.encoded, intervals=(CAUSE_ROWS, extra)))
 
     def episodes(self, threshold, budget: float) -> pd.DataFrame:
         def make():
@@ -273,7 +270,8 @@ def hotspot_display(table: pd.DataFrame, sort: str, limit: int = 200) -> pd.Data
     }).reset_index(drop=True)
 
 
-def cause_display(table: pd.DataFrame, attribute: str | None = None, limit: int = 40) -> pd.DataFrame:
+def cause_display(table: pd.DataFrame, attribute: str | None = None,
+                  limit: int = CAUSE_ROWS) -> pd.DataFrame:
     """The cause table for ``st.dataframe`` (one attribute's values when given)."""
     t = table if attribute is None else table[table["attribute"] == attribute]
     t = t.head(limit)
@@ -286,8 +284,8 @@ def cause_display(table: pd.DataFrame, attribute: str | None = None, limit: int 
         "onsets warned [95 %]": [f"{w}/{o} " + interval_text(r, lo, hi, 0) if o else "no onset"
                                  for w, o, r, lo, hi in zip(t.warned, t.onsets, t.onset_recall,
                                                             t.recall_lo, t.recall_hi)],
-        "reduction [95 %]": [interval_text(*v, 0) for v in zip(t.reduction, t.reduction_lo,
-                                                                t.reduction_hi)],
+        "failures removed [95 %]": [interval_text(*v, 0) for v in zip(t.reduction, t.reduction_lo,
+                                                                       t.reduction_hi)],
     }).reset_index(drop=True)
 
 

@@ -74,9 +74,12 @@ def percentile_interval(samples, estimate=None, level: float = LEVEL):
         raise DrivefailError(f"level: expected a coverage in (0, 1), got {level}")
     x = np.asarray(samples, dtype=np.float64)
     q = [50 * (1 - level), 50 * (1 + level)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: NaN, said above
-        lo, hi = np.nanpercentile(x, q, axis=0)
+    if x.ndim == 2 and x.shape[1] > 1 and np.isnan(x).any():
+        lo, hi = _nan_percentiles(x, q)
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: NaN, said above
+            lo, hi = np.nanpercentile(x, q, axis=0)
     if estimate is not None:
         est = np.asarray(estimate, dtype=np.float64)
         ok = np.isfinite(est) & np.isfinite(lo)
@@ -85,6 +88,25 @@ def percentile_interval(samples, estimate=None, level: float = LEVEL):
     if np.ndim(lo) == 0:
         return float(lo), float(hi)
     return np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+
+
+def _nan_percentiles(x: np.ndarray, q) -> list[np.ndarray]:
+    """``np.nanpercentile(x, q, axis=0)`` of a 2-d ``x`` with NaNs, the same numbers: one sort
+    of all columns (NaN last) instead of NumPy's column-by-column path (a cause table's 2,000
+    drives: 0.4 s → a few ms)."""
+    s = np.sort(x, axis=0)
+    n = np.count_nonzero(~np.isnan(x), axis=0)
+    out = []
+    for p in q:
+        pos = p / 100 * np.maximum(n - 1, 0)
+        below = np.floor(pos).astype(np.int64)
+        above = np.minimum(below + 1, np.maximum(n - 1, 0))
+        a = np.take_along_axis(s, below[None], 0)[0]
+        b = np.take_along_axis(s, above[None], 0)[0]
+        t, d = pos - below, b - a
+        v = np.where(t >= 0.5, b - d * (1 - t), a + d * t)  # NumPy's own linear interpolation
+        out.append(np.where(n > 0, v, np.nan))
+    return out
 
 
 def cluster_bootstrap(stat_fn, clusters, n_boot: int = N_BOOT, seed: int = SEED,
@@ -151,11 +173,20 @@ class ClusterResamples:
         num = np.zeros((self.n_clusters, v2.shape[1]))
         for j in range(v2.shape[1]):  # a handful of columns (leads), never the items
             num[:, j] = np.bincount(code, weights=v2[:, j], minlength=self.n_clusters)
-        den = np.bincount(code, minlength=self.n_clusters).astype(np.float64)
-        n_r, d_r = self.weights @ num, self.weights @ den
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = np.where(d_r[:, None] > 0, n_r / d_r[:, None], np.nan)
+        out = self.sum_ratio_samples(num, np.bincount(code, minlength=self.n_clusters))
         return out if v.ndim == 2 else out[:, 0]
+
+    def sum_ratio_samples(self, num, den) -> np.ndarray:
+        """(resamples,) or (resamples, k): Σ num / Σ den over the clusters of each resample,
+        from per-cluster sums ``num`` (clusters,) or (clusters, k) and ``den`` (clusters,) or
+        the same shape as ``num``; NaN where a resample's ``den`` is 0."""
+        num = np.asarray(num, dtype=np.float64)
+        den = np.asarray(den, dtype=np.float64)
+        n_r = self.weights @ num.reshape(self.n_clusters, -1)
+        d_r = self.weights @ den.reshape(self.n_clusters, -1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(d_r > 0, n_r / d_r, np.nan)
+        return out if num.ndim == 2 else out[:, 0]
 
     def baseline_samples(self, rows, budgets, method: str) -> np.ndarray:
         """(resamples, budgets) reductions of the score-blind handovers, positives at ``rows``:

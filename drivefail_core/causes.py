@@ -7,29 +7,26 @@ magnitude, GPS curvature, junction proximity (where the run knows the distance t
 intersection), time of day (where the frames carry a clock) and the drive. Per condition value:
 
 - failure rate of its frames, a Wilson interval, lift = rate / base rate;
-- onset recall: the fraction of its fresh onsets with an alarm in the 2 s before, a bootstrap
-  interval resampling drives (the fast path of
-  :func:`~drivefail_core.bootstrap.onset_recall_interval`, one set of resamples for all values);
-- reduction: the fraction of its failing frames among its own top-b frames by the hazard head
-  (:func:`~drivefail_core.metrics.failure_reduction` on the value's frames), a bootstrap
-  interval resampling drives (:func:`~drivefail_core.bootstrap.reduction_interval`).
+- onset recall: the fraction of its fresh onsets with an alarm in the 2 s before;
+- reduction: the fraction of its failing frames among the run's alarms (the top b of all frames
+  by the hazard head): the run's reduction at b broken down by value;
+- both with a bootstrap interval resampling the run's drives, the alarms held fixed (one set of
+  resamples; a pass over the value's own frames: :meth:`ClusterResamples.ratio_samples`, the
+  fast path of :func:`~drivefail_core.bootstrap.cluster_bootstrap`).
 
 Definitions: ``docs/evaluation.md`` ("Causes").
 """
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 
-from .bootstrap import N_BOOT, ClusterResamples, reduction_interval, score_cells
+from .bootstrap import N_BOOT, ClusterResamples
 from .constants import HORIZON
 from .failures import FailureFrames
-from .metrics import Ranking
 from .rates import lift, wilson_interval
 
 __all__ = ["derived_attributes", "condition_columns", "category_codes", "cause_table", "top_conditions",
@@ -42,7 +39,6 @@ JUNCTION_BANDS_M = (0, 10, 30, 80, math.inf)
 HOUR_BANDS = (0, 6, 10, 16, 20, 24)
 MAX_LEVELS = 12          # a category column with more values keeps its most frequent ones
 JOINT_CODES = 2**16      # value combinations one shared per-frame code holds (EncodedConditions)
-KEPT_HEADS = 2           # heads whose per-value rankings are kept (EncodedConditions)
 MIN_FAILURES = 10        # the sentence names only conditions with at least this many failing frames
 EARTH_M_PER_DEG = 111_320.0
 
@@ -235,19 +231,6 @@ class EncodedConditions:
         order, bounds = self.members[attr]
         return order[bounds[j]:bounds[j + 1]]
 
-    def value_rankings(self, score: np.ndarray) -> dict:
-        """{(attribute, value code): Ranking of ``score`` over the value's frames}, to fill and
-        reuse: they depend on the head's scores only, not on the threshold or the budget, so
-        every threshold that one head scores shares them (kept for the last
-        :data:`KEPT_HEADS` score arrays)."""
-        kept = self.__dict__.setdefault("_value_rankings", [])
-        for held, rankings in kept:
-            if held is score:
-                return rankings
-        kept.insert(0, (score, {}))
-        del kept[KEPT_HEADS:]
-        return kept[0][1]
-
 
 def _pick(spec, table: pd.DataFrame) -> np.ndarray:
     """Rows of ``table`` a ``reductions`` / ``intervals`` spec asks for: True all, False none,
@@ -266,15 +249,13 @@ def _pick(spec, table: pd.DataFrame) -> np.ndarray:
     return table["attribute"].isin(list(spec)).to_numpy()
 
 
-def _resamples(enc: EncodedConditions, key, seg_code: np.ndarray, rows, n_boot: int
-               ) -> ClusterResamples:
-    """Drive resamples of the frames ``rows`` (None: all), kept on ``enc`` (the run's) for
-    these drive codes: they depend on neither the threshold nor the budget."""
+def _resamples(enc: EncodedConditions, seg_code: np.ndarray, n_boot: int) -> ClusterResamples:
+    """Drive resamples of the run's frames, kept on ``enc`` (the run's) for these drive codes:
+    they depend on neither the threshold nor the budget."""
     cache = enc.__dict__.setdefault("_resamples", {})
-    hit = cache.get((key, n_boot))
+    hit = cache.get(n_boot)
     if hit is None or hit[0] is not seg_code:
-        clusters = seg_code if rows is None else seg_code[rows]
-        hit = cache[(key, n_boot)] = (seg_code, ClusterResamples(clusters, n_boot))
+        hit = cache[n_boot] = (seg_code, ClusterResamples(seg_code, n_boot))
     return hit[1]
 
 
@@ -318,72 +299,83 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
     """One row per (attribute, value) (columns :data:`CAUSE_COLUMNS`), highest lift first.
 
     ``conditions``: :func:`condition_columns`' table, or its :class:`EncodedConditions`.
-    ``reduction`` is of the value's own frames at ``ff.budget`` (NaN without a hazard head or a
-    failing frame). Which rows get a reduction and which bootstrap intervals: ``reductions`` and
-    ``intervals``, each True (all), False (none), a number k (the first k), attribute names, or
-    a tuple of these; the other rows are NaN there (each costs a sort of the value's frames, an
-    interval a bootstrap). ``attrs["base_rate"]``: the failure rate of all frames."""
+    ``reduction``: the share of the value's failing frames among the run's alarms (``ff.alarms``,
+    the top ``ff.budget`` of all frames by the hazard head, which every page shows): the run's
+    reduction broken down by value, as ``onset_recall`` breaks down its onset recall (NaN
+    without a hazard head or a failing frame). Which rows get a reduction and which bootstrap
+    intervals: ``reductions`` and ``intervals``, each True (all), False (none), a number k (the
+    first k), attribute names, or a tuple of these (a row with an interval has its value too);
+    the other rows are NaN there. Intervals
+    resample the run's drives with the alarms held fixed (one set of resamples for all rows).
+    ``attrs["base_rate"]``: the failure rate of all frames."""
     enc = conditions if isinstance(conditions, EncodedConditions) else EncodedConditions(conditions)
     g = ff.g
     t = _threshold_table(ff, enc).copy()
     base = t.attrs["base_rate"]
-    # the budget's part: warned onsets per value (a pass over the onsets), reductions, intervals
+    attr_of, j_of = t["attribute"].to_numpy(), t["_j"].to_numpy()
+    by_attr = t.groupby("attribute", sort=False).indices
+
+    def per_row(counts: dict) -> np.ndarray:  # {attribute: per value} → per table row
+        out = np.zeros(len(t), dtype=np.float64)
+        for attr, rows in by_attr.items():
+            out[rows] = counts[attr][j_of[rows]]
+        return out
+
+    # the budget's part: warned onsets and alarmed failing frames per value (passes over those)
     onset_rows = np.flatnonzero(ff.onsets)
     warned = ff.warned(lead_frames)
-    w = np.zeros(len(t), dtype=np.int64)
-    w_by_attr = enc.counts(onset_rows, weights=warned)
-    for attr, rows in t.groupby("attribute", sort=False).indices.items():
-        w[rows] = w_by_attr[attr].astype(np.int64)[t["_j"].to_numpy()[rows]]
+    w = per_row(enc.counts(onset_rows, weights=warned)).astype(np.int64)
     on = t["onsets"].to_numpy()
     t["warned"] = w
     t["onset_recall"] = np.where((on > 0) & (ff.score is not None), w / np.maximum(on, 1), np.nan)
     for c in ("reduction", "recall_lo", "recall_hi", "reduction_lo", "reduction_hi"):
         t[c] = math.nan
     if ff.score is not None:
-        want_red = _pick(reductions, t)
+        failing_rows = ff.failing_rows
+        caught = ff.alarms[failing_rows]
+        k = t["failing_frames"].to_numpy()
         want_iv = _pick(intervals, t)
-        boot = hits = None
-        if want_iv.any() and len(onset_rows):  # one set of drive resamples for every recall
-            boot = _resamples(enc, "all", ff.seg.code, None, n_boot)
-            hits = warned.astype(np.float64)
-        rankings = ff.per_threshold.setdefault("cause_rankings", {})  # value: (ranking, flags)
-        sorted_values = enc.value_rankings(ff.score)  # the head's, shared by its thresholds
-        rows = np.flatnonzero(want_red | want_iv)
-        new = [i for i in rows if t.at[i, "failing_frames"] > 0
-               and (t.at[i, "attribute"], int(t.at[i, "_j"])) not in rankings]
+        want_red = (_pick(reductions, t) | want_iv) & (k > 0)  # an interval's row has its value
+        caught_rows = failing_rows[caught]
+        caught_v = per_row(enc.counts(caught_rows))
+        t.loc[want_red, "reduction"] = caught_v[want_red] / k[want_red]
+        if want_iv.any():
+            boot = _resamples(enc, ff.seg.code, n_boot)
+            # per value and drive: the onsets, warned onsets, failing and alarmed failing frames,
+            # one bincount over each set's rows per attribute (all its values at once)
+            sets = {"onsets": onset_rows, "warned": onset_rows[warned],
+                    "failing": failing_rows, "caught": caught_rows}
+            drive_of = {}
+            n_drives = boot.n_clusters
+            kept = ff.per_threshold.setdefault("cause_counts", {})  # onsets, failing: its budgets'
+            recall, reduction = t["onset_recall"].to_numpy(), t["reduction"].to_numpy()
+            for attr in dict.fromkeys(attr_of[want_iv]):
+                rows = np.flatnonzero(want_iv & (attr_of == attr))
+                js = j_of[rows]
+                m = len(enc.values[attr])
 
-        def ranked(i):  # a value's sort and cells: NumPy's sorts and searches release the GIL
-            attr, j = t.at[i, "attribute"], int(t.at[i, "_j"])
-            sel = enc.rows(attr, j)
-            mine = sorted_values.get((attr, j))
-            if mine is None:
-                mine = sorted_values[(attr, j)] = Ranking(ff.score[sel]).prepare()
-            if want_iv[i]:
-                score_cells(_resamples(enc, (attr, j), ff.seg.code, sel, n_boot), mine)
-            g_sel = g[sel]
-            g_sel.flags.writeable = False  # its positives are kept for the next budget
-            return (attr, j), (mine, g_sel)
-        if len(new) > 1:
-            with ThreadPoolExecutor(max(1, min(2, os.cpu_count() or 1))) as pool:
-                rankings.update(pool.map(ranked, new))
-        else:
-            rankings.update(map(ranked, new))
-        for i in rows:
-            attr, j = t.at[i, "attribute"], int(t.at[i, "_j"])
-            sel = enc.rows(attr, j)
-            if t.at[i, "failing_frames"] > 0:
-                mine, g_sel = rankings[(attr, j)]
-                t.at[i, "reduction"] = float(mine.reduction(g_sel, ff.budget))
-                if want_iv[i]:
-                    vb = _resamples(enc, (attr, j), ff.seg.code, sel, n_boot)
-                    lo, hi = reduction_interval(mine, g_sel, vb, [ff.budget])
-                    t.at[i, "reduction_lo"], t.at[i, "reduction_hi"] = float(lo[0]), float(hi[0])
-            if want_iv[i] and t.at[i, "onsets"] > 0:
-                # onset_recall_interval of the value's onsets, on the shared resamples
-                mine_on = enc.codes[attr][onset_rows] == j
-                t.at[i, "recall_lo"], t.at[i, "recall_hi"] = boot.interval(
-                    boot.ratio_samples(hits[mine_on], boot.codes[onset_rows[mine_on]]),
-                    hits[mine_on].mean())
+                def per_drive(name: str) -> np.ndarray:  # (drives, the rows' values)
+                    counts = kept.get((name, attr)) if name in ("onsets", "failing") else None
+                    if counts is None:
+                        if name not in drive_of:
+                            drive_of[name] = boot.codes[sets[name]]
+                        key = enc.codes[attr][sets[name]].astype(np.int64) * n_drives
+                        key += drive_of[name]
+                        counts = np.bincount(key, minlength=m * n_drives).reshape(m, n_drives)
+                        counts = counts.astype(np.int32 if len(key) < 2**31 else np.int64)
+                        if name in ("onsets", "failing"):
+                            kept[name, attr] = counts
+                    return counts[js].T
+
+                for name, est, ok, num, den in (("recall", recall, on > 0, "warned", "onsets"),
+                                                ("reduction", reduction, want_red, "caught",
+                                                 "failing")):
+                    fill = rows[ok[rows]]
+                    if len(fill):
+                        lo, hi = boot.interval(boot.sum_ratio_samples(
+                            per_drive(num), per_drive(den)), est[rows])
+                        t.loc[fill, f"{name}_lo"] = np.asarray(lo)[ok[rows]]
+                        t.loc[fill, f"{name}_hi"] = np.asarray(hi)[ok[rows]]
     t = t[list(CAUSE_COLUMNS)]
     t.attrs.update(base_rate=base, n_frames=ff.n, n_failing=int(g.sum()), budget=ff.budget,
                    column=ff.column)

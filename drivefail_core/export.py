@@ -174,7 +174,8 @@ def html_report(run, threshold=PAPER_THRESHOLDS[0], budget: float = ALARM_BUDGET
                 "failure rate": [_iv(*v) for v in zip(topc.failure_rate, topc.rate_lo, topc.rate_hi)],
                 "lift": topc["lift"].round(2),
                 "onset recall": [_iv(*v) for v in zip(topc.onset_recall, topc.recall_lo, topc.recall_hi)],
-                "reduction": [_iv(*v) for v in zip(topc.reduction, topc.reduction_lo, topc.reduction_hi)]}),
+                "failures removed": [_iv(*v) for v in zip(topc.reduction, topc.reduction_lo,
+                                                          topc.reduction_hi)]}),
                 ("attribute", "value"))]
     worst = eps.assign(_w=np.maximum(eps["worst_steer_err_deg"] / th.t_a_deg,
                                      eps["worst_speed_err_kmh"] / th.t_s_kmh) * eps["frames"])

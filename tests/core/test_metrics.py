@@ -523,3 +523,28 @@ def test_searchsorted_many_answers_as_numpy(dtype, n_sorted, n_keys, dist, side,
     assert got.dtype == np.int64
     np.testing.assert_array_equal(got, np.searchsorted(a, v, side=side))
     np.testing.assert_array_equal(with_nan, np.searchsorted(a, v_nan, side=side))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 60), st.integers(2, 30), st.sampled_from(["uniform", "ties"]),
+       st.floats(0, 1), st.floats(0.5, 49.5), st.integers(0, 2**16))
+@example(5, 3, "uniform", 1.0, 2.5, 0)       # every value NaN: NaN, as NumPy
+@example(1, 4, "ties", 0.5, 2.5, 1)          # one resample
+def test_percentile_interval_with_nans_answers_as_numpy(n, k, dist, nan_share, tail, seed):
+    """The interval of 2-d samples with NaNs (a cause table's values, each missing from the
+    resamples that drew none of its drives) is ``np.nanpercentile``'s, bit for bit."""
+    import warnings
+
+    from drivefail_core.bootstrap import percentile_interval
+
+    rng = np.random.default_rng(seed)
+    x = rng.random((n, k)) if dist == "uniform" else rng.integers(0, 4, (n, k)) / 3.0
+    x[rng.random((n, k)) < nan_share] = np.nan
+    x[0, 0] = np.nan  # the NaN path
+    level = 1 - 2 * tail / 100
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        want = np.nanpercentile(x, [50 * (1 - level), 50 * (1 + level)], axis=0)
+    lo, hi = percentile_interval(x, level=level)
+    np.testing.assert_array_equal(lo, want[0])
+    np.testing.assert_array_equal(hi, want[1])

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from drivefail_core import (budget_threshold, episodes, failure_flags, failure_reduction,
-                            fresh_onsets, onset_recall, onset_recall_interval, reduction_interval)
+from drivefail_core import (budget_threshold, cluster_bootstrap, episodes, failure_flags,
+                            fresh_onsets, onset_recall, onset_recall_interval)
 from drivefail_core.causes import (cause_sentence, cause_table, condition_columns,
                                    derived_attributes, likely_cause, likely_causes,
                                    top_conditions)
@@ -140,31 +140,24 @@ def test_tables_at_another_budget_equal_a_fresh_computation(frames):
                                       cause_table(fresh, condition_columns(frames), n_boot=30))
 
 
-def test_value_rankings_kept_per_head_give_every_threshold_its_own_numbers(frames):
-    """The values' sorted scores are kept per head and shared by its thresholds (the app's
-    thresholds that one head scores): each threshold's table is still a fresh computation's,
-    and only the last KEPT_HEADS heads are held."""
-    from drivefail_core.causes import KEPT_HEADS, EncodedConditions
-    from drivefail_core.metrics import Ranking
-
-    enc = EncodedConditions(condition_columns(frames))
-    heads = {c: Ranking(frames[c].to_numpy()) for c in
-             {head_column(synthetic_heads(), th) for th in [(5.0, 2.0), (10.0, 5.0)]}}
-    assert len(heads) == 2
-    for th, head in [((5.0, 2.0), (5.0, 2.0)), ((6.5, 2.5), (5.0, 2.0)), ((10.0, 5.0), (10.0, 5.0)),
-                     ((3.0, 9.0), (5.0, 2.0)), ((12.0, 6.0), (10.0, 5.0)), ((5.0, 2.0), (5.0, 2.0))]:
-        col = head_column(synthetic_heads(), head)  # the head that scores th here
-        shared = heads[col]
-        kept = FailureFrames(frames, th, col, 0.25, ranking=shared)
-        table = cause_table(kept, enc, n_boot=30)
-        assert enc.value_rankings(shared.scores), "the head's rankings were not kept"
-        pd.testing.assert_frame_equal(
-            table, cause_table(FailureFrames(frames, th, col, 0.25), condition_columns(frames),
-                               n_boot=30))
-    held = enc.value_rankings(shared.scores)
-    for k in range(KEPT_HEADS):
-        enc.value_rankings(shared.scores.copy())
-    assert enc.value_rankings(shared.scores) is not held, "more heads kept than KEPT_HEADS"
+def test_cause_reductions_break_the_runs_reduction_down(frames):
+    """Per attribute, the values' alarmed failing frames add up to the run's: the reduction is
+    the run's handover (its alarms, the top b of all frames) seen per value, at every budget
+    and threshold, whichever head scores it."""
+    for th in [(5.0, 2.0), (6.5, 2.5), (10.0, 5.0)]:
+        col = head_column(synthetic_heads(), th)
+        for b in (0.1, 0.25, 0.4):
+            ff = FailureFrames(frames, th, col, b)
+            cond = condition_columns(frames)
+            table = cause_table(ff, cond, intervals=False)
+            caught = ff.g & (frames[col].to_numpy() >= budget_threshold(frames[col].to_numpy(), b))
+            assert np.array_equal(caught, ff.g & ff.alarms)
+            for attr, rows in table.groupby("attribute"):
+                fails = rows[rows.failing_frames > 0]
+                labelled = (cond[attr].astype(str) != "").to_numpy()  # "" (unknown): no row
+                assert (fails.reduction * fails.failing_frames).sum() == pytest.approx(
+                    caught[labelled].sum())
+            assert table.attrs["n_failing"] == int(ff.g.sum())
 
 
 def test_causes_brute_force(frames, ff):
@@ -179,12 +172,17 @@ def test_causes_brute_force(frames, ff):
         assert r.frames == sel.sum() and r.failing_frames == ff.g[sel].sum()
         assert r.failure_rate == pytest.approx(ff.g[sel].mean())
         if r.failing_frames:
-            assert r.reduction == pytest.approx(
-                failure_reduction(frames[ff.column].to_numpy()[sel], ff.g[sel], 0.25))
+            mine = ff.g & sel
+            alarmed = frames[ff.column].to_numpy() >= budget_threshold(
+                frames[ff.column].to_numpy(), 0.25)
+            assert r.reduction == pytest.approx(alarmed[mine].sum() / mine.sum())
+
+            def share(rows, _segment, mine=mine):  # the value's failing frames alarmed
+                n = mine[rows].sum()
+                return alarmed[rows][mine[rows]].mean() if n else np.nan
             assert r.reduction_lo <= r.reduction + 1e-9 <= r.reduction_hi + 2e-9
-            lo, hi = reduction_interval(frames[ff.column].to_numpy()[sel], ff.g[sel],
-                                        frames.drive_id.to_numpy()[sel], [0.25], n_boot=50)
-            assert (r.reduction_lo, r.reduction_hi) == pytest.approx((lo[0], hi[0]))
+            assert (r.reduction_lo, r.reduction_hi) == pytest.approx(
+                cluster_bootstrap(share, frames.drive_id.to_numpy(), n_boot=50))
         if r.onsets:
             assert r.onset_recall == pytest.approx(
                 onset_recall(ff.alarms, ff.onsets & sel, frames.drive_id, 8))
