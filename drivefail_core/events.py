@@ -64,6 +64,16 @@ class Segments:
         self.code = np.cumsum(first) - 1
         self.count = int(first.sum())
 
+    def settled(self, gap: int) -> np.ndarray:
+        """Per frame: at least ``gap`` frames of its drive precede it (one byte a frame where
+        ``start`` takes eight: the fresh onsets' gather; kept for the last gap asked)."""
+        kept = self.__dict__.setdefault("_settled", {})
+        if gap not in kept:
+            since = np.arange(self.n) - self.start
+            kept.clear()
+            kept[gap] = since >= gap
+        return kept[gap]
+
     @classmethod
     def of(cls, segment, n: int) -> "Segments":
         if isinstance(segment, Segments):
@@ -116,7 +126,8 @@ def _runs(g: np.ndarray, seg: Segments, f: np.ndarray | None = None
           ) -> tuple[np.ndarray, np.ndarray]:
     # over the failing rows ``f`` only (a fraction of N): a run breaks at a gap or a new drive
     f = np.flatnonzero(g) if f is None else f
-    brk = (np.diff(f) > 1) | (seg.code[f[1:]] != seg.code[f[:-1]])
+    brk = np.diff(f) > 1
+    brk |= seg.first[f[1:]]  # next to each other, yet the second opens a drive (a bool gather)
     return f[np.r_[True, brk]] if len(f) else f, (f[np.r_[brk, True]] + 1) if len(f) else f
 
 
@@ -135,7 +146,8 @@ def fresh_onsets(flags, segment=None, gap: int = HORIZON) -> np.ndarray:
 def _fresh_onsets(f: np.ndarray, seg: Segments, gap: int) -> np.ndarray:
     # over the failing rows ``f`` only: fresh when the previous failing row is more than ``gap``
     # back (a failure in the window would be it) and the window lies inside the drive
-    fresh = (f - gap >= seg.start[f]) & np.r_[True, np.diff(f) > gap]
+    fresh = seg.settled(gap)[f]
+    fresh &= np.r_[True, np.diff(f) > gap]
     out = np.zeros(seg.n, dtype=bool)
     out[f[fresh]] = True
     return out
