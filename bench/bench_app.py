@@ -298,7 +298,7 @@ def why_where(ana, thresholds, repeats: int) -> None:
     print(f"why and where per interaction (median of {repeats}), goal <= 300 ms:")
     for name, fn in (("hotspots: budget move", lambda: hotspots(budget_move)),
                      ("hotspots: move to a new threshold", lambda: hotspots(threshold_move)),
-                     ("causes: budget move (10 rows intervals)", lambda: causes(budget_move)),
+                     ("causes: budget move (intervals of the rows shown)", lambda: causes(budget_move)),
                      ("causes: move to a new threshold", lambda: causes(threshold_move)),
                      ("episodes: budget move", lambda: episodes(budget_move)),
                      ("episodes: move to a new threshold", lambda: episodes(threshold_move)),

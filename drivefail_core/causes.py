@@ -342,7 +342,7 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
         if want_iv.any():
             boot = _resamples(enc, ff.seg.code, n_boot)
             # per value and drive: the onsets, warned onsets, failing and alarmed failing frames,
-            # one bincount over each set's rows per attribute (all its values at once)
+            # one bincount over each set's rows per attribute (the values of its rows at once)
             sets = {"onsets": onset_rows, "warned": onset_rows[warned],
                     "failing": failing_rows, "caught": caught_rows}
             drive_of = {}
@@ -352,20 +352,24 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
             for attr in dict.fromkeys(attr_of[want_iv]):
                 rows = np.flatnonzero(want_iv & (attr_of == attr))
                 js = j_of[rows]
-                m = len(enc.values[attr])
+                n_cols = len(js)
+                column = np.full(len(enc.values[attr]), n_cols, dtype=np.int64)  # others: last
+                column[js] = np.arange(n_cols)
 
                 def per_drive(name: str) -> np.ndarray:  # (drives, the rows' values)
-                    counts = kept.get((name, attr)) if name in ("onsets", "failing") else None
+                    key_kept = (name, attr, js.tobytes())
+                    counts = kept.get(key_kept) if name in ("onsets", "failing") else None
                     if counts is None:
                         if name not in drive_of:
                             drive_of[name] = boot.codes[sets[name]]
-                        key = enc.codes[attr][sets[name]].astype(np.int64) * n_drives
+                        key = column[enc.codes[attr][sets[name]]]
+                        key *= n_drives
                         key += drive_of[name]
-                        counts = np.bincount(key, minlength=m * n_drives).reshape(m, n_drives)
-                        counts = counts.astype(np.int32 if len(key) < 2**31 else np.int64)
+                        counts = np.bincount(key, minlength=(n_cols + 1) * n_drives
+                                             ).reshape(n_cols + 1, n_drives)[:n_cols].T
                         if name in ("onsets", "failing"):
-                            kept[name, attr] = counts
-                    return counts[js].T
+                            kept[key_kept] = counts
+                    return counts
 
                 for name, est, ok, num, den in (("recall", recall, on > 0, "warned", "onsets"),
                                                 ("reduction", reduction, want_red, "caught",
