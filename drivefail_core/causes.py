@@ -330,13 +330,12 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
     t["onset_recall"] = np.where((on > 0) & (ff.score is not None), w / np.maximum(on, 1), np.nan)
     for c in ("reduction", "recall_lo", "recall_hi", "reduction_lo", "reduction_hi"):
         t[c] = math.nan
-    if ff.score is not None:
+    want_iv = _pick(intervals, t)
+    k = t["failing_frames"].to_numpy()
+    want_red = (_pick(reductions, t) | want_iv) & (k > 0)  # an interval's row has its value
+    if ff.score is not None and (want_red.any() or want_iv.any()):
         failing_rows = ff.failing_rows
-        caught = ff.alarms[failing_rows]
-        k = t["failing_frames"].to_numpy()
-        want_iv = _pick(intervals, t)
-        want_red = (_pick(reductions, t) | want_iv) & (k > 0)  # an interval's row has its value
-        caught_rows = failing_rows[caught]
+        caught_rows = failing_rows[ff.alarms[failing_rows]]
         caught_v = per_row(enc.counts(caught_rows))
         t.loc[want_red, "reduction"] = caught_v[want_red] / k[want_red]
         if want_iv.any():
