@@ -97,13 +97,19 @@ def drive_filter_text(drives) -> str:
 
 def _csv(df: pd.DataFrame) -> bytes:
     """CSV with full-precision numbers; text cells that a spreadsheet would run as a formula
-    (``=``, ``+``, ``-``, ``@`` first) get a leading apostrophe."""
+    (``=``, ``+``, ``-``, ``@`` first) get a leading apostrophe — in every text column: object,
+    pandas' own text dtype (``str`` under pandas 3, not ``object``) and categorical."""
     out = df.copy()
     for c in out.columns:
-        if out[c].dtype == object:
-            out[c] = out[c].map(lambda v: "'" + v if isinstance(v, str) and v[:1] in "=+-@\t\r"
-                                else v)
+        dtype = out[c].dtype
+        if (dtype == object or pd.api.types.is_string_dtype(dtype)
+                or isinstance(dtype, pd.CategoricalDtype)):
+            out[c] = out[c].astype(object).map(_formula_safe)
     return out.to_csv(index=False, float_format="%.6g").encode()
+
+
+def _formula_safe(v):
+    return "'" + v if isinstance(v, str) and v[:1] in "=+-@\t\r" else v
 
 # -- colours ----------------------------------------------------------------------------------------
 SAFE_RGB = (30, 160, 70)

@@ -85,6 +85,16 @@ def _gathered(values, codes):
                    pa.array(np.asarray(codes, dtype=np.int64)))
 
 
+def _categorical(values, codes) -> pd.Categorical:
+    """``values[codes]`` (a few distinct texts, a code per row) as a categorical column: a code
+    per row, no text per row (a million episodes: a gather of integers). Its categories are the
+    distinct texts, sorted, whatever order ``values`` came in."""
+    texts, inverse = np.unique(np.asarray([str(v) for v in values], dtype=object),
+                               return_inverse=True)
+    return pd.Categorical.from_codes(inverse.reshape(-1)[np.asarray(codes, dtype=np.int64)],
+                                     categories=pd.Index(texts, dtype=_TEXT_DTYPE))
+
+
 def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
     """Per failure episode of ``ff``: (warned, lead_s) — an alarm on one of the ``lead_frames``
     frames before its first frame (same drive), and the time from the earliest such alarm to
@@ -155,8 +165,9 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
         at = np.concatenate(([0], np.cumsum(stop - start)[:-1]))
         worst_a = np.maximum.reduceat(ff.steer_err_deg[failing], at)
         worst_s = np.maximum.reduceat(ff.speed_err_kmh[failing], at)
-    drive = _gathered(*ff.drive_codes(start))
-    cond_text = _gathered([""], np.zeros(len(start), dtype=np.int64))
+    drive_names, drive_codes = ff.drive_codes(start)
+    no_text = np.zeros(len(start), dtype=np.int64)
+    cond_text = _categorical([""], no_text)
     if conditions is not None:
         encoded = isinstance(conditions, EncodedConditions)
         names = conditions.attributes if encoded else list(conditions.columns)
@@ -176,29 +187,29 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
             texts = [", ".join(f"{a.removeprefix('scene_')} {v[j]}" for a, v, j in
                                zip(attrs, values, combo) if str(v[j]) not in ("", "none", "nan"))
                      for combo in combos.T]
-            cond_text = _gathered(texts, inverse.reshape(-1))
+            cond_text = _categorical(texts, inverse.reshape(-1))
     if cells is not None and len(cells.ids):
         code = cells.codes[start]
-        cell = _gathered(list(cells.ids) + [""], np.where(code < 0, len(cells.ids), code))
+        cell = _categorical(list(cells.ids) + [""], np.where(code < 0, len(cells.ids), code))
     else:
-        cell = _gathered([""], np.zeros(len(start), dtype=np.int64))
+        cell = _categorical([""], no_text)
     if isinstance(causes, LikelyCauses):  # a text per distinct answer, a code per episode
-        cause = _gathered([_cause_text(c) for c in causes.distinct], causes.codes)
+        cause = _categorical([_cause_text(c) for c in causes.distinct], causes.codes)
     elif causes:  # a tuple per episode, one per (attribute, value) repeated: a text per tuple
         distinct = list(dict.fromkeys(causes))
         at = {c: i for i, c in enumerate(distinct)}
-        cause = _gathered([_cause_text(c) for c in distinct],
-                          np.fromiter((at[c] for c in causes), dtype=np.int64, count=len(causes)))
+        cause = _categorical([_cause_text(c) for c in distinct],
+                             np.fromiter((at[c] for c in causes), dtype=np.int64, count=len(causes)))
     else:
-        cause = _gathered([""], np.zeros(len(start), dtype=np.int64))
+        cause = _categorical([""], no_text)
     frame = np.asarray(frame).astype(np.int64)
+    # text columns with a few distinct values are categorical (codes); the key is one per episode
     table = pd.DataFrame({
-        "key": _text_column(_arrow_keys(drive, frame)),
-        "drive_id": _text_column(drive), "row": start, "frame": frame,
+        "key": _text_column(_arrow_keys(_gathered(drive_names, drive_codes), frame)),
+        "drive_id": _categorical(drive_names, drive_codes), "row": start, "frame": frame,
         "start_s": t, "duration_s": (stop - start) / FPS, "frames": stop - start,
         "worst_steer_err_deg": worst_a, "worst_speed_err_kmh": worst_s, "warned": warned,
-        "lead_s": lead_s, "conditions": _text_column(cond_text), "cell": _text_column(cell),
-        "cause": _text_column(cause),
+        "lead_s": lead_s, "conditions": cond_text, "cell": cell, "cause": cause,
     }, columns=list(EPISODE_COLUMNS))
     table.attrs.update(n_episodes=len(table), n_warned=int(warned.sum()), budget=ff.budget,
                        column=ff.column, lead_frames=int(lead_frames))

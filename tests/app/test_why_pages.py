@@ -2,6 +2,9 @@
 reproduces from the run's files with the public API; tags survive a reload; data text is text."""
 from __future__ import annotations
 
+import csv
+import io
+
 import numpy as np
 import pytest
 from streamlit.testing.v1 import AppTest
@@ -224,3 +227,21 @@ def test_the_explorers_likely_cause_is_the_tables(root):
         for row in (0, 100, 1200, 2399):
             assert ww.likely_cause(th, 0.25, row) == likely_cause(
                 table, condition_columns(run.frames), [row])[0]
+
+
+def test_episode_csv_escapes_formulas_in_every_text_column(tmp_path):
+    """A drive id a spreadsheet would run as a formula reaches the CSV with an apostrophe: in
+    the episode table's categorical drive column and its text key column alike (pandas 3 text
+    is not ``object``, so a check for object columns alone would miss both)."""
+    drives = ["=HYPERLINK(\"http://evil.invalid\")", "+1", "-2", "@SUM(A1)", "plain"]
+    write_synthetic_run(tmp_path, "r", n_frames=1500, n_drives=5, seed=3, drive_names=drives)
+    run = open_run("r", data_root=tmp_path)
+    eps = episode_table(FailureFrames.of_run(run, (5.0, 2.0), 0.25))
+    assert set(eps["drive_id"]) == set(drives)
+    header, *cells = csv.reader(io.StringIO(why.table_csv(eps, "=run", (5.0, 2.0), 0.25).decode()))
+    col = {name: i for i, name in enumerate(header)}
+    for c in cells:
+        for name in ("run", "key", "drive_id"):
+            assert c[col[name]][:1] not in "=+-@", (name, c[col[name]])
+        assert c[col["drive_id"]].lstrip("'") in drives
+    assert float(cells[0][col["t_a_deg"]]) == 5.0  # numbers stay numbers
