@@ -266,7 +266,7 @@ def _threshold_table(ff: FailureFrames, enc: EncodedConditions) -> pd.DataFrame:
     if kept is not None and kept[0] is enc:
         return kept[1]
     g = ff.g
-    onset_rows = np.flatnonzero(ff.onsets)
+    onset_rows = ff.onset_rows
     failing_rows = ff.failing_rows
     base = float(g.mean()) if ff.n else math.nan
     parts = []
@@ -322,7 +322,7 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
         return out
 
     # the budget's part: warned onsets and alarmed failing frames per value (passes over those)
-    onset_rows = np.flatnonzero(ff.onsets)
+    onset_rows = ff.onset_rows
     warned = ff.warned(lead_frames)
     w = per_row(enc.counts(onset_rows, weights=warned)).astype(np.int64)
     on = t["onsets"].to_numpy()
@@ -430,6 +430,24 @@ def likely_cause(table: pd.DataFrame, conditions, rows) -> list[tuple[str, str, 
     return likely_causes(table, conditions, rows).per_row()
 
 
+def unique_codes(key: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(key, return_index=True, return_inverse=True)`` of integer codes in
+    [0, ``size``), by a table of ``size`` entries instead of a sort (a million episodes: ~15
+    against ~180 ms here); a sort when ``size`` would outgrow the keys."""
+    key = np.asarray(key, dtype=np.int64)
+    if size > max(4 * len(key), 1 << 16):
+        return np.unique(key, return_index=True, return_inverse=True)
+    seen = np.zeros(size, dtype=bool)
+    seen[key] = True
+    uniq = np.flatnonzero(seen)
+    code = np.zeros(size, dtype=np.int64)
+    code[uniq] = np.arange(len(uniq))
+    inverse = code[key]
+    first = np.full(len(uniq), len(key), dtype=np.int64)
+    np.minimum.at(first, inverse, np.arange(len(key)))
+    return uniq, first, inverse
+
+
 def likely_causes(table: pd.DataFrame, conditions, rows) -> LikelyCauses:
     """:func:`likely_cause` as its few distinct answers and a code per row (no tuple per row:
     a 10M-frame run has about a million failure episodes)."""
@@ -455,8 +473,9 @@ def likely_causes(table: pd.DataFrame, conditions, rows) -> LikelyCauses:
             lifts[i] = np.where(present & np.isfinite(lifts[i]), np.inf, lifts[i])
     best = np.argmax(lifts, axis=0)
     # the answer depends only on (best attribute, its value code): made once per such pair
-    pair = best * (1 + int(codes.max(initial=0))) + codes[best, np.arange(len(rows))]
-    uniq, first, inverse = np.unique(pair, return_index=True, return_inverse=True)
+    width = 1 + int(codes.max(initial=0))
+    pair = best * width + codes[best, np.arange(len(rows))]
+    uniq, first, inverse = unique_codes(pair, len(attrs) * width)
     answers = []
     for j in first:
         b = best[j]

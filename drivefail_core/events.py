@@ -173,9 +173,11 @@ def onset_lead(alarms, onsets, segment=None) -> np.ndarray:
     a = _flags(alarms, "alarms")
     o = _flags(onsets, "onsets")
     _same_length(alarms=a, onsets=o)
-    seg = Segments.of(segment, len(a))
-    rows = np.flatnonzero(o)
-    alarm_rows = np.flatnonzero(a)
+    return _lead(np.flatnonzero(a), np.flatnonzero(o), Segments.of(segment, len(a)))
+
+
+def _lead(alarm_rows: np.ndarray, rows: np.ndarray, seg: Segments) -> np.ndarray:
+    """:func:`onset_lead` from the alarms' and the onsets' rows (ascending)."""
     # the last alarm strictly before each onset: a binary search in the alarms' rows
     j = np.searchsorted(alarm_rows, rows, side="left") - 1
     before = np.where(j >= 0, alarm_rows[np.maximum(j, 0)] if len(alarm_rows) else -1, -1)

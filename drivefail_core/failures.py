@@ -17,7 +17,7 @@ import pandas as pd
 
 from .constants import ALARM_BUDGET, FPS, HORIZON, Threshold
 from .errors import BadDataError
-from .events import Segments, _fresh_onsets, _runs, budget_threshold, onset_lead
+from .events import Segments, _fresh_onsets, _lead, _runs, budget_threshold
 from .metrics import Ranking
 
 __all__ = ["FailureFrames", "nearest_head", "head_column"]
@@ -42,8 +42,9 @@ def head_column(heads: list[dict], threshold) -> str | None:
 class FailureFrames:
     """Failures of one threshold, the onsets and the alarms of one score at one budget.
 
-    ``g`` failing frames (``failing_rows`` their rows); ``onsets`` fresh onsets; ``alarms`` score ≥ ``alarm_threshold`` (the
-    top ``budget`` of frames; all False without a score); ``lead`` per onset (row order) the
+    ``g`` failing frames (``failing_rows`` their rows); ``onsets`` fresh onsets (``onset_rows``);
+    ``alarms`` score ≥ ``alarm_threshold`` (the top ``budget`` of frames; all False without a
+    score; ``alarm_rows``); ``lead`` per onset (row order) the
     frames since the last alarm before it (inf: none in the drive); ``start``/``stop`` the
     failure episodes (rows, stop exclusive). ``segments`` (an :class:`~.events.Segments` of the
     drives) and ``ranking`` (a :class:`~.metrics.Ranking` of the score column) may be given
@@ -79,6 +80,7 @@ class FailureFrames:
         self.failing_rows = np.flatnonzero(self.g)  # once per threshold: every analysis reads it
         self.onsets = onsets if onsets is not None else _fresh_onsets(self.failing_rows, self.seg,
                                                                       HORIZON)
+        self.onset_rows = np.flatnonzero(self.onsets)  # … and these
         self.column = column if column is not None and column in f.columns else None
         if self.column is not None:
             self.ranking = ranking if ranking is not None else Ranking(f[self.column])
@@ -98,7 +100,8 @@ class FailureFrames:
         else:
             self.alarm_threshold = math.inf
             self.alarms = np.zeros(len(self.g), dtype=bool)
-        self.lead = onset_lead(self.alarms, self.onsets, self.seg)
+        self.alarm_rows = np.flatnonzero(self.alarms)  # once per budget: leads and warnings read it
+        self.lead = _lead(self.alarm_rows, self.onset_rows, self.seg)
 
     def at_budget(self, budget: float) -> "FailureFrames":
         """The same failures with the alarms of another budget: only the alarms and the leads

@@ -214,7 +214,7 @@ def _by_cell(ff: FailureFrames, cells: CellIndex, ex: _Exposure) -> dict:
     failing_passes = np.bincount(ex.pass_cell[pass_fail], minlength=n_cells)
     ep_cells = codes[ff.start]
     episodes = np.bincount(ep_cells[ep_cells >= 0], minlength=n_cells)
-    on_cells = codes[np.flatnonzero(ff.onsets)]
+    on_cells = codes[ff.onset_rows]
     keep = on_cells >= 0
     onsets = np.bincount(on_cells[keep], minlength=n_cells)
     # the worst frame per cell (the largest error ratio max(|A−Â|/T_a, |S−Ŝ|/T_s)): the frame

@@ -26,7 +26,7 @@ from .atomic import locked, write_json
 from .runs import NOTES_DIR
 from .constants import FPS, HORIZON
 from .errors import BadDataError, DrivefailError
-from .causes import EncodedConditions, LikelyCauses
+from .causes import EncodedConditions, LikelyCauses, unique_codes
 from .failures import FailureFrames
 
 __all__ = ["episode_table", "episode_warnings", "with_warnings", "episode_key", "read_notes", "update_note", "notes_table",
@@ -102,7 +102,7 @@ def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON) -> tuple[np.
     start, n = ff.start, ff.n
     lo = np.maximum(start - int(lead_frames), ff.seg.start[start]) if len(start) else start
     # the first alarm at or after each window's start (n: none): a binary search in the alarms
-    alarm_rows = np.flatnonzero(ff.alarms)
+    alarm_rows = ff.alarm_rows
     j = np.searchsorted(alarm_rows, lo, side="left")
     first = np.append(alarm_rows, n)[j]
     warned = first < start
@@ -134,7 +134,7 @@ def _combinations(codes: list[np.ndarray], sizes: list[int]) -> tuple[np.ndarray
     key = np.zeros(stacked.shape[1], dtype=np.int64)
     for row, r in zip(stacked, radix):
         key = key * r + (row + 1)
-    uniq, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    uniq, first, inverse = unique_codes(key, math.prod(radix))
     return stacked[:, first], inverse.reshape(-1)
 
 

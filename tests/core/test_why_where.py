@@ -8,10 +8,11 @@ import threading
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from drivefail_core import (budget_threshold, cluster_bootstrap, episodes, failure_flags,
                             fresh_onsets, onset_recall, onset_recall_interval)
-from drivefail_core.causes import (cause_sentence, cause_table, condition_columns,
+from drivefail_core.causes import (unique_codes, cause_sentence, cause_table, condition_columns,
                                    derived_attributes, likely_cause, likely_causes,
                                    top_conditions)
 from drivefail_core.errors import BadDataError, DrivefailError
@@ -373,3 +374,17 @@ def test_counts_per_value_from_the_shared_code_equal_one_bincount_per_attribute(
                                               np.bincount(enc.codes[attr][rows], minlength=m))
                 np.testing.assert_allclose(got_w[attr], np.bincount(
                     enc.codes[attr][rows], weights=weights, minlength=m), rtol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 40), max_size=300), st.integers(0, 2000))
+def test_unique_codes_answers_as_numpy(keys, extra):
+    """The table-based unique of the likely causes and the episodes' conditions gives what
+    ``np.unique(…, return_index=True, return_inverse=True)`` gives, on the table path and on
+    the sort path (a ``size`` much larger than the keys)."""
+    key = np.asarray(keys, dtype=np.int64)
+    want = np.unique(key, return_index=True, return_inverse=True)
+    for size in (41, 41 + extra * 1000):
+        got = unique_codes(key, size)
+        for w, g in zip(want, got):
+            assert np.array_equal(w, g.reshape(w.shape)), (size, w, g)
