@@ -19,6 +19,7 @@ Definitions: ``docs/evaluation.md`` ("Causes").
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -339,50 +340,78 @@ def cause_table(ff: FailureFrames, conditions, *, reductions=True, intervals=Tru
         caught_v = per_row(enc.counts(caught_rows))
         t.loc[want_red, "reduction"] = caught_v[want_red] / k[want_red]
         if want_iv.any():
-            boot = _resamples(enc, ff.seg.code, n_boot)
-            # per value and drive: the onsets, warned onsets, failing and alarmed failing frames,
-            # one bincount over each set's rows per attribute (the values of its rows at once)
-            sets = {"onsets": onset_rows, "warned": onset_rows[warned],
-                    "failing": failing_rows, "caught": caught_rows}
-            drive_of = {}
-            n_drives = boot.n_clusters
-            kept = ff.per_threshold.setdefault("cause_counts", {})  # onsets, failing: its budgets'
-            recall, reduction = t["onset_recall"].to_numpy(), t["reduction"].to_numpy()
-            for attr in dict.fromkeys(attr_of[want_iv]):
-                rows = np.flatnonzero(want_iv & (attr_of == attr))
-                js = j_of[rows]
-                n_cols = len(js)
-                column = np.full(len(enc.values[attr]), n_cols, dtype=np.int64)  # others: last
-                column[js] = np.arange(n_cols)
-
-                def per_drive(name: str) -> np.ndarray:  # (drives, the rows' values)
-                    key_kept = (name, attr, js.tobytes())
-                    counts = kept.get(key_kept) if name in ("onsets", "failing") else None
-                    if counts is None:
-                        if name not in drive_of:
-                            drive_of[name] = boot.codes[sets[name]]
-                        key = column[enc.codes[attr][sets[name]]]
-                        key *= n_drives
-                        key += drive_of[name]
-                        counts = np.bincount(key, minlength=(n_cols + 1) * n_drives
-                                             ).reshape(n_cols + 1, n_drives)[:n_cols].T
-                        if name in ("onsets", "failing"):
-                            kept[key_kept] = counts
-                    return counts
-
-                for name, est, ok, num, den in (("recall", recall, on > 0, "warned", "onsets"),
-                                                ("reduction", reduction, want_red, "caught",
-                                                 "failing")):
-                    fill = rows[ok[rows]]
-                    if len(fill):
-                        lo, hi = boot.interval(boot.sum_ratio_samples(
-                            per_drive(num), per_drive(den)), est[rows])
-                        t.loc[fill, f"{name}_lo"] = np.asarray(lo)[ok[rows]]
-                        t.loc[fill, f"{name}_hi"] = np.asarray(hi)[ok[rows]]
+            _fill_intervals(t, ff, enc, want_iv, want_red, n_boot, {
+                "onsets": onset_rows, "warned": onset_rows[warned],
+                "failing": failing_rows, "caught": caught_rows})
     t = t[list(CAUSE_COLUMNS)]
     t.attrs.update(base_rate=base, n_frames=ff.n, n_failing=int(g.sum()), budget=ff.budget,
                    column=ff.column)
     return t
+
+
+FEW_VALUES = 64  # an attribute with at most this many values counts per (value, drive) directly
+
+
+def _fill_intervals(t: pd.DataFrame, ff: FailureFrames, enc: EncodedConditions,
+                    want_iv: np.ndarray, want_red: np.ndarray, n_boot: int, sets: dict) -> None:
+    """The bootstrap intervals of the rows ``want_iv`` (onset recall, and reduction where
+    ``want_red``), in place: per value and drive the counts of the ``sets`` (rows of onsets,
+    warned onsets, failing and alarmed failing frames), one bincount over each set's rows per
+    attribute, the attributes two at a time; then one matrix product with the drive resamples
+    per ratio."""
+    boot = _resamples(enc, ff.seg.code, n_boot)
+    n_drives = boot.n_clusters
+    attr_of, j_of = t["attribute"].to_numpy(), t["_j"].to_numpy()
+    drive_of = {name: boot.codes[rows] for name, rows in sets.items()}
+    kept = ff.per_threshold.setdefault("cause_counts", {})  # onsets, failing: its budgets'
+    attrs = list(dict.fromkeys(attr_of[want_iv]))
+
+    def counted(attr: str) -> dict:  # {set: (drives, the attribute's asked values)}
+        js = j_of[want_iv & (attr_of == attr)]
+        m = len(enc.values[attr])
+        out = {}
+        for name, rows in sets.items():
+            key_kept = (name, attr, js.tobytes())
+            counts = kept.get(key_kept) if name in ("onsets", "failing") else None
+            if counts is None:
+                if m <= FEW_VALUES:  # a bin per (value, drive): no lookup of the asked values
+                    key = enc.codes[attr][rows].astype(np.int64)
+                    key *= n_drives
+                    key += drive_of[name]
+                    counts = np.bincount(key, minlength=m * n_drives).reshape(m, n_drives)[js].T
+                else:  # many values (the drives themselves): a column per asked value only
+                    column = np.full(m, len(js), dtype=np.int64)
+                    column[js] = np.arange(len(js))
+                    key = column[enc.codes[attr][rows]]
+                    key *= n_drives
+                    key += drive_of[name]
+                    counts = np.bincount(key, minlength=(len(js) + 1) * n_drives
+                                         ).reshape(len(js) + 1, n_drives)[:len(js)].T
+                if name in ("onsets", "failing"):
+                    kept[key_kept] = counts
+            out[name] = counts
+        return out
+
+    # numpy's gathers and bincounts let go of the GIL for much of their time: two cores help
+    with ThreadPoolExecutor(2) as pool:
+        counts = dict(zip(attrs, pool.map(counted, attrs)))
+    on = t["onsets"].to_numpy()
+    columns = {c: t[c].to_numpy(dtype=np.float64, copy=True)
+               for c in ("recall_lo", "recall_hi", "reduction_lo", "reduction_hi")}
+    for attr in attrs:
+        rows = np.flatnonzero(want_iv & (attr_of == attr))
+        for name, est, ok, num, den in (("recall", t["onset_recall"].to_numpy(), on > 0,
+                                         "warned", "onsets"),
+                                        ("reduction", t["reduction"].to_numpy(), want_red,
+                                         "caught", "failing")):
+            fill = ok[rows]
+            if fill.any():
+                lo, hi = boot.interval(boot.sum_ratio_samples(counts[attr][num],
+                                                              counts[attr][den]), est[rows])
+                columns[f"{name}_lo"][rows[fill]] = np.asarray(lo)[fill]
+                columns[f"{name}_hi"][rows[fill]] = np.asarray(hi)[fill]
+    for c, v in columns.items():
+        t[c] = v
 
 
 def top_conditions(table: pd.DataFrame, k: int = 3, min_failures: int = MIN_FAILURES,

@@ -85,14 +85,17 @@ def _gathered(values, codes):
                    pa.array(np.asarray(codes, dtype=np.int64)))
 
 
-def _categorical(values, codes) -> pd.Categorical:
-    """``values[codes]`` (a few distinct texts, a code per row) as a categorical column: a code
-    per row, no text per row (a million episodes: a gather of integers). Its categories are the
-    distinct texts, sorted, whatever order ``values`` came in."""
-    texts, inverse = np.unique(np.asarray([str(v) for v in values], dtype=object),
-                               return_inverse=True)
-    return pd.Categorical.from_codes(inverse.reshape(-1)[np.asarray(codes, dtype=np.int64)],
-                                     categories=pd.Index(texts, dtype=_TEXT_DTYPE))
+def _categorical(values, codes, *, distinct: bool = False) -> pd.Categorical:
+    """``values[codes]`` (texts, a code per row) as a categorical column: a code per row, no
+    text per row (a million episodes: a gather of integers). Its categories are the distinct
+    texts, sorted, whatever order ``values`` came in — or ``values`` as they are when the
+    caller knows them ``distinct`` (a run's road cells: ~100,000 names, not sorted again)."""
+    texts = np.asarray([str(v) for v in values], dtype=object)
+    codes = np.asarray(codes, dtype=np.int64)
+    if not distinct:
+        texts, inverse = np.unique(texts, return_inverse=True)
+        codes = inverse.reshape(-1)[codes]
+    return pd.Categorical.from_codes(codes, categories=pd.Index(texts, dtype=_TEXT_DTYPE))
 
 
 def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +193,8 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
             cond_text = _categorical(texts, inverse.reshape(-1))
     if cells is not None and len(cells.ids):
         code = cells.codes[start]
-        cell = _categorical(list(cells.ids) + [""], np.where(code < 0, len(cells.ids), code))
+        cell = _categorical(list(cells.ids) + [""], np.where(code < 0, len(cells.ids), code),
+                            distinct=True)
     else:
         cell = _categorical([""], no_text)
     if isinstance(causes, LikelyCauses):  # a text per distinct answer, a code per episode

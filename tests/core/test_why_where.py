@@ -2,6 +2,7 @@
 recomputation with the public API (docs/evaluation.md, "Why and where")."""
 from __future__ import annotations
 
+import copy
 import json
 import threading
 
@@ -15,6 +16,7 @@ from drivefail_core import (budget_threshold, cluster_bootstrap, episodes, failu
 from drivefail_core.causes import (unique_codes, cause_sentence, cause_table, condition_columns,
                                    derived_attributes, likely_cause, likely_causes,
                                    top_conditions)
+from drivefail_core import causes as causes_module
 from drivefail_core.errors import BadDataError, DrivefailError
 from drivefail_core.failures import FailureFrames, head_column
 from drivefail_core.hotspots import road_cells, hotspot_table
@@ -161,7 +163,14 @@ def test_cause_reductions_break_the_runs_reduction_down(frames):
             assert table.attrs["n_failing"] == int(ff.g.sum())
 
 
-def test_causes_brute_force(frames, ff):
+@pytest.mark.parametrize("few_values", [None, 0], ids=["bin-per-value", "column-per-asked-value"])
+def test_causes_brute_force(frames, ff, few_values, monkeypatch):
+    """Every figure of the cause table against a recount; the intervals against the generic
+    drive bootstrap, through both ways of counting per (value, drive)."""
+    if few_values is not None:
+        monkeypatch.setattr(causes_module, "FEW_VALUES", few_values)
+    ff = copy.copy(ff)
+    ff.per_threshold = {}  # nothing kept from the other parametrisation's counts
     cond = condition_columns(frames)
     assert {"scene_weather", "speed_band", "steer_band", "gps_curvature", "drive"} <= set(cond)
     table = cause_table(ff, cond, n_boot=50)
