@@ -114,8 +114,9 @@ def normalised_error(steer_true, steer_pred, speed_true, speed_pred, t_a: float,
 def persistence(steer_true, steer_pred, speed_true, speed_pred, t_a: float, t_s: float,
                 segment=None, *, t=None, fps: float = FPS) -> np.ndarray:
     """g(t−1) + e(t−1) / (1 + e(t−1)): the previous frame's failure, ties broken by its normalised
-    error e (:func:`normalised_error`). In [0, 0.5) after a safe frame, [1.5, 2] after a failing
-    one. Needs the human's signals (shadow mode only)."""
+    error e (:func:`normalised_error`). In [0, 0.5] after a safe frame, [1.5, 2] after a failing
+    one; float32 (computed in float64, rounded once). Needs the human's signals (shadow mode
+    only)."""
     n = len(np.asarray(steer_true))
     return PreviousErrors(steer_true, steer_pred, speed_true, speed_pred,
                           _segments(segment, n, t, fps)).persistence(t_a, t_s)
@@ -135,12 +136,19 @@ class PreviousErrors:
 
     def persistence(self, t_a: float, t_s: float) -> np.ndarray:
         t_a, t_s = _threshold(t_a), _threshold(t_s)
-        score = np.empty(len(self.steer))
+        n = len(self.steer)
+        # float32: every threshold's new score is sorted for its curves, and a sort of 10M
+        # float32 takes half the time and memory of float64 (with the other methods' sorts
+        # beside it: ~170 against ~330 ms). Computed in float64 and rounded at the end, so g
+        # is exact and the order is e's to within float32's 7 digits of s.
+        score = np.empty(n, dtype=np.float32)
+        block = np.empty(min(n, PERSISTENCE_BLOCK))
         # block by block, so that each block's temporaries stay in the CPU's cache: at 10M
         # frames ~50 ms, against 60–250 ms over whole arrays (fresh memory for every temporary)
-        for lo in range(0, len(score), PERSISTENCE_BLOCK):
-            hi = lo + PERSISTENCE_BLOCK
-            _persistence(self.steer[lo:hi], self.speed[lo:hi], t_a, t_s, score[lo:hi])
+        for lo in range(0, n, PERSISTENCE_BLOCK):
+            hi = min(lo + PERSISTENCE_BLOCK, n)
+            _persistence(self.steer[lo:hi], self.speed[lo:hi], t_a, t_s, block[:hi - lo])
+            score[lo:hi] = block[:hi - lo]
         return score
 
 

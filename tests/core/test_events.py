@@ -255,7 +255,8 @@ def test_heuristics_match_loop(case, data):
     want_p = [MISSING_SCORE if t - 1 < start[t] else g[t - 1] + 1 - 1 / (1 + e[t - 1])
               for t in range(n)]
     got = persistence(a, ap, s, sp, t_a, t_s, seg)
-    np.testing.assert_allclose(got, want_p)
+    assert got.dtype == np.float32  # the float64 figure rounded once
+    np.testing.assert_array_equal(got, np.asarray(want_p, dtype=np.float64).astype(np.float32))
     # ranks: every frame after a failing frame above every frame after a safe one
     after_fail = np.array([t - 1 >= start[t] and g[t - 1] for t in range(n)], dtype=bool)
     if after_fail.any() and (~after_fail).any():
