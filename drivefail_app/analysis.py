@@ -40,7 +40,7 @@ from .memo import Memo, mask_key
 CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
 # the score columns every threshold's handover methods read besides the head's (baselines.method_scores)
 METHOD_SCORE_COLUMNS = ("mc_score", ENSEMBLE_COLUMN, *MC_SIGMA_COLUMNS)
-SORTED_AHEAD_HEADS = 8  # the heads nearest a paper threshold the warm-up also sorts (10M: 40 MB each)
+SORTED_AHEAD_HEADS = 16  # the heads nearest a paper threshold the warm-up also sorts (10M: 40 MB each)
 HEADS_AHEAD_BYTES = 2**30  # head columns the warm-up reads ahead (10M frames: 25 float32 heads)
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use

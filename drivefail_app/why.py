@@ -116,7 +116,7 @@ class WhyWhere:
         def base():
             col = ana.hazard_choice(*th).column
             return FailureFrames(
-                ana.frames_with([col] if col else []), th, col, budget, segments=self.segments,
+                ana.frames, th, col, budget, segments=self.segments,
                 ranking=None if col is None else ana.ranking(col),
                 errors=(ana.steer_err_deg, ana.speed_err_kmh), flags=ana.flags(*th),
                 onsets=ana.onsets(*th))

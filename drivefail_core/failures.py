@@ -47,8 +47,9 @@ class FailureFrames:
     score; ``alarm_rows``); ``lead`` per onset (row order) the
     frames since the last alarm before it (inf: none in the drive); ``start``/``stop`` the
     failure episodes (rows, stop exclusive). ``segments`` (an :class:`~.events.Segments` of the
-    drives) and ``ranking`` (a :class:`~.metrics.Ranking` of the score column) may be given
-    when the caller has them already (the app's per-run caches); they are computed otherwise.
+    drives) and ``ranking`` (a :class:`~.metrics.Ranking` of the score column, which ``frames``
+    then need not hold) may be given when the caller has them already (the app's per-run
+    caches); they are computed otherwise.
     """
 
     def __init__(self, frames: pd.DataFrame, threshold, column: str | None, budget: float, *,
@@ -81,7 +82,10 @@ class FailureFrames:
         self.onsets = onsets if onsets is not None else _fresh_onsets(self.failing_rows, self.seg,
                                                                       HORIZON)
         self.onset_rows = np.flatnonzero(self.onsets)  # … and these
-        self.column = column if column is not None and column in f.columns else None
+        # the score column: in ``frames``, or given as its ``ranking`` (then frames need not
+        # carry it: no table made only to hold it)
+        has = column is not None and (ranking is not None or column in f.columns)
+        self.column = column if has else None
         if self.column is not None:
             self.ranking = ranking if ranking is not None else Ranking(f[self.column])
             self.score = self.ranking.scores
