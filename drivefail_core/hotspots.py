@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +51,16 @@ class CellIndex:
     lon: np.ndarray
     grid_m: float = HOTSPOT_GRID_M
     origin: tuple[float, float] = (0.0, 0.0)   # grid: (lat0, lon0) of the projection
+
+    @cached_property
+    def id_column(self) -> pd.Categorical:
+        """``ids`` as a categorical whose categories are in text order: tables sort by cell
+        with an integer sort of codes, in the order a sort of the texts gives."""
+        ids = np.asarray(self.ids, dtype=object)
+        order = np.argsort(ids, kind="stable")
+        rank = np.empty(len(ids), dtype=np.int64)
+        rank[order] = np.arange(len(ids))
+        return pd.Categorical.from_codes(rank, categories=pd.Index(ids[order], dtype=str))
 
     def boundary(self, code: int) -> list[tuple[float, float]]:
         """The cell's outline as [(lon, lat), …] (closed), for map polygons."""
@@ -258,7 +269,7 @@ def hotspot_table(ff: FailureFrames, cells: CellIndex, lead_frames: int = HORIZO
     pass_lo, pass_hi = wilson_interval(failing_passes, passes)
     w_lo, w_hi = wilson_interval(warned, onsets)
     table = pd.DataFrame({
-        "cell": cells.ids, "lat": cells.lat, "lon": cells.lon, "frames": frames,
+        "cell": cells.id_column, "lat": cells.lat, "lon": cells.lon, "frames": frames,
         "passes": passes, "drives": drives, "failing_frames": failing, "failure_rate": rate,
         "rate_lo": rate_lo, "rate_hi": rate_hi, "lift": lift(rate, base),
         "failing_passes": failing_passes, "pass_rate": pass_rate, "pass_lo": pass_lo,
