@@ -113,11 +113,12 @@ def _has_curve_intervals(entry: dict, metrics: dict) -> bool:
 
 
 @cache
-def _sort_pool() -> ThreadPoolExecutor:
-    """The threads a curve's rankings sort in (NumPy's sorts release the GIL): one per core,
-    two at most — the browser and the other sessions need the rest."""
+def cpu_pool() -> ThreadPoolExecutor:
+    """The threads a view's independent parts run in beside the script's (a curve's rankings
+    sort there; NumPy's sorts release the GIL): one per core, two at most — the browser and the
+    other sessions need the rest. A job here never waits on another job here."""
     return ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
-                              thread_name_prefix="drivefail-sort")
+                              thread_name_prefix="drivefail-cpu")
 
 
 def _score_key(name: str, col, t_a: float, t_s: float):
@@ -513,7 +514,7 @@ class RunAnalysis:
         if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core,
             # the full sorts first (the longest jobs first: the other core takes the short ones)
             todo = sorted(scores.values(), key=lambda r: "sorted" in r.__dict__)
-            list(_sort_pool().map(lambda r: r.prepare(labels), todo))
+            list(cpu_pool().map(lambda r: r.prepare(labels), todo))
         table = handover_table(labels, budgets, scores=scores)
         return pd.DataFrame({"budget": budgets, **table})
 

@@ -22,8 +22,9 @@ from drivefail_core.constants import HORIZON, Threshold
 from drivefail_core.events import Segments, budget_threshold
 from drivefail_core.failures import FailureFrames
 from drivefail_core.hotspots import hotspot_table, road_cells, stored_road_cells
-from drivefail_core.triage import episode_table, with_warnings
+from drivefail_core.triage import episode_table, with_causes, with_warnings
 
+from .analysis import cpu_pool
 from .memo import Memo
 from .present import pct
 
@@ -143,10 +144,13 @@ class WhyWhere:
     def episodes(self, threshold, budget: float) -> pd.DataFrame:
         def make():
             ff = self.failures(threshold, budget)
+
+            def of_threshold():  # the likely causes worked out beside the rest of the table
+                causes = cpu_pool().submit(lambda: likely_causes(
+                    self._quick_causes(threshold, budget), self.encoded, ff.start))
+                return with_causes(episode_table(ff, self.encoded, self.cells), causes.result())
             # all but the warnings depend on the threshold only: a budget move redoes those
-            table = self._tables(("eps-of-threshold",) + _key(threshold, 0.0)[:2], lambda: (
-                episode_table(ff, self.encoded, self.cells, likely_causes(
-                    self._quick_causes(threshold, budget), self.encoded, ff.start))))
+            table = self._tables(("eps-of-threshold",) + _key(threshold, 0.0)[:2], of_threshold)
             return table if table.attrs["budget"] == ff.budget else with_warnings(table, ff)
         return self._tables(("eps",) + _key(threshold, budget), make)
 

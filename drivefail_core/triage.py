@@ -29,7 +29,7 @@ from .errors import BadDataError, DrivefailError
 from .causes import EncodedConditions, LikelyCauses, unique_codes
 from .failures import FailureFrames
 
-__all__ = ["episode_table", "episode_warnings", "with_warnings", "episode_key", "read_notes", "update_note", "notes_table",
+__all__ = ["episode_table", "episode_warnings", "with_warnings", "with_causes", "episode_key", "read_notes", "update_note", "notes_table",
            "notes_json", "NOTES_DIR", "NOTE_SCHEMA", "EPISODE_COLUMNS"]
 
 NOTE_SCHEMA = 1
@@ -141,6 +141,26 @@ def _combinations(codes: list[np.ndarray], sizes: list[int]) -> tuple[np.ndarray
     return stacked[:, first], inverse.reshape(-1)
 
 
+def _cause_column(causes, n: int) -> pd.Categorical:
+    """The ``cause`` column of ``n`` episodes (see :func:`episode_table`)."""
+    if isinstance(causes, LikelyCauses):  # a text per distinct answer, a code per episode
+        return _categorical([_cause_text(c) for c in causes.distinct], causes.codes)
+    if causes:  # a tuple per episode, one per (attribute, value) repeated: a text per tuple
+        distinct = list(dict.fromkeys(causes))
+        at = {c: i for i, c in enumerate(distinct)}
+        return _categorical([_cause_text(c) for c in distinct],
+                            np.fromiter((at[c] for c in causes), dtype=np.int64, count=len(causes)))
+    return _categorical([""], np.zeros(n, dtype=np.int64))
+
+
+def with_causes(table: pd.DataFrame, causes) -> pd.DataFrame:
+    """``table`` (an :func:`episode_table`) with its ``cause`` column made from ``causes`` (as
+    :func:`episode_table` takes them), so that they can be worked out beside the rest."""
+    out = table.copy()
+    out["cause"] = _cause_column(causes, len(out))
+    return out
+
+
 def _cause_text(cause) -> str:
     return "" if not cause[0] else f"{cause[0]} = {cause[1]}"
 
@@ -197,15 +217,7 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
                             distinct=True)
     else:
         cell = _categorical([""], no_text)
-    if isinstance(causes, LikelyCauses):  # a text per distinct answer, a code per episode
-        cause = _categorical([_cause_text(c) for c in causes.distinct], causes.codes)
-    elif causes:  # a tuple per episode, one per (attribute, value) repeated: a text per tuple
-        distinct = list(dict.fromkeys(causes))
-        at = {c: i for i, c in enumerate(distinct)}
-        cause = _categorical([_cause_text(c) for c in distinct],
-                             np.fromiter((at[c] for c in causes), dtype=np.int64, count=len(causes)))
-    else:
-        cause = _categorical([""], no_text)
+    cause = _cause_column(causes, len(start))
     frame = np.asarray(frame).astype(np.int64)
     # text columns with a few distinct values are categorical (codes); the key is one per episode
     table = pd.DataFrame({
