@@ -27,7 +27,7 @@ from drivefail_core.constants import (ENSEMBLE_COLUMN, FPS, HORIZON, LEARNED_COL
                                       METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold)
 from drivefail_core.causes import category_codes
 from drivefail_core.errors import BadDataError, NotFoundError
-from drivefail_core.events import Segments, fresh_onsets
+from drivefail_core.events import Segments, budget_threshold, fresh_onsets
 from drivefail_core.failures import nearest_head
 from drivefail_core.metrics import (FEW_BUDGETS, Ranking, handover_table, horizon_flags, safety_gain,
                                     warning_metrics)
@@ -220,6 +220,7 @@ class RunAnalysis:
         self._methods = Memo(16)
         self._onsets = Memo(16)
         self._evidence = Memo(16)
+        self._alarms = Memo(8)
         self._method_frames = Memo(2)  # out of core: a few score columns beside the eager ones
         self._history = None
 
@@ -490,6 +491,21 @@ class RunAnalysis:
                 v = v.astype(np.float64, copy=False)
             return Ranking(v if mask is None else v[mask], name=f"{self.source}: {key}")
         return self._rankings((key, mask_key(mask)), make)
+
+    def alarms(self, column: str, budget: float) -> tuple[float, np.ndarray, np.ndarray]:
+        """(cut, alarm per frame, their rows) of the top ``budget`` of frames by head
+        ``column`` (``events.budget_threshold``: every frame tied with the cut alarms): what
+        ``FailureFrames`` takes, kept per head and budget — the thresholds a head answers share
+        them."""
+        def make():
+            ranking = self.ranking(column)
+            cut = budget_threshold(ranking, budget)
+            flags = ranking.scores >= cut
+            flags.flags.writeable = False
+            rows = np.flatnonzero(flags)
+            rows.flags.writeable = False
+            return cut, flags, rows
+        return self._alarms((column, round(float(budget), 6)), make)
 
     def onsets(self, t_a: float, t_s: float, mask=None) -> np.ndarray:
         """Fresh onsets of the failures at [t_a, t_s] in the selected frames

@@ -114,16 +114,26 @@ class WhyWhere:
         th = Threshold._make(threshold)
         ana = self.ana
 
+        col = ana.hazard_choice(*th).column
+
+        def alarms(b):  # the head's alarms (per head and budget), in the CPU pool meanwhile
+            return None if col is None else cpu_pool().submit(ana.alarms, col, b)
+
         def base():
-            col = ana.hazard_choice(*th).column
+            head_alarms = alarms(budget)
             return FailureFrames(
                 ana.frames, th, col, budget, segments=self.segments,
                 ranking=None if col is None else ana.ranking(col),
                 errors=(ana.steer_err_deg, ana.speed_err_kmh), flags=ana.flags(*th),
-                onsets=ana.onsets(*th))
+                onsets=ana.onsets(*th), alarms=head_alarms and head_alarms.result)
         ff = self._ff_base(_key(th, 0.0)[:2], base)
-        return self._ff(_key(th, budget), lambda: ff if ff.budget == round(float(budget), 6)
-                        else ff.at_budget(budget))
+
+        def at_budget():
+            if ff.budget == round(float(budget), 6):
+                return ff
+            head_alarms = alarms(budget)
+            return ff.at_budget(budget, head_alarms and head_alarms.result)
+        return self._ff(_key(th, budget), at_budget)
 
     def _quick_causes(self, threshold, budget: float) -> pd.DataFrame:
         """Rates and lift only (no reduction, no interval): what likely causes need."""

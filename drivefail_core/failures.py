@@ -49,13 +49,17 @@ class FailureFrames:
     failure episodes (rows, stop exclusive). ``segments`` (an :class:`~.events.Segments` of the
     drives) and ``ranking`` (a :class:`~.metrics.Ranking` of the score column, which ``frames``
     then need not hold) may be given when the caller has them already (the app's per-run
-    caches); they are computed otherwise.
+    caches), and so may ``alarms`` — ``(alarm_threshold, alarms, their rows)`` of that score
+    at ``budget``, which depend on the head and the budget, not the threshold; or a function
+    that returns them, called after the failures' own passes (so they can be made meanwhile).
+    What is not given is computed.
     """
 
     def __init__(self, frames: pd.DataFrame, threshold, column: str | None, budget: float, *,
                  segments: Segments | None = None, ranking: Ranking | None = None,
                  errors: tuple[np.ndarray, np.ndarray] | None = None,
-                 flags: np.ndarray | None = None, onsets: np.ndarray | None = None):
+                 flags: np.ndarray | None = None, onsets: np.ndarray | None = None,
+                 alarms: tuple[float, np.ndarray, np.ndarray] | None = None):
         f = self.frames = frames
         for col in ("drive_id", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"):
             if col not in f.columns:
@@ -94,24 +98,29 @@ class FailureFrames:
         self.start, self.stop = _runs(self.g, self.seg, self.failing_rows)   # the episodes
         self._drive = None
         self.per_threshold: dict = {}  # what depends on the threshold only, shared by at_budget
-        self._alarm(self.budget)
+        self._alarm(self.budget, alarms)
 
-    def _alarm(self, budget: float) -> None:
+    def _alarm(self, budget: float, alarms=None) -> None:
         self.budget = float(budget)
-        if self.ranking is not None:
-            self.alarm_threshold = budget_threshold(self.ranking, self.budget)
-            self.alarms = self.score >= self.alarm_threshold
+        if callable(alarms):
+            alarms = alarms()
+        if alarms is not None and self.ranking is not None:
+            self.alarm_threshold, self.alarms, self.alarm_rows = alarms
         else:
-            self.alarm_threshold = math.inf
-            self.alarms = np.zeros(len(self.g), dtype=bool)
-        self.alarm_rows = np.flatnonzero(self.alarms)  # once per budget: leads and warnings read it
+            if self.ranking is not None:
+                self.alarm_threshold = budget_threshold(self.ranking, self.budget)
+                self.alarms = self.score >= self.alarm_threshold
+            else:
+                self.alarm_threshold = math.inf
+                self.alarms = np.zeros(len(self.g), dtype=bool)
+            self.alarm_rows = np.flatnonzero(self.alarms)  # once per budget: leads, warnings
         self.lead = _lead(self.alarm_rows, self.onset_rows, self.seg)
 
-    def at_budget(self, budget: float) -> "FailureFrames":
+    def at_budget(self, budget: float, alarms=None) -> "FailureFrames":
         """The same failures with the alarms of another budget: only the alarms and the leads
         are redone (the failures, onsets, episodes and ``per_threshold`` are shared)."""
         out = copy.copy(self)
-        out._alarm(budget)
+        out._alarm(budget, alarms)
         return out
 
     @property

@@ -397,3 +397,22 @@ def test_unique_codes_answers_as_numpy(keys, extra):
         got = unique_codes(key, size)
         for w, g in zip(want, got):
             assert np.array_equal(w, g.reshape(w.shape)), (size, w, g)
+
+
+def test_failure_frames_take_the_heads_alarms_as_given(frames, ff):
+    """Alarms handed in (as a tuple, or a function called when they are needed) give the same
+    failures, alarms and leads as alarms computed; at another budget too."""
+    col = ff.column
+    for b in (0.25, 0.1):
+        cut = budget_threshold(frames[col].to_numpy(), b)
+        flags = frames[col].to_numpy() >= cut
+        given = (cut, flags, np.flatnonzero(flags))
+        want = FailureFrames(frames, TH, col, b)
+        for alarms in (given, lambda: given):
+            got = FailureFrames(frames, TH, col, b, alarms=alarms)
+            assert got.alarm_threshold == want.alarm_threshold
+            assert np.array_equal(got.alarms, want.alarms)
+            assert np.array_equal(got.alarm_rows, want.alarm_rows)
+            assert np.array_equal(got.lead, want.lead, equal_nan=True)
+        moved = ff.at_budget(b, given)
+        assert np.array_equal(moved.alarms, want.alarms) and np.array_equal(moved.lead, want.lead)
