@@ -3,8 +3,9 @@ every baseline, over fresh onsets too, with 95 % drive-bootstrap intervals."""
 import streamlit as st
 
 from drivefail_app import present, widgets
-from drivefail_app.analysis import (EVIDENCE_BUDGETS, base_rates, curve_bands, events_table,
-                                    gain_pivot, head_fields, methods_table, with_current)
+from drivefail_app.analysis import (EVIDENCE_BUDGETS, PENDING, base_rates, curve_bands,
+                                    events_table, gain_pivot, head_fields, methods_table,
+                                    with_current)
 from drivefail_app.charts import curves_figure
 from drivefail_core.constants import PAPER_THRESHOLDS
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
@@ -18,16 +19,26 @@ file_stem = present.safe_filename(run.run_id)
 st.title("Manual-driving budget")
 st.caption(present.budget_caption(current, ana.hazard_choice(*current), len(ctx.drives)))
 
-entry, source = ana.evidence(run.metrics, *current, mask=ctx.mask)
+# on a large run, what metrics.json does not hold is made in the background (wait=False)
+entry, source = ana.evidence(run.metrics, *current, mask=ctx.mask, wait=False)
+pending = source == PENDING
 if entry is not None and "intervals" not in entry:
     if st.toggle("Compute the 95 % intervals for these thresholds and drives", key="w_intervals",
                  help="metrics.json holds them for the run's own heads over all drives; here "
                       "they are resampled from the selected frames (a few seconds, then kept)"):
         with st.spinner("Resampling drives …"):
-            entry, source = ana.evidence(run.metrics, *current, mask=ctx.mask, intervals=True)
+            full, full_source = ana.evidence(run.metrics, *current, mask=ctx.mask,
+                                             intervals=True, wait=False)
+        if full_source == PENDING:
+            pending = True
+            st.caption(present.pending_text("the 95 % intervals", ana.n))
+        else:
+            entry, source = full, full_source
 bands = {k: curve_bands(entry, k) for k in ("reduction", "onset_reduction")}
 if entry is not None:
     st.caption(present.md(present.base_rate_text(base_rates(entry), current)))
+elif source == PENDING:
+    st.caption(present.pending_text("the base rates and every method's evidence", ana.n))
 
 
 @st.fragment
@@ -84,6 +95,9 @@ def evidence_view(entry: dict):
 
 if entry is not None:
     evidence_view(entry)
+elif source == PENDING:
+    st.subheader("Every method at 10, 25 and 40 % manual driving")
+    st.info(present.pending_text("every method's figures and events at this threshold", ana.n))
 
 st.subheader("Safety gain over regular intervals (the paper's Table 2)")
 st.caption("Gain = (failures left by regular intervals) / (failures left by the predictor) − 1, "
@@ -113,11 +127,15 @@ st.caption("How the misbehaviour-prediction literature reads a failure predictor
            "P(hazardous) ≥ 0.5; positive = a failure within the next 1, 2 or 3 s. From the run's "
            "metrics.json where it holds the threshold and all drives are shown, else computed "
            "from the frames of the selected drives.")
-warnings = ana.warnings(run.metrics, thresholds, mask=ctx.mask)
-labels = list(dict.fromkeys(warnings["label"]))
+warnings, later = ana.warnings_soon(run.metrics, thresholds, mask=ctx.mask)
+pending = pending or bool(later)
+labels = [th.label for th in thresholds if th.label in set(warnings["label"]) | set(later)]
 cols = [c for _ in range(0, len(labels), 2) for c in st.columns(2)]  # two a row: all columns show
 for col, label in zip(cols, labels):
     col.markdown(f"**{present.current_mark(label, current)}**")
+    if label in later:
+        col.caption(present.pending_text("these warning metrics", ana.n))
+        continue
     w = present.warning_display(warnings, label)
     col.dataframe(w, width="stretch", column_config={
         k: st.column_config.NumberColumn(format="%.3f") for k in w.columns})
@@ -128,3 +146,5 @@ else:
     st.download_button("Download the warning metrics (CSV)",
                        present.warnings_csv(warnings, run.run_id, ctx.drives),
                        file_name=f"{file_stem}_warning_metrics.csv", mime="text/csv")
+if pending:  # the page comes back with the figures as soon as the background has them
+    widgets.rerun_when(ana.later_idle)

@@ -35,7 +35,7 @@ from drivefail_core.runs import BUDGETS, threshold_metrics
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
 
 from .mapgrid import MAX_POINTS, MapGrid, MapLayer
-from .memo import Memo, mask_key
+from .memo import Later, Memo, mask_key
 
 CURVE_BUDGETS = np.linspace(0.0, 1.0, 101)
 # the score columns every threshold's handover methods read besides the head's (baselines.method_scores)
@@ -43,6 +43,11 @@ METHOD_SCORE_COLUMNS = ("mc_score", ENSEMBLE_COLUMN, *MC_SIGMA_COLUMNS)
 SORTED_AHEAD_HEADS = 16  # the heads nearest a paper threshold the warm-up also sorts (10M: 40 MB each)
 HEADS_AHEAD_BYTES = 2**30  # head columns the warm-up reads ahead (10M frames: 25 float32 heads)
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
+# above this many frames, what the budget page must compute from the frames (the evidence of a
+# threshold or drive selection metrics.json does not hold, its warning metrics: 1–15 s at 10M)
+# is made in the background (``wait=False``) while the page shows the rest
+LATER_FRAMES = 300_000
+PENDING = "pending"  # evidence()'s source while that is under way
 EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use
 SIGNALS = ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 STRIP_OFFSETS = tuple(range(1 - K, 1)) + (FPS, HORIZON)  # the k frames the model saw, t + 1 s, 2 s
@@ -221,8 +226,10 @@ class RunAnalysis:
         self._onsets = Memo(16)
         self._evidence = Memo(16)
         self._alarms = Memo(8)
+        self._tables = Memo(48)  # curves, per-threshold rows of the gain and headline tables, summaries
         self._method_frames = Memo(2)  # out of core: a few score columns beside the eager ones
         self._history = None
+        self._later = Later()
 
     @classmethod
     def from_run(cls, run, *, keep_derived: bool = True) -> "RunAnalysis":
@@ -522,10 +529,18 @@ class RunAnalysis:
                      mask=None) -> pd.DataFrame:
         """Fraction of **fresh onsets** in the handed-over frames at each budget, per method:
         metrics.json's ``onset_reduction`` (``handover_table`` with the onsets as labels)."""
-        return self._curves(self.onsets(t_a, t_s, mask), t_a, t_s, budgets, mask)
+        return self._curves("onsets", self.onsets(t_a, t_s, mask), t_a, t_s, budgets, mask)
 
-    def _curves(self, labels, t_a, t_s, budgets, mask, methods=None) -> pd.DataFrame:
+    def _curves(self, kind, labels, t_a, t_s, budgets, mask, methods=None) -> pd.DataFrame:
         budgets = np.asarray(budgets, dtype=np.float64)
+        if len(budgets) <= FEW_BUDGETS:  # a point (a slider): counted, not kept
+            return self._curve_table(labels, t_a, t_s, budgets, mask, methods)
+        key = (kind, float(t_a), float(t_s), tuple(budgets), mask_key(mask),
+               None if methods is None else tuple(methods))
+        return self._tables(key, lambda: self._curve_table(labels, t_a, t_s, budgets, mask,
+                                                           methods)).copy()
+
+    def _curve_table(self, labels, t_a, t_s, budgets, mask, methods) -> pd.DataFrame:
         scores = self.handover_scores(t_a, t_s, mask, methods)
         if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core,
             # the full sorts first (the longest jobs first: the other core takes the short ones)
@@ -536,7 +551,7 @@ class RunAnalysis:
 
     # -- the evidence: events and intervals -----------------------------------------------------
     def evidence(self, metrics: dict, t_a: float, t_s: float, mask=None, *,
-                 intervals: bool = False) -> tuple[dict | None, str]:
+                 intervals: bool = False, wait: bool = True) -> tuple[dict | None, str]:
         """metrics.json's entry for [t_a, t_s] (reductions, ``onset_reduction``, ``events`` and
         ``intervals``) and where it comes from: ``"metrics.json"`` when the run stored it for
         that threshold and head and all drives are shown; else ``"frames"``, computed with
@@ -561,15 +576,27 @@ class RunAnalysis:
             frames = frames if mask is None else frames[mask]
             head = {"column": choice.column, "t_a": float(t_a), "t_s": float(t_s), "kind": "paper"}
             return threshold_metrics(frames, head, {"fps": FPS}, intervals=intervals)
-        return self._evidence(key, make), "frames"
+        entry = self._made(self._evidence, key, make, wait)
+        return (entry, "frames") if entry is not None else (None, PENDING)
+
+    def _made(self, memo: Memo, key, make, wait: bool):
+        """``memo(key, make)``, or on a large run without ``wait`` the value once the background
+        made it (None until then)."""
+        if wait or self.n <= LATER_FRAMES:
+            return memo(key, make)
+        return self._later(memo, key, make)
+
+    def later_idle(self) -> bool:
+        """Nothing of this run is being made in the background (``wait=False``)."""
+        return self._later.idle()
 
     def reduction_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
                          mask=None, methods=None) -> pd.DataFrame:
         """Fraction of failures removed at each budget, per handover method (``budget`` column,
         then one column per method the run has: ``metrics.handover_table``; ``methods``: only
         these scores, beside the score-blind ones)."""
-        return self._curves(self._selected_flags(t_a, t_s, mask), t_a, t_s, budgets, mask,
-                            methods)
+        return self._curves("failures", self._selected_flags(t_a, t_s, mask), t_a, t_s, budgets,
+                            mask, methods)
 
     def handover_mask(self, t_a: float, t_s: float, budget: float, mask=None) -> np.ndarray:
         """Frames driven by the human at ``budget``: the ⌊b·N⌉ most hazardous by the learned head
@@ -602,18 +629,19 @@ class RunAnalysis:
         (:func:`head_fields`), ``method``, ``budget``, ``reduction``, ``regular_interval``,
         ``gain`` (NaN where the run has no such method)."""
         budgets = np.asarray(budgets, dtype=np.float64)
-        parts = []
-        for th in map(Threshold._make, thresholds):
-            cur = self.reduction_curves(*th, budgets, mask, methods)
-            head = head_fields(self.hazard_choice(*th))
-            for method in methods:
-                red = cur[method].to_numpy() if method in cur else np.full(len(budgets), np.nan)
-                parts.append(pd.DataFrame({
-                    "t_a_deg": float(th.t_a_deg), "t_s_kmh": float(th.t_s_kmh),
-                    "label": th.label, **head, "method": method, "budget": budgets,
-                    "reduction": red, "regular_interval": cur["regular_interval"].to_numpy(),
-                    "gain": safety_gain(red, cur["regular_interval"].to_numpy())}))
-        return pd.concat(parts, ignore_index=True)
+        return self._per_threshold("gains", self._gain_rows, thresholds, budgets, mask,
+                                   tuple(methods))
+
+    def _gain_rows(self, th: Threshold, budgets, mask, methods) -> pd.DataFrame:
+        cur = self.reduction_curves(*th, budgets, mask, methods)
+        head = head_fields(self.hazard_choice(*th))
+        regular = cur["regular_interval"].to_numpy()
+        return pd.concat([pd.DataFrame({
+            "t_a_deg": float(th.t_a_deg), "t_s_kmh": float(th.t_s_kmh), "label": th.label,
+            **head, "method": method, "budget": budgets, "reduction": red,
+            "regular_interval": regular, "gain": safety_gain(red, regular)})
+            for method, red in ((m, cur[m].to_numpy() if m in cur else np.full(len(budgets), np.nan))
+                                for m in methods)], ignore_index=True)
 
     def headline_table(self, thresholds=PAPER_THRESHOLDS, budgets=PAPER_GAIN_BUDGETS,
                        mask=None) -> pd.DataFrame:
@@ -621,20 +649,27 @@ class RunAnalysis:
         (the base rate), what the learned predictor and the oracle remove, learned ÷ oracle,
         the learned gain and the oracle's (fractions; NaN without a head or failures)."""
         budgets = np.asarray(budgets, dtype=np.float64)
-        parts = []
-        for th in map(Threshold._make, thresholds):
-            cur = self.reduction_curves(*th, budgets, mask, ("learned",))
-            learned = cur["learned"].to_numpy() if "learned" in cur else np.full(len(budgets), np.nan)
-            oracle = cur["oracle"].to_numpy()
-            with np.errstate(invalid="ignore", divide="ignore"):
-                ratio = learned / oracle
-            parts.append(pd.DataFrame({
-                "t_a_deg": float(th.t_a_deg), "t_s_kmh": float(th.t_s_kmh), "label": th.label,
-                "failure_rate": self.failure_rate(*th, mask), "budget": budgets,
-                "learned": learned, "oracle": oracle, "of_oracle": ratio,
-                "gain": safety_gain(learned, cur["regular_interval"].to_numpy()),
-                "oracle_gain": safety_gain(oracle, cur["regular_interval"].to_numpy())}))
-        return pd.concat(parts, ignore_index=True)
+        return self._per_threshold("headline", self._headline_rows, thresholds, budgets, mask)
+
+    def _headline_rows(self, th: Threshold, budgets, mask) -> pd.DataFrame:
+        cur = self.reduction_curves(*th, budgets, mask, ("learned",))
+        learned = cur["learned"].to_numpy() if "learned" in cur else np.full(len(budgets), np.nan)
+        oracle, regular = cur["oracle"].to_numpy(), cur["regular_interval"].to_numpy()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = learned / oracle
+        return pd.DataFrame({
+            "t_a_deg": float(th.t_a_deg), "t_s_kmh": float(th.t_s_kmh), "label": th.label,
+            "failure_rate": self.failure_rate(*th, mask), "budget": budgets,
+            "learned": learned, "oracle": oracle, "of_oracle": ratio,
+            "gain": safety_gain(learned, regular), "oracle_gain": safety_gain(oracle, regular)})
+
+    def _per_threshold(self, name: str, rows, thresholds, budgets, mask, *more) -> pd.DataFrame:
+        """``rows(threshold, budgets, mask, *more)`` of every threshold, kept per threshold: a
+        move to a new threshold computes its rows only (the paper thresholds' cost nothing;
+        recomputing them would sort their positives again on the rankings they share)."""
+        return pd.concat([self._tables((name, *th, tuple(budgets), mask_key(mask), *more),
+                                       lambda th=th: rows(th, budgets, mask, *more))
+                          for th in map(Threshold._make, thresholds)], ignore_index=True)
 
     def gain_table(self, thresholds=PAPER_THRESHOLDS, budgets=PAPER_GAIN_BUDGETS,
                    method: str = "learned", mask=None) -> pd.DataFrame:
@@ -644,16 +679,18 @@ class RunAnalysis:
 
     # -- as a warning system --------------------------------------------------------------------
     def warning_table(self, t_a: float, t_s: float, horizons_s=METRICS_HORIZONS_S,
-                      mask=None) -> pd.DataFrame | None:
+                      mask=None, *, wait: bool = True) -> pd.DataFrame | None:
         """Precision / recall / F1 / AUROC / AUPRC of the head for [t_a, t_s] (warn at P ≥ 0.5)
         against ``horizon_flags`` at each horizon, computed from the frames (the selected
         drives); the same equations as metrics.json's ``warning``. None without a head.
-        Kept per (thresholds, horizons, drives): a return to a threshold costs nothing."""
+        Kept per (thresholds, horizons, drives): a return to a threshold costs nothing.
+        ``wait=False``: None also while it is made in the background (as :meth:`evidence`)."""
         col = self.hazard_choice(t_a, t_s).column
         if col is None:
             return None
         key = (float(t_a), float(t_s), tuple(float(h) for h in horizons_s), mask_key(mask))
-        return self._warnings(key, lambda: self._warning_table(t_a, t_s, col, horizons_s, mask))
+        return self._made(self._warnings, key,
+                          lambda: self._warning_table(t_a, t_s, col, horizons_s, mask), wait)
 
     def _warning_table(self, t_a, t_s, col, horizons_s, mask) -> pd.DataFrame:
         score, rank = self.score(col), self.ranking(col, mask)
@@ -671,7 +708,13 @@ class RunAnalysis:
         only: from ``metrics`` (the run's metrics.json) when it holds that threshold and all
         drives are shown, else computed from the frames (:meth:`warning_table`); ``source``
         says which, the head columns (:func:`head_fields`) which head scored it."""
-        parts = []
+        return self.warnings_soon(metrics, thresholds, horizons_s, mask, wait=True)[0]
+
+    def warnings_soon(self, metrics: dict, thresholds, horizons_s=METRICS_HORIZONS_S,
+                      mask=None, *, wait: bool = False) -> tuple[pd.DataFrame, list[str]]:
+        """:meth:`warnings` without waiting on a large run: the table of the thresholds ready,
+        and the labels of those being made in the background."""
+        parts, pending = [], []
         for th in map(Threshold._make, thresholds):
             stored = metrics_warning(metrics, th) if mask is None else None
             if stored:
@@ -680,8 +723,10 @@ class RunAnalysis:
                                       for h, v in sorted(stored.items(), key=lambda kv: float(kv[0]))])
                 source = "metrics.json"
             else:
-                table = self.warning_table(*th, horizons_s, mask)
+                table = self.warning_table(*th, horizons_s, mask, wait=wait)
                 source = "frames"
+                if table is None and self.hazard_choice(*th).column is not None:
+                    pending.append(th.label)
             if table is None:
                 continue
             head = head_fields(self.hazard_choice(*th))
@@ -689,17 +734,22 @@ class RunAnalysis:
                                       label=th.label, **head, source=source))
         cols = ["t_a_deg", "t_s_kmh", "label", *head_fields(HazardChoice(None, None, False)),
                 "source", "horizon_s", *WARNING_KEYS]
-        return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
+        return (pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols),
+                pending)
 
     # -- run at a glance ------------------------------------------------------------------------
     def summary(self, mask=None) -> dict:
-        """Drives, frames, hours and km (speed integrated over the 1/FPS frame period)."""
-        sel = slice(None) if mask is None else mask
-        speed = self.frames["speed_kmh"].to_numpy(dtype=np.float64)[sel]
-        n = int(len(speed))
-        drives = int(len(np.unique(self.drive_codes[sel]))) if n else 0
-        return {"drives": drives, "frames": n, "hours": n / FPS / 3600.0,
-                "km": float(speed.sum()) / FPS / 3600.0}
+        """Drives, frames, hours and km (speed integrated over the 1/FPS frame period); kept
+        per selection (a copy: callers may change it)."""
+        def make():
+            sel = slice(None) if mask is None else mask
+            speed = self.frames["speed_kmh"].to_numpy(dtype=np.float64)[sel]
+            n = int(len(speed))
+            drives = int(np.count_nonzero(np.bincount(self.drive_codes[sel],
+                                                      minlength=len(self.drive_ids)))) if n else 0
+            return {"drives": drives, "frames": n, "hours": n / FPS / 3600.0,
+                    "km": float(speed.sum()) / FPS / 3600.0}
+        return dict(self._tables(("summary", mask_key(mask)), make))
 
     def mae(self, mask=None) -> dict:
         sel = slice(None) if mask is None else mask

@@ -1,8 +1,11 @@
-"""A small thread-safe LRU for the per-run caches (one analysis is shared by every app session)."""
+"""A small thread-safe LRU for the per-run caches (one analysis is shared by every app session),
+and :class:`Later`, which makes a cache's slow values off the page's rerun."""
 from __future__ import annotations
 
+import os
 import threading
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Hashable, TypeVar
 
 V = TypeVar("V")
@@ -74,6 +77,74 @@ class Memo:
 
     def __len__(self) -> int:
         return len(self._items)
+
+
+class Later:
+    """Values too slow for a page's rerun (seconds on a 10M-frame run), made into their
+    :class:`Memo` on one background thread while the page shows the rest.
+
+    ``later(memo, key, make)``: the value when ``memo`` holds it, else None — and ``make`` is
+    queued unless it is already queued or being made. One is made at a time (the other core
+    serves the pages), the newest request first; of the requests not started only the
+    :attr:`keep` newest are kept, so a slider dragged across ten thresholds costs the last
+    ones, not all ten. A ``make`` that failed raises its error to the next caller of that key
+    (which may queue it again)."""
+
+    def __init__(self, keep: int = 2):
+        self.keep = keep
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="drivefail-later",
+                                        initializer=_lowest_priority)
+        self._lock = threading.Lock()
+        self._wanted: OrderedDict = OrderedDict()  # not started, oldest first: job → (memo, make)
+        self._busy: set = set()                     # queued or being made
+        self._failed: dict = {}
+
+    def __call__(self, memo: Memo, key: Hashable, make: Callable[[], V]) -> V | None:
+        value = memo.peek(key)
+        if value is not None:
+            return value
+        job = (id(memo), key)
+        with self._lock:
+            error = self._failed.pop(job, None)
+            if error is not None:
+                raise error
+            if job in self._wanted:
+                self._wanted.move_to_end(job)  # asked again: the newest
+            if job in self._busy:
+                return None
+            self._busy.add(job)
+            self._wanted[job] = (memo, make)
+            while len(self._wanted) > self.keep:  # the oldest request waiting is dropped
+                self._busy.discard(self._wanted.popitem(last=False)[0])
+        self._pool.submit(self._make_newest)  # one task per request: a dropped one finds none
+        return None
+
+    def _make_newest(self) -> None:
+        with self._lock:
+            if not self._wanted:
+                return
+            job, (memo, make) = self._wanted.popitem(last=True)
+        try:
+            memo(job[1], make)
+        except Exception as exc:  # kept for the page that asks next
+            with self._lock:
+                self._failed[job] = exc
+        finally:
+            with self._lock:
+                self._busy.discard(job)
+
+    def idle(self) -> bool:
+        """Nothing queued or being made."""
+        with self._lock:
+            return not self._busy
+
+
+def _lowest_priority() -> None:
+    """This thread yields the CPU to the pages' threads (Linux sets niceness per thread)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):  # elsewhere: the thread keeps the process's priority
+        pass
 
 
 def mask_key(mask) -> int | None:

@@ -445,6 +445,13 @@ def events_display(events: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def pending_text(what: str, n_frames: int) -> str:
+    """What the page is waiting for while the background works it out (``analysis.PENDING``)."""
+    return (f"Working out {what} from the {n_frames:,} frames in the background (seconds on a "
+            "run this large); they appear here when ready, and everything else on the page is "
+            "final.")
+
+
 def base_rate_text(base: dict, threshold: Threshold) -> str:
     """The base rates a gain rests on, as one line."""
     med = base.get("median_episode_frames")

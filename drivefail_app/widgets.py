@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -123,6 +124,19 @@ def bound(widget, label: str, field: str, *, on_change=None, **kwargs):
         if on_change:
             on_change()
     return widget(label, key=key, on_change=changed, **kwargs)
+
+
+POLL_S = 1.0  # how often a page waiting on the background looks whether it is done
+
+
+def rerun_when(ready: Callable[[], bool]) -> None:
+    """Rerun the page as soon as ``ready()`` (asked every :data:`POLL_S` by a fragment that
+    draws nothing), so that what the background made replaces the "working out" lines."""
+    @st.fragment(run_every=POLL_S)
+    def poll():
+        if ready():
+            st.rerun()
+    poll()
 
 
 def sync_url() -> None:

@@ -138,6 +138,7 @@ FEW_BUDGETS = 2  # reductions at this many budgets or fewer count positives inst
 # would reach the price (ski rental) — a threshold move onto a head waits on no sort, a slider
 # that keeps asking sorts at its fourth point
 PARTITIONS_BEFORE_SORT = 3
+KEPT_POSITIVES = 2  # label arrays a Ranking keeps its positives' scores for (failures, onsets)
 
 
 class Ranking:
@@ -204,29 +205,38 @@ class Ranking:
         return g
 
     def _positives(self, labels, name: str) -> np.ndarray:
-        """Sorted scores of the positive frames (kept for the last read-only ``labels`` array,
+        """Sorted scores of the positive frames (kept for the last read-only ``labels`` arrays,
         like :meth:`_positive_scores`)."""
-        last = self.__dict__.get("_last_positives")
-        if last is not None and last[0] is labels and last[2]:
-            return last[1]
+        kept = self._kept_positives(labels)
+        if kept is not None and kept[1]:
+            return kept[0]
         pos = np.sort(self.scores[self._check_labels(labels, name)])
         self._keep_positives(labels, pos, True)
         return pos
 
     def _positive_scores(self, flags) -> tuple[np.ndarray, bool]:
         """Scores of the positive frames and whether they are sorted, kept for the last
-        read-only ``flags`` array (a cached threshold's flags, asked again at every budget
+        read-only ``flags`` arrays (a cached threshold's flags, asked again at every budget
         move: no gather over N; sorted when a curve sorted them already)."""
-        last = self.__dict__.get("_last_positives")
-        if last is not None and last[0] is flags:
-            return last[1], last[2]
+        kept = self._kept_positives(flags)
+        if kept is not None:
+            return kept
         pos = self.scores[self._check_labels(flags, "flags")]
         self._keep_positives(flags, pos, False)
         return pos, False
 
+    def _kept_positives(self, labels) -> tuple[np.ndarray, bool] | None:
+        for kept_labels, pos, is_sorted in self.__dict__.get("_last_positives", ()):
+            if kept_labels is labels:
+                return pos, is_sorted
+        return None
+
     def _keep_positives(self, flags, pos: np.ndarray, is_sorted: bool) -> None:
         if isinstance(flags, np.ndarray) and not flags.flags.writeable:  # cannot change later
-            self._last_positives = (flags, pos, is_sorted)
+            # a threshold's failures and its fresh onsets: the budget page reads both at every
+            # budget move, and keeping one would sort the other's positives again each time
+            kept = [k for k in self.__dict__.get("_last_positives", ()) if k[0] is not flags]
+            self._last_positives = ([(flags, pos, is_sorted)] + kept)[:KEPT_POSITIVES]
 
     def _count_ge(self, v) -> np.ndarray:
         return self.n - np.searchsorted(self.sorted, v, side="left")

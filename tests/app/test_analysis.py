@@ -679,3 +679,82 @@ def test_warm_up_reads_the_heads_ahead_nearest_first_within_its_bytes(tmp_path):
     kept = list(few._ahead_columns)
     assert kept[:len(shared)] == shared and len(kept) == len(shared) + 3
     assert {th.column for th in PAPER_THRESHOLDS} <= set(kept[len(shared):])
+
+
+def _until_idle(a: RunAnalysis, timeout_s: float = 60.0) -> None:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while not a.later_idle():
+        assert time.monotonic() < deadline, "the background never finished"
+        time.sleep(0.02)
+
+
+def test_large_runs_work_out_evidence_and_warnings_in_the_background(tmp_path, monkeypatch):
+    """``wait=False`` above LATER_FRAMES: PENDING (and the thresholds pending) first, then
+    exactly what waiting gives; at or below it, the same call computes at once."""
+    import drivefail_app.analysis as analysis
+    from drivefail_app.analysis import PENDING
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "big", n_frames=2400, n_drives=4, seed=6, grid=False,
+                              predictors=True)
+    ths = [*PAPER_THRESHOLDS, Threshold(6.0, 2.5)]
+    reference = RunAnalysis(run.frames, run.hazard_heads)
+    want_entry, _ = reference.evidence(run.metrics, 6.0, 2.5)
+    want_warnings = reference.warnings(run.metrics, ths)
+
+    now = RunAnalysis(run.frames, run.hazard_heads)  # small: no background at all
+    assert now.evidence(run.metrics, 6.0, 2.5, wait=False) == (want_entry, "frames")
+    table, pending = now.warnings_soon(run.metrics, ths)
+    assert pending == [] and now.later_idle()
+    pd.testing.assert_frame_equal(table, want_warnings)
+
+    monkeypatch.setattr(analysis, "LATER_FRAMES", 1000)  # "large" from here on
+    a = RunAnalysis(run.frames, run.hazard_heads)
+    stored = a.evidence(run.metrics, 7, 3, wait=False)  # metrics.json holds it: no waiting
+    assert stored[1] == "metrics.json"
+    assert a.evidence(run.metrics, 6.0, 2.5, wait=False) == (None, PENDING)
+    table, pending = a.warnings_soon(run.metrics, ths)
+    assert pending == [Threshold(6.0, 2.5).label]  # the paper thresholds come from metrics.json
+    assert set(table["label"]) == {th.label for th in PAPER_THRESHOLDS}
+    _until_idle(a)
+    assert a.evidence(run.metrics, 6.0, 2.5, wait=False) == (want_entry, "frames")
+    table, pending = a.warnings_soon(run.metrics, ths)
+    assert pending == []
+    pd.testing.assert_frame_equal(table, want_warnings)
+    # a drive selection is evidence metrics.json never holds: the background makes it too
+    mask = a.drive_mask(a.drive_ids[:2])
+    assert a.evidence(run.metrics, 7, 3, mask=mask, wait=False) == (None, PENDING)
+    _until_idle(a)
+    assert a.evidence(run.metrics, 7, 3, mask=mask, wait=False) == \
+        reference.evidence(run.metrics, 7, 3, mask=reference.drive_mask(a.drive_ids[:2]))
+
+
+def test_tables_kept_per_threshold_equal_a_fresh_analysis(tmp_path):
+    """The curves, gains, headline and summary a page asks again come from the cache: the same
+    numbers as an analysis that never saw the run, and a caller's change does not reach it."""
+    from drivefail_app.analysis import EVIDENCE_BUDGETS
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "kept", n_frames=2400, n_drives=4, seed=7, grid=False,
+                              predictors=True)
+    a = RunAnalysis(run.frames, run.hazard_heads)
+    current = Threshold(6.5, 2.0)
+    ths = [*PAPER_THRESHOLDS, current]
+    mask = a.drive_mask(a.drive_ids[1:])
+    for _ in range(2):  # the second pass reads the cache, after other thresholds moved it
+        for m in (None, mask):
+            fresh = RunAnalysis(run.frames, run.hazard_heads)
+            fm = None if m is None else fresh.drive_mask(a.drive_ids[1:])
+            curves = a.reduction_curves(*current, mask=m)
+            pd.testing.assert_frame_equal(curves, fresh.reduction_curves(*current, mask=fm))
+            pd.testing.assert_frame_equal(a.onset_curves(*current, mask=m),
+                                          fresh.onset_curves(*current, mask=fm))
+            pd.testing.assert_frame_equal(a.gains(ths, mask=m), fresh.gains(ths, mask=fm))
+            pd.testing.assert_frame_equal(a.headline_table(ths, EVIDENCE_BUDGETS, m),
+                                          fresh.headline_table(ths, EVIDENCE_BUDGETS, fm))
+            assert a.summary(m) == fresh.summary(fm)
+            curves.loc[:, "learned"] = -1.0  # the caller's copy
+            a.summary(m)["drives"] = -1
+    assert (a.reduction_curves(*current)["learned"] >= 0).all() and a.summary()["drives"] == 4

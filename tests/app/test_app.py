@@ -309,6 +309,47 @@ def test_budget_tables_include_the_current_threshold(monkeypatch, root, ta, ts, 
     assert "computed from the frames" in captions
 
 
+def test_budget_page_on_a_large_run_shows_the_rest_while_the_evidence_is_worked_out(
+        monkeypatch, tmp_path):
+    """Above LATER_FRAMES, a threshold metrics.json does not hold: curves and gains at once, a
+    line where the evidence and its warning metrics will be; once the background has them, the
+    page's rerun shows them."""
+    import threading
+
+    import drivefail_app.analysis as analysis
+
+    write_synthetic_run(tmp_path, "large", n_frames=2400, n_drives=4, seed=3, predictors=True)
+    monkeypatch.setattr(analysis, "LATER_FRAMES", 1000)
+    release = threading.Event()
+    slow = analysis.threshold_metrics
+
+    def held(*args, **kwargs):  # as slow as a 10M-frame run until released
+        release.wait(60)
+        return slow(*args, **kwargs)
+    monkeypatch.setattr(analysis, "threshold_metrics", held)
+    at = app(monkeypatch, tmp_path, run="large", ta="6", ts="2.5")
+    at.switch_page(BUDGET).run()
+    assert_clean(at)
+    label = "[6°, 2.5 km/h]"
+    assert len(at.get("plotly_chart")) == 1  # the curves, at once
+    assert any(f"{label}  ← current" in t.value.columns for t in at.table)  # the gains
+    waiting = [i.value for i in at.info] + [c.value for c in at.caption]
+    assert sum("in the background" in w for w in waiting) == 3  # base rates, evidence, warnings
+    assert not any("false alarms / h" in t.value.columns for t in at.table)
+    release.set()
+    deadline = time.monotonic() + 60
+    while any("in the background" in w for w in [i.value for i in at.info]
+                                                + [c.value for c in at.caption]):
+        assert time.monotonic() < deadline, "the evidence never arrived"
+        time.sleep(0.2)
+        at.run()  # what the page's polling fragment has it do once the background is done
+        assert_clean(at)
+    assert any("false alarms / h" in t.value.columns for t in at.table)
+    assert "Base rates at " + label in " ".join(shown(c.value) for c in at.caption)
+    assert f"**{label}  ← current**" in [m.value for m in at.markdown]
+    assert "computed from the frames" in " ".join(c.value for c in at.caption)
+
+
 def test_hostile_run_values_and_links_are_text(monkeypatch, tmp_path):
     """Markup in drive ids, run.json and query values is escaped wherever it reaches Markdown."""
     from drivefail_app.present import md

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
-from drivefail_app.memo import Memo
+from drivefail_app.memo import Later, Memo
 
 
 def _second_caller(memo, key, make):
@@ -64,3 +65,69 @@ def test_make_asking_for_its_own_key_does_not_wait_on_itself():
     memo = Memo(4)
     assert memo("k", lambda: memo("k", lambda: 1) + 1) == 2
     assert memo.peek("k") == 2
+
+
+def _until_idle(later: Later, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not later.idle():
+        assert time.monotonic() < deadline, "the background never finished"
+        time.sleep(0.01)
+
+
+def test_later_makes_a_value_once_in_the_background():
+    later, memo, calls = Later(), Memo(4), []
+    release = threading.Event()
+
+    def make():
+        calls.append(threading.current_thread().name)
+        release.wait(10)
+        return "value"
+
+    assert later(memo, "k", make) is None and not later.idle()
+    assert later(memo, "k", make) is None  # asked again while it is made: not queued twice
+    release.set()
+    _until_idle(later)
+    assert later(memo, "k", lambda: pytest.fail("made again")) == "value"
+    assert memo.peek("k") == "value"
+    assert len(calls) == 1 and calls[0].startswith("drivefail-later")
+
+
+def test_later_makes_only_the_newest_requests_waiting():
+    """A slider dragged over many thresholds: of the requests not started, the `keep` newest
+    are made, newest first; the older ones never."""
+    later, memo, made = Later(keep=2), Memo(8), []
+    busy, release = threading.Event(), threading.Event()
+
+    def blocking():
+        busy.set()
+        release.wait(10)
+        made.append("running")
+        return "running"
+
+    later(memo, "running", blocking)
+    busy.wait(10)  # the worker is taken: the next ones queue
+    for key in ("a", "b", "c", "d"):
+        later(memo, key, lambda key=key: made.append(key) or key)
+    later(memo, "c", lambda: made.append("c twice") or "c")  # asked again: newest, not twice
+    release.set()
+    _until_idle(later)
+    assert made == ["running", "c", "d"]  # c was asked last
+    assert memo.peek("a") is None and memo.peek("b") is None
+    assert later(memo, "a", lambda: "a") is None  # a dropped key is queued again when asked
+    _until_idle(later)
+    assert memo.peek("a") == "a"
+
+
+def test_later_gives_a_failure_to_the_next_caller():
+    later, memo = Later(), Memo(4)
+
+    def failing():
+        raise ValueError("bad column")
+
+    assert later(memo, "k", failing) is None
+    _until_idle(later)
+    with pytest.raises(ValueError, match="bad column"):
+        later(memo, "k", failing)
+    assert later(memo, "k", lambda: "fixed") is None  # asked again: queued again
+    _until_idle(later)
+    assert memo.peek("k") == "fixed"

@@ -289,6 +289,37 @@ def test_ranking_prepared_and_kept_positives_give_the_same_numbers(sf, dtype, pr
     np.testing.assert_array_equal(ranking.reduction(other, [0.3]), Ranking(s).reduction(other, [0.3]))
 
 
+def test_ranking_keeps_the_positives_of_a_thresholds_failures_and_onsets():
+    """The budget page reads a threshold's failures and its fresh onsets at every budget move:
+    both label arrays keep their sorted positives (no sort or gather over N again), and a
+    third array pushes out the oldest."""
+    from drivefail_core.metrics import KEPT_POSITIVES
+
+    rng = np.random.default_rng(3)
+    s = rng.random(5000).astype(np.float32)
+    labels = []
+    for p in (0.3, 0.05, 0.1):
+        g = rng.random(5000) < p
+        g.flags.writeable = False
+        labels.append(g)
+    failures, onsets, third = labels
+    ranking = Ranking(s)
+    curve = np.linspace(0, 1, 101)
+    want = {id(g): Ranking(s).reduction(g, curve) for g in labels}
+    for g in (failures, onsets):
+        np.testing.assert_array_equal(ranking.reduction(g, curve), want[id(g)])
+    kept = {id(g): ranking._kept_positives(g)[0] for g in (failures, onsets)}
+    for _ in range(3):  # alternating, as the page does: the very arrays kept are read again
+        for g in (failures, onsets):
+            np.testing.assert_array_equal(ranking.reduction(g, curve), want[id(g)])
+            np.testing.assert_array_equal(ranking.reduction(g, [0.2]), Ranking(s).reduction(g, [0.2]))
+            assert ranking._kept_positives(g)[0] is kept[id(g)]
+    assert KEPT_POSITIVES == 2
+    np.testing.assert_array_equal(ranking.reduction(third, curve), want[id(third)])
+    assert ranking._kept_positives(third) is not None and ranking._kept_positives(onsets) is not None
+    assert ranking._kept_positives(failures) is None  # the oldest went
+
+
 @given(st.lists(st.integers(0, 5), min_size=1, max_size=40))
 def test_cluster_codes_sorted_fast_path_matches_the_general_one(ids):
     from drivefail_core.bootstrap import cluster_codes
