@@ -12,9 +12,11 @@
 2. Times what each interaction computes (median of ``--repeats``), through the same functions the
    pages call: a threshold move (flags, both Fig. 3 map layers, the curves at the budget), a budget
    move on the budget page (its fragment: curves + the operating point) and on the map page
-   (layer (b)), a drive-filter change, and the Table 2 gain table. Baseline in the same process:
-   the same curves computed from scratch with the public ``failure_reduction`` (one sort per call),
-   i.e. what a page without the per-run cache would do. Goal: ≤ 300 ms per interaction.
+   (layer (b)), a drive-filter change, and the Table 2 gain table. The budget page's threshold
+   move is the whole page's analysis at a threshold never seen before; what it leaves to the
+   background (evidence, warning metrics) is timed apart. Baseline in the same process: the
+   learned head's and MC dropout's curves from scratch with the public ``failure_reduction``
+   (one sort per call). Goal: ≤ 300 ms per interaction.
 3. AppTest: the full script of each page on the same run (widgets, plotly/pydeck serialisation),
    first (cold caches) and after a threshold move.
 4. Chromium (Playwright, /usr/bin/chromium): time from navigation to the map page's script
@@ -112,10 +114,11 @@ def first_paint(args, run_id: str, root: Path, old: bool = False) -> None:
 def paint_child(args) -> int:
     import resource
 
-    from drivefail_app.analysis import RunAnalysis
+    from drivefail_app.analysis import EVIDENCE_BUDGETS, RunAnalysis, with_current
     from drivefail_app.mapgrid import LAYOUT_POINTS
     from drivefail_core.constants import PAPER_THRESHOLDS, Threshold
     from drivefail_core.metrics import failure_reduction
+    from drivefail_core.paper import PAPER_GAIN_BUDGETS
     from drivefail_core.runs import open_run
 
     run_id, root = f"bench-{args.frames}", Path(args.data_root)
@@ -165,18 +168,41 @@ def paint_child(args) -> int:
         ana.map_layer(t_a, t_s, budget=0.25, max_points=10_000)
         ana.reduction_curves(t_a, t_s, [0.25], methods=("learned",))  # as the map page
 
+    # the budget page at a threshold never seen before: everything its script computes (curves
+    # and their points over failures and onsets, the gain and headline tables with the current
+    # threshold, the warning metrics and evidence asked without waiting); what the background
+    # then works out is timed apart, and waited for before the next move
+    never_seen = iter([Threshold(round(5.05 + 0.35 * i, 2), round(1.55 + 0.45 * (i % 9), 2))
+                       for i in range(200)])
+    page_thresholds = []
+
     def threshold_move_budget_page():
-        t_a, t_s = next_threshold()
-        ana._flags.clear()
-        ana.reduction_curves(t_a, t_s)
-        ana.reduction_curves(t_a, t_s, [0.25])
+        th = next(never_seen)
+        page_thresholds.append(th)
+        ths = with_current(PAPER_THRESHOLDS, th)
+        ana.reduction_curves(*th)
+        ana.onset_curves(*th)
+        ana.reduction_curves(*th, [0.25])
+        ana.onset_curves(*th, [0.25])
+        ana.gains(ths, PAPER_GAIN_BUDGETS)
+        ana.headline_table(ths, EVIDENCE_BUDGETS)
+        ana.warnings_soon(run.metrics, ths)
+        ana.evidence(run.metrics, *th, wait=False)
+
+    def background_done():
+        t0 = time.perf_counter()
+        while not ana.later_idle():
+            time.sleep(0.01)
+        return time.perf_counter() - t0
 
     budgets = iter(np.tile(np.linspace(0.05, 0.95, 19), 1000))
 
-    def budget_move_budget_page():
+    def budget_move_budget_page():  # the curves' fragment, as the page calls it
         b = float(next(budgets))
         ana.reduction_curves(7, 3)
+        ana.onset_curves(7, 3)
         ana.reduction_curves(7, 3, [b])
+        ana.onset_curves(7, 3, [b])
 
     def budget_move_map():
         ana.map_layer(7, 3, budget=float(next(budgets)), max_points=10_000)
@@ -202,7 +228,7 @@ def paint_child(args) -> int:
 
     rows = [
         ("threshold move, map page (layers a, b + curve point)", threshold_move_map),
-        ("threshold move, budget page (curves + point)", threshold_move_budget_page),
+        ("threshold move, budget page (whole page, new threshold)", threshold_move_budget_page),
         ("budget move, budget page (fragment)", budget_move_budget_page),
         ("budget move, map page (layer b)", budget_move_map),
         ("drive filter (1/3 of drives): curves + map", drive_filter),
@@ -212,12 +238,23 @@ def paint_child(args) -> int:
           f" ({load()}):")
     results = {}
     for name, fn in rows:
+        if fn is threshold_move_budget_page:  # wall and CPU of the same moves; background apart
+            walls, cpus, later = [], [], []
+            for _ in range(args.repeats):
+                t0, c0 = time.perf_counter(), time.process_time()
+                fn()
+                walls.append(time.perf_counter() - t0)
+                cpus.append(time.process_time() - c0)
+                later.append(background_done())
+            results[name] = statistics.median(walls)
+            print(f"  {name:<52} {ms(results[name])}   CPU {ms(statistics.median(cpus))}")
+            print(f"    … then in the background (evidence, warning metrics): median "
+                  f"{statistics.median(later):.1f} s ({', '.join(th.label for th in page_thresholds)})")
+            continue
         results[name] = timed(fn, args.repeats)
         print(f"  {name:<52} {ms(results[name])}   CPU {ms(timed(fn, args.repeats, time.process_time))}")
     base = timed(baseline_curves, args.repeats)
-    cached = results["threshold move, budget page (curves + point)"]
-    print(f"  {'baseline: same curves, public API, one sort per call':<52} {ms(base)}"
-          f"   (cached/baseline = {cached / base:.2f})")
+    print(f"  {'baseline: two curves, public API, one sort each':<52} {ms(base)}")
     print(f"  peak RSS of this process (open, paint, warm-up, interactions): "
           f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GB")
 
@@ -337,6 +374,18 @@ def apptest(root: Path, run_id: str, repeats: int) -> None:
         assert not at.exception, [e.value for e in at.exception]
         name = Path(page).stem
         print(f"  {name + ': open / preset change (median)':<52} {ms(first)} / {ms(statistics.median(times))}")
+        moves = []
+        for t_a in (6.5, 8.5, 11.5):  # custom thresholds, each new to this page
+            at.slider(key="w_t_a").set_value(t_a)
+            t0 = time.perf_counter()
+            at.run()
+            moves.append(time.perf_counter() - t0)
+            while any("in the background" in e.value for e in (*at.info, *at.caption)):
+                time.sleep(0.5)  # the background's evidence: waited for, not timed
+                at.run()
+            assert not at.exception, [e.value for e in at.exception]
+        print(f"  {name + ': T_a slider to a custom threshold (median)':<52} "
+              f"{ms(statistics.median(moves))}")
 
 
 def browser_load(root: Path, run_id: str) -> None:

@@ -31,7 +31,7 @@ from drivefail_core.events import Segments, budget_threshold, fresh_onsets
 from drivefail_core.failures import nearest_head
 from drivefail_core.metrics import (FEW_BUDGETS, Ranking, handover_table, horizon_flags, safety_gain,
                                     warning_metrics)
-from drivefail_core.runs import BUDGETS, threshold_metrics
+from drivefail_core.runs import BUDGETS, MetricsTable, threshold_metrics
 from drivefail_core.paper import PAPER_GAIN_BUDGETS
 
 from .mapgrid import MAX_POINTS, MapGrid, MapLayer
@@ -226,6 +226,7 @@ class RunAnalysis:
         self._onsets = Memo(16)
         self._evidence = Memo(16)
         self._alarms = Memo(8)
+        self._metrics_tables = Memo(1)
         self._tables = Memo(48)  # curves, per-threshold rows of the gain and headline tables, summaries
         self._method_frames = Memo(2)  # out of core: a few score columns beside the eager ones
         self._history = None
@@ -572,12 +573,26 @@ class RunAnalysis:
                 return done, "frames"
 
         def make():
-            frames = self.method_frames(choice.column)
-            frames = frames if mask is None else frames[mask]
             head = {"column": choice.column, "t_a": float(t_a), "t_s": float(t_s), "kind": "paper"}
-            return threshold_metrics(frames, head, {"fps": FPS}, intervals=intervals)
+            if mask is not None:  # the selected drives: their own history, scores and sorts
+                frames = self.method_frames(choice.column)[mask]
+                return threshold_metrics(frames, head, {"fps": FPS}, intervals=intervals)
+            # all drives: what this analysis keeps already — history, shared scores' sorts, the
+            # threshold's failures and every method's ranking (the same numbers, seconds less)
+            return self._metrics_table().entry(head, evidence=True, intervals=intervals,
+                                               flags=self.flags(t_a, t_s),
+                                               rankings=self.handover_scores(t_a, t_s))
         entry = self._made(self._evidence, key, make, wait)
         return (entry, "frames") if entry is not None else (None, PENDING)
+
+    def _metrics_table(self) -> MetricsTable:
+        """``runs.MetricsTable`` of all frames, on this analysis's own parts (one per run)."""
+        def make():
+            shared = {name: self._rank(_score_key(name, None, 0.0, 0.0), v, None)
+                      for name, v in self._shared().items()}
+            return MetricsTable(self.frames, {"fps": FPS}, segment=self.drive_codes,
+                                history=self._past(), shared=shared)
+        return self._metrics_tables(None, make)
 
     def _made(self, memo: Memo, key, make, wait: bool):
         """``memo(key, make)``, or on a large run without ``wait`` the value once the background

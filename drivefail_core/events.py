@@ -343,21 +343,24 @@ def f_beta(n_detected, n_missed, n_false, beta: float = F_BETA) -> float:
 # --- the evidence blocks of metrics.json ------------------------------------------------------------
 
 class _AlarmScore:
-    """A score prepared for alarm runs at any threshold: two compares per threshold."""
+    """A score prepared for alarm runs at any threshold: a compare and a few passes over bytes
+    per threshold, nothing stored per frame (at 10M frames a float64 copy and its two shifts
+    were 240 MB per method)."""
 
     def __init__(self, ranking: Ranking, seg: Segments):
         self.ranking = ranking
-        s = ranking.scores.astype(np.float64)  # thresholds compare in float64 everywhere
-        self.s = s
-        self.prev = _shift(s, seg, 1, -np.inf)
-        self.next = _shift(s, seg, -1, -np.inf)
+        self.seg = seg
         self._runs: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def runs(self, v: float) -> tuple[np.ndarray, np.ndarray]:
         if v not in self._runs:
-            on = self.s >= v
-            self._runs[v] = (np.flatnonzero(on & (self.prev < v)),
-                             np.flatnonzero(on & (self.next < v)) + 1)
+            # thresholds compare in float64 everywhere (a float32 score is widened per element)
+            on = np.greater_equal(self.ranking.scores, np.float64(v))
+            begins = on.copy()  # an alarm run begins where the frame before (same drive) is off
+            begins[1:] &= ~on[:-1] | self.seg.first[1:]
+            ends = on.copy()    # … and ends where the frame after is off
+            ends[:-1] &= ~on[1:] | self.seg.last[:-1]
+            self._runs[v] = (np.flatnonzero(begins), np.flatnonzero(ends) + 1)
         return self._runs[v]
 
 

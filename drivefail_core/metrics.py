@@ -9,6 +9,7 @@ in O(N) each — what the app needs on a slider move.
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping
 from functools import cached_property
 
@@ -141,6 +142,26 @@ PARTITIONS_BEFORE_SORT = 3
 KEPT_POSITIVES = 2  # label arrays a Ranking keeps its positives' scores for (failures, onsets)
 
 
+_ROWS: list = []  # [(labels, rows)], newest first: positive_rows' last few read-only arrays
+_ROWS_LOCK = threading.Lock()
+KEPT_ROWS = 4
+
+
+def positive_rows(labels: np.ndarray) -> np.ndarray:
+    """``np.flatnonzero(labels)`` of a read-only bool array, kept for the last
+    :data:`KEPT_ROWS` such arrays: every method's Ranking scored against a threshold's failures
+    takes its positives by these rows — at 10M frames a take of ~1M rows costs 3 ms where a
+    boolean mask over all frames costs 30 (each ranking's) — the rows found once for them all."""
+    with _ROWS_LOCK:  # one thread finds them; the others wait for them rather than redo it
+        for kept, rows in _ROWS:
+            if kept is labels:
+                return rows
+        rows = np.flatnonzero(labels)
+        rows.flags.writeable = False
+        _ROWS[:] = [(labels, rows)] + _ROWS[:KEPT_ROWS - 1]
+        return rows
+
+
 class Ranking:
     """One score, sorted once, for scoring any labels against it.
 
@@ -210,7 +231,7 @@ class Ranking:
         kept = self._kept_positives(labels)
         if kept is not None and kept[1]:
             return kept[0]
-        pos = np.sort(self.scores[self._check_labels(labels, name)])
+        pos = np.sort(self._gather(labels, name))
         self._keep_positives(labels, pos, True)
         return pos
 
@@ -221,9 +242,16 @@ class Ranking:
         kept = self._kept_positives(flags)
         if kept is not None:
             return kept
-        pos = self.scores[self._check_labels(flags, "flags")]
+        pos = self._gather(flags, "flags")
         self._keep_positives(flags, pos, False)
         return pos, False
+
+    def _gather(self, labels, name: str) -> np.ndarray:
+        """The scores of the positive frames, in frame order."""
+        g = self._check_labels(labels, name)
+        if g is labels and not g.flags.writeable:  # the rows every ranking shares
+            return self.scores[positive_rows(g)]
+        return self.scores[g]
 
     def _kept_positives(self, labels) -> tuple[np.ndarray, bool] | None:
         for kept_labels, pos, is_sorted in self.__dict__.get("_last_positives", ()):

@@ -17,6 +17,7 @@ import math
 import os
 import re
 import shutil
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from functools import cached_property
@@ -105,7 +106,7 @@ def compute_metrics(frames: pd.DataFrame, meta: dict) -> dict:
     """
     heads = _check_heads(meta.get("hazard_heads"), RUN_JSON)
     _check_frames(frames, heads, FRAMES)
-    table = _MetricsTable(frames, meta)
+    table = MetricsTable(frames, meta)
     kinds = {h["kind"] for h in heads}
     evidence_kinds = set(EVIDENCE_KINDS) if kinds & set(EVIDENCE_KINDS) else kinds
     thresholds = [table.entry(head, evidence=head["kind"] in evidence_kinds) for head in heads]
@@ -130,15 +131,23 @@ def threshold_metrics(frames: pd.DataFrame, head: dict, meta: dict | None = None
     evidence (``onset_reduction``, ``events``) and, with ``intervals``, its bootstrap intervals:
     exactly what :func:`compute_metrics` writes for that head. ``meta``: run.json (``fps``,
     ``alarm_thresholds``, ``metrics_horizons_s``)."""
-    return _MetricsTable(frames, meta or {}).entry(
+    return MetricsTable(frames, meta or {}).entry(
         {"kind": "paper", **head}, evidence=True, intervals=intervals)
 
 
-class _MetricsTable:
+class MetricsTable:
     """What every threshold of one frames table shares: signals, the heuristics' history, the
-    threshold-free scores (sorted once) and the event evidence's resamples."""
+    threshold-free scores (sorted once) and the event evidence's resamples; :meth:`entry` per
+    threshold gives what :func:`compute_metrics` stores for it.
 
-    def __init__(self, frames: pd.DataFrame, meta: dict):
+    A caller that keeps these for the same frames already (the app's per-run analysis) passes
+    them, and the table uses them as they are: ``segment`` (one drive id or code per frame),
+    ``history`` (``baselines.consecutive_segments`` and ``previous_errors``), ``shared``
+    (``baselines.shared_scores`` as Rankings).
+    """
+
+    def __init__(self, frames: pd.DataFrame, meta: dict, *, segment=None, history=None,
+                 shared: Mapping[str, Ranking] | None = None):
         from .baselines import consecutive_segments, previous_errors, shared_scores
         from .events import RunEvidence, Segments
 
@@ -148,23 +157,35 @@ class _MetricsTable:
         self.budgets = np.array(BUDGETS)
         self.signals = tuple(frames[c].to_numpy() for c in
                              ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"))
-        self.segment = pd.factorize(frames["drive_id"])[0]
-        self.past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
-        self.errors = previous_errors(frames, self.past)
-        self.shared = {k: Ranking(v, name=k) for k, v in
-                       shared_scores(frames, fps=fps, segment=self.past).items()}
+        self.segment = (pd.factorize(frames["drive_id"])[0] if segment is None
+                        else np.asarray(segment))
+        if history is None:
+            past = consecutive_segments(frames, fps)  # the heuristics' history: no gap in t
+            history = (past, previous_errors(frames, past))
+        self.past, self.errors = history
+        if shared is None:
+            shared = {k: Ranking(v, name=k) for k, v in
+                      shared_scores(frames, fps=fps, segment=self.past).items()}
+        self.shared = dict(shared)
         self.evidence = RunEvidence(Segments(self.segment, len(frames)), fps, self.shared,
                                     alarm_thresholds=meta.get("alarm_thresholds"),
                                     interval_budgets=BUDGETS)
         self.methods: dict = {}
 
-    def entry(self, head: dict, *, evidence: bool, intervals: bool = True) -> dict:
+    def entry(self, head: dict, *, evidence: bool, intervals: bool = True, flags=None,
+              rankings: Mapping[str, Ranking] | None = None) -> dict:
+        """``metrics.json``'s entry for ``head``. ``flags`` (its failures) and ``rankings``
+        (``baselines.method_scores`` as Rankings, in that order) where the caller has them."""
         from .baselines import method_scores
 
-        g = failure_flags(*self.signals, head["t_a"], head["t_s"])
-        scores = method_scores(self.frames, head["column"], head["t_a"], head["t_s"], fps=self.fps,
-                               segment=self.past, errors=self.errors, shared=self.shared)
-        rankings = {k: v if isinstance(v, Ranking) else Ranking(v, name=k) for k, v in scores.items()}
+        g = (failure_flags(*self.signals, head["t_a"], head["t_s"]) if flags is None
+             else flags)
+        if rankings is None:
+            scores = method_scores(self.frames, head["column"], head["t_a"], head["t_s"],
+                                   fps=self.fps, segment=self.past, errors=self.errors,
+                                   shared=self.shared)
+            rankings = {k: v if isinstance(v, Ranking) else Ranking(v, name=k)
+                        for k, v in scores.items()}
         rank = rankings["learned"]
         self.methods.update(dict.fromkeys(rankings))
         table = handover_table(g, self.budgets, rankings)

@@ -702,6 +702,13 @@ def test_large_runs_work_out_evidence_and_warnings_in_the_background(tmp_path, m
     ths = [*PAPER_THRESHOLDS, Threshold(6.0, 2.5)]
     reference = RunAnalysis(run.frames, run.hazard_heads)
     want_entry, _ = reference.evidence(run.metrics, 6.0, 2.5)
+    # all drives: from the analysis's own parts, exactly what threshold_metrics gives
+    from drivefail_core import threshold_metrics
+
+    head = {"column": reference.hazard_choice(6.0, 2.5).column, "t_a": 6.0, "t_s": 2.5}
+    assert want_entry == threshold_metrics(run.frames, head, {"fps": 4}, intervals=False)
+    assert reference.evidence(run.metrics, 6.0, 2.5, intervals=True)[0] == \
+        threshold_metrics(run.frames, head, {"fps": 4}, intervals=True)
     want_warnings = reference.warnings(run.metrics, ths)
 
     now = RunAnalysis(run.frames, run.hazard_heads)  # small: no background at all

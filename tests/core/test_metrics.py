@@ -579,3 +579,25 @@ def test_percentile_interval_with_nans_answers_as_numpy(n, k, dist, nan_share, t
     lo, hi = percentile_interval(x, level=level)
     np.testing.assert_array_equal(lo, want[0])
     np.testing.assert_array_equal(hi, want[1])
+
+
+def test_positive_rows_are_found_once_per_read_only_label_array():
+    from drivefail_core.metrics import KEPT_ROWS, positive_rows
+
+    rng = np.random.default_rng(4)
+    arrays = []
+    for _ in range(KEPT_ROWS + 1):
+        g = rng.random(1000) < 0.2
+        g.flags.writeable = False
+        arrays.append(g)
+    first = positive_rows(arrays[0])
+    np.testing.assert_array_equal(first, np.flatnonzero(arrays[0]))
+    assert positive_rows(arrays[0]) is first and not first.flags.writeable
+    for g in arrays[1:]:
+        positive_rows(g)
+    assert positive_rows(arrays[0]) is not first  # pushed out by newer arrays: found again
+    np.testing.assert_array_equal(positive_rows(arrays[0]), first)
+    s = rng.random(1000)
+    writeable = rng.random(1000) < 0.3  # may change later: gathered by its mask, not kept
+    np.testing.assert_array_equal(Ranking(s).reduction(writeable, np.linspace(0, 1, 11)),
+                                  failure_reduction(s, writeable, np.linspace(0, 1, 11)))
