@@ -45,8 +45,9 @@ HEADS_AHEAD_BYTES = 2**30  # head columns the warm-up reads ahead (10M frames: 2
 REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
 # above this many frames, what the budget page must compute from the frames (the evidence of a
 # threshold or drive selection metrics.json does not hold, its warning metrics: 1–15 s at 10M)
-# is made in the background (``wait=False``) while the page shows the rest
-LATER_FRAMES = 300_000
+# is made in the background (``wait=False``) while the page shows the rest; a deployment may
+# move the line (DRIVEFAIL_LATER_FRAMES: a faster server computes more in the rerun)
+LATER_FRAMES = int(os.environ.get("DRIVEFAIL_LATER_FRAMES", 300_000))
 PENDING = "pending"  # evidence()'s source while that is under way
 EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use
 SIGNALS = ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")

@@ -56,3 +56,26 @@ def test_budget_page_shows_baselines_onsets_bands_and_events(app, tmp_path):
                   "do not compare", "shadow mode only", "Base rates at"):
         assert words in text, words
     assert METHOD_LABELS["steer_rate"] in text
+
+
+def test_evidence_worked_out_in_the_background_arrives_by_itself(app, tmp_path_factory):
+    """Every run "large" (DRIVEFAIL_LATER_FRAMES=1): at a threshold metrics.json does not hold,
+    the evidence and, on request, its intervals come from the background; the page's polling
+    fragment brings them onto the page with no action of the person, and no exception."""
+    from drivefail_core.testing import write_synthetic_run
+
+    root = tmp_path_factory.mktemp("later")
+    write_synthetic_run(root, "all", n_frames=2400, n_drives=4, seed=2, predictors=True)
+    _, other = app  # the module's Chromium (one Playwright per process), a page of its own
+    with streamlit_server(root, env={"DRIVEFAIL_LATER_FRAMES": "1"}) as url:
+        page = other.context.browser.new_page(viewport={"width": 1500, "height": 1200})
+        assert visit(page, f"{url}/budget?run=all&ta=6&ts=2.5", settle_ms=500) == []
+        waiting = "() => !document.body.innerText.includes('in the background')"
+        page.wait_for_function(waiting, timeout=60_000)
+        page.wait_for_selector("text=false alarms / h", timeout=60_000)
+        page.get_by_text("Compute the 95 % intervals").click()
+        page.wait_for_selector("text=resampled from the selected frames", timeout=90_000)
+        page.wait_for_function(waiting, timeout=60_000)
+        text = page.inner_text("[data-testid='stMain']")
+        assert "Base rates at" in text and "[6°, 2.5 km/h]" in text
+        assert exceptions(page) == []
