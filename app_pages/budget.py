@@ -19,21 +19,28 @@ file_stem = present.safe_filename(run.run_id)
 st.title("Manual-driving budget")
 st.caption(present.budget_caption(current, ana.hazard_choice(*current), len(ctx.drives)))
 
-# on a large run, what metrics.json does not hold is made in the background (wait=False)
-entry, source = ana.evidence(run.metrics, *current, mask=ctx.mask, wait=False)
+
+def evidence(intervals: bool = False) -> tuple[dict | None, str]:
+    """On a large run, what metrics.json does not hold is made in the background: PENDING."""
+    return ana.evidence(run.metrics, *current, mask=ctx.mask, intervals=intervals, wait=False)
+
+
+entry, source = evidence()
 pending = source == PENDING
+wants_intervals = False
 if entry is not None and "intervals" not in entry:
-    if st.toggle("Compute the 95 % intervals for these thresholds and drives", key="w_intervals",
-                 help="metrics.json holds them for the run's own heads over all drives; here "
-                      "they are resampled from the selected frames (a few seconds, then kept)"):
-        with st.spinner("Resampling drives …"):
-            full, full_source = ana.evidence(run.metrics, *current, mask=ctx.mask,
-                                             intervals=True, wait=False)
-        if full_source == PENDING:
-            pending = True
-            st.caption(present.pending_text("the 95 % intervals", ana.n))
-        else:
-            entry, source = full, full_source
+    wants_intervals = st.toggle(
+        "Compute the 95 % intervals for these thresholds and drives", key="w_intervals",
+        help="metrics.json holds them for the run's own heads over all drives; here they are "
+             "resampled from the selected frames (a few seconds, then kept)")
+if wants_intervals:
+    with st.spinner("Resampling drives …"):
+        full, full_source = evidence(intervals=True)
+    if full_source == PENDING:
+        pending = True
+        st.caption(present.pending_text("the 95 % intervals", ana.n))
+    else:
+        entry, source = full, full_source
 bands = {k: curve_bands(entry, k) for k in ("reduction", "onset_reduction")}
 if entry is not None:
     st.caption(present.md(present.base_rate_text(base_rates(entry), current)))
@@ -146,5 +153,8 @@ else:
     st.download_button("Download the warning metrics (CSV)",
                        present.warnings_csv(warnings, run.run_id, ctx.drives),
                        file_name=f"{file_stem}_warning_metrics.csv", mime="text/csv")
-if pending:  # the page comes back with the figures as soon as the background has them
-    widgets.rerun_when(ana.later_idle)
+if pending:  # the page comes back as soon as the background has this page's figures (asking
+    # again also queues again what newer requests of other sessions pushed out)
+    widgets.rerun_when(lambda: evidence()[1] != PENDING
+                       and (not wants_intervals or evidence(intervals=True)[1] != PENDING)
+                       and not ana.warnings_soon(run.metrics, thresholds, mask=ctx.mask)[1])
