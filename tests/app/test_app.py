@@ -317,16 +317,17 @@ def test_budget_page_on_a_large_run_shows_the_rest_while_the_evidence_is_worked_
     import threading
 
     import drivefail_app.analysis as analysis
+    from drivefail_app.memo import Later
 
     write_synthetic_run(tmp_path, "large", n_frames=2400, n_drives=4, seed=3, predictors=True)
     monkeypatch.setattr(analysis, "LATER_FRAMES", 1000)
     release = threading.Event()
-    slow = analysis.threshold_metrics
+    make_newest = Later._make_newest
 
-    def held(*args, **kwargs):  # as slow as a 10M-frame run until released
+    def held(self):  # the background is as slow as on a 10M-frame run until released
         release.wait(60)
-        return slow(*args, **kwargs)
-    monkeypatch.setattr(analysis, "threshold_metrics", held)
+        return make_newest(self)
+    monkeypatch.setattr(Later, "_make_newest", held)
     at = app(monkeypatch, tmp_path, run="large", ta="6", ts="2.5")
     at.switch_page(BUDGET).run()
     assert_clean(at)
