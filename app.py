@@ -18,6 +18,7 @@ st.set_page_config(page_title="drivefail", page_icon=app_icon(), layout="wide")
 
 from drivefail_app import widgets  # noqa: E402
 from drivefail_app import PAGE_FILES  # noqa: E402
+from drivefail_app.memo import DRAWING  # noqa: E402
 from drivefail_app.present import md  # noqa: E402
 from drivefail_core.errors import DrivefailError  # noqa: E402
 
@@ -58,7 +59,8 @@ else:
     if ctx is not None:
         widgets.sync_url()  # widget callbacks already ran: the URL is right even if a page stops early
     try:
-        nav.run()
+        with DRAWING:  # the background's slow values start once the page is drawn
+            nav.run()
     except DrivefailError as e:  # a user-fixable problem in the data: say what, never a traceback
         st.error(md(e), icon=":material/error:")
 if has_runs:

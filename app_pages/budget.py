@@ -1,5 +1,7 @@
 """Manual-driving budget: what x % of human driving buys (the paper's Fig. 5 and Table 2), beside
 every baseline, over fresh onsets too, with 95 % drive-bootstrap intervals."""
+from functools import partial
+
 import streamlit as st
 
 from drivefail_app import present, widgets
@@ -66,9 +68,11 @@ def curves_view():
                "budget's share of failures); the oracle hands over exactly the failing frames. "
                "A failing frame right after another is easy to flag; a fresh onset is not — "
                "the right-hand curve counts only those.")
+    # the CSVs are written when a person clicks (st.download_button calls the function then),
+    # not on every rerun: 20–60 ms of pandas each at 10M frames' curves and tables
     st.download_button("Download the curves (CSV)",
-                       present.curves_csv(curves, current, run.run_id, drives=ctx.drives,
-                                          head=head_fields(ana.hazard_choice(*current))),
+                       partial(present.curves_csv, curves, current, run.run_id, drives=ctx.drives,
+                               head=head_fields(ana.hazard_choice(*current))),
                        file_name=present.curves_filename(current, run.run_id), mime="text/csv")
     widgets.sync_url()
 
@@ -126,7 +130,8 @@ st.caption(present.HONEST_NOTE)
 if ana.has_mc:
     with st.expander("MC dropout's safety gain over regular intervals (same layout)"):
         st.table(present.gain_display(gain_pivot(gains, "mc_dropout"), current))
-st.download_button("Download the gain table (CSV)", present.gain_csv(gains, run.run_id, ctx.drives),
+st.download_button("Download the gain table (CSV)",
+                   partial(present.gain_csv, gains, run.run_id, ctx.drives),
                    file_name=f"{file_stem}_safety_gain.csv", mime="text/csv")
 
 st.subheader("As a warning system: precision / recall / F1 at 1–3 s")
@@ -151,7 +156,7 @@ if not labels:
     st.info("This run has no hazard head, so there are no warning metrics.")
 else:
     st.download_button("Download the warning metrics (CSV)",
-                       present.warnings_csv(warnings, run.run_id, ctx.drives),
+                       partial(present.warnings_csv, warnings, run.run_id, ctx.drives),
                        file_name=f"{file_stem}_warning_metrics.csv", mime="text/csv")
 if pending:  # the page comes back as soon as the background has this page's figures (asking
     # again also queues again what newer requests of other sessions pushed out)

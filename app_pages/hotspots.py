@@ -42,7 +42,8 @@ def hotspots() -> None:
     else:
         centre = ana.map.view_centre(ctx.mask)
     deck = hotspot_spec((str(ctx.run.path), id(ana), *ctx.threshold, budget, sort), ordered,
-                        cells, ana.map.road_paths(), centre, state.cell, limit=why.MAP_CELLS)
+                        cells, widgets.roads_json(str(ctx.run.path), ana), centre, state.cell,
+                        limit=why.MAP_CELLS)
     clicked = widgets.deck_pick(deck, key=f"hot_map_{state.cell}", layer=CELL_LAYER)
     if clicked is not None and clicked.get("cell") != state.cell:
         state.cell = str(clicked["cell"])

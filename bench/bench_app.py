@@ -346,18 +346,32 @@ def why_where(ana, thresholds, repeats: int) -> None:
 
 def apptest(root: Path, run_id: str, repeats: int) -> None:
     """Whole-script server time per page with AppTest (includes chart serialisation)."""
+    import threading
+
+    import streamlit.testing.v1.app_test as app_test
+    import streamlit.testing.v1.local_script_runner as local_script_runner
+    from streamlit.runtime.scriptrunner.script_cache import ScriptCache
     from streamlit.testing.v1 import AppTest
 
     from drivefail_app.state import PRESETS
     from drivefail_app import PAGE_FILES
 
+    # AppTest compiles app.py and the page anew on every run (a fresh ScriptCache each time:
+    # 60–200 ms); the server keeps one for its life, so the bench does too
+    shared = ScriptCache()
+    app_test.ScriptCache = local_script_runner.ScriptCache = lambda: shared
     os.environ["DRIVEFAIL_DATA_ROOT"] = str(root)
-    print("\nAppTest, whole script per rerun (server time incl. widgets and chart JSON):")
+    print("\nAppTest, whole script per rerun (server time incl. widgets and chart JSON; "
+          "scripts compiled once, as the server does):")
     at = AppTest.from_file(str(REPO / "app.py"), default_timeout=600)
     at.query_params["run"] = run_id
     t0 = time.perf_counter()
     at.run()
     print(f"  {'first load (cold caches), overview':<52} {ms(time.perf_counter() - t0)}")
+    t0 = time.perf_counter()
+    while any(t.name.startswith("warm-") for t in threading.enumerate()):
+        time.sleep(0.2)  # the run's warm-up (sorts, grids, columns read ahead): steady state
+    print(f"  {'… then the warm-up thread, until done':<52} {ms(time.perf_counter() - t0)}")
     for page in (PAGE_FILES[k] for k in ("map", "budget", "explorer", "overview", "hotspots",
                                          "causes", "episodes")):
         at.switch_page(page)
@@ -375,7 +389,7 @@ def apptest(root: Path, run_id: str, repeats: int) -> None:
         name = Path(page).stem
         print(f"  {name + ': open / preset change (median)':<52} {ms(first)} / {ms(statistics.median(times))}")
         moves = []
-        for t_a in (6.5, 8.5, 11.5):  # custom thresholds, each new to this page
+        for t_a in (6.5, 8.5, 11.5, 7.5, 9.5):  # custom thresholds, each new to this page
             at.slider(key="w_t_a").set_value(t_a)
             t0 = time.perf_counter()
             at.run()

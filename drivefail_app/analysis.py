@@ -221,7 +221,7 @@ class RunAnalysis:
         self._ahead = Memo(8)
         self._rankings = Memo(16)
         self._scores = Memo(64)
-        self._galleries = Memo(8)
+        self._galleries = Memo(16)  # tables per threshold, rows per head
         self._warnings = Memo(16)
         self._methods = Memo(16)
         self._onsets = Memo(16)
@@ -340,7 +340,9 @@ class RunAnalysis:
         except ValueError:
             raise NotFoundError(f"{self.source}: no drive {drive_id!r} in this run "
                                 f"(drives: {', '.join(self.drive_ids[:5])}…)") from None
-        lo, hi = np.searchsorted(self.drive_codes, [code, code + 1])
+        # the needles in the codes' own dtype: Python ints would cast all 10M codes (14 ms)
+        lo, hi = np.searchsorted(self.drive_codes,
+                                 np.array([code, code + 1], dtype=self.drive_codes.dtype))
         return np.arange(lo, hi)
 
     @cached_property
@@ -859,32 +861,44 @@ class RunAnalysis:
                                lambda: self._gallery(t_a, t_s, mask))
 
     def _gallery(self, t_a: float, t_s: float, mask) -> pd.DataFrame:
-        p = self.hazard_score(t_a, t_s)
         cols = ["verdict", "confidence", "row", "p_hazard", "drive_id", "t", "failed",
                 "first_failure_s", "failed_now"]
-        if p is None:
+        column = self.hazard_choice(t_a, t_s).column
+        if column is None:
             return pd.DataFrame(columns=cols)
-        sel = np.isfinite(p) if mask is None else (np.isfinite(p) & mask)
         picks = []
-        for verdict, cls in (("Safe", sel & (p < 0.5)), ("Hazardous", sel & (p >= 0.5))):
-            idx = np.flatnonzero(cls)
-            if not len(idx):
-                continue
-            conf = np.abs(p[idx] - 0.5) * 2
-            targets = {"high": conf.max(), "medium": (conf.max() + conf.min()) / 2,
-                       "low": conf.min()}
-            free = np.ones(len(idx), dtype=bool)  # never show one frame twice
-            for level, target in targets.items():
-                dist = np.where(free, np.abs(conf - target), np.inf)
-                j = int(np.argmin(dist))  # O(N): no sort of the class
-                free[j] = False
-                r = int(idx[j])
-                out = self.outcome(r, t_a, t_s)
-                picks.append((verdict, level, r, float(p[r]), self.drive_ids[self.drive_codes[r]],
-                              float(self.time_s[r]), out["failed_ahead"],
-                              np.nan if out["first_failure_s"] is None else out["first_failure_s"],
-                              out["failed_now"]))
+        for verdict, level, r in self._gallery_rows(column, mask):
+            out = self.outcome(r, t_a, t_s)
+            picks.append((verdict, level, r, float(self.score(column)[r]),
+                          self.drive_ids[self.drive_codes[r]], float(self.time_s[r]),
+                          out["failed_ahead"],
+                          np.nan if out["first_failure_s"] is None else out["first_failure_s"],
+                          out["failed_now"]))
         return pd.DataFrame(picks, columns=cols)
+
+    def _gallery_rows(self, column: str, mask) -> list[tuple[str, str, int]]:
+        """(verdict, confidence, row) of the gallery's frames: they depend on the head's scores
+        and the selection only, so the thresholds one head answers share them (six O(N) passes
+        at 10M frames, kept) and only the outcomes are judged per threshold."""
+        def make():
+            p = self.score(column)
+            sel = np.isfinite(p) if mask is None else (np.isfinite(p) & mask)
+            rows = []
+            for verdict, cls in (("Safe", sel & (p < 0.5)), ("Hazardous", sel & (p >= 0.5))):
+                idx = np.flatnonzero(cls)
+                if not len(idx):
+                    continue
+                conf = np.abs(p[idx] - 0.5) * 2
+                targets = {"high": conf.max(), "medium": (conf.max() + conf.min()) / 2,
+                           "low": conf.min()}
+                free = np.ones(len(idx), dtype=bool)  # never show one frame twice
+                for level, target in targets.items():
+                    dist = np.where(free, np.abs(conf - target), np.inf)
+                    j = int(np.argmin(dist))  # O(N): no sort of the class
+                    free[j] = False
+                    rows.append((verdict, level, int(idx[j])))
+            return rows
+        return self._galleries(("rows", column, mask_key(mask)), make)
 
 
 def _drive_codes(drive: pd.Series) -> tuple[np.ndarray, list]:

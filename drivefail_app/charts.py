@@ -2,6 +2,9 @@
 with its errors against the thresholds."""
 from __future__ import annotations
 
+import copy
+import functools
+
 import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
@@ -82,60 +85,86 @@ def curves_figure(curves, at: dict, budget: float, bands=None, *, onsets=None,
     return go.Figure(data=traces, layout=layout)
 
 
+SERIES_TITLES = ("Steering-wheel angle (°)", "Speed (km/h)",
+                 "Error ÷ threshold: the frame fails at ≥ 1",
+                 "Prediction P(hazardous) and actual failures")
+
+
+@functools.cache
+def _series_axes() -> dict:
+    """The four stacked panels' axes and titles (``make_subplots``, a quarter of a second of
+    plotly's Python: made once, then copied into each figure's layout dict)."""
+    layout = make_subplots(rows=4, cols=1, shared_xaxes=True, vertical_spacing=0.045,
+                           row_heights=[0.3, 0.3, 0.22, 0.18],
+                           subplot_titles=SERIES_TITLES).layout.to_plotly_json()
+    layout.pop("template", None)
+    return layout
+
+
 def series_figure(ana, rows: np.ndarray, time_now: float, t_a: float, t_s: float) -> go.Figure:
     """Human vs network steering and speed over one drive (``rows``), the failures at
     [t_a, t_s] shaded, each error divided by its threshold (a frame fails where either reaches
     the line at 1: a 7° error is visible even on a ±500° steering axis), P(hazardous) and the
-    actual failures below, and a cursor at ``time_now``."""
+    actual failures below, and a cursor at ``time_now``. Like :func:`curves_figure`, plain
+    dicts validated once in one Figure (a T_a move redraws it: plotly's ``add_*`` calls took
+    half a second)."""
     t = ana.time_s[rows]
     if t[-1] - t[0] > 2 * WINDOW_S:
         keep = np.abs(t - time_now) <= WINDOW_S
         rows, t = rows[keep], t[keep]
-    fig = make_subplots(rows=4, cols=1, shared_xaxes=True, vertical_spacing=0.045,
-                        row_heights=[0.3, 0.3, 0.22, 0.18],
-                        subplot_titles=("Steering-wheel angle (°)", "Speed (km/h)",
-                                        "Error ÷ threshold: the frame fails at ≥ 1",
-                                        "Prediction P(hazardous) and actual failures"))
     frames = ana.frames
+
+    def axes(row: int) -> dict:
+        return dict(xaxis=f"x{row}" if row > 1 else "x", yaxis=f"y{row}" if row > 1 else "y")
+
+    traces = []
     for row, (true, pred) in enumerate(SIGNAL_ROWS, start=1):
-        fig.add_trace(go.Scatter(x=t, y=frames[true].to_numpy()[rows], name="Human",
-                                 line=dict(color=css(HUMAN_RGB), width=2.6), legendgroup="h",
-                                 showlegend=row == 1), row=row, col=1)
-        fig.add_trace(go.Scatter(x=t, y=frames[pred].to_numpy()[rows], name="Network",
-                                 line=dict(color=css(MODEL_PLOT_RGB), width=1.6), legendgroup="m",
-                                 showlegend=row == 1), row=row, col=1)
+        traces.append(dict(type="scatter", x=t, y=frames[true].to_numpy()[rows], name="Human",
+                           line=dict(color=css(HUMAN_RGB), width=2.6), legendgroup="h",
+                           showlegend=row == 1, **axes(row)))
+        traces.append(dict(type="scatter", x=t, y=frames[pred].to_numpy()[rows], name="Network",
+                           line=dict(color=css(MODEL_PLOT_RGB), width=1.6), legendgroup="m",
+                           showlegend=row == 1, **axes(row)))
     steer_ratio, speed_ratio = ana.error_ratios(rows, t_a, t_s)
     for ratio, name, rgb, unit, th in (
             (steer_ratio, f"|A − Â| / T_a (T_a = {t_a:g}°)", STEER_ERR_RGB, "°", t_a),
             (speed_ratio, f"|S − Ŝ| / T_s (T_s = {t_s:g} km/h)", SPEED_ERR_RGB, " km/h", t_s)):
-        fig.add_trace(go.Scatter(x=t, y=ratio, name=name, line=dict(color=css(rgb), width=1.6),
-                                 customdata=ratio * th,
-                                 hovertemplate=f"%{{y:.2f}} × threshold (%{{customdata:.1f}}{unit})"),
-                      row=3, col=1)
-    fig.add_hline(y=1.0, line=dict(color=css(HAZARD_RGB), width=1.5, dash="dash"), row=3, col=1,
-                  annotation_text="threshold", annotation_position="top left")
+        traces.append(dict(type="scatter", x=t, y=ratio, name=name,
+                           line=dict(color=css(rgb), width=1.6), customdata=ratio * th,
+                           hovertemplate=f"%{{y:.2f}} × threshold (%{{customdata:.1f}}{unit})",
+                           **axes(3)))
     top = float(max(steer_ratio.max(initial=0.0), speed_ratio.max(initial=0.0)))
-    fig.update_yaxes(range=[0, max(1.5, min(RATIO_AXIS_MAX, top * 1.05))], row=3, col=1)
     g = ana.flags(t_a, t_s)[rows]
-    fig.add_trace(go.Scatter(x=t, y=g.astype(float), name="Actual failure (g_t)", fill="tozeroy",
-                             mode="none", fillcolor=css(HAZARD_RGB, 0.35), line_shape="hv"),
-                  row=4, col=1)
+    traces.append(dict(type="scatter", x=t, y=g.astype(float), name="Actual failure (g_t)",
+                       fill="tozeroy", mode="none", fillcolor=css(HAZARD_RGB, 0.35),
+                       line_shape="hv", **axes(4)))
     score = ana.hazard_score(t_a, t_s)
     if score is not None:
-        fig.add_trace(go.Scatter(x=t, y=score[rows], name="Predicted P(hazardous), 2 s ahead",
-                                 line=dict(color=css(MC_RGB), width=1.4)), row=4, col=1)
+        traces.append(dict(type="scatter", x=t, y=score[rows],
+                           name="Predicted P(hazardous), 2 s ahead",
+                           line=dict(color=css(MC_RGB), width=1.4), **axes(4)))
     if g.any():  # hazard shading in the signal rows: one bar per hazardous frame, one trace
         for r, (true, pred) in enumerate(SIGNAL_ROWS, start=1):
             y = np.r_[frames[true].to_numpy()[rows], frames[pred].to_numpy()[rows]]
             lo, hi = float(y.min()), float(y.max())
-            fig.add_trace(go.Bar(x=t[g], y=np.full(int(g.sum()), hi - lo), base=lo,
-                                 width=FRAME_S, marker=dict(color=css(HAZARD_RGB, 0.15),
-                                                            line_width=0),
-                                 hoverinfo="skip", showlegend=False), row=r, col=1)
-    fig.add_vline(x=time_now, line=dict(color="black", width=1.5, dash="dot"))
-    fig.update_yaxes(range=[-0.05, 1.05], row=4, col=1)
-    fig.update_xaxes(title_text="time in drive (s)", row=4, col=1)
-    fig.update_layout(height=720, margin=dict(l=10, r=10, t=40, b=10), bargap=0,
-                      legend=dict(orientation="h", y=1.08, x=1, xanchor="right"),
-                      hovermode="x unified")
-    return fig
+            traces.append(dict(type="bar", x=t[g], y=np.full(int(g.sum()), hi - lo), base=lo,
+                               width=FRAME_S, marker=dict(color=css(HAZARD_RGB, 0.15),
+                                                          line_width=0),
+                               hoverinfo="skip", showlegend=False, **axes(r)))
+    layout = copy.deepcopy(_series_axes())
+    layout["yaxis3"]["range"] = [0, max(1.5, min(RATIO_AXIS_MAX, top * 1.05))]
+    layout["yaxis4"]["range"] = [-0.05, 1.05]
+    layout["xaxis4"]["title"] = dict(text="time in drive (s)")
+    threshold = dict(color=css(HAZARD_RGB), width=1.5, dash="dash")
+    cursor = dict(color="black", width=1.5, dash="dot")
+    layout["shapes"] = [dict(type="line", xref="x3 domain", x0=0, x1=1, yref="y3", y0=1.0,
+                             y1=1.0, line=threshold)]
+    layout["shapes"] += [dict(type="line", xref=a["xaxis"], x0=time_now, x1=time_now,
+                              yref=f"{a['yaxis']} domain", y0=0, y1=1, line=cursor)
+                         for a in map(axes, range(1, 5))]
+    layout["annotations"].append(dict(text="threshold", showarrow=False, xref="x3 domain", x=0,
+                                      xanchor="left", yref="y3", y=1.0, yanchor="bottom"))
+    layout.update(height=720, margin=dict(l=10, r=10, t=40, b=10), bargap=0,
+                  legend=dict(orientation="h", y=1.08, x=1, xanchor="right"),
+                  hovermode="x unified")
+    return go.Figure(data=traces, layout=layout)

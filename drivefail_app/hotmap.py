@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pydeck as pdk
 
-from .maps import DECK_ESCAPES_TOOLTIPS, DeckSpec
+from .maps import DECK_ESCAPES_TOOLTIPS, CompactDeck, DeckSpec, json_for_script, road_layer
 from .memo import Memo
-from .present import HAZARD_RGB, ROAD_RGBA
+from .present import HAZARD_RGB
 
 CELL_LAYER = "cells"
 PICK_RGB = (20, 20, 20)
@@ -45,11 +45,10 @@ def zoom_for(width_m: float) -> float:
 _SPECS = Memo(8)
 
 
-def hotspot_spec(key: tuple, table: pd.DataFrame, cells, roads: list[np.ndarray], centre: tuple,
+def hotspot_spec(key: tuple, table: pd.DataFrame, cells, roads: str, centre: tuple,
                  picked: str | None = None, limit: int = 400) -> DeckSpec:
     """:func:`hotspot_deck` written out once per ``key`` (the caller's: run, thresholds,
-    budget, order), pick and view — a rerun that changes none of them reuses the JSON
-    (pydeck's serialisation of the roads costs ~0.3 s)."""
+    budget, order), pick and view — a rerun that changes none of them reuses the JSON."""
     key = (key, picked, tuple(round(float(v), 6) for v in centre), limit)
 
     def make():
@@ -58,26 +57,27 @@ def hotspot_spec(key: tuple, table: pd.DataFrame, cells, roads: list[np.ndarray]
     return _SPECS(key, make)
 
 
-def hotspot_deck(table: pd.DataFrame, cells, roads: list[np.ndarray], centre: tuple,
-                 picked: str | None = None, limit: int = 400) -> pdk.Deck:
-    """The Deck: road outlines, the top ``limit`` cells, the ``picked`` cell outlined.
-    ``centre``: (lat, lon, zoom)."""
+def hotspot_deck(table: pd.DataFrame, cells, roads: str, centre: tuple,
+                 picked: str | None = None, limit: int = 400) -> CompactDeck:
+    """The Deck: road outlines (``roads``: ``maps.roads_json``, written once per run — pydeck's
+    serialisation of them took ~0.3 s of every threshold move at 10M frames), the top
+    ``limit`` cells, the ``picked`` cell outlined. ``centre``: (lat, lon, zoom)."""
     polys = cell_polygons(table, cells, limit)
-    layers = [pdk.Layer("PathLayer", id="roads",
-                        data=[{"path": p.tolist()} for p in roads], get_path="path",
-                        get_color=list(ROAD_RGBA), get_width=2, width_min_pixels=1,
-                        width_units=pdk.types.String("pixels")),
-              pdk.Layer("PolygonLayer", id=CELL_LAYER, data=polys, get_polygon="polygon",
+    raw = {"@@roads": roads, "@@cells": json_for_script(polys.to_json(orient="records"))}
+    layers = [road_layer("@@roads"),
+              pdk.Layer("PolygonLayer", id=CELL_LAYER, data="@@cells", get_polygon="polygon",
                         get_fill_color="fill", get_line_color=[120, 20, 20, 160],
                         line_width_min_pixels=1, stroked=True, filled=True, pickable=True,
                         auto_highlight=True)]
     if picked is not None and picked in set(table["cell"].head(limit)):
-        layers.append(pdk.Layer("PolygonLayer", id="picked",
-                                data=polys[(table["cell"].head(limit) == picked).to_numpy()], get_polygon="polygon",
-                                filled=False, stroked=True, get_line_color=list(PICK_RGB),
-                                line_width_min_pixels=3))
+        outline = polys[(table["cell"].head(limit) == picked).to_numpy()]
+        raw["@@picked"] = json_for_script(outline.to_json(orient="records"))
+        layers.append(pdk.Layer("PolygonLayer", id="picked", data="@@picked",
+                                get_polygon="polygon", filled=False, stroked=True,
+                                get_line_color=list(PICK_RGB), line_width_min_pixels=3))
     lat, lon, zoom = centre
-    return pdk.Deck(layers=layers, map_provider=None,
-                    initial_view_state=pdk.ViewState(latitude=lat, longitude=lon, zoom=zoom),
-                    tooltip={"html": "<b>{cell}</b><br>{failing} of {frames} frames fail: "
-                                     "{rate}<br>{passes} passes", "style": {"fontSize": "12px"}})
+    return CompactDeck(raw=raw, layers=layers, map_provider=None,
+                       initial_view_state=pdk.ViewState(latitude=lat, longitude=lon, zoom=zoom),
+                       tooltip={"html": "<b>{cell}</b><br>{failing} of {frames} frames fail: "
+                                        "{rate}<br>{passes} passes",
+                                "style": {"fontSize": "12px"}})

@@ -168,6 +168,7 @@ class MapGrid:
         self._base: tuple[np.ndarray, np.ndarray] | None = None
         self._cells = Memo(16)
         self._grids = Memo(8)
+        self._boxes = Memo(8)
 
     def road_paths(self) -> list[np.ndarray]:
         """Road outlines from all the run's GPS traces (cached; the same for every threshold)."""
@@ -180,16 +181,27 @@ class MapGrid:
                     ) -> tuple[float, float, float]:
         """(lat, lon, zoom) that fits the selected frames' GPS into a map of that size
         (deck.gl/MapLibre web-Mercator: 512·2^zoom pixels round the world)."""
-        sel = self.ok if mask is None else self.ok & mask
-        if not sel.any():
+        box = self.bounds(mask)
+        if box is None:
             return 0.0, 0.0, 1.0
-        la, lo = self.lat[sel], self.lon[sel]
-        lat_c = float((la.min() + la.max()) / 2)
-        d_lon = max(float(np.ptp(lo)), 1e-5)
-        d_lat = max(float(np.ptp(la)), 1e-5) / math.cos(math.radians(lat_c))  # Mercator stretch
+        lat_lo, lat_hi, lon_lo, lon_hi = box
+        lat_c = (lat_lo + lat_hi) / 2
+        d_lon = max(lon_hi - lon_lo, 1e-5)
+        d_lat = max(lat_hi - lat_lo, 1e-5) / math.cos(math.radians(lat_c))  # Mercator stretch
         zoom = min(math.log2(width_px * 360 / (512 * d_lon)),
                    math.log2(height_px * 360 / (512 * d_lat))) - 0.2  # a margin
-        return lat_c, float((lo.min() + lo.max()) / 2), float(np.clip(zoom, 1, 18))
+        return lat_c, (lon_lo + lon_hi) / 2, float(np.clip(zoom, 1, 18))
+
+    def bounds(self, mask=None) -> tuple[float, float, float, float] | None:
+        """(lat min, lat max, lon min, lon max) of the selected frames with GPS, None if none
+        (kept per selection: four passes over the run, ~100 ms at 10M frames, on every rerun)."""
+        def make():
+            sel = self.ok if mask is None else self.ok & mask
+            if not sel.any():
+                return None
+            la, lo = self.lat[sel], self.lon[sel]
+            return float(la.min()), float(la.max()), float(lo.min()), float(lo.max())
+        return self._boxes(mask_key(mask), make)
 
     def _base_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-frame (ix, iy) on the finest grid (``FIRST_CELL_M``), from 0 (int32, cached);

@@ -136,6 +136,17 @@ def roads_json(paths: list[np.ndarray]) -> str:
                                                                           double_precision=5)
 
 
+def road_layer(data: str) -> pdk.Layer:
+    """The road outlines' layer over ``data`` (a :class:`CompactDeck` placeholder for
+    :func:`roads_json`), the same on every map; a fixed id: a new one (pydeck's default is a
+    fresh uuid) makes deck.gl build the layer anew on every update."""
+    return pdk.Layer("LineLayer", id="roads", data=data, get_source_position=["x0", "y0"],
+                     get_target_position=["x1", "y1"], get_color=list(ROAD_RGBA), get_width=2,
+                     width_min_pixels=1,
+                     # a plain string would become an accessor expression ("@@=pixels")
+                     width_units=pdk.types.String("pixels"))
+
+
 def colour_expr(show_handover: bool) -> str:
     """deck.gl accessor: a point's colour picked in the browser from its category ``c``."""
     pal = palette(show_handover)
@@ -154,20 +165,13 @@ def pydeck_deck(layer: MapLayer, roads: str, view: MapView) -> CompactDeck:
     raw = {"@@roads": roads,
            "@@frames": json_for_script(deck_points(layer).to_json(orient="records",
                                                                   double_precision=6))}
-    # fixed layer ids: a new id (pydeck's default is a fresh uuid) makes deck.gl build the layer
-    # anew on every update, where the same id only updates what changed
-    road_layer = pdk.Layer("LineLayer", id="roads", data="@@roads",
-                           get_source_position=["x0", "y0"],
-                           get_target_position=["x1", "y1"], get_color=list(ROAD_RGBA),
-                           get_width=2, width_min_pixels=1,
-                           # a plain string would become an accessor expression ("@@=pixels")
-                           width_units=pdk.types.String("pixels"))
+    # a fixed id, as the roads': deck.gl then updates only what changed
     points = pdk.Layer("ScatterplotLayer", id="frames", data="@@frames",
                        get_position=["lon", "lat"], get_fill_color=colour_expr(view.show_handover),
                        get_radius=RADIUS_PX[layer.aggregated],
                        radius_units=pdk.types.String("pixels"), stroked=False,
                        pickable=True, opacity=OPACITY)
-    return CompactDeck(raw=raw, layers=[road_layer, points],
+    return CompactDeck(raw=raw, layers=[road_layer("@@roads"), points],
                        # deck.gl holds every click back ~300 ms to tell it from a double click
                        # (zoom): a click on a frame opens it at once; the wheel zooms. On the
                        # view: st.pydeck_chart sets the Deck's own controller to "on"

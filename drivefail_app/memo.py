@@ -79,6 +79,37 @@ class Memo:
         return len(self._items)
 
 
+class Drawing:
+    """How many page scripts are running now (every session's): :class:`Later` starts its next
+    value only when none is, or after ``max_wait_s`` — its thread runs at the lowest CPU
+    priority, but Python's lock is shared, and at 10M frames a value being made beside a page
+    slowed that page's own rerun by ~150 ms of pandas and plotly waiting for it."""
+
+    def __init__(self, max_wait_s: float = 2.0):
+        self.max_wait_s = max_wait_s
+        self._n = 0
+        self._quiet = threading.Condition()
+
+    def __enter__(self):
+        with self._quiet:
+            self._n += 1
+        return self
+
+    def __exit__(self, *exc):
+        with self._quiet:
+            self._n -= 1
+            if not self._n:
+                self._quiet.notify_all()
+
+    def wait_quiet(self) -> None:
+        """Until no page script runs, at most ``max_wait_s`` (pages in a row never starve it)."""
+        with self._quiet:
+            self._quiet.wait_for(lambda: not self._n, timeout=self.max_wait_s)
+
+
+DRAWING = Drawing()  # app.py holds it around each page's script
+
+
 class Later:
     """Values too slow for a page's rerun (seconds on a 10M-frame run), made into their
     :class:`Memo` on one background thread while the page shows the rest.
@@ -87,11 +118,12 @@ class Later:
     queued unless it is already queued or being made. One is made at a time (the other core
     serves the pages), the newest request first; of the requests not started only the
     :attr:`keep` newest are kept, so a slider dragged across ten thresholds costs the last
-    ones, not all ten. A ``make`` that failed raises its error to the next caller of that key
-    (which may queue it again)."""
+    ones, not all ten. A ``make`` starts once no page script runs (:class:`Drawing`). A ``make``
+    that failed raises its error to the next caller of that key (which may queue it again)."""
 
-    def __init__(self, keep: int = 2):
+    def __init__(self, keep: int = 2, drawing: Drawing = DRAWING):
         self.keep = keep
+        self.drawing = drawing
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="drivefail-later",
                                         initializer=_lowest_priority)
         self._lock = threading.Lock()
@@ -120,6 +152,7 @@ class Later:
         return None
 
     def _make_newest(self) -> None:
+        self.drawing.wait_quiet()  # the page that asked draws the rest first
         with self._lock:
             if not self._wanted:
                 return

@@ -131,3 +131,27 @@ def test_later_gives_a_failure_to_the_next_caller():
     assert later(memo, "k", lambda: "fixed") is None  # asked again: queued again
     _until_idle(later)
     assert memo.peek("k") == "fixed"
+
+
+def test_later_starts_once_no_page_is_drawn_or_after_the_longest_wait():
+    """The background yields Python's lock to the pages: a value asked during a page's script
+    starts when every page script is done, or after ``max_wait_s`` if pages keep running."""
+    from drivefail_app.memo import Drawing
+
+    drawing = Drawing(max_wait_s=30)
+    later, memo, started = Later(drawing=drawing), Memo(4), []
+    with drawing, drawing:  # two sessions' pages
+        later(memo, "k", lambda: started.append(time.monotonic()) or "v")
+        time.sleep(0.3)
+        assert started == []  # still drawing: not started
+    done = time.monotonic()
+    _until_idle(later)
+    assert memo.peek("k") == "v" and started[0] >= done
+
+    impatient = Drawing(max_wait_s=0.2)
+    later = Later(drawing=impatient)
+    with impatient:  # a page that never ends does not hold the background for ever
+        t0 = time.monotonic()
+        later(memo, "j", lambda: "w")
+        _until_idle(later)
+        assert memo.peek("j") == "w" and time.monotonic() - t0 >= 0.2
