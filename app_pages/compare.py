@@ -39,7 +39,7 @@ def compare() -> None:
     left, right = st.columns(2)
     with left:
         st.markdown("**Failing frames: fixed (green), new (red), kept (orange)**")
-        st.pydeck_chart(comparing.compare_deck(c, ana.map.road_paths(),
+        st.pydeck_chart(comparing.compare_deck(c, widgets.roads_json(str(ctx.run.path), ana),
                                                ana.map.view_centre(ctx.mask, width_px=560)),
                         height=420, key="cmp_map")
     with right:

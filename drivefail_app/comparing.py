@@ -8,53 +8,68 @@ import pandas as pd
 import plotly.graph_objects as go
 import pydeck as pdk
 
-from drivefail_core.compare import FIXED, KEPT, NEW, RunComparison
+from drivefail_core.compare import FIXED, KEPT, NEW, AlignedRuns, RunComparison
 
+from .maps import CompactDeck, json_for_script, road_layer
 from .memo import Memo
-from .present import HAZARD_RGB, MC_RGB, ROAD_RGBA, SAFE_RGB, css
+from .present import HAZARD_RGB, MC_RGB, SAFE_RGB, css
 
 CATEGORY = {FIXED: ("fixed", SAFE_RGB), NEW: ("new", HAZARD_RGB), KEPT: ("kept", MC_RGB)}
 MAP_POINTS = 8000
 CURVE_BUDGETS = np.linspace(0, 1, 51)
-_CACHE = Memo(6)
+_CACHE = Memo(12)  # comparisons per threshold, and per budget
+
+
+_ALIGNED = Memo(2)  # the pairs of runs last compared: their alignment and columns read
 
 
 def comparison(a, b, threshold, budget: float) -> tuple[RunComparison, pd.DataFrame]:
-    """The comparison of runs ``a`` and ``b`` and its delta table (cached: one per pair of run
-    versions, threshold and budget)."""
+    """The comparison of runs ``a`` and ``b`` and its delta table (cached: one alignment per
+    pair of run versions, one comparison per threshold, its alarms per budget)."""
     def stamp(run):
         try:
             return (str(run.path), (run.path / "run.json").stat().st_mtime_ns)
         except OSError:
             return (str(run.path), 0)
-    key = (stamp(a), stamp(b), tuple(float(v) for v in threshold), round(float(budget), 6))
+    pair = (stamp(a), stamp(b))
+    th = tuple(float(v) for v in threshold)
+    aligned = _ALIGNED(pair, lambda: AlignedRuns(a, b))
+    base = _CACHE((pair, th), lambda: RunComparison(a, b, th, budget, aligned=aligned))
 
     def make():
-        c = RunComparison(a, b, threshold, budget)
+        c = base if base.budget == round(float(budget), 6) else base.at_budget(budget)
         return c, c.delta_table()
-    return _CACHE(key, make)
+    return _CACHE((pair, th, round(float(budget), 6)), make)
 
 
 def map_points(c: RunComparison, limit: int = MAP_POINTS) -> pd.DataFrame:
     """Failing frames of either run with their category (every ``k``-th beyond ``limit``)."""
+    gps = c.aligned.positions()
     rows = np.flatnonzero(c.category != 0)
-    rows = rows[np.isfinite(c.frames["lat"].to_numpy()[rows])] if "lat" in c.frames else rows[:0]
+    if gps is None:
+        rows = rows[:0]
+        lat = lon = np.zeros(0)
+    else:
+        lat, lon = gps
+        rows = rows[np.isfinite(lat[rows]) & np.isfinite(lon[rows])]
     if len(rows) > limit:
         rows = rows[:: int(np.ceil(len(rows) / limit))]
     cat = c.category[rows]
-    return pd.DataFrame({"lon": c.frames["lon"].to_numpy()[rows], "lat": c.frames["lat"].to_numpy()[rows],
+    return pd.DataFrame({"lon": lon[rows], "lat": lat[rows],
                          "what": [CATEGORY[k][0] for k in cat],
                          "colour": [list(CATEGORY[k][1]) for k in cat]})
 
 
-def compare_deck(c: RunComparison, roads, centre) -> pdk.Deck:
+def compare_deck(c: RunComparison, roads: str, centre) -> CompactDeck:
+    """The changes over the road outlines (``roads``: ``maps.roads_json``, written once per
+    run), both layers' data as JSON from pandas' writer."""
     pts = map_points(c)
     lat, lon, zoom = centre
-    return pdk.Deck(layers=[
-        pdk.Layer("PathLayer", id="roads", data=[{"path": p.tolist()} for p in roads],
-                  get_path="path", get_color=list(ROAD_RGBA), get_width=2, width_min_pixels=1,
-                  width_units=pdk.types.String("pixels")),
-        pdk.Layer("ScatterplotLayer", id="changes", data=pts, get_position=["lon", "lat"],
+    raw = {"@@roads": roads, "@@changes": json_for_script(pts.to_json(orient="records",
+                                                                       double_precision=6))}
+    return CompactDeck(raw=raw, layers=[
+        road_layer("@@roads"),
+        pdk.Layer("ScatterplotLayer", id="changes", data="@@changes", get_position=["lon", "lat"],
                   get_fill_color="colour", get_radius=3, radius_units=pdk.types.String("pixels"),
                   pickable=True)],
         map_provider=None, initial_view_state=pdk.ViewState(latitude=lat, longitude=lon, zoom=zoom),

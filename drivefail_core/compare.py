@@ -6,102 +6,245 @@ The runs are aligned on (drive id, frame): only frames both evaluated count. At 
 a frame is **fixed** when it fails in A and not in B, **new** when the reverse, **kept** when it
 fails in both. An A episode is fixed when none of its frames fails in B; a B episode is new when
 none of its frames fails in A. Definitions: ``docs/evaluation.md`` ("Comparing two runs").
+
+Fleet scale: the alignment reads two columns of each run and matches integer keys; the rest
+reads only the columns a figure needs, at the common rows, once per pair of runs
+(:class:`AlignedRuns`); the intervals are sums over drives, weighted per resample.
 """
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 import pandas as pd
 
-from .bootstrap import N_BOOT, SEED, cluster_bootstrap
+from .bootstrap import N_BOOT, SEED, ClusterResamples
 from .constants import ALARM_BUDGET, HORIZON, Threshold
-from .errors import DisjointRunsError
-from .events import onset_recall
+from .errors import BadDataError, DisjointRunsError
+from .events import Segments
 from .failures import FailureFrames, head_column
-from .metrics import failure_reduction
+from .metrics import Ranking
 
-__all__ = ["align_runs", "RunComparison", "FIXED", "NEW", "KEPT", "NONE", "DELTA_COLUMNS"]
+__all__ = ["align_runs", "AlignedRuns", "RunComparison", "FIXED", "NEW", "KEPT", "NONE",
+           "DELTA_COLUMNS"]
 
 NONE, FIXED, NEW, KEPT = 0, 1, 2, 3
-KEEP_COLUMNS = ("drive_id", "frame", "t", "lat", "lon", "steer_deg", "speed_kmh",
-                "steer_pred_deg", "speed_pred_kmh")
+SIGNALS = ("steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
+FRAME_BITS = 32  # a key is drive code << 32 | frame number
+
+
+def _drives_and_frames(run) -> tuple[pd.Categorical, np.ndarray]:
+    t = run.read_columns(["drive_id", "frame"], dictionary=True)
+    drive = pd.Categorical(t.column("drive_id").to_pandas())
+    frame = t.column("frame").to_numpy().astype(np.int64, copy=False)
+    if len(frame) and (frame.min() < 0 or frame.max() >= 1 << FRAME_BITS):
+        raise BadDataError(f"{run.frames_path}: column frame: expected numbers 0 … 2^32 − 1, got "
+                           f"{int(frame.min())} … {int(frame.max())}", path=run.frames_path,
+                           column="frame")
+    return drive, frame
+
+
+def _sorted_keys(run, key: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """The keys in ascending order and the order that sorts them (None: already sorted, as a
+    run written in drive and frame order is); BadDataError for a (drive, frame) seen twice."""
+    order = None if np.all(key[1:] > key[:-1]) else np.argsort(key, kind="stable")
+    s = key if order is None else key[order]
+    twice = np.flatnonzero(s[1:] == s[:-1])
+    if len(twice):
+        row = int(twice[0] + 1 if order is None else order[twice[0] + 1])
+        raise BadDataError(f"{run.frames_path}: row {row}: a (drive_id, frame) seen before; a "
+                           "comparison needs each frame once", path=run.frames_path, row=row)
+    return s, order
+
+
+class AlignedRuns:
+    """The (drive, frame) pairs runs ``a`` and ``b`` both evaluated, in (drive id, frame)
+    order: ``rows_a`` / ``rows_b`` their rows in each run, ``drive_ids`` and ``code`` the drive
+    of each, ``segments`` (an :class:`~.events.Segments`). Columns are read on first use
+    (:meth:`column`), at those rows, and kept; so are the errors and rankings. One per pair of
+    runs: every threshold and budget reuses it. DisjointRunsError when they share no frame."""
+
+    def __init__(self, a, b):
+        self.a, self.b = a, b
+        (da, fa), (db, fb) = _drives_and_frames(a), _drives_and_frames(b)
+        ids = sorted(set(map(str, da.categories)) | set(map(str, db.categories)))
+        index = pd.Index(ids)
+
+        def keys(drive: pd.Categorical, frame: np.ndarray) -> np.ndarray:
+            code = index.get_indexer(drive.categories.astype(str))[drive.codes].astype(np.int64)
+            return (code << FRAME_BITS) | frame
+        sa, oa = _sorted_keys(a, keys(da, fa))
+        sb, ob = _sorted_keys(b, keys(db, fb))
+        at = np.minimum(np.searchsorted(sb, sa), max(len(sb) - 1, 0))
+        hit = np.flatnonzero(sb[at] == sa) if len(sb) else np.zeros(0, dtype=np.int64)
+        if not len(hit):
+            raise DisjointRunsError(f"runs {a.run_id!r} and {b.run_id!r} share no (drive, frame): "
+                                    "a comparison needs two evaluations of the same drives")
+        self.rows_a = hit if oa is None else oa[hit]
+        self.rows_b = at[hit] if ob is None else ob[at[hit]]
+        key = sa[hit]
+        used, self.code = np.unique(key >> FRAME_BITS, return_inverse=True)
+        self.drive_ids = [ids[int(c)] for c in used]
+        self.frame = key & ((1 << FRAME_BITS) - 1)
+        self.n = len(key)
+        self.segments = Segments(self.code, self.n)
+        self.drive_frame = pd.DataFrame({"drive_id": pd.Categorical.from_codes(
+            self.code, categories=self.drive_ids)})
+        self._kept: dict = {}
+
+    def _keep(self, key, make):
+        if key not in self._kept:
+            self._kept[key] = make()
+        return self._kept[key]
+
+    def run(self, which: str):
+        return {"a": self.a, "b": self.b}[which]
+
+    def has(self, which: str, column: str | None) -> bool:
+        return column is not None and column in self.run(which).schema.names
+
+    def column(self, which: str, name: str) -> np.ndarray:
+        """Run ``which``'s (``"a"`` / ``"b"``) column ``name`` at the common frames."""
+        def make():
+            run = self.run(which)
+            rows = self.rows_a if which == "a" else self.rows_b
+            v = run.read_columns([name]).column(0).to_numpy()
+            identity = len(rows) == len(v) and np.array_equal(rows, np.arange(len(v)))
+            return v if identity else v[rows]
+        return self._keep(("column", which, name), make)
+
+    def errors(self, which: str) -> tuple[np.ndarray, np.ndarray]:
+        """|A − Â| and |S − Ŝ| of run ``which`` (its four signal columns read, then let go)."""
+        def make():
+            run = self.run(which)
+            rows = self.rows_a if which == "a" else self.rows_b
+            t = run.read_columns(list(SIGNALS))
+            v = {c: t.column(c).to_numpy().astype(np.float64, copy=False) for c in SIGNALS}
+            steer, speed = (np.abs(v["steer_deg"] - v["steer_pred_deg"]),
+                            np.abs(v["speed_kmh"] - v["speed_pred_kmh"]))
+            return steer[rows], speed[rows]
+        return self._keep(("errors", which), make)
+
+    def ranking(self, which: str, column: str) -> Ranking:
+        """Run ``which``'s score ``column`` at the common frames, sorted once for every budget."""
+        return self._keep(("ranking", which, column), lambda: Ranking(
+            self.column(which, column), name=f"{self.run(which).run_id}: {column}"))
+
+    def resamples(self, n_boot: int = N_BOOT, seed: int = SEED) -> ClusterResamples:
+        return self._keep(("resamples", n_boot, seed),
+                          lambda: ClusterResamples(self.code, n_boot=n_boot, seed=seed))
+
+    def positions(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lat, lon) of the common frames from run A (None without GPS)."""
+        if not (self.has("a", "lat") and self.has("a", "lon")):
+            return None
+        return self.column("a", "lat"), self.column("a", "lon")
 
 
 def align_runs(a, b) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The frames of runs ``a`` and ``b`` (opened runs) that both evaluated, in the same
-    (drive, frame) order. DisjointRunsError when they share no frame."""
-    fa, fb = a.frames, b.frames
-    ka = fa["drive_id"].astype(str) + "\x00" + fa["frame"].astype(str)
-    kb = fb["drive_id"].astype(str) + "\x00" + fb["frame"].astype(str)
-    common = pd.Index(ka).intersection(pd.Index(kb))
-    if not len(common):
-        raise DisjointRunsError(f"runs {a.run_id!r} and {b.run_id!r} share no (drive, frame): "
-                           "a comparison needs two evaluations of the same drives")
-    ia = pd.Index(ka).get_indexer(common)
-    ib = pd.Index(kb).get_indexer(common)
-    order = np.lexsort((fa["frame"].to_numpy()[ia], fa["drive_id"].astype(str).to_numpy()[ia]))
-    return (fa.iloc[ia[order]].reset_index(drop=True), fb.iloc[ib[order]].reset_index(drop=True))
+    (drive, frame) order, every column (small runs: :class:`AlignedRuns` reads only what it
+    needs). DisjointRunsError when they share no frame."""
+    al = AlignedRuns(a, b)
+    return (a.frames.iloc[al.rows_a].reset_index(drop=True),
+            b.frames.iloc[al.rows_b].reset_index(drop=True))
 
 
 DELTA_COLUMNS = ("figure", "a", "b", "delta", "delta_lo", "delta_hi")
 
 
 class RunComparison:
-    """Runs ``a`` and ``b`` at one threshold and alarm budget, on their common frames."""
+    """Runs ``a`` and ``b`` at one threshold and alarm budget, on their common frames
+    (``aligned``: their :class:`AlignedRuns`, made when not given)."""
 
-    def __init__(self, a, b, threshold, budget: float = ALARM_BUDGET):
+    def __init__(self, a, b, threshold, budget: float = ALARM_BUDGET, *,
+                 aligned: AlignedRuns | None = None):
         self.a, self.b = a, b
+        self.aligned = al = aligned if aligned is not None else AlignedRuns(a, b)
         self.threshold = Threshold._make(threshold)
         self.budget = float(budget)
-        fa, fb = align_runs(a, b)
-        self.frames = fa
-        self.fa = FailureFrames(fa, self.threshold, head_column(a.hazard_heads, self.threshold), budget)
-        self.fb = FailureFrames(fb, self.threshold, head_column(b.hazard_heads, self.threshold), budget)
+
+        def failures(which: str) -> FailureFrames:
+            col = head_column(self.aligned.run(which).hazard_heads, self.threshold)
+            col = col if al.has(which, col) else None
+            return FailureFrames(al.drive_frame, self.threshold, col, budget,
+                                 segments=al.segments, errors=al.errors(which),
+                                 ranking=None if col is None else al.ranking(which, col))
+        self.fa, self.fb = failures("a"), failures("b")
         ga, gb = self.fa.g, self.fb.g
-        self.category = np.select([ga & ~gb, ~ga & gb, ga & gb], [FIXED, NEW, KEPT], NONE)
+        # 1 where A fails, 2 where B does: 0 none, 1 fixed, 2 new, 3 kept — no select
+        self.category = ga.astype(np.int8) | (gb.astype(np.int8) << 1)
+        self._curves: dict = {}  # per budgets: they depend on the threshold only
 
     @property
     def n(self) -> int:
-        return len(self.frames)
+        return self.aligned.n
+
+    def at_budget(self, budget: float) -> "RunComparison":
+        """The same failures with both runs' alarms at another budget (only those redone)."""
+        out = copy.copy(self)
+        out.budget = float(budget)
+        out.fa, out.fb = self.fa.at_budget(budget), self.fb.at_budget(budget)
+        return out
 
     def counts(self) -> dict:
         """Frames fixed / new / kept, and episodes fixed (of A's) and new (of B's)."""
         ga, gb = self.fa.g, self.fb.g
-        cum_a = np.concatenate(([0], np.cumsum(ga)))
-        cum_b = np.concatenate(([0], np.cumsum(gb)))
-        fixed_ep = int(((cum_b[self.fa.stop] - cum_b[self.fa.start]) == 0).sum())
-        new_ep = int(((cum_a[self.fb.stop] - cum_a[self.fb.start]) == 0).sum())
+
+        def untouched(ff: FailureFrames, other: FailureFrames) -> int:
+            """Episodes of ``ff`` with no failing frame of ``other`` (searches among the other's
+            failing rows: no pass over all frames)."""
+            rows = other.failing_rows
+            return int((np.searchsorted(rows, ff.stop) == np.searchsorted(rows, ff.start)).sum())
+        fixed_ep, new_ep = untouched(self.fa, self.fb), untouched(self.fb, self.fa)
+        per = np.bincount(self.category, minlength=4)
         return {"frames": self.n, "failing_a": int(ga.sum()), "failing_b": int(gb.sum()),
-                "fixed": int((self.category == FIXED).sum()), "new": int((self.category == NEW).sum()),
-                "kept": int((self.category == KEPT).sum()),
+                "fixed": int(per[FIXED]), "new": int(per[NEW]), "kept": int(per[KEPT]),
                 "episodes_a": len(self.fa.start), "episodes_b": len(self.fb.start),
                 "episodes_fixed": fixed_ep, "episodes_new": new_ep}
 
-    def _figures(self, rows, segment) -> np.ndarray:
-        """[failure rate, reduction, onset recall] of A and B on ``rows`` (a resample)."""
-        out = []
-        for ff in (self.fa, self.fb):
-            g = ff.g[rows]
-            rate = g.mean() if len(g) else np.nan
-            red = (float(failure_reduction(ff.score[rows], g, self.budget))
-                   if ff.score is not None and g.any() else np.nan)
-            if ff.score is not None:
-                from .events import fresh_onsets
+    def _per_drive(self, ff: FailureFrames) -> dict:
+        """Per drive: frames, failing frames, failing frames among the alarms, fresh onsets and
+        onsets warned 2 s ahead (the sums every resample weighs)."""
+        code, m = self.aligned.code, len(self.aligned.drive_ids)
 
-                on = fresh_onsets(g, segment)
-                rec = onset_recall(ff.alarms[rows], on, segment, HORIZON) if on.any() else np.nan
-            else:
-                rec = np.nan
-            out.append((rate, red, rec))
-        return np.array(out, dtype=np.float64)  # (2 runs, 3 figures)
+        def count(rows):
+            return np.bincount(code[rows], minlength=m).astype(np.float64)
+        out = {"frames": np.bincount(code, minlength=m).astype(np.float64),
+               "failing": count(ff.failing_rows), "onsets": count(ff.onset_rows)}
+        if ff.score is not None:
+            out["caught"] = count(ff.failing_rows[ff.alarms[ff.failing_rows]])
+            out["warned"] = count(ff.onset_rows[ff.warned(HORIZON)])
+        return out
+
+    def _estimates(self, ff: FailureFrames) -> tuple[float, float, float]:
+        """[failure rate, reduction at the budget, onset recall 2 s ahead] on all common frames."""
+        g = ff.g
+        rate = float(g.mean()) if len(g) else np.nan
+        if ff.score is None or not g.any():
+            return rate, np.nan, np.nan
+        red = float(ff.ranking.reduction(g, self.budget))
+        rec = float(ff.warned(HORIZON).mean()) if len(ff.onset_rows) else np.nan
+        return rate, red, rec
 
     def delta_table(self, n_boot: int = N_BOOT, seed: int = SEED) -> pd.DataFrame:
         """Failure rate, reduction at the budget and onset recall 2 s ahead of A and B, and
         B − A with a 95 % bootstrap interval resampling drives (columns :data:`DELTA_COLUMNS`).
-        Alarms keep each run's own threshold (its top-b cut on all common frames)."""
-        codes = self.fa.seg.code
-        est = self._figures(np.arange(self.n), codes)
-        lo, hi = cluster_bootstrap(lambda rows, seg: (lambda f: f[1] - f[0])(self._figures(rows, seg)),
-                                   codes, n_boot=n_boot, seed=seed)
+        Each run's alarms are held fixed — its top-b cut on all common frames — so every
+        figure of a resample is a ratio of sums over its drives: one product with the drives'
+        resample weights, however many frames (docs/evaluation.md)."""
+        boot = self.aligned.resamples(n_boot, seed)
+        est = np.array([self._estimates(self.fa), self._estimates(self.fb)])
+        samples = []
+        for ff in (self.fa, self.fb):
+            d = self._per_drive(ff)
+            nan = np.full(boot.n_boot, np.nan)
+            samples.append(np.stack([
+                boot.sum_ratio_samples(d["failing"], d["frames"]),
+                boot.sum_ratio_samples(d["caught"], d["failing"]) if "caught" in d else nan,
+                boot.sum_ratio_samples(d["warned"], d["onsets"]) if "warned" in d else nan],
+                axis=1))
+        lo, hi = boot.interval(samples[1] - samples[0], est[1] - est[0])
         names = ["failure rate", f"failures removed at {self.budget:.0%} handover",
                  "fresh onsets warned 2 s ahead"]
         return pd.DataFrame({"figure": names, "a": est[0], "b": est[1], "delta": est[1] - est[0],
@@ -111,10 +254,13 @@ class RunComparison:
         """Failure reduction over ``budgets`` of each run's learned head and MC dropout on the
         common frames: ``{"a learned": …, "b learned": …, "a mc_dropout": …, …}``."""
         b = np.asarray(budgets, float)
-        out = {}
+        key = tuple(b)
+        if key in self._curves:  # a budget move keeps them (at_budget shares this dict)
+            return self._curves[key]
+        out = self._curves[key] = {}
         for name, ff in (("a", self.fa), ("b", self.fb)):
             if ff.score is not None and ff.g.any():
-                out[f"{name} learned"] = failure_reduction(ff.score, ff.g, b)
-            if "mc_score" in ff.frames.columns and ff.g.any():
-                out[f"{name} mc_dropout"] = failure_reduction(ff.frames["mc_score"], ff.g, b)
+                out[f"{name} learned"] = ff.ranking.reduction(ff.g, b)
+            if self.aligned.has(name, "mc_score") and ff.g.any():
+                out[f"{name} mc_dropout"] = self.aligned.ranking(name, "mc_score").reduction(ff.g, b)
         return out

@@ -61,7 +61,11 @@ class FailureFrames:
                  flags: np.ndarray | None = None, onsets: np.ndarray | None = None,
                  alarms: tuple[float, np.ndarray, np.ndarray] | None = None):
         f = self.frames = frames
-        for col in ("drive_id", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"):
+        # with the errors given, the signals need not be in ``frames`` (a comparison of two
+        # 10M-frame runs keeps their errors only)
+        needed = ("drive_id",) if errors is not None else (
+            "drive_id", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh")
+        for col in needed:
             if col not in f.columns:
                 raise BadDataError(f"frames: missing column {col}", column=col)
         self.threshold = Threshold._make(threshold)
