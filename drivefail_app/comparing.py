@@ -44,16 +44,10 @@ def comparison(a, b, threshold, budget: float) -> tuple[RunComparison, pd.DataFr
 
 def map_points(c: RunComparison, limit: int = MAP_POINTS) -> pd.DataFrame:
     """Failing frames of either run with their category (every ``k``-th beyond ``limit``)."""
-    gps = c.aligned.positions()
-    rows = np.flatnonzero(c.category != 0)
-    if gps is None:
-        rows = rows[:0]
-        lat = lon = np.zeros(0)
-    else:
-        lat, lon = gps
-        rows = rows[np.isfinite(lat[rows]) & np.isfinite(lon[rows])]
+    rows = c.mapped_changes()
     if len(rows) > limit:
         rows = rows[:: int(np.ceil(len(rows) / limit))]
+    lat, lon = c.aligned.positions() or (np.zeros(0), np.zeros(0))
     cat = c.category[rows]
     return pd.DataFrame({"lon": lon[rows], "lat": lat[rows],
                          "what": [CATEGORY[k][0] for k in cat],

@@ -130,6 +130,10 @@ class AlignedRuns:
         return self._keep(("ranking", which, column), lambda: Ranking(
             self.column(which, column), name=f"{self.run(which).run_id}: {column}"))
 
+    def frames_per_drive(self) -> np.ndarray:
+        return self._keep("frames per drive", lambda: np.bincount(
+            self.code, minlength=len(self.drive_ids)).astype(np.float64))
+
     def resamples(self, n_boot: int = N_BOOT, seed: int = SEED) -> ClusterResamples:
         return self._keep(("resamples", n_boot, seed),
                           lambda: ClusterResamples(self.code, n_boot=n_boot, seed=seed))
@@ -174,7 +178,7 @@ class RunComparison:
         ga, gb = self.fa.g, self.fb.g
         # 1 where A fails, 2 where B does: 0 none, 1 fixed, 2 new, 3 kept — no select
         self.category = ga.astype(np.int8) | (gb.astype(np.int8) << 1)
-        self._curves: dict = {}  # per budgets: they depend on the threshold only
+        self._kept: dict = {}  # what depends on the threshold only (at_budget shares it)
 
     @property
     def n(self) -> int:
@@ -186,6 +190,19 @@ class RunComparison:
         out.budget = float(budget)
         out.fa, out.fb = self.fa.at_budget(budget), self.fb.at_budget(budget)
         return out
+
+    def mapped_changes(self) -> np.ndarray:
+        """Rows of the frames fixed, new or kept that have GPS in run A, in row order (kept: a
+        budget move changes none of them)."""
+        if "mapped" not in self._kept:
+            rows = np.flatnonzero(self.category)
+            gps = self.aligned.positions()
+            if gps is None:
+                rows = rows[:0]
+            else:
+                rows = rows[np.isfinite(gps[0][rows]) & np.isfinite(gps[1][rows])]
+            self._kept["mapped"] = rows
+        return self._kept["mapped"]
 
     def counts(self) -> dict:
         """Frames fixed / new / kept, and episodes fixed (of A's) and new (of B's)."""
@@ -210,8 +227,11 @@ class RunComparison:
 
         def count(rows):
             return np.bincount(code[rows], minlength=m).astype(np.float64)
-        out = {"frames": np.bincount(code, minlength=m).astype(np.float64),
-               "failing": count(ff.failing_rows), "onsets": count(ff.onset_rows)}
+        key = ("per drive", "a" if ff.g is self.fa.g else "b")
+        if key not in self._kept:  # the threshold's part (a budget move keeps it)
+            self._kept[key] = {"frames": self.aligned.frames_per_drive(),
+                               "failing": count(ff.failing_rows), "onsets": count(ff.onset_rows)}
+        out = dict(self._kept[key])
         if ff.score is not None:
             out["caught"] = count(ff.failing_rows[ff.alarms[ff.failing_rows]])
             out["warned"] = count(ff.onset_rows[ff.warned(HORIZON)])
@@ -254,10 +274,10 @@ class RunComparison:
         """Failure reduction over ``budgets`` of each run's learned head and MC dropout on the
         common frames: ``{"a learned": …, "b learned": …, "a mc_dropout": …, …}``."""
         b = np.asarray(budgets, float)
-        key = tuple(b)
-        if key in self._curves:  # a budget move keeps them (at_budget shares this dict)
-            return self._curves[key]
-        out = self._curves[key] = {}
+        key = ("curves", tuple(b))
+        if key in self._kept:  # a budget move keeps them
+            return self._kept[key]
+        out = self._kept[key] = {}
         for name, ff in (("a", self.fa), ("b", self.fb)):
             if ff.score is not None and ff.g.any():
                 out[f"{name} learned"] = ff.ranking.reduction(ff.g, b)

@@ -145,3 +145,8 @@ def test_a_budget_move_redoes_only_the_alarms(runs):
     fresh = RunComparison(a, b, (5.0, 2.0), 0.4, aligned=c.aligned)
     pd.testing.assert_frame_equal(moved.delta_table(n_boot=40), fresh.delta_table(n_boot=40))
     assert moved.fa.g is c.fa.g and moved.aligned is c.aligned
+    lat, lon = fa_positions = c.aligned.positions()
+    fa, _ = align_runs(a, b)
+    np.testing.assert_array_equal(fa_positions[0], fa["lat"].to_numpy())
+    want = np.flatnonzero((c.category != 0) & np.isfinite(lat) & np.isfinite(lon))
+    np.testing.assert_array_equal(moved.mapped_changes(), want)  # the same at every budget
