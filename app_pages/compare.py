@@ -24,7 +24,8 @@ def compare() -> None:
     budget = widgets.budget_slider(state, "Handover and alarms: top % of frames")
     try:
         with st.spinner("Comparing …"):
-            c, deltas = comparing.comparison(ctx.run, other, ctx.threshold, budget)
+            c, deltas = comparing.comparison(ctx.run, other, ctx.threshold, budget,
+                                             analyses=(ana, other_ana))
     except DisjointRunsError as e:  # a pick that does not fit, not broken data
         st.warning(present.md(f"{e}. Pick another run as B."))
         return

@@ -28,7 +28,7 @@ from drivefail_core.constants import (ENSEMBLE_COLUMN, FPS, HORIZON, LEARNED_COL
 from drivefail_core.causes import category_codes
 from drivefail_core.errors import BadDataError, NotFoundError
 from drivefail_core.events import Segments, budget_threshold, fresh_onsets
-from drivefail_core.failures import nearest_head
+from drivefail_core.failures import FailureFrames, nearest_head
 from drivefail_core.metrics import (FEW_BUDGETS, Ranking, handover_table, horizon_flags, safety_gain,
                                     warning_metrics)
 from drivefail_core.runs import BUDGETS, MetricsTable, threshold_metrics
@@ -225,6 +225,8 @@ class RunAnalysis:
         self._warnings = Memo(16)
         self._methods = Memo(16)
         self._onsets = Memo(16)
+        self._failures = Memo(4)  # per threshold: its failures and what hangs on them
+        self._failures_at = Memo(8)  # per (threshold, budget): the alarms
         self._evidence = Memo(16)
         self._alarms = Memo(8)
         self._metrics_tables = Memo(1)
@@ -528,6 +530,33 @@ class RunAnalysis:
             o.flags.writeable = False
             return o
         return self._onsets((float(t_a), float(t_s), mask_key(mask)), make)
+
+    def failure_frames(self, threshold, budget: float) -> FailureFrames:
+        """The failures of ``threshold`` (made once per threshold from this analysis's errors,
+        flags and onsets) with the head's alarms at ``budget`` (a budget move redoes only
+        those): what the why-and-where pages and the run comparison read."""
+        th = Threshold._make(threshold)
+        col = self.hazard_choice(*th).column
+        key = (float(th.t_a_deg), float(th.t_s_kmh))
+
+        def alarms(b):  # the head's alarms (per head and budget), in the CPU pool meanwhile
+            return None if col is None else cpu_pool().submit(self.alarms, col, b)
+
+        def base():
+            head_alarms = alarms(budget)
+            return FailureFrames(
+                self.frames, th, col, budget, segments=self.segments,
+                ranking=None if col is None else self.ranking(col),
+                errors=(self.steer_err_deg, self.speed_err_kmh), flags=self.flags(*th),
+                onsets=self.onsets(*th), alarms=head_alarms and head_alarms.result)
+        ff = self._failures(key, base)
+
+        def at_budget():
+            if ff.budget == round(float(budget), 6):
+                return ff
+            head_alarms = alarms(budget)
+            return ff.at_budget(budget, head_alarms and head_alarms.result)
+        return self._failures_at(key + (round(float(budget), 6),), at_budget)
 
     def onset_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
                      mask=None) -> pd.DataFrame:

@@ -23,9 +23,13 @@ _CACHE = Memo(12)  # comparisons per threshold, and per budget
 _ALIGNED = Memo(2)  # the pairs of runs last compared: their alignment and columns read
 
 
-def comparison(a, b, threshold, budget: float) -> tuple[RunComparison, pd.DataFrame]:
+def comparison(a, b, threshold, budget: float, analyses=(None, None)
+               ) -> tuple[RunComparison, pd.DataFrame]:
     """The comparison of runs ``a`` and ``b`` and its delta table (cached: one alignment per
-    pair of run versions, one comparison per threshold, its alarms per budget)."""
+    pair of run versions, one comparison per threshold, its alarms per budget). ``analyses``:
+    the runs' ``RunAnalysis`` where open — a run whose common frames are all its frames, in
+    order, brings the failures the other pages made of it (flags, onsets, the head's sorted
+    scores and alarms) instead of a second copy."""
     def stamp(run):
         try:
             return (str(run.path), (run.path / "run.json").stat().st_mtime_ns)
@@ -34,12 +38,24 @@ def comparison(a, b, threshold, budget: float) -> tuple[RunComparison, pd.DataFr
     pair = (stamp(a), stamp(b))
     th = tuple(float(v) for v in threshold)
     aligned = _ALIGNED(pair, lambda: AlignedRuns(a, b))
-    base = _CACHE((pair, th), lambda: RunComparison(a, b, th, budget, aligned=aligned))
+
+    def failures(at: float):
+        return tuple(ana.failure_frames(th, at) if _serves(ana, aligned, which) else None
+                     for which, ana in zip("ab", analyses))
+    base = _CACHE((pair, th), lambda: RunComparison(a, b, th, budget, aligned=aligned,
+                                                    failures=failures(budget)))
 
     def make():
-        c = base if base.budget == round(float(budget), 6) else base.at_budget(budget)
+        c = (base if abs(base.budget - float(budget)) < 1e-9
+             else base.at_budget(budget, failures(budget)))
         return c, c.delta_table()
     return _CACHE((pair, th, round(float(budget), 6)), make)
+
+
+def _serves(ana, aligned: AlignedRuns, which: str) -> bool:
+    """Whether ``ana``'s arrays are the common frames of run ``which`` as they are."""
+    return (ana is not None and aligned.whole(which) and ana.n == aligned.n
+            and np.array_equal(ana.drive_codes, aligned.code))
 
 
 def map_points(c: RunComparison, limit: int = MAP_POINTS) -> pd.DataFrame:

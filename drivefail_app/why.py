@@ -65,8 +65,6 @@ class WhyWhere:
     def __init__(self, ana):
         self.ana = ana
         self._once = Memo(6)
-        self._ff_base = Memo(4)  # per threshold: its failures and what hangs on them
-        self._ff = Memo(8)  # per (threshold, budget): the alarms
         self._tables = Memo(24)
         self._labels_ready = threading.Event()
         if ana.n <= INLINE_FRAMES:
@@ -109,31 +107,9 @@ class WhyWhere:
         return self.ana.segments
 
     def failures(self, threshold, budget: float) -> FailureFrames:
-        """The failures of ``threshold`` (made once per threshold from the analysis' errors,
-        flags and onsets) with the alarms of ``budget`` (a budget move redoes only those)."""
-        th = Threshold._make(threshold)
-        ana = self.ana
-
-        col = ana.hazard_choice(*th).column
-
-        def alarms(b):  # the head's alarms (per head and budget), in the CPU pool meanwhile
-            return None if col is None else cpu_pool().submit(ana.alarms, col, b)
-
-        def base():
-            head_alarms = alarms(budget)
-            return FailureFrames(
-                ana.frames, th, col, budget, segments=self.segments,
-                ranking=None if col is None else ana.ranking(col),
-                errors=(ana.steer_err_deg, ana.speed_err_kmh), flags=ana.flags(*th),
-                onsets=ana.onsets(*th), alarms=head_alarms and head_alarms.result)
-        ff = self._ff_base(_key(th, 0.0)[:2], base)
-
-        def at_budget():
-            if ff.budget == round(float(budget), 6):
-                return ff
-            head_alarms = alarms(budget)
-            return ff.at_budget(budget, head_alarms and head_alarms.result)
-        return self._ff(_key(th, budget), at_budget)
+        """The failures of ``threshold`` with the alarms of ``budget``
+        (``RunAnalysis.failure_frames``: shared with the run comparison)."""
+        return self.ana.failure_frames(threshold, budget)
 
     def _quick_causes(self, threshold, budget: float) -> pd.DataFrame:
         """Rates and lift only (no reduction, no interval): what likely causes need."""

@@ -100,6 +100,13 @@ class AlignedRuns:
     def run(self, which: str):
         return {"a": self.a, "b": self.b}[which]
 
+    def whole(self, which: str) -> bool:
+        """Whether the common frames are all of run ``which``'s rows, in its order (then
+        arrays computed on that run's own rows serve as they are)."""
+        rows = self.rows_a if which == "a" else self.rows_b
+        return bool(len(rows) == self.run(which).n_frames
+                    and (not len(rows) or (rows[0] == 0 and np.all(np.diff(rows) == 1))))
+
     def has(self, which: str, column: str | None) -> bool:
         return column is not None and column in self.run(which).schema.names
 
@@ -159,22 +166,33 @@ DELTA_COLUMNS = ("figure", "a", "b", "delta", "delta_lo", "delta_hi")
 
 class RunComparison:
     """Runs ``a`` and ``b`` at one threshold and alarm budget, on their common frames
-    (``aligned``: their :class:`AlignedRuns`, made when not given)."""
+    (``aligned``: their :class:`AlignedRuns`, made when not given). ``failures``: the two
+    runs' :class:`~.failures.FailureFrames` at this threshold and budget on those frames where
+    the caller has them (the app's per-run caches; each must have the common frames' length
+    and drive segments), else made here."""
 
     def __init__(self, a, b, threshold, budget: float = ALARM_BUDGET, *,
-                 aligned: AlignedRuns | None = None):
+                 aligned: AlignedRuns | None = None,
+                 failures: tuple[FailureFrames | None, FailureFrames | None] = (None, None)):
         self.a, self.b = a, b
         self.aligned = al = aligned if aligned is not None else AlignedRuns(a, b)
         self.threshold = Threshold._make(threshold)
         self.budget = float(budget)
 
-        def failures(which: str) -> FailureFrames:
+        def made(which: str) -> FailureFrames:
             col = head_column(self.aligned.run(which).hazard_heads, self.threshold)
             col = col if al.has(which, col) else None
             return FailureFrames(al.drive_frame, self.threshold, col, budget,
                                  segments=al.segments, errors=al.errors(which),
                                  ranking=None if col is None else al.ranking(which, col))
-        self.fa, self.fb = failures("a"), failures("b")
+        given = dict(zip("ab", failures))
+        for which, ff in given.items():
+            if ff is not None and (len(ff.g) != al.n or ff.threshold != self.threshold
+                                   or abs(ff.budget - float(budget)) > 1e-9):
+                raise BadDataError(f"failures of run {which.upper()}: expected {al.n} common frames "
+                                   f"at {self.threshold} and budget {float(budget):g}, got "
+                                   f"{len(ff.g)} at {ff.threshold} and {ff.budget:g}")
+        self.fa, self.fb = (given[w] if given[w] is not None else made(w) for w in "ab")
         ga, gb = self.fa.g, self.fb.g
         # 1 where A fails, 2 where B does: 0 none, 1 fixed, 2 new, 3 kept — no select
         self.category = ga.astype(np.int8) | (gb.astype(np.int8) << 1)
@@ -184,11 +202,13 @@ class RunComparison:
     def n(self) -> int:
         return self.aligned.n
 
-    def at_budget(self, budget: float) -> "RunComparison":
-        """The same failures with both runs' alarms at another budget (only those redone)."""
+    def at_budget(self, budget: float, failures=(None, None)) -> "RunComparison":
+        """The same failures with both runs' alarms at another budget (only those redone;
+        ``failures``: either run's already at that budget, as in the constructor)."""
         out = copy.copy(self)
         out.budget = float(budget)
-        out.fa, out.fb = self.fa.at_budget(budget), self.fb.at_budget(budget)
+        out.fa, out.fb = (given if given is not None else ff.at_budget(budget)
+                          for given, ff in zip(failures, (self.fa, self.fb)))
         return out
 
     def mapped_changes(self) -> np.ndarray:

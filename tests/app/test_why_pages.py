@@ -245,3 +245,38 @@ def test_episode_csv_escapes_formulas_in_every_text_column(tmp_path):
             assert c[col[name]][:1] not in "=+-@", (name, c[col[name]])
         assert c[col["drive_id"]].lstrip("'") in drives
     assert float(cells[0][col["t_a_deg"]]) == 5.0  # numbers stay numbers
+
+
+def test_comparison_on_the_analyses_failures_equals_its_own(tmp_path):
+    """Where a run's common frames are all its frames, the comparison takes the failures its
+    analysis keeps for the other pages — the same counts, deltas and curves as reading the
+    runs itself, at a threshold and after a budget move; a run with frames B lacks is not."""
+    import pandas as pd
+
+    from drivefail_app import comparing
+    from drivefail_app.analysis import RunAnalysis
+    from drivefail_core import write_run
+    from drivefail_core.testing import synthetic_heads
+
+    a = write_synthetic_run(tmp_path, "a", n_frames=2400, n_drives=3, seed=5, predictors=True)
+    b = write_synthetic_run(tmp_path, "b", n_frames=2400, n_drives=3, seed=6, predictors=True)
+    ana_a, ana_b = RunAnalysis.from_run(a), RunAnalysis.from_run(b)
+    for budget in (0.25, 0.4):
+        mine, mine_t = comparing.comparison(a, b, (6.0, 2.5), budget, analyses=(ana_a, ana_b))
+        own = comparing.RunComparison(a, b, (6.0, 2.5), budget)  # reads the runs itself
+        theirs, theirs_t = own.counts(), own.delta_table()
+        assert mine.fa is ana_a.failure_frames((6.0, 2.5), budget)  # the analysis's own
+        assert mine.counts() == theirs
+        pd.testing.assert_frame_equal(mine_t, theirs_t)
+        own_curves = own.curves(comparing.CURVE_BUDGETS)
+        assert set(own_curves) == set(mine.curves(comparing.CURVE_BUDGETS))
+        for k, v in mine.curves(comparing.CURVE_BUDGETS).items():
+            np.testing.assert_allclose(v, own_curves[k])
+    shorter = a.frames.iloc[:-50]
+    write_run(tmp_path, "c", shorter, {**{k: a.meta[k] for k in ("source", "splits", "mc_passes")},
+                                       "hazard_heads": synthetic_heads()})
+    c_run = open_run("c", data_root=tmp_path)
+    mixed, _ = comparing.comparison(a, c_run, (6.0, 2.5), 0.25,
+                                    analyses=(ana_a, RunAnalysis.from_run(c_run)))
+    assert mixed.fa is not ana_a.failure_frames((6.0, 2.5), 0.25)  # A has 50 frames C lacks
+    assert mixed.n == 2350
