@@ -14,6 +14,7 @@ reads only the columns a figure needs, at the common rows, once per pair of runs
 from __future__ import annotations
 
 import copy
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pandas as pd
@@ -297,10 +298,15 @@ class RunComparison:
         key = ("curves", tuple(b))
         if key in self._kept:  # a budget move keeps them
             return self._kept[key]
-        out = self._kept[key] = {}
+        scores = {}
         for name, ff in (("a", self.fa), ("b", self.fb)):
             if ff.score is not None and ff.g.any():
-                out[f"{name} learned"] = ff.ranking.reduction(ff.g, b)
+                scores[f"{name} learned"] = (ff.ranking, ff.g)
             if self.aligned.has(name, "mc_score") and ff.g.any():
-                out[f"{name} mc_dropout"] = self.aligned.ranking(name, "mc_score").reduction(ff.g, b)
+                scores[f"{name} mc_dropout"] = (self.aligned.ranking(name, "mc_score"), ff.g)
+        # a curve reads each score sorted: the sorts (NumPy's let go of Python's lock) two at
+        # a time — at 10M frames a new head of each run is 2 × 100 ms
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(lambda r: r[0].prepare(r[1]), scores.values()))
+        out = self._kept[key] = {k: r.reduction(g, b) for k, (r, g) in scores.items()}
         return out
