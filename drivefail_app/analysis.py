@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from drivefail_core.baselines import (MC_SIGMA_COLUMNS, consecutive_segments, method_scores,
-                                      previous_errors, shared_scores)
+from drivefail_core.baselines import (MC_SIGMA_COLUMNS, THRESHOLD_BASELINES,
+                                      consecutive_segments, learned_scores, method_scores,
+                                      previous_errors, shared_scores, threshold_baselines)
 from drivefail_core.constants import (ENSEMBLE_COLUMN, FPS, HORIZON, LEARNED_COLUMNS, K,
                                       METRICS_HORIZONS_S, PAPER_THRESHOLDS, Threshold)
 from drivefail_core.causes import category_codes
@@ -224,6 +225,7 @@ class RunAnalysis:
         self._galleries = Memo(16)  # tables per threshold, rows per head
         self._warnings = Memo(16)
         self._methods = Memo(16)
+        self._per_threshold_scores = Memo(8)
         self._onsets = Memo(16)
         self._failures = Memo(4)  # per threshold: its failures and what hangs on them
         self._failures_at = Memo(8)  # per (threshold, budget): the alarms
@@ -459,9 +461,43 @@ class RunAnalysis:
             past, errors = self._past()
             # no head: "" names no column, so the learned scores are left out
             scores = method_scores(self.method_frames(col), col or "", float(t_a), float(t_s),
-                                   segment=past, errors=errors, shared=self._shared())
+                                   segment=past, errors=errors, shared=self._shared(),
+                                   per_threshold=self._threshold_scores(t_a, t_s))
             return {name: (_score_key(name, col, t_a, t_s), v) for name, v in scores.items()}
         return self._methods((col, float(t_a), float(t_s)), make)
+
+    def _threshold_scores(self, t_a: float, t_s: float) -> dict:
+        """``baselines.threshold_baselines`` at [t_a, t_s] (persistence, the σ score): one per
+        threshold, whatever head stands in for it."""
+        def make():
+            past, errors = self._past()
+            return threshold_baselines(self.method_frames(None), float(t_a), float(t_s),
+                                       segment=past, errors=errors)
+        return self._per_threshold_scores((float(t_a), float(t_s)), make)
+
+    def _sort_methods(self, labels, t_a: float, t_s: float, mask, methods) -> None:
+        """What a whole curve reads, on every core: each method's scores sorted, and the scores
+        of its positives. A threshold's own scores (persistence, the σ score: a pass over the
+        frames, then a sort of them all) are one job, started first; the other methods are
+        sorted once per run, so mostly their positives are sorted, meanwhile, on the other core
+        (at 10M frames the job is ~140 ms, the rest ~100: ~150 ms together, not ~250)."""
+        col = self.hazard_choice(t_a, t_s).column
+
+        def wanted(scores: dict) -> list[Ranking]:
+            return [self._rank(_score_key(name, col, t_a, t_s), v, mask)
+                    for name, v in scores.items() if methods is None or name in methods]
+
+        def own() -> None:
+            for r in wanted(self._threshold_scores(t_a, t_s)):
+                r.prepare(labels)
+        pool = cpu_pool()
+        job = (pool.submit(own) if methods is None or set(methods) & set(THRESHOLD_BASELINES)
+               else None)
+        free = wanted({**learned_scores(self.method_frames(col), col or ""), **self._shared()})
+        # the full sorts first (the longest jobs first: the other core takes the short ones)
+        list(pool.map(lambda r: r.prepare(labels), sorted(free, key=lambda r: "sorted" in r.__dict__)))
+        if job is not None:
+            job.result()
 
     def _past(self):
         """The heuristics' history: consecutive stretches and the previous frame's errors."""
@@ -574,12 +610,9 @@ class RunAnalysis:
                                                            methods)).copy()
 
     def _curve_table(self, labels, t_a, t_s, budgets, mask, methods) -> pd.DataFrame:
-        scores = self.handover_scores(t_a, t_s, mask, methods)
-        if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core,
-            # the full sorts first (the longest jobs first: the other core takes the short ones)
-            todo = sorted(scores.values(), key=lambda r: "sorted" in r.__dict__)
-            list(cpu_pool().map(lambda r: r.prepare(labels), todo))
-        table = handover_table(labels, budgets, scores=scores)
+        if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core
+            self._sort_methods(labels, t_a, t_s, mask, methods)
+        table = handover_table(labels, budgets, scores=self.handover_scores(t_a, t_s, mask, methods))
         return pd.DataFrame({"budget": budgets, **table})
 
     # -- the evidence: events and intervals -----------------------------------------------------

@@ -3,6 +3,8 @@ per pair of runs, threshold and budget, its map (fixed / new / kept failing fram
 offline), its overlaid reduction curves (plotly) and its display tables."""
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pandas as pd
 import plotly.graph_objects as go
@@ -40,8 +42,13 @@ def comparison(a, b, threshold, budget: float, analyses=(None, None)
     aligned = _ALIGNED(pair, lambda: AlignedRuns(a, b))
 
     def failures(at: float):
-        return tuple(ana.failure_frames(th, at) if _serves(ana, aligned, which) else None
-                     for which, ana in zip("ab", analyses))
+        def one(which_ana):
+            which, ana = which_ana
+            return ana.failure_frames(th, at) if _serves(ana, aligned, which) else None
+        # the two runs' failures side by side (NumPy's passes let go of Python's lock); a pool
+        # of its own: failure_frames waits on jobs in the analyses' CPU pool
+        with ThreadPoolExecutor(2) as pool:
+            return tuple(pool.map(one, zip("ab", analyses)))
     base = _CACHE((pair, th), lambda: RunComparison(a, b, th, budget, aligned=aligned,
                                                     failures=failures(budget)))
 
@@ -54,8 +61,7 @@ def comparison(a, b, threshold, budget: float, analyses=(None, None)
 
 def _serves(ana, aligned: AlignedRuns, which: str) -> bool:
     """Whether ``ana``'s arrays are the common frames of run ``which`` as they are."""
-    return (ana is not None and aligned.whole(which) and ana.n == aligned.n
-            and np.array_equal(ana.drive_codes, aligned.code))
+    return ana is not None and aligned.same_frames(which, ana.drive_codes)
 
 
 def map_points(c: RunComparison, limit: int = MAP_POINTS) -> pd.DataFrame:
@@ -87,20 +93,22 @@ def compare_deck(c: RunComparison, roads: str, centre) -> CompactDeck:
 
 
 def curves_figure(c: RunComparison, names: tuple[str, str]) -> go.Figure:
-    """Both runs' reduction curves (learned solid, MC dropout dotted; A grey-blue, B red)."""
-    fig = go.Figure()
+    """Both runs' reduction curves (learned solid, MC dropout dotted; A grey-blue, B red):
+    plain dicts validated once, as ``charts.curves_figure``."""
     colours = {"a": css((40, 110, 230)), "b": css(HAZARD_RGB)}
+    traces = []
     for key, r in c.curves(CURVE_BUDGETS).items():
         run, method = key.split(" ", 1)
-        fig.add_trace(go.Scatter(x=CURVE_BUDGETS * 100, y=np.asarray(r) * 100, mode="lines",
-                                 name=f"{names[run == 'b']} · {method}",
-                                 line=dict(color=colours[run], dash="solid" if method == "learned" else "dot")))
-    fig.add_trace(go.Scatter(x=[0, 100], y=[0, 100], mode="lines", name="regular interval",
-                             line=dict(color="grey", dash="dash")))
-    fig.update_layout(height=360, margin=dict(l=10, r=10, t=30, b=10),
-                      xaxis_title="manual driving (% of frames)", yaxis_title="failures removed (%)",
-                      legend=dict(orientation="h"))
-    return fig
+        traces.append(dict(type="scatter", x=CURVE_BUDGETS * 100, y=np.asarray(r) * 100,
+                           mode="lines", name=f"{names[run == 'b']} · {method}",
+                           line=dict(color=colours[run],
+                                     dash="solid" if method == "learned" else "dot")))
+    traces.append(dict(type="scatter", x=[0, 100], y=[0, 100], mode="lines",
+                       name="regular interval", line=dict(color="grey", dash="dash")))
+    return go.Figure(data=traces, layout=dict(
+        height=360, margin=dict(l=10, r=10, t=30, b=10),
+        xaxis=dict(title=dict(text="manual driving (% of frames)")),
+        yaxis=dict(title=dict(text="failures removed (%)")), legend=dict(orientation="h")))
 
 
 def delta_display(table: pd.DataFrame, names: tuple[str, str]) -> pd.DataFrame:

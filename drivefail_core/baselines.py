@@ -41,6 +41,7 @@ INPUT_BASELINES = ("steer_rate", "steer_mag", "speed_change")
 SHADOW_BASELINES = ("persistence",)  # needs the human's signals: shadow mode only
 MC_SIGMA = "mc_sigma"
 MC_SIGMA_COLUMNS = ("mc_sigma_steer_deg", "mc_sigma_speed_kmh")
+THRESHOLD_BASELINES = ("persistence", MC_SIGMA)  # the scores that depend on [T_a, T_s]
 SHADOW_ONLY = frozenset(SHADOW_BASELINES)
 # How people read each method's name (the app's legends and tables, the report's legend).
 METHOD_LABELS = {
@@ -259,14 +260,17 @@ def shared_scores(frames: pd.DataFrame, *, fps: float = FPS, segment=None) -> di
 
 def method_scores(frames: pd.DataFrame, column: str, t_a: float, t_s: float, *, fps: float = FPS,
                   segment=None, errors: PreviousErrors | None = None,
-                  shared: dict | None = None) -> dict:
+                  shared: dict | None = None, per_threshold: dict | None = None) -> dict:
     """Every handover score of a frames table for the head ``column`` at [t_a, t_s], in
     ``metrics.json``'s order: the learned ones (:func:`learned_scores`), MC dropout and its
     threshold-aware ``mc_sigma``, the ensemble, the input heuristics, ``persistence``.
-    ``shared``: :func:`shared_scores` (or Rankings of them), to share between thresholds."""
+    ``shared``: :func:`shared_scores` (or Rankings of them), to share between thresholds;
+    ``per_threshold``: :func:`threshold_baselines` at [t_a, t_s] (or Rankings of them), to
+    share between heads."""
     seg = segment if segment is not None else consecutive_segments(frames, fps)
     shared = shared if shared is not None else shared_scores(frames, fps=fps, segment=seg)
-    per = threshold_baselines(frames, t_a, t_s, fps=fps, segment=seg, errors=errors)
+    per = per_threshold if per_threshold is not None else threshold_baselines(
+        frames, t_a, t_s, fps=fps, segment=seg, errors=errors)
     out = learned_scores(frames, column)
     if "mc_dropout" in shared:
         out["mc_dropout"] = shared["mc_dropout"]

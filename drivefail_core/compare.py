@@ -104,9 +104,24 @@ class AlignedRuns:
     def whole(self, which: str) -> bool:
         """Whether the common frames are all of run ``which``'s rows, in its order (then
         arrays computed on that run's own rows serve as they are)."""
-        rows = self.rows_a if which == "a" else self.rows_b
-        return bool(len(rows) == self.run(which).n_frames
-                    and (not len(rows) or (rows[0] == 0 and np.all(np.diff(rows) == 1))))
+        def make():  # a pass over the rows: once per pair of runs, not per threshold
+            rows = self.rows_a if which == "a" else self.rows_b
+            return bool(len(rows) == self.run(which).n_frames
+                        and (not len(rows) or (rows[0] == 0 and rows[-1] == len(rows) - 1
+                                               and np.all(rows[1:] > rows[:-1]))))
+        return self._keep(("whole", which), make)
+
+    def same_frames(self, which: str, codes: np.ndarray) -> bool:
+        """Whether arrays over run ``which``'s own rows, whose drive codes (in its order) are
+        ``codes``, are the common frames as they are: :meth:`whole` and the same drives. Kept
+        for the last ``codes`` array (held, so it is that array, not one at its address)."""
+        key = ("same frames", which)
+        kept = self._kept.get(key)
+        if kept is None or kept[0] is not codes:
+            same = (self.whole(which) and len(codes) == self.n
+                    and np.array_equal(codes, self.code))
+            kept = self._kept[key] = (codes, same)
+        return kept[1]
 
     def has(self, which: str, column: str | None) -> bool:
         return column is not None and column in self.run(which).schema.names
@@ -138,6 +153,11 @@ class AlignedRuns:
         return self._keep(("ranking", which, column), lambda: Ranking(
             self.column(which, column), name=f"{self.run(which).run_id}: {column}"))
 
+    def drive_bounds(self) -> np.ndarray:
+        """The first common row of each drive, then ``n`` (the rows are in drive order)."""
+        return self._keep("drive bounds", lambda: np.searchsorted(
+            self.code, np.arange(len(self.drive_ids) + 1)))
+
     def frames_per_drive(self) -> np.ndarray:
         return self._keep("frames per drive", lambda: np.bincount(
             self.code, minlength=len(self.drive_ids)).astype(np.float64))
@@ -145,6 +165,13 @@ class AlignedRuns:
     def resamples(self, n_boot: int = N_BOOT, seed: int = SEED) -> ClusterResamples:
         return self._keep(("resamples", n_boot, seed),
                           lambda: ClusterResamples(self.code, n_boot=n_boot, seed=seed))
+
+    def gps_everywhere(self) -> bool:
+        """Whether every common frame has a position (then no frame needs its GPS checked)."""
+        def make():
+            gps = self.positions()
+            return gps is not None and bool(np.isfinite(gps[0]).all() and np.isfinite(gps[1]).all())
+        return self._keep("gps everywhere", make)
 
     def positions(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(lat, lon) of the common frames from run A (None without GPS)."""
@@ -195,8 +222,10 @@ class RunComparison:
                                    f"{len(ff.g)} at {ff.threshold} and {ff.budget:g}")
         self.fa, self.fb = (given[w] if given[w] is not None else made(w) for w in "ab")
         ga, gb = self.fa.g, self.fb.g
-        # 1 where A fails, 2 where B does: 0 none, 1 fixed, 2 new, 3 kept — no select
-        self.category = ga.astype(np.int8) | (gb.astype(np.int8) << 1)
+        # 1 where A fails, 2 where B does: 0 none, 1 fixed, 2 new, 3 kept — no select; a bool
+        # array is bytes of 0 and 1, so read as int8 as it is (two passes, not five)
+        self.category = np.left_shift(np.asarray(gb, dtype=bool).view(np.int8), 1)
+        self.category |= np.asarray(ga, dtype=bool).view(np.int8)
         self._kept: dict = {}  # what depends on the threshold only (at_budget shares it)
 
     @property
@@ -220,34 +249,41 @@ class RunComparison:
             gps = self.aligned.positions()
             if gps is None:
                 rows = rows[:0]
-            else:
+            elif not self.aligned.gps_everywhere():
                 rows = rows[np.isfinite(gps[0][rows]) & np.isfinite(gps[1][rows])]
             self._kept["mapped"] = rows
         return self._kept["mapped"]
 
     def counts(self) -> dict:
         """Frames fixed / new / kept, and episodes fixed (of A's) and new (of B's)."""
-        ga, gb = self.fa.g, self.fb.g
+        if "counts" in self._kept:  # the threshold's (a budget move keeps them)
+            return dict(self._kept["counts"])
 
-        def untouched(ff: FailureFrames, other: FailureFrames) -> int:
-            """Episodes of ``ff`` with no failing frame of ``other`` (searches among the other's
-            failing rows: no pass over all frames)."""
-            rows = other.failing_rows
-            return int((np.searchsorted(rows, ff.stop) == np.searchsorted(rows, ff.start)).sum())
-        fixed_ep, new_ep = untouched(self.fa, self.fb), untouched(self.fb, self.fa)
-        per = np.bincount(self.category, minlength=4)
-        return {"frames": self.n, "failing_a": int(ga.sum()), "failing_b": int(gb.sum()),
-                "fixed": int(per[FIXED]), "new": int(per[NEW]), "kept": int(per[KEPT]),
-                "episodes_a": len(self.fa.start), "episodes_b": len(self.fb.start),
-                "episodes_fixed": fixed_ep, "episodes_new": new_ep}
+        def untouched(ff: FailureFrames, other: FailureFrames) -> tuple[int, int]:
+            """Failing frames of ``ff`` that ``other`` fails too, and episodes of ``ff`` with
+            none: read at ``ff``'s failing rows only (an episode is a stretch of them), no pass
+            over all frames."""
+            both = other.g[ff.failing_rows]
+            if not len(both):
+                return 0, 0
+            first = np.cumsum(ff.stop - ff.start) - (ff.stop - ff.start)  # each episode's first
+            return int(both.sum()), int((np.add.reduceat(both, first) == 0).sum())
+        kept, fixed_ep = untouched(self.fa, self.fb)
+        _, new_ep = untouched(self.fb, self.fa)
+        na, nb = len(self.fa.failing_rows), len(self.fb.failing_rows)
+        out = self._kept["counts"] = {
+            "frames": self.n, "failing_a": na, "failing_b": nb, "fixed": na - kept,
+            "new": nb - kept, "kept": kept, "episodes_a": len(self.fa.start),
+            "episodes_b": len(self.fb.start), "episodes_fixed": fixed_ep, "episodes_new": new_ep}
+        return dict(out)
 
     def _per_drive(self, ff: FailureFrames) -> dict:
         """Per drive: frames, failing frames, failing frames among the alarms, fresh onsets and
         onsets warned 2 s ahead (the sums every resample weighs)."""
-        code, m = self.aligned.code, len(self.aligned.drive_ids)
+        bounds = self.aligned.drive_bounds()
 
-        def count(rows):
-            return np.bincount(code[rows], minlength=m).astype(np.float64)
+        def count(rows):  # rows ascending, drives contiguous: two binary searches per drive
+            return np.diff(np.searchsorted(rows, bounds)).astype(np.float64)
         key = ("per drive", "a" if ff.g is self.fa.g else "b")
         if key not in self._kept:  # the threshold's part (a budget move keeps it)
             self._kept[key] = {"frames": self.aligned.frames_per_drive(),
@@ -275,6 +311,7 @@ class RunComparison:
         figure of a resample is a ratio of sums over its drives: one product with the drives'
         resample weights, however many frames (docs/evaluation.md)."""
         boot = self.aligned.resamples(n_boot, seed)
+        self._sorted()  # the reductions below read the sorted scores the curves read
         est = np.array([self._estimates(self.fa), self._estimates(self.fb)])
         samples = []
         for ff in (self.fa, self.fb):
@@ -296,8 +333,15 @@ class RunComparison:
         common frames: ``{"a learned": …, "b learned": …, "a mc_dropout": …, …}``."""
         b = np.asarray(budgets, float)
         key = ("curves", tuple(b))
-        if key in self._kept:  # a budget move keeps them
-            return self._kept[key]
+        if key not in self._kept:  # a budget move keeps them
+            self._kept[key] = {k: r.reduction(g, b) for k, (r, g) in self._sorted().items()}
+        return self._kept[key]
+
+    def _sorted(self) -> dict[str, tuple[Ranking, np.ndarray]]:
+        """The curves' scores with their failures, each sorted with its failing frames' scores
+        (once per threshold: the delta table's reductions read them too)."""
+        if "sorted" in self._kept:
+            return self._kept["sorted"]
         scores = {}
         for name, ff in (("a", self.fa), ("b", self.fb)):
             if ff.score is not None and ff.g.any():
@@ -308,5 +352,5 @@ class RunComparison:
         # a time — at 10M frames a new head of each run is 2 × 100 ms
         with ThreadPoolExecutor(2) as pool:
             list(pool.map(lambda r: r[0].prepare(r[1]), scores.values()))
-        out = self._kept[key] = {k: r.reduction(g, b) for k, (r, g) in scores.items()}
-        return out
+        self._kept["sorted"] = scores
+        return scores
