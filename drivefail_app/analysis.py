@@ -475,12 +475,13 @@ class RunAnalysis:
                                        segment=past, errors=errors)
         return self._per_threshold_scores((float(t_a), float(t_s)), make)
 
-    def _sort_methods(self, labels, t_a: float, t_s: float, mask, methods) -> None:
+    def _sort_methods(self, labels, t_a: float, t_s: float, mask, methods, then=()) -> None:
         """What a whole curve reads, on every core: each method's scores sorted, and the scores
         of its positives. A threshold's own scores (persistence, the σ score: a pass over the
         frames, then a sort of them all) are one job, started first; the other methods are
         sorted once per run, so mostly their positives are sorted, meanwhile, on the other core
-        (at 10M frames the job is ~140 ms, the rest ~100: ~150 ms together, not ~250)."""
+        (at 10M frames the job is ~140 ms, the rest ~100: ~150 ms together, not ~250).
+        ``then``: more jobs for the pool, queued after the sorts (waited for too)."""
         col = self.hazard_choice(t_a, t_s).column
 
         def wanted(scores: dict) -> list[Ranking]:
@@ -495,9 +496,11 @@ class RunAnalysis:
                else None)
         free = wanted({**learned_scores(self.method_frames(col), col or ""), **self._shared()})
         # the full sorts first (the longest jobs first: the other core takes the short ones)
-        list(pool.map(lambda r: r.prepare(labels), sorted(free, key=lambda r: "sorted" in r.__dict__)))
-        if job is not None:
-            job.result()
+        jobs = [pool.submit(r.prepare, labels)
+                for r in sorted(free, key=lambda r: "sorted" in r.__dict__)]
+        jobs += [pool.submit(f) for f in then]
+        for j in ([job] if job is not None else []) + jobs:
+            j.result()
 
     def _past(self):
         """The heuristics' history: consecutive stretches and the previous frame's errors."""
@@ -606,12 +609,15 @@ class RunAnalysis:
             return self._curve_table(labels, t_a, t_s, budgets, mask, methods)
         key = (kind, float(t_a), float(t_s), tuple(budgets), mask_key(mask),
                None if methods is None else tuple(methods))
+        # the failures' curves leave a core free for a moment: the same failures' fresh onsets
+        # then, which the onset curves (and every why-and-where page) read next
+        then = (lambda: self.onsets(t_a, t_s, mask),) if kind == "failures" else ()
         return self._tables(key, lambda: self._curve_table(labels, t_a, t_s, budgets, mask,
-                                                           methods)).copy()
+                                                           methods, then)).copy()
 
-    def _curve_table(self, labels, t_a, t_s, budgets, mask, methods) -> pd.DataFrame:
+    def _curve_table(self, labels, t_a, t_s, budgets, mask, methods, then=()) -> pd.DataFrame:
         if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core
-            self._sort_methods(labels, t_a, t_s, mask, methods)
+            self._sort_methods(labels, t_a, t_s, mask, methods, then)
         table = handover_table(labels, budgets, scores=self.handover_scores(t_a, t_s, mask, methods))
         return pd.DataFrame({"budget": budgets, **table})
 
