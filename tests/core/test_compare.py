@@ -150,3 +150,36 @@ def test_a_budget_move_redoes_only_the_alarms(runs):
     np.testing.assert_array_equal(fa_positions[0], fa["lat"].to_numpy())
     want = np.flatnonzero((c.category != 0) & np.isfinite(lat) & np.isfinite(lon))
     np.testing.assert_array_equal(moved.mapped_changes(), want)  # the same at every budget
+
+
+def test_alignment_says_when_a_runs_own_arrays_serve(runs):
+    """B lacks A's last 100 frames: B's own rows are the common frames (its analysis's arrays
+    serve as they are), A's are not; the drive bounds are where each drive's common rows start."""
+    a, b, _ = runs
+    c = RunComparison(a, b, (5.0, 2.0), 0.25)
+    al = c.aligned
+    assert not al.whole("a") and al.whole("b")
+    codes_b = pd.factorize(b.frames["drive_id"])[0]
+    assert al.same_frames("b", codes_b) and not al.same_frames("a", codes_b)
+    assert not al.same_frames("b", codes_b[::-1].copy())  # another array: looked at anew
+    np.testing.assert_array_equal(np.diff(al.drive_bounds()),
+                                  np.bincount(al.code, minlength=len(al.drive_ids)))
+
+
+def test_changes_without_gps_are_not_mapped(tmp_path):
+    a = write_synthetic_run(tmp_path, "a", n_frames=900, n_drives=3, seed=5)
+    f = a.frames.copy()
+    f["steer_pred_deg"] += 3.0
+    f.loc[f.index[::7], ["lat", "lon"]] = np.nan
+    write_run(tmp_path, "b", f, {**{k: a.meta[k] for k in ("source", "splits", "mc_passes")},
+                                 "hazard_heads": synthetic_heads()})
+    b = open_run("b", data_root=tmp_path)
+    c = RunComparison(b, a, (5.0, 2.0), 0.25)  # positions come from run A of the pair: b
+    assert not c.aligned.gps_everywhere()
+    lat, lon = c.aligned.positions()
+    want = np.flatnonzero((c.category != 0) & np.isfinite(lat) & np.isfinite(lon))
+    assert 0 < len(want) < np.count_nonzero(c.category)
+    np.testing.assert_array_equal(c.mapped_changes(), want)
+    counts = c.counts()
+    assert counts == c.at_budget(0.4).counts()  # the threshold's, kept at every budget
+    assert counts["fixed"] + counts["kept"] == counts["failing_a"]

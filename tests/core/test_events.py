@@ -23,7 +23,8 @@ from drivefail_core import (
 )
 from drivefail_core import bootstrap
 from drivefail_core.baselines import (
-    MISSING_SCORE, baseline_scores, input_baselines, mc_sigma_score, normalised_error,
+    MISSING_SCORE, THRESHOLD_BASELINES, baseline_scores, input_baselines, mc_sigma_score,
+    method_scores, normalised_error, threshold_baselines,
 )
 from drivefail_core.bootstrap import (
     ClusterResamples, RankBins, onset_recall_interval, percentile_interval, rank_metric_samples,
@@ -279,6 +280,22 @@ def test_mc_sigma_is_threshold_aware_and_optional():
     frames["mc_sigma_steer_deg"], frames["mc_sigma_speed_kmh"] = 1.0, 0.5
     scores = baseline_scores(frames, 5.0, 2.0)
     assert list(scores)[-1] == "mc_sigma" and np.allclose(scores["mc_sigma"], 1 / 5 + 0.5 / 2)
+
+
+def test_method_scores_take_a_thresholds_own_scores_made_before():
+    """The app makes a threshold's own scores once for every head (``per_threshold``): the
+    same scores, in metrics.json's order, as when method_scores makes them."""
+    frames = synthetic_frames(300, n_drives=2, seed=2)
+    frames["mc_sigma_steer_deg"], frames["mc_sigma_speed_kmh"] = 1.0, 0.5
+    col = "hazard_ta5_ts2"
+    plain = method_scores(frames, col, 6.5, 2.0)
+    per = threshold_baselines(frames, 6.5, 2.0)
+    assert set(per) == set(THRESHOLD_BASELINES)
+    given = method_scores(frames, col, 6.5, 2.0, per_threshold=per)
+    assert list(given) == list(plain)
+    for name in plain:
+        np.testing.assert_array_equal(given[name], plain[name])
+    assert given["persistence"] is per["persistence"]
 
 
 def test_heuristics_are_causal():
