@@ -18,7 +18,7 @@
    learned head's and MC dropout's curves from scratch with the public ``failure_reduction``
    (one sort per call). Goal: ≤ 300 ms per interaction.
 3. AppTest: the full script of each page on the same run (widgets, plotly/pydeck serialisation),
-   first (cold caches) and after a threshold move.
+   each page in a fresh process: its opening, preset changes and five custom T_a moves.
 4. Chromium (Playwright, /usr/bin/chromium): time from navigation to the map page's script
    finished and its map canvas drawn. Goal: ≤ 5 s.
 5. The why-and-where pages (hotspots, causes, episodes, the explorer's bands): per-run work
@@ -70,9 +70,13 @@ def main() -> int:
                     help="also time the first paint the old way (whole table in pandas); "
                          "auto: up to 2M frames")
     ap.add_argument("--paint", choices=["new", "old"], default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--apptest-page", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--run-id", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.paint:  # the child process of first_paint()
         return paint_child(args)
+    if args.apptest_page:  # a child process of apptest()
+        return apptest_page(Path(args.data_root), args.run_id, args.apptest_page, args.repeats)
 
     from drivefail_core.runs import open_run
     from drivefail_core.testing import write_synthetic_run
@@ -344,8 +348,25 @@ def why_where(ana, thresholds, repeats: int) -> None:
         print(f"  {name:<52} {ms(timed(fn, repeats))}")
 
 
+APPTEST_PAGES = ("map", "budget", "explorer", "overview", "hotspots", "causes", "episodes")
+
+
 def apptest(root: Path, run_id: str, repeats: int) -> None:
-    """Whole-script server time per page with AppTest (includes chart serialisation)."""
+    """Whole-script server time per page with AppTest (includes chart serialisation), each page
+    in a process of its own: timed after other pages, a page would find the flags and onsets
+    they made at the same thresholds, and open at the last one."""
+    import subprocess
+
+    print("\nAppTest, whole script per rerun (server time incl. widgets and chart JSON; "
+          "scripts compiled once, as the server does; each page in a fresh process):", flush=True)
+    for page in APPTEST_PAGES:
+        subprocess.run([sys.executable, __file__, "--apptest-page", page, "--data-root",
+                        str(root), "--run-id", run_id, "--repeats", str(repeats)], check=True)
+
+
+def apptest_page(root: Path, run_id: str, page_name: str, repeats: int) -> int:
+    """One page of :func:`apptest`: open the app, wait for the run's warm-up, open the page,
+    time ``repeats`` preset changes, then five custom T_a moves this process has not seen."""
     import threading
 
     import streamlit.testing.v1.app_test as app_test
@@ -361,45 +382,56 @@ def apptest(root: Path, run_id: str, repeats: int) -> None:
     shared = ScriptCache()
     app_test.ScriptCache = local_script_runner.ScriptCache = lambda: shared
     os.environ["DRIVEFAIL_DATA_ROOT"] = str(root)
-    print("\nAppTest, whole script per rerun (server time incl. widgets and chart JSON; "
-          "scripts compiled once, as the server does):")
+
+    def warm_up() -> float:  # a run's warm-up thread (sorts, grids, columns read ahead)
+        t0 = time.perf_counter()
+        while any(t.name.startswith("warm-") for t in threading.enumerate()):
+            time.sleep(0.2)
+        return time.perf_counter() - t0
+
+    def background() -> None:  # the background's evidence: waited for, not timed
+        while any("in the background" in e.value for e in (*at.info, *at.caption)):
+            time.sleep(0.5)
+            at.run()
+
     at = AppTest.from_file(str(REPO / "app.py"), default_timeout=600)
     at.query_params["run"] = run_id
     t0 = time.perf_counter()
     at.run()
-    print(f"  {'first load (cold caches), overview':<52} {ms(time.perf_counter() - t0)}")
+    load = time.perf_counter() - t0
+    warm = warm_up()
+    if page_name == APPTEST_PAGES[0]:
+        print(f"  {'first load (cold caches), overview':<52} {ms(load)}")
+        print(f"  {'… then the warm-up thread, until done':<52} {ms(warm)}")
+    at.switch_page(PAGE_FILES[page_name])
     t0 = time.perf_counter()
-    while any(t.name.startswith("warm-") for t in threading.enumerate()):
-        time.sleep(0.2)  # the run's warm-up (sorts, grids, columns read ahead): steady state
-    print(f"  {'… then the warm-up thread, until done':<52} {ms(time.perf_counter() - t0)}")
-    for page in (PAGE_FILES[k] for k in ("map", "budget", "explorer", "overview", "hotspots",
-                                         "causes", "episodes")):
-        at.switch_page(page)
+    at.run()
+    first = time.perf_counter() - t0
+    background()
+    warm_up()  # a run the page opened itself (the compare page's B)
+    presets = list(PRESETS)[1:] + list(PRESETS)[:1]  # a change each time
+    times = []
+    for i in range(repeats):
+        at.radio(key="w_preset").set_value(presets[i % len(presets)])
         t0 = time.perf_counter()
         at.run()
-        first = time.perf_counter() - t0
-        presets = list(PRESETS)[1:] + list(PRESETS)[:1]  # a change each time
-        times = []
-        for i in range(repeats):
-            at.radio(key="w_preset").set_value(presets[i % len(presets)])
-            t0 = time.perf_counter()
-            at.run()
-            times.append(time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
+        background()
+    assert not at.exception, [e.value for e in at.exception]
+    print(f"  {page_name + ': open / preset change (median)':<52} {ms(first)} / "
+          f"{ms(statistics.median(times))}")
+    moves = []
+    for t_a in (6.5, 8.5, 11.5, 7.5, 9.5):  # custom thresholds, each new to this process
+        at.slider(key="w_t_a").set_value(t_a)
+        t0 = time.perf_counter()
+        at.run()
+        moves.append(time.perf_counter() - t0)
+        background()
         assert not at.exception, [e.value for e in at.exception]
-        name = Path(page).stem
-        print(f"  {name + ': open / preset change (median)':<52} {ms(first)} / {ms(statistics.median(times))}")
-        moves = []
-        for t_a in (6.5, 8.5, 11.5, 7.5, 9.5):  # custom thresholds, each new to this page
-            at.slider(key="w_t_a").set_value(t_a)
-            t0 = time.perf_counter()
-            at.run()
-            moves.append(time.perf_counter() - t0)
-            while any("in the background" in e.value for e in (*at.info, *at.caption)):
-                time.sleep(0.5)  # the background's evidence: waited for, not timed
-                at.run()
-            assert not at.exception, [e.value for e in at.exception]
-        print(f"  {name + ': T_a slider to a custom threshold (median)':<52} "
-              f"{ms(statistics.median(moves))}")
+    print(f"  {page_name + ': T_a slider to a custom threshold (median)':<52} "
+          f"{ms(statistics.median(moves))}  [{' '.join(f'{m * 1000:.0f}' for m in moves)} ms]",
+          flush=True)
+    return 0
 
 
 def browser_load(root: Path, run_id: str) -> None:
