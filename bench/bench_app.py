@@ -409,25 +409,24 @@ def apptest_page(root: Path, run_id: str, page_name: str, repeats: int) -> int:
     first = time.perf_counter() - t0
     background()
     warm_up()  # a run the page opened itself (the compare page's B)
-    presets = list(PRESETS)[1:] + list(PRESETS)[:1]  # a change each time
-    times = []
-    for i in range(repeats):
-        at.radio(key="w_preset").set_value(presets[i % len(presets)])
+
+    def rerun_after(widget, value) -> float:
+        """Set ``widget()`` to ``value`` and time the rerun (what it leaves to the background
+        is then waited for, not timed)."""
+        widget().set_value(value)
         t0 = time.perf_counter()
         at.run()
-        times.append(time.perf_counter() - t0)
-        background()
-    assert not at.exception, [e.value for e in at.exception]
-    print(f"  {page_name + ': open / preset change (median)':<52} {ms(first)} / "
-          f"{ms(statistics.median(times))}")
-    moves = []
-    for t_a in (6.5, 8.5, 11.5, 7.5, 9.5):  # custom thresholds, each new to this process
-        at.slider(key="w_t_a").set_value(t_a)
-        t0 = time.perf_counter()
-        at.run()
-        moves.append(time.perf_counter() - t0)
+        took = time.perf_counter() - t0
         background()
         assert not at.exception, [e.value for e in at.exception]
+        return took
+    presets = list(PRESETS)[1:] + list(PRESETS)[:1]  # a change each time
+    times = [rerun_after(lambda: at.radio(key="w_preset"), presets[i % len(presets)])
+             for i in range(repeats)]
+    print(f"  {page_name + ': open / preset change (median)':<52} {ms(first)} / "
+          f"{ms(statistics.median(times))}")
+    # custom thresholds, each new to this process
+    moves = [rerun_after(lambda: at.slider(key="w_t_a"), t_a) for t_a in (6.5, 8.5, 11.5, 7.5, 9.5)]
     print(f"  {page_name + ': T_a slider to a custom threshold (median)':<52} "
           f"{ms(statistics.median(moves))}  [{' '.join(f'{m * 1000:.0f}' for m in moves)} ms]",
           flush=True)
