@@ -6,10 +6,14 @@ machine that reports freed pages to its host (as this project's machines do, a f
 after the free), touching such an array again costs ~100 ms per 80 MB, against ~7 ms for memory
 the process kept (docs/benchmarks.md, "Memory handed back"). So the app's server keeps its freed
 memory, as long-running servers commonly do: its resident size stays at its high-water mark.
+A threshold's new scores and their sort come from ``drivefail_core.buffers``, which also keeps a
+few such arrays touched ahead: the first move to a new threshold grows the heap too.
 """
 from __future__ import annotations
 
 import ctypes
+
+from drivefail_core import buffers
 
 _M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4  # glibc's mallopt parameters (malloc.h)
 _TRIM_BYTES = 2**31 - 1   # give memory back only when 2 GiB lie free at the top of the heap
@@ -17,7 +21,9 @@ _TRIM_BYTES = 2**31 - 1   # give memory back only when 2 GiB lie free at the top
 
 def keep_freed_memory() -> bool:
     """Ask glibc's malloc to serve large arrays from its heap and keep freed memory there
-    (True), instead of a fresh mapping per array; False where there is no glibc (a no-op)."""
+    (True), instead of a fresh mapping per array; False where there is no glibc. Either way,
+    spares of the large arrays asked for lately are touched ahead (``buffers.Pool.keep_spares``)."""
+    buffers.POOL.keep_spares()
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):  # not glibc (macOS, Windows)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from drivefail_core import buffers
 from drivefail_core.baselines import (MC_SIGMA_COLUMNS, THRESHOLD_BASELINES,
                                       consecutive_segments, learned_scores, method_scores,
                                       previous_errors, shared_scores, threshold_baselines)
@@ -286,6 +287,7 @@ class RunAnalysis:
         """Do the per-run work of the first clicks ahead (rankings of every method at the paper
         thresholds, their fresh onsets, the map grids and roads, the other heads' columns);
         the app runs it in a background thread."""
+        buffers.POOL.stock(self.n, np.float32)  # a new threshold's persistence and its sort
         for th in PAPER_THRESHOLDS:
             col = self.hazard_choice(*th).column
             if col is not None:

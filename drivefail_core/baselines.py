@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from . import buffers
 from .constants import ENSEMBLE_COLUMN, FPS, LEARNED_COLUMNS
 from .errors import DrivefailError
 from .events import Segments, _shift
@@ -142,7 +143,7 @@ class PreviousErrors:
         # float32 takes half the time and memory of float64 (with the other methods' sorts
         # beside it: ~170 against ~330 ms). Computed in float64 and rounded at the end, so g
         # is exact and the order is e's to within float32's 7 digits of s.
-        score = np.empty(n, dtype=np.float32)
+        score = buffers.empty(n, np.float32)
         block = np.empty(min(n, PERSISTENCE_BLOCK))
         # block by block, so that each block's temporaries stay in the CPU's cache: at 10M
         # frames ~50 ms, against 60–250 ms over whole arrays (fresh memory for every temporary)

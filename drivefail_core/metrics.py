@@ -15,6 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
+from . import buffers
 from .constants import HORIZON
 from .errors import DrivefailError
 
@@ -189,17 +190,22 @@ class Ranking:
     @cached_property
     def sorted(self) -> np.ndarray:
         """The scores in ascending order (sorted on first use)."""
+        return self._sort()
+
+    def _sort(self) -> np.ndarray:
         if "order" in self.__dict__:
             return self.scores[self.order]
-        return np.sort(self.scores)
+        out = buffers.empty(self.n, self.scores.dtype)  # np.sort's work, in touched memory
+        np.copyto(out, self.scores)
+        out.sort()
+        return out
 
     def prepare(self, labels=None) -> "Ranking":
         """Sort now what a curve will read: the scores, and the positives of ``labels`` when
         they are read-only (kept for the next curve). Not through ``cached_property``, whose
         lock (Python ≤ 3.11) is shared by every Ranking: several can sort in threads at once."""
         if "sorted" not in self.__dict__:
-            self.__dict__["sorted"] = (self.scores[self.order] if "order" in self.__dict__
-                                       else np.sort(self.scores))
+            self.__dict__["sorted"] = self._sort()
         if isinstance(labels, np.ndarray) and not labels.flags.writeable:
             self._positives(labels, "labels")
         return self
@@ -231,7 +237,8 @@ class Ranking:
         kept = self._kept_positives(labels)
         if kept is not None and kept[1]:
             return kept[0]
-        pos = np.sort(self._gather(labels, name))
+        pos = self._gather(labels, name)  # a copy already: sorted in place
+        pos.sort()
         self._keep_positives(labels, pos, True)
         return pos
 
