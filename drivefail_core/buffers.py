@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 MIN_BYTES = 1 << 22           # smaller arrays come from malloc (their first touch is cheap)
-SPARES = 2                    # per size and dtype asked for lately: a threshold's score and sort
+SPARES = 3                    # per size and dtype asked for lately: a threshold's score and sort, a head
 MAX_SIZES = 2                 # the sizes and dtypes spares are kept for (the most recent)
 MAX_FREE_BYTES = 1 << 28      # free arrays kept beyond the spares are handed back to malloc
 REFILL_AFTER_S = 0.5          # spares are touched once the process has asked for none this long
