@@ -2,11 +2,12 @@
 and :class:`Later`, which makes a cache's slow values off the page's rerun."""
 from __future__ import annotations
 
-import os
 import threading
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Hashable, TypeVar
+
+from drivefail_core.background import lowest_priority
 
 V = TypeVar("V")
 
@@ -125,7 +126,7 @@ class Later:
         self.keep = keep
         self.drawing = drawing
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="drivefail-later",
-                                        initializer=_lowest_priority)
+                                        initializer=lowest_priority)
         self._lock = threading.Lock()
         self._wanted: OrderedDict = OrderedDict()  # not started, oldest first: job → (memo, make)
         self._busy: set = set()                     # queued or being made
@@ -170,14 +171,6 @@ class Later:
         """Nothing queued or being made."""
         with self._lock:
             return not self._busy
-
-
-def _lowest_priority() -> None:
-    """This thread yields the CPU to the pages' threads (Linux sets niceness per thread)."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
-    except (AttributeError, OSError):  # elsewhere: the thread keeps the process's priority
-        pass
 
 
 def mask_key(mask) -> int | None:

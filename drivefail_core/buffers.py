@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from .background import lowest_priority
+
 MIN_BYTES = 1 << 22           # smaller arrays come from malloc (their first touch is cheap)
 SPARES = 3                    # per size and dtype asked for lately: a threshold's score and sort, a head
 MAX_SIZES = 2                 # the sizes and dtypes spares are kept for (the most recent)
@@ -125,6 +127,7 @@ class Pool:
                 self._arrays = [b for b in self._arrays if b is not a]
 
     def _refill(self) -> None:
+        lowest_priority()  # the spares wait for any thread a page runs
         while True:
             with self._lock:
                 while not self._missing() or time.monotonic() - self._last_ask < self.refill_after_s:
