@@ -360,7 +360,9 @@ class RunAnalysis:
     def flags(self, t_a: float, t_s: float) -> np.ndarray:
         """g_t = (|A − Â| ≥ T_a) OR (|S − Ŝ| ≥ T_s) per frame (≥, as docs/design.md says)."""
         def make():
-            g = (self.steer_err_deg >= float(t_a)) | (self.speed_err_kmh >= float(t_s))
+            g = buffers.empty(self.n, bool)  # kept per threshold: memory touched before
+            np.greater_equal(self.steer_err_deg, float(t_a), out=g)
+            g |= self.speed_err_kmh >= float(t_s)
             g.flags.writeable = False
             return g
         return self._flags((float(t_a), float(t_s)), make)
@@ -554,7 +556,8 @@ class RunAnalysis:
         def make():
             ranking = self.ranking(column)
             cut = budget_threshold(ranking, budget)
-            flags = ranking.scores >= cut
+            flags = buffers.empty(len(ranking.scores), bool)
+            np.greater_equal(ranking.scores, cut, out=flags)
             flags.flags.writeable = False
             rows = np.flatnonzero(flags)
             rows.flags.writeable = False

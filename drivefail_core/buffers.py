@@ -57,6 +57,7 @@ class Pool:
                 out = np.empty(n, dtype)
                 self._arrays.append(out)
                 self.fresh += 1
+            out.flags.writeable = True  # its last holder may have made it read-only
             self._wake.notify()
             return out
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .constants import FPS, HORIZON, HORIZON_S
 from .errors import DrivefailError
-from .metrics import Ranking, _budgets, _flags, _same_length, _vector
+from .metrics import Ranking, _budgets, _flags, _same_length, _vector, positive_rows
 
 __all__ = [
     "Segments", "episodes", "fresh_onsets", "onset_recall", "onset_reduction", "false_alarms",
@@ -125,7 +125,7 @@ def episodes(flags, segment=None) -> tuple[np.ndarray, np.ndarray]:
 def _runs(g: np.ndarray, seg: Segments, f: np.ndarray | None = None
           ) -> tuple[np.ndarray, np.ndarray]:
     # over the failing rows ``f`` only (a fraction of N): a run breaks at a gap or a new drive
-    f = np.flatnonzero(g) if f is None else f
+    f = positive_rows(g) if f is None else f
     brk = np.diff(f) > 1
     brk |= seg.first[f[1:]]  # next to each other, yet the second opens a drive (a bool gather)
     return f[np.r_[True, brk]] if len(f) else f, (f[np.r_[brk, True]] + 1) if len(f) else f
@@ -140,7 +140,7 @@ def fresh_onsets(flags, segment=None, gap: int = HORIZON) -> np.ndarray:
     ``gap=0``: every failing frame.
     """
     g = _flags(flags)
-    return _fresh_onsets(np.flatnonzero(g), Segments.of(segment, len(g)), _whole(gap, "gap"))
+    return _fresh_onsets(positive_rows(g), Segments.of(segment, len(g)), _whole(gap, "gap"))
 
 
 def _fresh_onsets(f: np.ndarray, seg: Segments, gap: int) -> np.ndarray:
@@ -426,7 +426,7 @@ class RunEvidence:
 
         seg = self.seg
         onsets = fresh_onsets(g, seg, self.gap)
-        onset_rows = np.flatnonzero(onsets)
+        onset_rows = positive_rows(onsets)
         start, stop = _runs(g, seg)
         cum = np.concatenate(([0], np.cumsum(g)))
         hours = failure_free_hours(g, self.fps)

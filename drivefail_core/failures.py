@@ -18,7 +18,7 @@ import pandas as pd
 from .constants import ALARM_BUDGET, FPS, HORIZON, Threshold
 from .errors import BadDataError
 from .events import Segments, _fresh_onsets, _lead, _runs, budget_threshold
-from .metrics import Ranking
+from .metrics import Ranking, positive_rows
 
 __all__ = ["FailureFrames", "nearest_head", "head_column"]
 
@@ -86,10 +86,10 @@ class FailureFrames:
         self.g = flags if flags is not None else (
             (self.steer_err_deg >= self.threshold.t_a_deg)
             | (self.speed_err_kmh >= self.threshold.t_s_kmh))   # failure_flags, on the errors
-        self.failing_rows = np.flatnonzero(self.g)  # once per threshold: every analysis reads it
+        self.failing_rows = positive_rows(self.g)  # once per threshold (shared when read-only)
         self.onsets = onsets if onsets is not None else _fresh_onsets(self.failing_rows, self.seg,
                                                                       HORIZON)
-        self.onset_rows = np.flatnonzero(self.onsets)  # … and these
+        self.onset_rows = positive_rows(self.onsets)  # … and these
         # the score column: in ``frames``, or given as its ``ranking`` (then frames need not
         # carry it: no table made only to hold it)
         has = column is not None and (ranking is not None or column in f.columns)

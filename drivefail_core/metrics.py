@@ -144,23 +144,46 @@ KEPT_POSITIVES = 2  # label arrays a Ranking keeps its positives' scores for (fa
 
 
 _ROWS: list = []  # [(labels, rows)], newest first: positive_rows' last few read-only arrays
+_FINDING: dict = {}  # id(labels) → (labels, lock): the rows one thread is finding
 _ROWS_LOCK = threading.Lock()
-KEPT_ROWS = 4
+KEPT_ROWS = 8  # a threshold's failures and onsets, of two runs (the compare page), and more
 
 
 def positive_rows(labels: np.ndarray) -> np.ndarray:
-    """``np.flatnonzero(labels)`` of a read-only bool array, kept for the last
-    :data:`KEPT_ROWS` such arrays: every method's Ranking scored against a threshold's failures
-    takes its positives by these rows — at 10M frames a take of ~1M rows costs 3 ms where a
-    boolean mask over all frames costs 30 (each ranking's) — the rows found once for them all."""
-    with _ROWS_LOCK:  # one thread finds them; the others wait for them rather than redo it
-        for kept, rows in _ROWS:
-            if kept is labels:
-                return rows
-        rows = np.flatnonzero(labels)
-        rows.flags.writeable = False
-        _ROWS[:] = [(labels, rows)] + _ROWS[:KEPT_ROWS - 1]
+    """``np.flatnonzero(labels)``, kept for the last :data:`KEPT_ROWS` read-only bool arrays
+    (a writable one may change: its rows are found each time). Every method's Ranking scored
+    against a threshold's failures takes its positives by these rows — at 10M frames a take of
+    ~1M rows costs 3 ms where a boolean mask over all frames costs 30 (each ranking's) — and
+    the failures' onsets, episodes and ``FailureFrames`` start from them: one pass over the
+    frames for them all."""
+    if labels.flags.writeable:
+        return np.flatnonzero(labels)
+    with _ROWS_LOCK:
+        rows = _kept_rows(labels)
+        if rows is not None:
+            return rows
+        finding = _FINDING.get(id(labels))
+        if finding is None or finding[0] is not labels:
+            finding = _FINDING[id(labels)] = (labels, threading.Lock())
+    with finding[1]:  # one thread finds them; the others wait for them rather than redo it
+        with _ROWS_LOCK:
+            rows = _kept_rows(labels)
+        if rows is None:
+            rows = np.flatnonzero(labels)  # outside the lock: another array's rows meanwhile
+            rows.flags.writeable = False
+            with _ROWS_LOCK:
+                _ROWS[:] = [(labels, rows)] + _ROWS[:KEPT_ROWS - 1]
+        with _ROWS_LOCK:
+            if _FINDING.get(id(labels), (None,))[0] is labels:
+                del _FINDING[id(labels)]
         return rows
+
+
+def _kept_rows(labels) -> np.ndarray | None:
+    for kept, rows in _ROWS:
+        if kept is labels:
+            return rows
+    return None
 
 
 class Ranking:

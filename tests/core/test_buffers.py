@@ -51,6 +51,16 @@ def test_a_view_keeps_its_array_out_of_the_pool():
     assert pool.fresh == 2 and d.shape == (N,)
 
 
+def test_an_array_made_read_only_comes_back_writable():
+    pool = buffers.Pool()
+    a = pool.empty(buffers.MIN_BYTES, bool)
+    a.flags.writeable = False
+    del a
+    b = pool.empty(buffers.MIN_BYTES, bool)
+    assert pool.fresh == 1 and b.flags.writeable
+    b[:] = True
+
+
 def test_other_sizes_and_dtypes_are_not_mixed():
     pool = buffers.Pool()
     a = pool.empty(N, np.float32)
