@@ -53,6 +53,7 @@ class Pool:
             self._last_ask = time.monotonic()
             self._note((n, dtype))
             out = next((a for a in self._free() if len(a) == n and a.dtype == dtype), None)
+            self._trim()  # bounded without the refill thread too (a CLI process keeps no spares)
             if out is None:
                 out = np.empty(n, dtype)
                 self._arrays.append(out)

@@ -61,6 +61,15 @@ def test_an_array_made_read_only_comes_back_writable():
     b[:] = True
 
 
+def test_without_spares_free_arrays_stay_within_the_byte_budget():
+    pool = buffers.Pool(max_free_bytes=3 * N * 4)
+    for k in range(8):  # eight sizes, each freed at once: a process without the refill thread
+        pool.empty(N + k)
+    pool.empty(N)
+    kept = sum(pool.free_count(N + k) for k in range(8))
+    assert kept <= 3
+
+
 def test_other_sizes_and_dtypes_are_not_mixed():
     pool = buffers.Pool()
     a = pool.empty(N, np.float32)
