@@ -614,11 +614,19 @@ class RunAnalysis:
             return self._curve_table(labels, t_a, t_s, budgets, mask, methods)
         key = (kind, float(t_a), float(t_s), tuple(budgets), mask_key(mask),
                None if methods is None else tuple(methods))
-        # the failures' curves leave a core free for a moment: the same failures' fresh onsets
-        # then, which the onset curves (and every why-and-where page) read next
-        then = (lambda: self.onsets(t_a, t_s, mask),) if kind == "failures" else ()
+        # the failures' curves leave a core free for a moment (the threshold's own scores are
+        # being sorted on the other): the same failures' fresh onsets then, which the onset
+        # curves (and every why-and-where page) read next, and every method's onset positives
+        then = ((lambda: self._onset_positives(t_a, t_s, mask, methods)),) if kind == "failures" else ()
         return self._tables(key, lambda: self._curve_table(labels, t_a, t_s, budgets, mask,
                                                            methods, then)).copy()
+
+    def _onset_positives(self, t_a, t_s, mask, methods) -> None:
+        """The fresh onsets at [t_a, t_s] and each method's scores of them, sorted (not the
+        scores themselves: the threshold's own are being sorted meanwhile)."""
+        onsets = self.onsets(t_a, t_s, mask)
+        for r in self.handover_scores(t_a, t_s, mask, methods).values():
+            r.prepare(onsets, scores=False)
 
     def _curve_table(self, labels, t_a, t_s, budgets, mask, methods, then=()) -> pd.DataFrame:
         if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core

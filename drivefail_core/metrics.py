@@ -223,11 +223,12 @@ class Ranking:
         out.sort()
         return out
 
-    def prepare(self, labels=None) -> "Ranking":
-        """Sort now what a curve will read: the scores, and the positives of ``labels`` when
-        they are read-only (kept for the next curve). Not through ``cached_property``, whose
-        lock (Python ≤ 3.11) is shared by every Ranking: several can sort in threads at once."""
-        if "sorted" not in self.__dict__:
+    def prepare(self, labels=None, *, scores: bool = True) -> "Ranking":
+        """Sort now what a curve will read: the scores (unless ``scores=False``: another thread
+        may be sorting them), and the positives of ``labels`` when they are read-only (kept
+        for the next curve). Not through ``cached_property``, whose lock (Python ≤ 3.11) is
+        shared by every Ranking: several can sort in threads at once."""
+        if scores and "sorted" not in self.__dict__:
             self.__dict__["sorted"] = self._sort()
         if isinstance(labels, np.ndarray) and not labels.flags.writeable:
             self._positives(labels, "labels")

@@ -53,6 +53,23 @@ def test_reduction_curves_equal_failure_reduction(ana):
         np.testing.assert_allclose(cur["regular_interval"], budgets)
 
 
+def test_a_threshold_curve_sorts_its_onset_positives_meanwhile(ana):
+    """The failures' curve of a new threshold leaves every method's scores of its fresh onsets
+    sorted (made on the core the threshold's own sort leaves free), so the onset curve that the
+    page reads next gathers nothing; its numbers are the core's."""
+    t_a, t_s = 6.25, 2.25
+    ana.reduction_curves(t_a, t_s)
+    onsets = ana.onsets(t_a, t_s)
+    rankings = ana.handover_scores(t_a, t_s)
+    assert {"learned", "persistence", "steer_rate"} <= set(rankings)
+    for r in rankings.values():
+        pos, is_sorted = r._kept_positives(onsets)
+        assert is_sorted and np.array_equal(pos, np.sort(r.scores[onsets]))
+    on = ana.onset_curves(t_a, t_s)
+    for name, r in rankings.items():
+        np.testing.assert_allclose(on[name], failure_reduction(r.scores, onsets, on["budget"]))
+
+
 def test_reduction_with_ties_and_a_drive_filter():
     rng = np.random.default_rng(0)
     f = synthetic_frames(3000, 3, seed=5)
