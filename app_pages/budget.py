@@ -15,6 +15,7 @@ from drivefail_core.paper import PAPER_GAIN_BUDGETS
 ctx = widgets.context()
 ana, run, state = ctx.ana, ctx.run, widgets.view()
 current = ctx.threshold
+ana.start_curves(*current, mask=ctx.mask)  # a large run's new threshold: drawn meanwhile
 thresholds = with_current(PAPER_THRESHOLDS, current)  # every table has the current thresholds
 file_stem = present.safe_filename(run.run_id)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from functools import cache, cached_property
 from dataclasses import dataclass
@@ -124,7 +125,8 @@ def _has_curve_intervals(entry: dict, metrics: dict) -> bool:
 def cpu_pool() -> ThreadPoolExecutor:
     """The threads a view's independent parts run in beside the script's (a curve's rankings
     sort there; NumPy's sorts release the GIL): one per core, two at most — the browser and the
-    other sessions need the rest. A job here never waits on another job here."""
+    other sessions need the rest. A job here waits at most on a job submitted before it (one
+    already running: the queue is first in, first out), never on a later one."""
     return ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
                               thread_name_prefix="drivefail-cpu")
 
@@ -612,14 +614,18 @@ class RunAnalysis:
         budgets = np.asarray(budgets, dtype=np.float64)
         if len(budgets) <= FEW_BUDGETS:  # a point (a slider): counted, not kept
             return self._curve_table(labels, t_a, t_s, budgets, mask, methods)
-        key = (kind, float(t_a), float(t_s), tuple(budgets), mask_key(mask),
-               None if methods is None else tuple(methods))
+        key = self._curve_key(kind, t_a, t_s, budgets, mask, methods)
         # the failures' curves leave a core free for a moment (the threshold's own scores are
         # being sorted on the other): the same failures' fresh onsets then, which the onset
         # curves (and every why-and-where page) read next, and every method's onset positives
         then = ((lambda: self._onset_positives(t_a, t_s, mask, methods)),) if kind == "failures" else ()
         return self._tables(key, lambda: self._curve_table(labels, t_a, t_s, budgets, mask,
                                                            methods, then)).copy()
+
+    @staticmethod
+    def _curve_key(kind, t_a, t_s, budgets, mask, methods) -> tuple:
+        return (kind, float(t_a), float(t_s), tuple(np.asarray(budgets, dtype=np.float64)),
+                mask_key(mask), None if methods is None else tuple(methods))
 
     def _onset_positives(self, t_a, t_s, mask, methods) -> None:
         """The fresh onsets at [t_a, t_s] and each method's scores of them, sorted (not the
@@ -688,6 +694,17 @@ class RunAnalysis:
     def later_idle(self) -> bool:
         """Nothing of this run is being made in the background (``wait=False``)."""
         return self._later.idle()
+
+    def start_curves(self, t_a: float, t_s: float, mask=None) -> None:
+        """Begin the curves of [t_a, t_s] (failures, then fresh onsets) on a thread of their
+        own, so that a page draws its first lines meanwhile; its own calls then wait for these
+        values (:class:`Memo`). A large run's new threshold only: elsewhere they take a few ms."""
+        if self.n <= LATER_FRAMES or self._tables.peek(self._curve_key(
+                "onsets", t_a, t_s, CURVE_BUDGETS, mask, None)) is not None:
+            return
+        threading.Thread(target=lambda: (self.reduction_curves(t_a, t_s, mask=mask),
+                                         self.onset_curves(t_a, t_s, mask=mask)),
+                         name="drivefail-curves", daemon=True).start()
 
     def reduction_curves(self, t_a: float, t_s: float, budgets=CURVE_BUDGETS,
                          mask=None, methods=None) -> pd.DataFrame:

@@ -70,6 +70,33 @@ def test_a_threshold_curve_sorts_its_onset_positives_meanwhile(ana):
         np.testing.assert_allclose(on[name], failure_reduction(r.scores, onsets, on["budget"]))
 
 
+def test_curves_started_ahead_are_the_ones_the_page_reads(frames, monkeypatch):
+    """``start_curves`` on a large run makes a new threshold's curves on a thread of their own
+    (the page's calls then wait for them, not make them again); a small run, or a threshold
+    whose curves are kept, starts nothing."""
+    import threading
+
+    from drivefail_app import analysis
+
+    fresh = RunAnalysis(frames, synthetic_heads())
+    a = RunAnalysis(frames, synthetic_heads())
+    a.start_curves(6.75, 2.5)  # small: nothing started
+    assert not [t for t in threading.enumerate() if t.name == "drivefail-curves"]
+    monkeypatch.setattr(analysis, "LATER_FRAMES", 1000)
+    made = []
+    real = a._curve_table
+    monkeypatch.setattr(a, "_curve_table", lambda *args: made.append(
+        threading.current_thread().name) or real(*args))
+    a.start_curves(6.75, 2.5)
+    for t in [t for t in threading.enumerate() if t.name == "drivefail-curves"]:
+        t.join(timeout=60)
+    assert made == ["drivefail-curves"] * 2  # failures, then onsets
+    for m in ("reduction_curves", "onset_curves"):
+        pd.testing.assert_frame_equal(getattr(a, m)(6.75, 2.5), getattr(fresh, m)(6.75, 2.5))
+    a.start_curves(6.75, 2.5)  # kept: nothing more
+    assert made == ["drivefail-curves"] * 2
+
+
 def test_reduction_with_ties_and_a_drive_filter():
     rng = np.random.default_rng(0)
     f = synthetic_frames(3000, 3, seed=5)
