@@ -78,7 +78,8 @@ def curves_view():
     widgets.sync_url()
 
 
-curves_view()
+# the curves' place, filled last: the tables below are drawn while their thread makes them
+curves_slot = st.container()
 
 
 
@@ -159,6 +160,8 @@ else:
     st.download_button("Download the warning metrics (CSV)",
                        partial(present.warnings_csv, warnings, run.run_id, ctx.drives),
                        file_name=f"{file_stem}_warning_metrics.csv", mime="text/csv")
+with curves_slot:
+    curves_view()
 if pending:  # the page comes back as soon as the background has this page's figures (asking
     # again also queues again what newer requests of other sessions pushed out)
     widgets.rerun_when(lambda: evidence()[1] != PENDING
