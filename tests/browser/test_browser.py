@@ -60,7 +60,8 @@ def test_page_renders_without_exception(server, page, shots, path):
 def test_thresholds_go_into_the_url_and_survive_navigation(server, page):
     server, _ = server
     visit(page, f"{server}/", settle_ms=200)
-    page.get_by_text("[7°, 3 km/h]").first.click()
+    # the preset's own label (the overview's tables name the thresholds too)
+    page.locator("[data-testid='stSidebar']").get_by_text("[7°, 3 km/h]", exact=True).click()
     wait_for_url_parts(page, "ta=7", "ts=3")
     page.get_by_text("Manual-driving budget").first.click()
     wait_for_url_parts(page, "/budget", "ta=7")
