@@ -50,6 +50,7 @@ REQUIRED = ("drive_id", "t", "steer_deg", "steer_pred_deg", "speed_kmh", "speed_
 # threshold or drive selection metrics.json does not hold, its warning metrics: 1–15 s at 10M)
 # is made in the background (``wait=False``) while the page shows the rest; a deployment may
 # move the line (DRIVEFAIL_LATER_FRAMES: a faster server computes more in the rerun)
+TABLE_BUDGETS = 8  # a table's budgets (the paper's 7, the evidence's 3), counted in the caller's thread
 LATER_FRAMES = int(os.environ.get("DRIVEFAIL_LATER_FRAMES", 300_000))
 PENDING = "pending"  # evidence()'s source while that is under way
 EAGER = REQUIRED + ("lat", "lon")  # read when a run opens; other columns on first use
@@ -294,7 +295,13 @@ class RunAnalysis:
             col = self.hazard_choice(*th).column
             if col is not None:
                 self.ranking(col)
-            for r in self.handover_scores(*th).values():  # the budget page's curves: sorted
+            for name, r in self.handover_scores(*th).items():  # the budget page's curves: sorted
+                if self.n > LATER_FRAMES and name not in THRESHOLD_BASELINES:
+                    # the scores every threshold ranks: kept for the run (the recent rankings
+                    # are few), with their cuts, so that a new threshold's curves sort nothing
+                    # but its own scores
+                    self._ahead_rankings[_score_key(name, col, *th)] = r.prepare().keep_cuts(
+                        CURVE_BUDGETS)
                 r.prepare(self.flags(*th))
             self.onsets(*th)
         if self.has_mc:
@@ -402,7 +409,7 @@ class RunAnalysis:
         return g
 
     def n_failures(self, t_a: float, t_s: float, mask=None) -> int:
-        return int(self._selected_flags(t_a, t_s, mask).sum())
+        return int(np.count_nonzero(self._selected_flags(t_a, t_s, mask)))
 
     def failure_rate(self, t_a: float, t_s: float, mask=None) -> float:
         g = self._selected_flags(t_a, t_s, mask)
@@ -454,6 +461,12 @@ class RunAnalysis:
             return {name: self._rank(prefix + col, self.score(prefix + col), mask)
                     for name, prefix in LEARNED_COLUMNS
                     if name in methods and col and prefix + col in self.columns}
+        if methods is not None and not set(methods) & set(THRESHOLD_BASELINES):
+            # none of the threshold's own scores (persistence, σ): the gain table of a new
+            # threshold then waits on no pass over the frames (~50–90 ms at 10M)
+            free = {**learned_scores(self.method_frames(col), col or ""), **self._shared()}
+            return {name: self._rank(_score_key(name, col, t_a, t_s), v, mask)
+                    for name, v in free.items() if name in methods}
         scores = {}
         for name, (key, values) in self._method_arrays(col, t_a, t_s).items():
             if methods is None or name in methods:
@@ -635,9 +648,16 @@ class RunAnalysis:
             r.prepare(onsets, scores=False)
 
     def _curve_table(self, labels, t_a, t_s, budgets, mask, methods, then=()) -> pd.DataFrame:
-        if len(budgets) > FEW_BUDGETS:  # a whole curve: the methods' sorts, on every core
+        if len(budgets) > TABLE_BUDGETS or then:  # a whole curve: the methods' sorts, on every core
             self._sort_methods(labels, t_a, t_s, mask, methods, then)
-        table = handover_table(labels, budgets, scores=self.handover_scores(t_a, t_s, mask, methods))
+        scores = self.handover_scores(t_a, t_s, mask, methods)
+        # a table's few budgets on sorted scores are counted here: queued behind a new
+        # threshold's curves in the pool, the budget page's gain table waited ~170 ms at 10M
+        # frames for what it counts in ~30
+        if FEW_BUDGETS < len(budgets) <= TABLE_BUDGETS and not then and not all(
+                "sorted" in r.__dict__ for r in scores.values()):
+            self._sort_methods(labels, t_a, t_s, mask, methods)
+        table = handover_table(labels, budgets, scores=scores)
         return pd.DataFrame({"budget": budgets, **table})
 
     # -- the evidence: events and intervals -----------------------------------------------------

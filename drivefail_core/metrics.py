@@ -141,12 +141,19 @@ FEW_BUDGETS = 2  # reductions at this many budgets or fewer count positives inst
 # that keeps asking sorts at its fourth point
 PARTITIONS_BEFORE_SORT = 3
 KEPT_POSITIVES = 2  # label arrays a Ranking keeps its positives' scores for (failures, onsets)
+MAX_CUTS = 127  # distinct cut scores a uint8 cut code tells apart (2·127 + 1 = 255)
+CUT_BLOCK = 1 << 16  # frames per block of Ranking.keep_cuts (its temporaries stay in the cache)
 
 
 _ROWS: list = []  # [(labels, rows)], newest first: positive_rows' last few read-only arrays
 _FINDING: dict = {}  # id(labels) → (labels, lock): the rows one thread is finding
 _ROWS_LOCK = threading.Lock()
 KEPT_ROWS = 8  # a threshold's failures and onsets, of two runs (the compare page), and more
+
+
+def _ranks(b: np.ndarray, n: int) -> np.ndarray:
+    """0-based rank from the top of the ⌈b·n⌉-th highest score, per budget b."""
+    return np.clip(np.ceil(b * n).astype(np.int64) - 1, 0, max(n - 1, 0))
 
 
 def positive_rows(labels: np.ndarray) -> np.ndarray:
@@ -202,6 +209,9 @@ class Ranking:
         self.scores = s
         self.n = len(s)
         self._points = 0  # points read off it before it was sorted (PARTITIONS_BEFORE_SORT)
+        # one thread at a time counts a labels' positives (the page's tables and the curves'
+        # threads ask for the same ones): the others wait for them rather than redo them
+        self._counting = threading.Lock()
         if order is not None:
             self.__dict__["order"] = np.asarray(order, dtype=np.int64)
 
@@ -231,8 +241,66 @@ class Ranking:
         if scores and "sorted" not in self.__dict__:
             self.__dict__["sorted"] = self._sort()
         if isinstance(labels, np.ndarray) and not labels.flags.writeable:
-            self._positives(labels, "labels")
+            kept = self.__dict__.get("_cuts")
+            if kept is not None:  # the curves' counts come from the cut codes: no sort
+                self._cut_tail(labels, *kept)
+            else:
+                self._positives(labels, "labels")
         return self
+
+    def keep_cuts(self, budgets) -> "Ranking":
+        """Code every frame by where its score falls among the cuts of ``budgets`` (the scores
+        at their ranks): 2 · (cuts below it) + (1 if it equals one), a byte per frame. Any later
+        labels' counts at those cuts are then one bincount of their rows' codes instead of a
+        sort of their scores — what every method whose scores do not change with the threshold
+        costs a new threshold's curves (at 10M frames and ~2M failing frames ~10 against
+        ~20 ms each, and no sort on the sort threads). Once per ranking — a later call keeps
+        the first cuts — a binary search per frame (~0.4 s at 10M), N bytes; more than
+        :data:`MAX_CUTS` distinct cuts keep nothing."""
+        b, _ = _budgets(budgets)
+        if self.n == 0 or "_cuts" in self.__dict__:  # one set of cuts per ranking
+            return self
+        cuts = np.unique(self.sorted[self.n - 1 - _ranks(b, self.n)])
+        if len(cuts) > MAX_CUTS:
+            return self
+        codes = np.empty(self.n, np.uint8)
+        for lo in range(0, self.n, CUT_BLOCK):
+            s = self.scores[lo:lo + CUT_BLOCK]
+            below = np.searchsorted(cuts, s, side="left")
+            on = cuts[np.minimum(below, len(cuts) - 1)] == s
+            np.add(2 * below, on, out=codes[lo:lo + CUT_BLOCK], casting="unsafe")
+        self._cuts = (cuts, codes)
+        return self
+
+    def _cut_counts(self, labels, rank: np.ndarray) -> tuple[int, np.ndarray, np.ndarray] | None:
+        """(positives, positives scored ≥ v, > v) at the scores v of ``rank`` from the cut codes
+        (:meth:`keep_cuts`), when every v is a kept cut; else None. The counts per cut are kept
+        for the last read-only ``labels`` arrays, like the positives' scores."""
+        kept = self.__dict__.get("_cuts")
+        if kept is None:
+            return None
+        cuts, codes = kept
+        v = self.sorted[self.n - 1 - rank]
+        j = np.searchsorted(cuts, v)
+        if (j >= len(cuts)).any() or (cuts[np.minimum(j, len(cuts) - 1)] != v).any():
+            return None
+        above = self._cut_tail(labels, cuts, codes)
+        return int(above[0]), above[2 * j + 1], above[2 * j + 2]
+
+    def _cut_tail(self, labels, cuts: np.ndarray, codes: np.ndarray) -> np.ndarray:
+        """``above[c]`` = positives of ``labels`` whose code is ≥ c (c = 0 … 2·len(cuts) + 2)."""
+        with self._counting:
+            for kept_labels, above in self.__dict__.get("_last_tails", ()):
+                if kept_labels is labels:
+                    return above
+            g = self._check_labels(labels, "flags")
+            rows = positive_rows(g) if g is labels else np.flatnonzero(g)
+            counts = np.bincount(codes[rows], minlength=2 * len(cuts) + 2)
+            above = np.r_[np.cumsum(counts[::-1])[::-1], 0]
+            if isinstance(labels, np.ndarray) and not labels.flags.writeable:
+                kept = [k for k in self.__dict__.get("_last_tails", ()) if k[0] is not labels]
+                self._last_tails = ([(labels, above)] + kept)[:KEPT_POSITIVES]
+            return above
 
     def value_at(self, i: int) -> float:
         """``sorted[i]``, the i-th lowest score, without a sort when none was needed yet."""
@@ -258,13 +326,14 @@ class Ranking:
     def _positives(self, labels, name: str) -> np.ndarray:
         """Sorted scores of the positive frames (kept for the last read-only ``labels`` arrays,
         like :meth:`_positive_scores`)."""
-        kept = self._kept_positives(labels)
-        if kept is not None and kept[1]:
-            return kept[0]
-        pos = self._gather(labels, name)  # a copy already: sorted in place
-        pos.sort()
-        self._keep_positives(labels, pos, True)
-        return pos
+        with self._counting:
+            kept = self._kept_positives(labels)
+            if kept is not None and kept[1]:
+                return kept[0]
+            pos = self._gather(labels, name)  # a copy already: sorted in place
+            pos.sort()
+            self._keep_positives(labels, pos, True)
+            return pos
 
     def _positive_scores(self, flags) -> tuple[np.ndarray, bool]:
         """Scores of the positive frames and whether they are sorted, kept for the last
@@ -307,6 +376,18 @@ class Ranking:
         the tie group that holds rank b·N: the group of the ⌈b·N⌉-th highest score.
         """
         b, scalar = _budgets(budgets)
+        k = b * self.n
+        rank = _ranks(b, self.n)
+        cut = self._cut_counts(flags, rank)
+        if cut is not None:  # the positives' counts at kept cuts (keep_cuts): no sort, no gather
+            total, f_hi, f_lo = cut
+            if total == 0:
+                return _out(np.full(len(b), np.nan), scalar)
+            v = self.sorted[self.n - 1 - rank]
+            c_hi = self._count_ge(v)
+            c_lo = self.n - np.searchsorted(self.sorted, v, side="right")
+            f = f_lo + (k - c_lo) / (c_hi - c_lo) * (f_hi - f_lo)
+            return _out(f / total, scalar)
         if len(b) > FEW_BUDGETS:
             pos, pos_sorted = self._positives(flags, "flags"), True
         else:  # a point or two (a slider move): count the positives, no sort of them
@@ -314,8 +395,6 @@ class Ranking:
         total = len(pos)
         if total == 0:
             return _out(np.full(len(b), np.nan), scalar)
-        k = b * self.n
-        rank = np.clip(np.ceil(k).astype(np.int64) - 1, 0, self.n - 1)
         if len(b) > FEW_BUDGETS:
             v = self.sorted[self.n - 1 - rank]
             c_hi = self._count_ge(v)  # frames scored ≥ v: the group's end c_j
@@ -416,7 +495,7 @@ def handover_table(flags, budgets, scores: Mapping | None = None) -> dict[str, n
     """
     g = _flags(flags)
     b, _ = _budgets(budgets)
-    total, n = int(g.sum()), len(g)
+    total, n = int(np.count_nonzero(g)), len(g)
     out = {name: (s if isinstance(s, Ranking) else Ranking(s, name=str(name))).reduction(g, b)
            for name, s in (scores or {}).items()}
     nan = np.full(len(b), np.nan)

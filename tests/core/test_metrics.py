@@ -289,6 +289,41 @@ def test_ranking_prepared_and_kept_positives_give_the_same_numbers(sf, dtype, pr
     np.testing.assert_array_equal(ranking.reduction(other, [0.3]), Ranking(s).reduction(other, [0.3]))
 
 
+@given(scores_and_flags(max_size=300), st.booleans(), st.sampled_from([np.float32, np.float64]),
+       st.booleans())
+def test_ranking_cut_codes_give_the_same_numbers(sf, tied, dtype, infinite):
+    """Counts at kept cuts (``keep_cuts``: a code per frame, a bincount per labels) equal the
+    sort of the positives, to the bit: the curve the cuts were kept for, a coarser grid, the
+    paper's budgets, a slider's point on the grid and one off it (the sort path then), for
+    read-only labels (kept) and writable ones."""
+    scores, flags = sf
+    s = np.asarray(scores, dtype=dtype)
+    if not tied:
+        s = s + np.arange(len(s), dtype=dtype) % 7
+    if infinite:
+        s[::5] = np.inf
+    fixed = np.asarray(flags, bool).copy()
+    fixed.flags.writeable = False
+    curve = np.linspace(0, 1, 101)
+    ranking = Ranking(s).prepare().keep_cuts(curve)
+    assert ranking.__dict__.get("_cuts") is not None
+    for g in (fixed, np.asarray(flags, bool)[::-1].copy(), fixed):
+        ranking.prepare(g)
+        for b in (curve, np.linspace(0, 1, 51), [0.1, 0.25, 0.4], [0.25], 0.37, [0.123]):
+            np.testing.assert_array_equal(ranking.reduction(g, b), Ranking(s).reduction(g, b))
+    assert ranking._kept_positives(fixed) is None  # nothing sorted or gathered for the grid
+
+
+def test_ranking_cut_codes_need_few_distinct_cuts():
+    s = np.arange(1000, dtype=np.float32)
+    many = Ranking(s).keep_cuts(np.linspace(0, 1, 201))  # 201 distinct cuts: more than a byte
+    assert many.__dict__.get("_cuts") is None
+    g = s % 3 == 0
+    np.testing.assert_array_equal(many.reduction(g, np.linspace(0, 1, 201)),
+                                  Ranking(s).reduction(g, np.linspace(0, 1, 201)))
+    assert Ranking(np.zeros(0)).keep_cuts([0.5]).__dict__.get("_cuts") is None
+
+
 def test_ranking_keeps_the_positives_of_a_thresholds_failures_and_onsets():
     """The budget page reads a threshold's failures and its fresh onsets at every budget move:
     both label arrays keep their sorted positives (no sort or gather over N again), and a
