@@ -36,32 +36,42 @@ WHY_PAGES = [  # why and where (issue 12)
 ]
 BUILD_TITLE = "Build the demo"
 
-deployment = widgets.deployment()
-widgets.login_gate(deployment)  # with [auth] configured: a login button, and nothing else
 
-ctx, error, notes = widgets.sidebar()
-has_runs = ctx is not None or error is not None
-build = st.Page(PAGE_FILES["build"], title="Start here" if deployment.shared else BUILD_TITLE,
-                icon=":material/build:", default=not has_runs)  # no run yet: the first-run page
-if has_runs:  # a shared deployment has no build page once it has runs
-    nav = st.navigation({"Run": RUN_PAGES, "Why and where": WHY_PAGES} if deployment.shared else
-                        {"Run": RUN_PAGES, "Why and where": WHY_PAGES, "Data": [build]})
-else:
-    nav = st.navigation([build])
+def draw() -> None:
+    """The sidebar, the navigation and the page picked."""
+    deployment = widgets.deployment()
+    widgets.login_gate(deployment)  # with [auth] configured: a login button, and nothing else
 
-for note in notes:  # query values are the sender's text: shown as text, never as Markdown
-    st.warning(f"Link: {md(note)}", icon=":material/link_off:")
-if error and nav.title != build.title:
-    st.error(md(error), icon=":material/error:")
-    st.info("Pick another run in the sidebar, rebuild it (`drivefail demo --force` for the demo), "
-            "or remove the folder.")
-else:
-    if ctx is not None:
-        widgets.sync_url()  # widget callbacks already ran: the URL is right even if a page stops early
-    try:
-        with DRAWING:  # the background's slow values start once the page is drawn
+    ctx, error, notes = widgets.sidebar()
+    has_runs = ctx is not None or error is not None
+    build = st.Page(PAGE_FILES["build"], title="Start here" if deployment.shared else BUILD_TITLE,
+                    icon=":material/build:",
+                    default=not has_runs)  # no run yet: the first-run page
+    if has_runs:  # a shared deployment has no build page once it has runs
+        pages = {"Run": RUN_PAGES, "Why and where": WHY_PAGES}
+        nav = st.navigation(pages if deployment.shared else {**pages, "Data": [build]})
+    else:
+        nav = st.navigation([build])
+
+    for note in notes:  # query values are the sender's text: shown as text, never as Markdown
+        st.warning(f"Link: {md(note)}", icon=":material/link_off:")
+    if error and nav.title != build.title:
+        st.error(md(error), icon=":material/error:")
+        st.info("Pick another run in the sidebar, rebuild it (`drivefail demo --force` for the "
+                "demo), or remove the folder.")
+    else:
+        if ctx is not None:
+            # widget callbacks already ran: the URL is right even if a page stops early
+            widgets.sync_url()
+        try:
             nav.run()
-    except DrivefailError as e:  # a user-fixable problem in the data: say what, never a traceback
-        st.error(md(e), icon=":material/error:")
-if has_runs:
-    widgets.sync_url()  # and again for what the page itself set (explorer defaults, a map pick)
+        except DrivefailError as e:  # a user-fixable problem in the data: say what, not a traceback
+            st.error(md(e), icon=":material/error:")
+    if has_runs:
+        widgets.sync_url()  # and again for what the page itself set (explorer defaults, a map pick)
+
+
+# every session's whole script, the sidebar (which opens a run) included: a run's warm-up and
+# the background's slow values start once it is drawn
+with DRAWING:
+    draw()

@@ -20,7 +20,8 @@
 3. AppTest: the full script of each page on the same run (widgets, plotly/pydeck serialisation),
    each page in a fresh process: its opening, preset changes and five custom T_a moves.
 4. Chromium (Playwright, /usr/bin/chromium): time from navigation to the map page's script
-   finished and its map canvas drawn. Goal: ≤ 5 s.
+   finished and its map canvas drawn, on a fresh server (the page opens the run), again while
+   the run's warm-up runs, and again after it. Goal: ≤ 5 s.
 5. The why-and-where pages (hotspots, causes, episodes, the explorer's bands): per-run work
    once, then each interaction at a threshold and budget not seen before.
 
@@ -434,36 +435,76 @@ def apptest_page(root: Path, run_id: str, page_name: str, repeats: int) -> int:
 
 
 def browser_load(root: Path, run_id: str) -> None:
-    from drivefail_app.browser import CHROMIUM, READY, browser, streamlit_server, wait_ready
+    from drivefail_app.browser import CHROMIUM, READY, browser, streamlit_server
 
     if not Path(CHROMIUM).exists():
         print(f"\nChromium: {CHROMIUM} missing, skipped")
         return
-    print("\nChromium (headless, software GL): map page, navigation → script done + map canvas")
+    print("\nChromium (headless, software GL): navigation → script done + map canvas drawn, each "
+          "page in a fresh browser context (nothing cached); server CPU in brackets")
     with streamlit_server(root) as url, browser() as b:
-        page = b.new_page(viewport={"width": 1500, "height": 1000})
-        page.goto(f"{url}/?run={run_id}")  # server warm-up: loads the run into the cache
-        wait_ready(page, timeout_ms=600_000)
-        page.close()
+        server = _server_pid(url)
 
-        def load(path: str) -> float:
+        def load(path: str) -> tuple[float, float, float]:
             page = b.new_page(viewport={"width": 1500, "height": 1000})
+            c0 = _cpu_s(server)
             t0 = time.perf_counter()
             page.goto(f"{url}/{path}")
-            page.wait_for_selector(READY, timeout=120_000)
+            page.wait_for_selector(READY, timeout=600_000)
+            script = time.perf_counter() - t0
             if "failure_map" in path:  # done = script finished and the map drawn
                 page.wait_for_selector(f"{READY} [data-testid='stDeckGlJsonChart'] canvas",
                                        timeout=120_000)
             dt = time.perf_counter() - t0
             page.close()
-            return dt
+            return dt, script, _cpu_s(server) - c0
 
-        for label, path in (("map page, one map (default)", f"failure_map?run={run_id}"),
-                            ("map page, one map, again", f"failure_map?run={run_id}"),
-                            ("map page, side by side", f"failure_map?run={run_id}&layout=side"),
-                            ("baseline: overview page (no map)", f"?run={run_id}")):
-            print(f"  {label:<52} {load(path):8.2f} s"
-                  + ("  (goal <= 5 s)" if "one map" in label else ""))
+        def show(label: str, path: str, goal: bool = False) -> None:
+            dt, script, cpu = load(path)
+            print(f"  {label:<58} {dt:6.2f} s (script done {script:5.2f} s; server CPU "
+                  f"{cpu:5.2f} s)" + ("  (goal <= 5 s)" if goal else ""))
+        # a fresh server: this page opens the run (what the first person to open it waits for)
+        show("map page, cold: it opens the run", f"failure_map?run={run_id}", goal=True)
+        show("map page again, the run's warm-up beside it", f"failure_map?run={run_id}")
+        waited = _wait_idle(server)
+        show(f"map page again, warm-up done ({waited:.0f} s later)", f"failure_map?run={run_id}",
+             goal=True)
+        show("map page, side by side", f"failure_map?run={run_id}&layout=side")
+        show("baseline: overview page (no map)", f"?run={run_id}")
+
+
+def _server_pid(url: str) -> int | None:
+    """The pid of the ``streamlit run`` serving ``url`` (its port in the command line)."""
+    port = url.rsplit(":", 1)[1]
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"streamlit" in b" ".join(cmd) and port.encode() in cmd:
+            return int(pid)
+    return None
+
+
+def _cpu_s(pid: int | None) -> float:
+    """User + system CPU seconds of process ``pid`` so far (NaN where /proc cannot tell)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, TypeError, ValueError, IndexError):
+        return float("nan")
+
+
+def _wait_idle(pid: int | None, quiet_cpu_s: float = 0.05, limit_s: float = 300.0) -> float:
+    """Wait until process ``pid`` used under ``quiet_cpu_s`` of CPU in a second (its background
+    work done); the seconds waited."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < limit_s:
+        c0 = _cpu_s(pid)
+        time.sleep(1.0)
+        if not _cpu_s(pid) - c0 >= quiet_cpu_s:  # NaN (no /proc): stop waiting
+            break
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

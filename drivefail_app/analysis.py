@@ -285,17 +285,25 @@ class RunAnalysis:
             return self.column(name)[rows]
         return self._read(name, drive_id)
 
-    def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"])
-             ) -> None:
-        """Do the per-run work of the first clicks ahead (rankings of every method at the paper
-        thresholds, their fresh onsets, the map grids and roads, the other heads' columns);
-        the app runs it in a background thread."""
+    def warm(self, max_points=(MAX_POINTS["pydeck", "toggle"], MAX_POINTS["pydeck", "side"]),
+             pause=lambda: None) -> None:
+        """Do the per-run work of the first clicks ahead (the map grids and roads, rankings of
+        every method at the paper thresholds, their fresh onsets, the other heads' columns);
+        the app runs it in a background thread. ``pause()`` is called before each step (the app
+        waits there while a page script runs: at 10M frames the steps are ~10 s of CPU)."""
         buffers.POOL.stock(self.n, np.float32)  # a new threshold's persistence and its sort
+        if self.has_gps:  # the map's other layout first: a click away from the first page
+            self.map.road_paths()
+            for m in max_points:
+                pause()
+                self.map.grid(None, m)
         for th in PAPER_THRESHOLDS:
+            pause()
             col = self.hazard_choice(*th).column
             if col is not None:
                 self.ranking(col)
             for name, r in self.handover_scores(*th).items():  # the budget page's curves: sorted
+                pause()
                 if self.n > LATER_FRAMES and name not in THRESHOLD_BASELINES:
                     # the scores every threshold ranks: kept for the run (the recent rankings
                     # are few), with their cuts, so that a new threshold's curves sort nothing
@@ -306,13 +314,9 @@ class RunAnalysis:
             self.onsets(*th)
         if self.has_mc:
             self.ranking("mc_score")
-        if self.has_gps:
-            self.map.road_paths()
-            for m in max_points:
-                self.map.grid(None, m)
-        self._read_heads_ahead()
+        self._read_heads_ahead(pause=pause)
 
-    def _read_heads_ahead(self, max_bytes: int = HEADS_AHEAD_BYTES) -> None:
+    def _read_heads_ahead(self, max_bytes: int = HEADS_AHEAD_BYTES, pause=lambda: None) -> None:
         """Keep the score columns every threshold's handover methods read (MC dropout, the
         ensemble, the σ scores: read again otherwise once the few recent columns let them go),
         then read the other hazard heads' columns now, nearest to a paper threshold first, up to
@@ -329,6 +333,7 @@ class RunAnalysis:
         heads = [h["column"] for h in sorted(self.heads, key=distance)]
         for col in shared + heads:
             if col not in self._ahead_columns and col not in self.frames.columns:
+                pause()
                 v = self.column(col)
                 v.flags.writeable = False
                 self._ahead_columns[col] = v  # kept for the run's life, beside the few recent
@@ -338,6 +343,7 @@ class RunAnalysis:
         # the heads a threshold move near a paper one lands on: sorted now, kept for the run
         for col in heads[:SORTED_AHEAD_HEADS]:
             if col in self._ahead_columns or col in self.frames.columns:
+                pause()
                 self._ahead_rankings[col] = self.ranking(col).prepare()
 
     # -- selection ------------------------------------------------------------------------------

@@ -102,10 +102,12 @@ class Drawing:
             if not self._n:
                 self._quiet.notify_all()
 
-    def wait_quiet(self) -> None:
-        """Until no page script runs, at most ``max_wait_s`` (pages in a row never starve it)."""
+    def wait_quiet(self, max_wait_s: float | None = None) -> None:
+        """Until no page script runs, at most ``max_wait_s`` (default: the instance's; pages in
+        a row never starve it)."""
         with self._quiet:
-            self._quiet.wait_for(lambda: not self._n, timeout=self.max_wait_s)
+            self._quiet.wait_for(lambda: not self._n,
+                                 timeout=self.max_wait_s if max_wait_s is None else max_wait_s)
 
 
 DRAWING = Drawing()  # app.py holds it around each page's script

@@ -25,12 +25,14 @@ from drivefail_core.runs import list_runs, open_run
 
 from . import PAGE_FILES
 from .analysis import RunAnalysis
+from .memo import DRAWING
 from .present import legend_html, md
 from .state import (BUDGET_RANGE, ENGINES, LAYOUTS, PRESET_CHOICES, PRESETS, STEP,
                     T_A_RANGE, T_S_RANGE, Deployment, ViewState, inside, parse_params, run_folder)
 
 _VIEW, _CTX, _CHECK_DRIVES = "view", "_ctx", "_check_drives"   # session keys of this module
 _SCROLL = "_scroll_to"
+WARM_AFTER_S = 30.0  # a run's warm-up waits for the page that opened it, at most this long
 
 
 def data_root() -> Path:
@@ -75,8 +77,17 @@ def load_run(root: str, run_id: str, stamp: float):
     # only the columns a view needs, when it needs them; a shared deployment writes nothing
     ana = RunAnalysis.from_run(run, keep_derived=not shared())
     # sorts and map grids for the first clicks, without holding up this page
-    threading.Thread(target=ana.warm, name=f"warm-{run_id}", daemon=True).start()
+    threading.Thread(target=_warm, args=(ana,), name=f"warm-{run_id}", daemon=True).start()
     return run, ana
+
+
+def _warm(ana) -> None:
+    # once the page that opened the run is drawn, and step by step while no page script runs:
+    # at 10M frames the warm-up is ~10 s of CPU, and beside the first page it took half of both
+    # cores from that page's script. Not at the lowest priority: a page that needs a value the
+    # warm-up is making would wait for it behind the browser
+    DRAWING.wait_quiet(WARM_AFTER_S)
+    ana.warm(pause=DRAWING.wait_quiet)
 
 
 @st.cache_data(max_entries=64, show_spinner=False)

@@ -809,3 +809,43 @@ def test_tables_kept_per_threshold_equal_a_fresh_analysis(tmp_path):
             curves.loc[:, "learned"] = -1.0  # the caller's copy
             a.summary(m)["drives"] = -1
     assert (a.reduction_curves(*current)["learned"] >= 0).all() and a.summary()["drives"] == 4
+
+
+def test_warm_up_starts_once_the_page_that_opened_the_run_is_drawn_and_yields_to_pages(tmp_path):
+    """The app's warm-up thread waits for every page script to end before it starts, and again
+    before each step (a 10M-frame warm-up is ~10 s of CPU; beside the first page it took half of
+    both cores from it); ``warm(pause=…)`` calls ``pause`` before each step."""
+    import threading
+    import time
+
+    from drivefail_app import widgets
+    from drivefail_app.memo import DRAWING
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "paused", n_frames=2000, n_drives=2, seed=5)
+    ana = RunAnalysis.from_run(run, keep_derived=False)
+    pauses = []
+    ana.warm(pause=lambda: pauses.append(len(ana._ahead_rankings)))
+    # a pause before each method of each paper threshold, each head read and sorted ahead
+    assert len(pauses) >= len(PAPER_THRESHOLDS) * 3 + len(ana._ahead_rankings)
+    assert pauses == sorted(pauses) and pauses[-1] < len(ana._ahead_rankings)
+
+    events = []
+
+    class Stub:
+        def warm(self, pause):
+            events.append(("start", time.monotonic()))
+            pause()  # a step while another page is drawn: waits for it
+            events.append(("step", time.monotonic()))
+    with DRAWING:  # the page that opened the run
+        worker = threading.Thread(target=widgets._warm, args=(Stub(),), daemon=True)
+        worker.start()
+        time.sleep(0.3)
+        assert events == []  # not while that page is drawn
+    drawn = time.monotonic()
+    deadline = time.monotonic() + 10
+    while not events and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert events and events[0][1] >= drawn
+    worker.join(10)
+    assert [e for e, _ in events] == ["start", "step"]
