@@ -203,8 +203,8 @@ class RunAnalysis:
             col = SIGNALS[i]
             raise BadDataError(f"{source}: column {col} has a NaN/inf value in row {row} "
                                "(expected finite numbers)", path=source, column=col, row=row)
-        self.steer_err_deg = np.abs(signals[0] - signals[1])
-        self.speed_err_kmh = np.abs(signals[2] - signals[3])
+        self.steer_err_deg = _abs_difference(signals[0], signals[1])
+        self.speed_err_kmh = _abs_difference(signals[2], signals[3])
         self.drive_codes = codes.astype(np.int32)
         self.drive_ids: list[str] = [str(u) for u in uniques]
         self.time_s = time_s
@@ -249,9 +249,11 @@ class RunAnalysis:
         ``keep_derived``: derived per-run data (the road cells) may be kept in the run folder
         for the next session (off in a shared deployment, which writes nothing)."""
         eager = [c for c in EAGER if c in run.columns]
-        frames = _to_frame(run.read_columns(eager, dictionary=True))
+        frames = pd.DataFrame(run.read_arrays(eager, dictionary=True), copy=False)
 
         def load(column: str, drive_ids=None) -> np.ndarray:
+            if drive_ids is None:
+                return run.read_arrays([column])[column]
             return run.read_columns([column], drive_ids).column(0).to_numpy()
         ana = cls(frames, run.hazard_heads, source=str(run.frames_path), columns=run.columns,
                   load=load)
@@ -1039,23 +1041,10 @@ def _drive_codes(drive: pd.Series) -> tuple[np.ndarray, list]:
     return codes, ids
 
 
-def _to_frame(table) -> pd.DataFrame:
-    """A pyarrow table as pandas without a copy per row: numbers as arrays, dictionary columns
-    as categoricals (the files' own dictionaries, unified across row groups)."""
-    import pyarrow as pa
-
-    out = {}
-    for name in table.column_names:
-        col = table.column(name)
-        if pa.types.is_dictionary(col.type):
-            col = col.unify_dictionaries()
-            cats = col.chunk(0).dictionary.to_pylist() if col.num_chunks else []
-            codes = (np.concatenate([c.indices.to_numpy(zero_copy_only=False) for c in col.chunks])
-                     if col.num_chunks else np.zeros(0, np.int32))
-            out[name] = pd.Categorical.from_codes(codes, categories=cats)
-        else:
-            out[name] = col.to_numpy()
-    return pd.DataFrame(out, copy=False)  # no consolidation into one 2-D block
+def _abs_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a − b| in one new array (at 10M frames a second one is 80 MB more to touch on opening)."""
+    out = np.subtract(a, b)
+    return np.abs(out, out=out)
 
 
 def gain_pivot(gains: pd.DataFrame, method: str = "learned") -> pd.DataFrame:

@@ -45,30 +45,39 @@ def road_paths(lat, lon, segment, *, max_vertices: int = 10_000, gap_m: float = 
     lon = np.asarray(lon, dtype=np.float64)
     segment = np.asarray(segment)
     ok = np.isfinite(lat) & np.isfinite(lon)
-    idx = np.flatnonzero(ok)
-    if len(idx) < 2:
+    every = bool(ok.all())  # then no gathers: at 10M frames each is a new 80 MB array
+    idx = None if every else np.flatnonzero(ok)
+    n = len(lat) if every else len(idx)
+    if n < 2:
         return []
-    la, lo, sg = lat[idx], lon[idx], segment[idx]
+    la, lo, sg = (lat, lon, segment) if every else (lat[idx], lon[idx], segment[idx])
     k = math.cos(math.radians(float(np.mean(la))))
-    step_m = np.hypot(np.diff(lo) * k, np.diff(la)) * EARTH_M_PER_DEG
+    step_m = np.diff(lo)  # in place from here: metres between consecutive frames
+    step_m *= k
+    np.hypot(step_m, np.diff(la), out=step_m)
+    step_m *= EARTH_M_PER_DEG
     # a new piece starts after a drive change, a long jump, or a skipped (no-GPS) frame run
-    new_piece = (sg[1:] != sg[:-1]) | (step_m > gap_m) | (np.diff(idx) > 8)
+    new_piece = sg[1:] != sg[:-1]
+    new_piece |= step_m > gap_m
+    if not every:
+        new_piece |= np.diff(idx) > 8
     starts = np.concatenate(([0], np.flatnonzero(new_piece) + 1))
-    ends = np.concatenate((starts[1:] - 1, [len(idx) - 1]))
-    ends_mask = np.zeros(len(idx), dtype=bool)
+    ends = np.concatenate((starts[1:] - 1, [n - 1]))
+    ends_mask = np.zeros(n, dtype=bool)
     ends_mask[starts] = True
     ends_mask[ends] = True
-    kept = np.arange(len(idx))
+    pre = max(1, n // (4 * max_vertices)) if tol_m is not None else 1
+    if pre > 1:  # a long run: every pre-th frame first
+        pre_keep = np.zeros(n, dtype=bool)
+        pre_keep[::pre] = True
+        kept = np.flatnonzero(pre_keep | ends_mask)
+    else:
+        kept = np.arange(n)
     if tol_m is not None:  # a frame every few metres: straight stretches need two vertices
-        pre = max(1, len(idx) // (4 * max_vertices))  # a long run: every pre-th frame first
-        if pre > 1:
-            pre_keep = np.zeros(len(idx), dtype=bool)
-            pre_keep[::pre] = True
-            kept = np.flatnonzero(pre_keep | ends_mask)
         kept = kept[simplify(lo[kept] * k * EARTH_M_PER_DEG, la[kept] * EARTH_M_PER_DEG,
                              ends_mask[kept], tol_m)]
     stride = max(1, int(math.ceil(len(kept) / max_vertices)))
-    keep = np.zeros(len(idx), dtype=bool)
+    keep = np.zeros(n, dtype=bool)
     keep[kept[::stride]] = True
     keep |= ends_mask
     kept = np.flatnonzero(keep)
@@ -214,7 +223,8 @@ class MapGrid:
             k = EARTH_M_PER_DEG * math.cos(math.radians(lat0)) / FIRST_CELL_M
 
             def cells(v, scale):
-                c = np.floor(v * scale)
+                c = np.multiply(v, scale)
+                np.floor(c, out=c)  # in place: at 10M frames each new 80 MB is ~0.1 s cold
                 if len(c):
                     c -= c.min()  # cells from 0: a bounded key range
                 if every:
@@ -232,7 +242,11 @@ class MapGrid:
         if rows is not None and len(rows) < self.n:  # all frames: no gather
             ix, iy = ix[rows], iy[rows]
         nx, ny = ((m >> level) + 1 for m in self._base_max)
-        return (ix >> level).astype(np.int64) * ny + (iy >> level), nx * ny
+        # in int32 where the keys fit: half the memory of every pass
+        key = np.right_shift(ix, level, dtype=np.int32 if nx * ny < 2**31 else np.int64)
+        key *= ny
+        key += iy >> level
+        return key, nx * ny
 
     def _occupied(self, level: int, rows: np.ndarray) -> int:
         """Occupied cells of ``rows`` at ``level``, counted directly (one pass over the rows)."""
@@ -276,12 +290,14 @@ class MapGrid:
             level = int(round(math.log2(cell_m / FIRST_CELL_M)))
             key, bound = self._keys(level)
             if bound <= _bincount_max(len(key)):
-                present = np.bincount(key, minlength=bound) > 0
-                ids = np.cumsum(present, dtype=np.int64) - 1
+                ids = np.cumsum(_present(key, bound), dtype=np.int32)
+                ids -= 1
                 inverse = ids[key]
+                n_cells = int(ids[-1] + 1) if len(ids) else 0
             else:
-                inverse = np.searchsorted(_distinct(key, bound), key)
-            return inverse.astype(np.int32).ravel(), int(inverse.max() + 1) if len(inverse) else 0
+                inverse = np.searchsorted(_distinct(key, bound), key).astype(np.int32)
+                n_cells = int(inverse.max() + 1) if len(inverse) else 0
+            return inverse.ravel(), n_cells
         return self._cells(cell_m, make)
 
     def grid(self, mask, max_points: int) -> dict:
@@ -299,15 +315,17 @@ class MapGrid:
             return grid
         cell_m = FIRST_CELL_M * 2 ** self._level(rows, max_points)  # the finest grid that fits
         cell, n_cells = self._cell_ids(cell_m)
-        counts = np.bincount(cell[rows], minlength=n_cells)
+        every = len(rows) == self.n  # all frames: no gathers (each a new array of 10M, cold)
+        cell_sel = cell if every else cell[rows]
+        counts = np.bincount(cell_sel, minlength=n_cells)
         cells = np.flatnonzero(counts)
         w = counts[cells].astype(np.float64)
-        cell_sel = cell[rows]
         rep = np.full(n_cells, -1, dtype=np.int64)
         rep[cell_sel] = rows  # one of each cell's frames (which duplicate wins is irrelevant)
 
         def mean(v):
-            return np.round(np.bincount(cell_sel, weights=v[rows], minlength=n_cells)[cells] / w, 6)
+            return np.round(np.bincount(cell_sel, weights=v if every else v[rows],
+                                        minlength=n_cells)[cells] / w, 6)
         grid.update(cell_m=cell_m, cell=cell, n_cells=n_cells, cells=cells, counts=counts[cells],
                     rep=rep, lon=mean(self.lon), lat=mean(self.lat))
         return grid
@@ -348,15 +366,24 @@ class MapGrid:
 
 
 def _bincount_max(n: int) -> int:
-    """The largest key bound counted with a bincount for ``n`` keys (else a sort)."""
+    """The largest key bound whose values are flagged for ``n`` keys (else a sort)."""
     return max(2 * n, 1 << 22)
 
 
+def _present(key: np.ndarray, bound: int) -> np.ndarray:
+    """A flag per value in [0, bound): whether ``key`` holds it (a byte per value where a
+    bincount takes eight: at 10M frames and a 20M bound, 65 ms against 140)."""
+    seen = np.zeros(bound, dtype=bool)
+    seen[key] = True
+    return seen
+
+
 def _distinct(key: np.ndarray, bound: int) -> np.ndarray:
-    """The distinct values of ``key`` (all in [0, bound)), sorted: a bincount when the bound is
-    small next to the keys, else a sort (numpy 2's hashing ``np.unique`` is far slower here)."""
+    """The distinct values of ``key`` (all in [0, bound)), sorted: flags of the values when the
+    bound is small next to the keys, else a sort (numpy 2's hashing ``np.unique`` is far
+    slower here)."""
     if bound <= _bincount_max(len(key)):
-        return np.flatnonzero(np.bincount(key, minlength=bound))
+        return np.flatnonzero(_present(key, bound))
     k = np.sort(key)
     return k[np.concatenate(([True], k[1:] != k[:-1]))] if len(k) else k
 

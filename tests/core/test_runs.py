@@ -443,3 +443,36 @@ def test_killed_writer_leaves_previous_version(tmp_path, small, stage):
     write_run(tmp_path, "r1", frames.iloc[:200], meta)
     assert [p.name for p in (tmp_path / "runs").iterdir()] == ["r1"]
     assert len(open_run("r1", data_root=tmp_path).frames) == 200
+
+
+def test_read_arrays_gives_what_read_columns_gives_over_many_files_and_row_groups(tmp_path,
+                                                                                 monkeypatch):
+    """The app's fast read (floats copied file by file into their arrays) holds the same values,
+    in the same order, as the whole-table read: across files and row groups, with NaN where a
+    float is missing, strings dictionary-encoded as categoricals, other columns as they are."""
+    import drivefail_core.runs as runs_mod
+    from drivefail_core.testing import write_synthetic_run
+
+    monkeypatch.setattr(runs_mod, "FRAME_PART_ROWS", 700)
+    monkeypatch.setattr(runs_mod, "FRAME_ROW_GROUP_ROWS", 128)
+    run = write_synthetic_run(tmp_path, "parts", n_frames=3000, n_drives=6, seed=2)
+    assert len(run.frame_files) > 2
+    frames = run.frames.copy()
+    frames.loc[frames.index[::97], "lat"] = np.nan  # missing GPS on some frames
+    run = open_run(write_run(tmp_path, "parts", frames, run.meta))
+    heads = [h["column"] for h in run.hazard_heads[:2]]
+    columns = ["drive_id", "t", "steer_deg", "lat", "frame"] + heads
+    got = run.read_arrays(columns, dictionary=True)
+    table = run.read_columns(columns, dictionary=True)
+    assert list(got) == columns
+    for name in columns:
+        want = table.column(name)
+        if name == "drive_id":
+            assert isinstance(got[name], pd.Categorical)
+            assert list(got[name].astype(str)) == [str(v) for v in want.to_pylist()]
+        else:
+            np.testing.assert_array_equal(got[name], want.to_numpy())
+            assert got[name].dtype == want.to_numpy().dtype
+    assert np.isnan(got["lat"][::97]).all()
+    with pytest.raises(DrivefailError, match="no column"):
+        run.read_arrays(["t", "no_such_column"])
