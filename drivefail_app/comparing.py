@@ -40,6 +40,9 @@ def comparison(a, b, threshold, budget: float, analyses=(None, None)
     pair = (stamp(a), stamp(b))
     th = tuple(float(v) for v in threshold)
     aligned = _ALIGNED(pair, lambda: AlignedRuns(a, b))
+    for which, ana in zip("ab", analyses):  # MC dropout as the other pages keep it
+        if _serves(ana, aligned, which) and ana.has_mc:
+            aligned.lend_ranking(which, "mc_score", ana.ranking("mc_score"))
 
     def failures(at: float):
         def one(which_ana):

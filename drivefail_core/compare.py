@@ -148,6 +148,14 @@ class AlignedRuns:
             return steer[rows], speed[rows]
         return self._keep(("errors", which), make)
 
+    def lend_ranking(self, which: str, column: str, ranking: Ranking) -> None:
+        """Use ``ranking`` — of run ``which``'s ``column`` over its own rows, in their order —
+        as that column's, when those rows are the common frames as they are (the app's, kept
+        sorted and cut-coded for its other pages: a new threshold's curves then count instead
+        of sorting). Else, or once the column has its own, nothing changes."""
+        if self.whole(which) and ranking.n == self.n:
+            self._kept.setdefault(("ranking", which, column), ranking)
+
     def ranking(self, which: str, column: str) -> Ranking:
         """Run ``which``'s score ``column`` at the common frames, sorted once for every budget."""
         return self._keep(("ranking", which, column), lambda: Ranking(
@@ -297,8 +305,9 @@ class RunComparison:
     def _estimates(self, ff: FailureFrames) -> tuple[float, float, float]:
         """[failure rate, reduction at the budget, onset recall 2 s ahead] on all common frames."""
         g = ff.g
-        rate = float(g.mean()) if len(g) else np.nan
-        if ff.score is None or not g.any():
+        failing = len(ff.failing_rows)  # counted once per threshold: no pass over the frames
+        rate = failing / len(g) if len(g) else np.nan
+        if ff.score is None or not failing:
             return rate, np.nan, np.nan
         red = float(ff.ranking.reduction(g, self.budget))
         rec = float(ff.warned(HORIZON).mean()) if len(ff.onset_rows) else np.nan

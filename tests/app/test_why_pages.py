@@ -261,17 +261,21 @@ def test_comparison_on_the_analyses_failures_equals_its_own(tmp_path):
     a = write_synthetic_run(tmp_path, "a", n_frames=2400, n_drives=3, seed=5, predictors=True)
     b = write_synthetic_run(tmp_path, "b", n_frames=2400, n_drives=3, seed=6, predictors=True)
     ana_a, ana_b = RunAnalysis.from_run(a), RunAnalysis.from_run(b)
+    from drivefail_app.analysis import CURVE_BUDGETS
+    # MC dropout's rankings as a large run's warm-up keeps them: sorted, with cut codes
+    coded = ana_a.ranking("mc_score").prepare().keep_cuts(CURVE_BUDGETS)
     for budget in (0.25, 0.4):
         mine, mine_t = comparing.comparison(a, b, (6.0, 2.5), budget, analyses=(ana_a, ana_b))
         own = comparing.RunComparison(a, b, (6.0, 2.5), budget)  # reads the runs itself
         theirs, theirs_t = own.counts(), own.delta_table()
         assert mine.fa is ana_a.failure_frames((6.0, 2.5), budget)  # the analysis's own
+        assert mine.aligned.ranking("a", "mc_score") is coded  # … and its MC ranking
         assert mine.counts() == theirs
         pd.testing.assert_frame_equal(mine_t, theirs_t)
         own_curves = own.curves(comparing.CURVE_BUDGETS)
         assert set(own_curves) == set(mine.curves(comparing.CURVE_BUDGETS))
         for k, v in mine.curves(comparing.CURVE_BUDGETS).items():
-            np.testing.assert_allclose(v, own_curves[k])
+            np.testing.assert_array_equal(v, own_curves[k])  # counted from codes, to the bit
     shorter = a.frames.iloc[:-50]
     write_run(tmp_path, "c", shorter, {**{k: a.meta[k] for k in ("source", "splits", "mc_passes")},
                                        "hazard_heads": synthetic_heads()})
@@ -279,4 +283,5 @@ def test_comparison_on_the_analyses_failures_equals_its_own(tmp_path):
     mixed, _ = comparing.comparison(a, c_run, (6.0, 2.5), 0.25,
                                     analyses=(ana_a, RunAnalysis.from_run(c_run)))
     assert mixed.fa is not ana_a.failure_frames((6.0, 2.5), 0.25)  # A has 50 frames C lacks
+    assert mixed.aligned.ranking("a", "mc_score") is not coded
     assert mixed.n == 2350
