@@ -445,8 +445,9 @@ def browser_load(root: Path, run_id: str) -> None:
     with streamlit_server(root) as url, browser() as b:
         server = _server_pid(url)
 
-        def load(path: str) -> tuple[float, float, float]:
-            page = b.new_page(viewport={"width": 1500, "height": 1000})
+        def load(path: str, context=None) -> tuple[float, float, float]:
+            page = (context.new_page() if context is not None
+                    else b.new_page(viewport={"width": 1500, "height": 1000}))
             c0 = _cpu_s(server)
             t0 = time.perf_counter()
             page.goto(f"{url}/{path}")
@@ -469,6 +470,14 @@ def browser_load(root: Path, run_id: str) -> None:
         waited = _wait_idle(server)
         show(f"map page again, warm-up done ({waited:.0f} s later)", f"failure_map?run={run_id}",
              goal=True)
+        # a person coming back: the same browser context, its HTTP cache holding the frontend
+        ctx = b.new_context(viewport={"width": 1500, "height": 1000})
+        for label in ("map page, one browser context: first",
+                      "map page, one browser context: again"):
+            dt, script, cpu = load(f"failure_map?run={run_id}", ctx)
+            print(f"  {label:<58} {dt:6.2f} s (script done {script:5.2f} s; server CPU "
+                  f"{cpu:5.2f} s)")
+        ctx.close()
         show("map page, side by side", f"failure_map?run={run_id}&layout=side")
         show("baseline: overview page (no map)", f"?run={run_id}")
 
