@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from drivefail_core import buffers
+from drivefail_core.background import lowest_priority
 from drivefail_core.baselines import (MC_SIGMA_COLUMNS, THRESHOLD_BASELINES,
                                       consecutive_segments, learned_scores, method_scores,
                                       previous_errors, shared_scores, threshold_baselines)
@@ -173,9 +174,12 @@ class RunAnalysis:
     """
 
     def __init__(self, frames: pd.DataFrame, hazard_heads: list[dict] | None = None,
-                 *, source: str = "frames.parquet", columns=None, load=None):
+                 *, source: str = "frames.parquet", columns=None, load=None, keep=None):
         self.columns = list(frames.columns) if columns is None else list(columns)
         self._load = load
+        # ``keep({column: values in the run's row order})``: columns read whole, kept for a
+        # later read that maps them (``Run.keep_arrays``); None keeps nothing
+        self._keep = keep
         self.run_path, self.frames_stamp = None, ""  # set by from_run
         missing = [c for c in REQUIRED if c not in frames.columns]
         if missing:
@@ -256,7 +260,7 @@ class RunAnalysis:
                 return run.read_arrays([column])[column]
             return run.read_columns([column], drive_ids).column(0).to_numpy()
         ana = cls(frames, run.hazard_heads, source=str(run.frames_path), columns=run.columns,
-                  load=load)
+                  load=load, keep=run.keep_arrays if keep_derived else None)
         if keep_derived:  # where per-run derived data is kept (road cells), and of which frames
             stat = Path(run.frames_path).stat()
             ana.run_path, ana.frames_stamp = Path(run.path), f"{stat.st_ino}:{stat.st_mtime_ns}"
@@ -277,8 +281,30 @@ class RunAnalysis:
             raise NotFoundError(f"{self.source}: no column {name!r}")
         if drive_id is not None:  # one drive's rows, in time order (as the store keeps them)
             return np.asarray(self._load(name, [str(drive_id)]))
-        v = np.asarray(self._load(name))
+        raw = self._load(name)
+        v = np.asarray(raw)
+        if self._keep is not None and not isinstance(raw, np.memmap):
+            # kept off the critical path: the next read of it (this process or the next) maps it
+            threading.Thread(target=self._keep_in_background, args=({name: v},),
+                             name="keep-column", daemon=True).start()
         return v if self._order is None else v[self._order]
+
+    def _keep_in_background(self, arrays: dict) -> None:
+        lowest_priority()  # a write nothing waits for
+        self._keep_now(arrays)
+
+    def _keep_now(self, arrays: dict) -> None:
+        try:
+            self._keep(arrays)
+        except OSError:
+            pass  # a full disk: the Parquet files still answer
+
+    def _keep_eager(self) -> None:
+        """Keep the eager float columns (the next opening of the run maps them)."""
+        if self._keep is None or self._order is not None:  # frames reordered: not the run's rows
+            return
+        self._keep_now({c: self.frames[c].to_numpy() for c in self.frames.columns
+                        if self.frames[c].dtype.kind == "f"})  # those kept already: skipped
 
     def drive_column(self, name: str, drive_id: str) -> np.ndarray:
         """Column ``name`` of one drive's rows (:meth:`drive_rows`), reading only that drive."""
@@ -316,9 +342,11 @@ class RunAnalysis:
             self.onsets(*th)
         if self.has_mc:
             self.ranking("mc_score")
+        pause()
+        self._keep_eager()
         self._read_heads_ahead(pause=pause)
 
-    def _read_heads_ahead(self, max_bytes: int = HEADS_AHEAD_BYTES, pause=lambda: None) -> None:
+    def _read_heads_ahead(self, max_bytes: int | None = None, pause=lambda: None) -> None:
         """Keep the score columns every threshold's handover methods read (MC dropout, the
         ensemble, the σ scores: read again otherwise once the few recent columns let them go),
         then read the other hazard heads' columns now, nearest to a paper threshold first, up to
@@ -330,10 +358,11 @@ class RunAnalysis:
         def distance(h):
             return min((math.log(h["t_a"] / th.t_a_deg)) ** 2 + (math.log(h["t_s"] / th.t_s_kmh)) ** 2
                        for th in PAPER_THRESHOLDS)
-        left = max_bytes
+        left = HEADS_AHEAD_BYTES if max_bytes is None else max_bytes
         shared = [c for c in METHOD_SCORE_COLUMNS if c in self.columns]
         heads = [h["column"] for h in sorted(self.heads, key=distance)]
-        for col in shared + heads:
+        rest = []  # the heads not held: kept in the run folder only (a move onto one maps it)
+        for i, col in enumerate(shared + heads):
             if col not in self._ahead_columns and col not in self.frames.columns:
                 pause()
                 v = self.column(col)
@@ -341,12 +370,18 @@ class RunAnalysis:
                 self._ahead_columns[col] = v  # kept for the run's life, beside the few recent
             left -= self.column(col).nbytes
             if left <= 0:
+                rest = (shared + heads)[i + 1:]
                 break
         # the heads a threshold move near a paper one lands on: sorted now, kept for the run
         for col in heads[:SORTED_AHEAD_HEADS]:
             if col in self._ahead_columns or col in self.frames.columns:
                 pause()
                 self._ahead_rankings[col] = self.ranking(col).prepare()
+        for col in rest if self._keep is not None else ():
+            pause()
+            v = self._load(col)  # mapped when kept already: then nothing to write
+            if not isinstance(v, np.memmap):
+                self._keep_now({col: v})
 
     # -- selection ------------------------------------------------------------------------------
     def drive_mask(self, drive_ids=None) -> np.ndarray | None:

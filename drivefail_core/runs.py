@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import atomic
+from . import atomic, column_cache
 from .atomic import OLD_PREFIX, TMP_PREFIX  # noqa: F401 - part of the run store's layout
 from .sources._io import read_json, readable
 from .errors import DrivefailError, BadDataError, IncompleteError, NotFoundError
@@ -622,10 +622,11 @@ class Run:
         fast = [c for c in columns
                 if c in self.schema.names and pa.types.is_floating(self.schema.field(c).type)]
         rest = [c for c in columns if c not in fast]
-        out = {}
+        out = self._kept_arrays(fast)  # kept as raw files (keep_arrays): mapped, not decoded
+        fast = [c for c in fast if c not in out]
         if rest:  # strings, integers, booleans: the whole table, then NumPy
             t = self.read_columns(rest, dictionary=dictionary)
-            out = {name: _numpy_of(t.column(name)) for name in rest}
+            out.update({name: _numpy_of(t.column(name)) for name in rest})
         arrays = {c: np.empty(self.n_frames, self.schema.field(c).type.to_pandas_dtype())
                   for c in fast}
         at = 0
@@ -643,6 +644,34 @@ class Run:
                                f"say {self.n_frames}", path=self.frames_path)
         out.update(arrays)
         return {c: out[c] for c in columns}
+
+    def _float_dtypes(self, columns) -> dict:
+        return {c: self.schema.field(c).type.to_pandas_dtype() for c in columns}
+
+    def _kept_arrays(self, columns) -> dict:
+        """Float ``columns`` kept by :meth:`keep_arrays`, memory-mapped read-only."""
+        if not columns or not (self.path / column_cache.CACHE_DIR).is_dir():
+            return {}
+        return column_cache.mapped(self.path, self._frames_key, columns,
+                                   self._float_dtypes(columns), self.n_frames)
+
+    def keep_arrays(self, arrays: dict) -> list[str]:
+        """Keep float columns read whole (``{column: values in row order}``, as
+        :meth:`read_arrays` gives them) as raw files in the run folder (``cache/columns/``,
+        :mod:`.column_cache`): a later :meth:`read_arrays`, in any process, maps them instead of
+        decoding Parquet. Columns that are not float columns of the run, or not one value per
+        frame, are skipped. Returns the columns written (none in a read-only folder)."""
+        import pyarrow as pa
+
+        wanted = {c: v for c, v in arrays.items()
+                  if c in self.schema.names and pa.types.is_floating(self.schema.field(c).type)
+                  and np.shape(v) == (self.n_frames,)
+                  and np.asarray(v).dtype == np.dtype(self._float_dtypes([c])[c])}
+        return column_cache.keep(self.path, self._frames_key, wanted)
+
+    @cached_property
+    def _frames_key(self) -> str:
+        return column_cache.frames_key(self.frames_path, self.n_frames)
 
     @cached_property
     def frames(self) -> pd.DataFrame:

@@ -849,3 +849,49 @@ def test_warm_up_starts_once_the_page_that_opened_the_run_is_drawn_and_yields_to
     assert events and events[0][1] >= drawn
     worker.join(10)
     assert [e for e, _ in events] == ["start", "step"]
+
+
+def test_the_warm_up_keeps_the_columns_it_reads_and_the_next_opening_maps_them(tmp_path,
+                                                                                monkeypatch):
+    """The warm-up keeps the eager float columns and every head — those held in memory and,
+    past the memory allowance, the rest — in the run folder; a later opening maps them instead
+    of decoding Parquet, and gives the same analysis to the bit. A column read on demand is
+    kept too, in the background. With ``keep_derived=False`` nothing is written."""
+    import threading
+    import time
+
+    import drivefail_app.analysis as analysis_mod
+    from drivefail_core import column_cache
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "kept", n_frames=3000, n_drives=3, seed=6)
+    RunAnalysis.from_run(run, keep_derived=False).warm()
+    assert not (run.path / column_cache.CACHE_DIR).exists()
+    monkeypatch.setattr(analysis_mod, "HEADS_AHEAD_BYTES", 3 * 3000 * 4)  # most heads past it
+    first = RunAnalysis.from_run(run)
+    first.warm()
+    heads = [h["column"] for h in first.heads]
+    assert len(first._ahead_columns) < len(heads)
+    kept = {p.stem for p in (run.path / column_cache.CACHE_DIR).rglob("*.npy")}
+    eager_floats = {c for c in first.frames.columns if first.frames[c].dtype.kind == "f"}
+    assert eager_floats | set(heads) | {"mc_score"} <= kept
+
+    from drivefail_core.runs import open_run
+
+    again = RunAnalysis.from_run(open_run("kept", data_root=tmp_path))
+    for c in eager_floats:
+        assert not again.frames[c].to_numpy().flags.writeable  # mapped, read-only
+        np.testing.assert_array_equal(again.frames[c].to_numpy(), first.frames[c].to_numpy())
+    th = PAPER_THRESHOLDS[1]
+    np.testing.assert_array_equal(again.flags(*th), first.flags(*th))
+    pd.testing.assert_frame_equal(again.reduction_curves(*th), first.reduction_curves(*th))
+    for col in heads:
+        np.testing.assert_array_equal(again.column(col), run.frames[col].to_numpy())
+
+    # a column read on demand (not a head: no warm-up keeps it) is kept in the background
+    other = "scene_traffic"
+    again.column(other)
+    deadline = time.monotonic() + 20
+    while any(t.name == "keep-column" for t in threading.enumerate()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert other in {p.stem for p in (run.path / column_cache.CACHE_DIR).rglob("*.npy")}

@@ -476,3 +476,73 @@ def test_read_arrays_gives_what_read_columns_gives_over_many_files_and_row_group
     assert np.isnan(got["lat"][::97]).all()
     with pytest.raises(DrivefailError, match="no column"):
         run.read_arrays(["t", "no_such_column"])
+
+
+def test_kept_float_columns_are_mapped_and_give_the_same_values(tmp_path):
+    """A float column kept in the run folder (``keep_arrays``) is read back memory-mapped and
+    read-only, with the values, dtype and order Parquet gives; the other columns still come
+    from Parquet. A damaged or wrong-length file, or a cache of other frames, is not used; a
+    column that is not a float column of the run, or a name that is not a plain file name, is
+    never written."""
+    from drivefail_core import column_cache
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "kept", n_frames=2000, n_drives=4, seed=3)
+    head = run.hazard_heads[0]["column"]
+    columns = ["drive_id", "t", "steer_deg", head]
+    want = run.read_arrays(columns, dictionary=True)
+    written = run.keep_arrays({"t": want["t"], "steer_deg": want["steer_deg"], head: want[head],
+                               "drive_id": np.zeros(2000), "frame": np.zeros(2000),
+                               "lat": np.zeros(5), "../x": np.zeros(2000)})
+    assert sorted(written) == sorted(["t", "steer_deg", head])
+    assert run.keep_arrays({"t": want["t"]}) == []  # kept already: not written again
+    again = open_run("kept", data_root=tmp_path)
+    got = again.read_arrays(columns, dictionary=True)
+    for name in ("t", "steer_deg", head):
+        assert isinstance(got[name], np.memmap) and not got[name].flags.writeable
+        np.testing.assert_array_equal(got[name], want[name])
+        assert got[name].dtype == want[name].dtype
+    assert isinstance(got["drive_id"], pd.Categorical)  # not a float: from Parquet
+    key_dir = next((again.path / column_cache.CACHE_DIR).iterdir())
+    assert sorted(p.name for p in key_dir.iterdir()) == sorted(f"{c}.npy" for c in written)
+
+    # a damaged file (cut short) is not read: Parquet answers
+    damaged = key_dir / "steer_deg.npy"
+    damaged.write_bytes(damaged.read_bytes()[:1000])
+    got = open_run("kept", data_root=tmp_path).read_arrays(["steer_deg", "t"])
+    assert not isinstance(got["steer_deg"], np.memmap) and isinstance(got["t"], np.memmap)
+    np.testing.assert_array_equal(got["steer_deg"], want["steer_deg"])
+
+    # the run rewritten (a new folder: new frames); a cache of the old frames put back beside
+    # it is never read, and goes at the next keep
+    import shutil
+    stale = tmp_path / "stale-cache"
+    shutil.copytree(key_dir, stale)
+    frames = again.frames.copy()
+    frames["t"] = frames["t"] + 1.0
+    rewritten = open_run(write_run(tmp_path, "kept", frames, again.meta))
+    shutil.copytree(stale, rewritten.path / column_cache.CACHE_DIR / key_dir.name)
+    got = rewritten.read_arrays(["t"])
+    assert not isinstance(got["t"], np.memmap)
+    np.testing.assert_array_equal(got["t"], want["t"] + 1.0)
+    assert rewritten.keep_arrays(got) == ["t"]
+    assert [p.name for p in (rewritten.path / column_cache.CACHE_DIR).iterdir()] != [key_dir.name]
+    assert len(list((rewritten.path / column_cache.CACHE_DIR).iterdir())) == 1
+    assert isinstance(open_run("kept", data_root=tmp_path).read_arrays(["t"])["t"], np.memmap)
+
+
+def test_a_read_only_run_folder_keeps_nothing(tmp_path, monkeypatch):
+    """Where the run folder cannot be written (a shared deployment's), keeping writes nothing
+    and raises nothing; the reads still come from Parquet."""
+    from drivefail_core import atomic, column_cache
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "ro", n_frames=500, n_drives=2, seed=4)
+    t = run.read_arrays(["t"])["t"]
+
+    def refuse(path, write, **kw):
+        raise PermissionError(13, "Permission denied", str(path))
+    monkeypatch.setattr(atomic, "write_with", refuse)
+    assert run.keep_arrays({"t": t}) == []
+    assert not any((run.path / column_cache.CACHE_DIR).rglob("*.npy"))
+    np.testing.assert_array_equal(open_run("ro", data_root=tmp_path).read_arrays(["t"])["t"], t)
