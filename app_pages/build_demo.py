@@ -30,8 +30,7 @@ running = build is not None and build.snapshot()["running"]
 @st.fragment(run_every=1.0 if running else None)  # poll only while a build runs
 def progress_view():
     snap = build.snapshot()
-    if running and not snap["running"]:  # it just finished: refresh the runs, stop polling
-        widgets.runs_under.clear()
+    if running and not snap["running"]:  # it just finished: the new run is listed, stop polling
         st.rerun()
     if snap["running"]:
         with st.status(f"Building the demo — {present.md(snap['stage'])}", state="running",

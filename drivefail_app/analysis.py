@@ -174,12 +174,15 @@ class RunAnalysis:
     """
 
     def __init__(self, frames: pd.DataFrame, hazard_heads: list[dict] | None = None,
-                 *, source: str = "frames.parquet", columns=None, load=None, keep=None):
+                 *, source: str = "frames.parquet", columns=None, load=None, cache=None,
+                 keep: bool = False):
         self.columns = list(frames.columns) if columns is None else list(columns)
         self._load = load
-        # ``keep({column: values in the run's row order})``: columns read whole, kept for a
-        # later read that maps them (``Run.keep_arrays``); None keeps nothing
-        self._keep = keep
+        # where columns read whole and sorted scores are kept for later reads that map them
+        # (the run: ``Run.keep_arrays``, ``keep_sorted``, ``kept_sorted``); ``keep``: whether
+        # this process writes there (a shared deployment only reads what is kept)
+        self._cache = cache
+        self._keeps = cache is not None and keep
         self.run_path, self.frames_stamp = None, ""  # set by from_run
         missing = [c for c in REQUIRED if c not in frames.columns]
         if missing:
@@ -250,8 +253,9 @@ class RunAnalysis:
         """The analysis of an opened run (``drivefail_core.runs.Run``), reading only the
         :data:`EAGER` columns now (``drive_id`` dictionary-encoded: no string per frame) and any
         other column when a view first needs it — a 10M-frame run opens in a few GB.
-        ``keep_derived``: derived per-run data (the road cells) may be kept in the run folder
-        for the next session (off in a shared deployment, which writes nothing)."""
+        ``keep_derived``: derived per-run data (the road cells; the float columns read whole
+        and the heads' sorted scores, ``cache/columns/``) may be kept in the run folder for the
+        next session (off in a shared deployment, which writes nothing but maps what is kept)."""
         eager = [c for c in EAGER if c in run.columns]
         frames = pd.DataFrame(run.read_arrays(eager, dictionary=True), copy=False)
 
@@ -260,7 +264,7 @@ class RunAnalysis:
                 return run.read_arrays([column])[column]
             return run.read_columns([column], drive_ids).column(0).to_numpy()
         ana = cls(frames, run.hazard_heads, source=str(run.frames_path), columns=run.columns,
-                  load=load, keep=run.keep_arrays if keep_derived else None)
+                  load=load, cache=run, keep=keep_derived)
         if keep_derived:  # where per-run derived data is kept (road cells), and of which frames
             stat = Path(run.frames_path).stat()
             ana.run_path, ana.frames_stamp = Path(run.path), f"{stat.st_ino}:{stat.st_mtime_ns}"
@@ -283,7 +287,7 @@ class RunAnalysis:
             return np.asarray(self._load(name, [str(drive_id)]))
         raw = self._load(name)
         v = np.asarray(raw)
-        if self._keep is not None and not isinstance(raw, np.memmap):
+        if self._keeps and not isinstance(raw, np.memmap):
             # kept off the critical path: the next read of it (this process or the next) maps it
             threading.Thread(target=self._keep_in_background, args=({name: v},),
                              name="keep-column", daemon=True).start()
@@ -295,13 +299,20 @@ class RunAnalysis:
 
     def _keep_now(self, arrays: dict) -> None:
         try:
-            self._keep(arrays)
+            self._cache.keep_arrays(arrays)
         except OSError:
             pass  # a full disk: the Parquet files still answer
 
+    def _keep_sorted(self, column: str, ranking: Ranking) -> None:
+        if self._keeps and not isinstance(ranking.sorted, np.memmap):
+            try:
+                self._cache.keep_sorted(column, ranking.sorted)
+            except OSError:
+                pass
+
     def _keep_eager(self) -> None:
         """Keep the eager float columns (the next opening of the run maps them)."""
-        if self._keep is None or self._order is not None:  # frames reordered: not the run's rows
+        if not self._keeps or self._order is not None:  # frames reordered: not the run's rows
             return
         self._keep_now({c: self.frames[c].to_numpy() for c in self.frames.columns
                         if self.frames[c].dtype.kind == "f"})  # those kept already: skipped
@@ -376,12 +387,22 @@ class RunAnalysis:
         for col in heads[:SORTED_AHEAD_HEADS]:
             if col in self._ahead_columns or col in self.frames.columns:
                 pause()
-                self._ahead_rankings[col] = self.ranking(col).prepare()
-        for col in rest if self._keep is not None else ():
+                self._ahead_rankings[col] = r = self.ranking(col).prepare()
+                self._keep_sorted(col, r)
+        if not self._keeps or self._order is not None:
+            return
+        # every other head, kept in the run folder (its values, and sorted): a move onto one
+        # maps both, this session and the next, instead of reading and sorting it (~0.3 s at 10M)
+        for col in (h for h in heads if h not in self._ahead_rankings):
             pause()
-            v = self._load(col)  # mapped when kept already: then nothing to write
-            if not isinstance(v, np.memmap):
-                self._keep_now({col: v})
+            if col in rest:
+                v = self._load(col)  # mapped when kept already: then nothing to write
+                if not isinstance(v, np.memmap):
+                    self._keep_now({col: v})
+            else:
+                v = self.column(col)
+            if self._cache.kept_sorted(col) is None:
+                self._keep_sorted(col, Ranking(v, name=col).prepare())
 
     # -- selection ------------------------------------------------------------------------------
     def drive_mask(self, drive_ids=None) -> np.ndarray | None:
@@ -486,8 +507,19 @@ class RunAnalysis:
 
         def make():
             v = self.score(column)
-            return Ranking(v if mask is None else v[mask], name=f"{self.source}: {column}")
+            if mask is not None:
+                return Ranking(v[mask], name=f"{self.source}: {column}")
+            return Ranking(v, name=f"{self.source}: {column}",
+                           sorted_scores=self._kept_sorted(column, v))
         return self._rankings((column, mask_key(mask)), make)
+
+    def _kept_sorted(self, key, values: np.ndarray) -> np.ndarray | None:
+        """Run column ``key``'s scores sorted in an earlier session (or this one's warm-up),
+        mapped from the run folder; None when not kept, or not of ``values``' type."""
+        if self._cache is None or self._order is not None or key not in self.columns:
+            return None
+        kept = self._cache.kept_sorted(key)
+        return kept if kept is not None and kept.dtype == values.dtype else None
 
     def handover_scores(self, t_a: float, t_s: float, mask=None,
                         methods=None) -> dict[str, Ranking]:
@@ -603,7 +635,9 @@ class RunAnalysis:
             v = np.asarray(values)
             if v.dtype != np.float32:
                 v = v.astype(np.float64, copy=False)
-            return Ranking(v if mask is None else v[mask], name=f"{self.source}: {key}")
+            if mask is not None:
+                return Ranking(v[mask], name=f"{self.source}: {key}")
+            return Ranking(v, name=f"{self.source}: {key}", sorted_scores=self._kept_sorted(key, v))
         return self._rankings((key, mask_key(mask)), make)
 
     def alarms(self, column: str, budget: float) -> tuple[float, np.ndarray, np.ndarray]:

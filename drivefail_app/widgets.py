@@ -21,7 +21,7 @@ import streamlit as st
 from drivefail_core.constants import FPS, FRAME_S, Threshold
 from drivefail_core.errors import DrivefailError, NotFoundError
 from drivefail_core.jobs import DemoBuild
-from drivefail_core.runs import list_runs, open_run
+from drivefail_core.runs import METRICS, RUN_JSON, list_runs, open_run
 
 from . import PAGE_FILES
 from .analysis import RunAnalysis
@@ -52,17 +52,33 @@ class Context:
 
 # -- caches -------------------------------------------------------------------------------------
 
-@st.cache_data(ttl=10, max_entries=4, show_spinner=False)
 def runs_under(root: str) -> list:
     """The runs under the data root (folder name = run id, ok, error, created), newest first.
-    A run is its folder: a copy under a new name is listed, and opened, as itself."""
+    A run is its folder: a copy under a new name is listed, and opened, as itself. Listed again
+    only when a run folder appears, goes or is rewritten (opening every run's run.json and
+    metrics.json and its footers took 60–80 ms at 10M frames, every 10 s of reruns)."""
+    return _runs_under(root, _runs_stamp(root))
+
+
+def _runs_stamp(root: str) -> tuple:
+    """The run folders and their run.json / metrics.json times: what :func:`runs_under` shows."""
+    runs = Path(root) / "runs"
+    try:
+        names = sorted(p.name for p in runs.iterdir())
+    except OSError:
+        return ()
+    return tuple((n, _stamp(runs / n), _stamp(runs / n, METRICS)) for n in names)
+
+
+@st.cache_data(max_entries=4, show_spinner=False)
+def _runs_under(root: str, stamp: tuple) -> list:
     return [(i.path.name, i.ok, i.error, i.created) for i in list_runs(root)]
 
 
-def _stamp(path: Path) -> float:
+def _stamp(path: Path, name: str = RUN_JSON) -> float:
     """Changes when a run is rewritten (atomic swap → new run.json), so caches refresh."""
     try:
-        return (path / "run.json").stat().st_mtime_ns
+        return (path / name).stat().st_mtime_ns
     except OSError:
         return 0.0
 

@@ -33,18 +33,25 @@ def frames_key(frames_path: Path, n_frames: int) -> str:
     return f"{st.st_ino}-{st.st_mtime_ns}-{int(n_frames)}"
 
 
-def _file(run_path: Path, key: str, column: str) -> Path | None:
+KINDS = ("", "sorted")  # a column's values in row order; the same values in ascending order
+
+
+def _file(run_path: Path, key: str, column: str, kind: str = "") -> Path | None:
     if not _SAFE_NAME.match(column):
         return None  # not a plain name: never kept (no path out of the cache folder)
-    return Path(run_path) / CACHE_DIR / key / f"{column}.npy"
+    if kind not in KINDS:
+        raise ValueError(f"kind: expected one of {KINDS}, got {kind!r}")
+    return Path(run_path) / CACHE_DIR / key / kind / f"{column}.npy"
 
 
-def mapped(run_path: Path, key: str, columns, dtypes: dict, n: int) -> dict[str, np.ndarray]:
-    """The ``columns`` kept under ``key``, memory-mapped read-only; a column missing, of another
-    length or type (``dtypes[column]``), or not loading whole is left out."""
+def mapped(run_path: Path, key: str, columns, dtypes: dict, n: int,
+           kind: str = "") -> dict[str, np.ndarray]:
+    """The ``columns`` kept under ``key`` (``kind`` "sorted": their values in ascending order),
+    memory-mapped read-only; a column missing, of another length or type (``dtypes[column]``),
+    or not loading whole is left out."""
     out = {}
     for c in columns:
-        path = _file(run_path, key, c)
+        path = _file(run_path, key, c, kind)
         if path is None or not path.is_file():
             continue
         try:
@@ -56,9 +63,10 @@ def mapped(run_path: Path, key: str, columns, dtypes: dict, n: int) -> dict[str,
     return out
 
 
-def keep(run_path: Path, key: str, arrays: dict) -> list[str]:
-    """Write ``arrays`` (``{column: 1-D values}``) not kept yet under ``key``; remove the caches
-    of other keys. Returns the columns written; nothing where the folder is read-only."""
+def keep(run_path: Path, key: str, arrays: dict, kind: str = "") -> list[str]:
+    """Write ``arrays`` (``{column: 1-D values}``) not kept yet under ``key`` (and ``kind``);
+    remove the caches of other keys. Returns the columns written; nothing where the folder is
+    read-only."""
     root = Path(run_path) / CACHE_DIR
     written = []
     try:
@@ -66,7 +74,7 @@ def keep(run_path: Path, key: str, arrays: dict) -> list[str]:
             if old.name != key and not old.name.startswith("."):
                 shutil.rmtree(old, ignore_errors=True)  # of frames no longer there
         for c, v in arrays.items():
-            path = _file(run_path, key, c)
+            path = _file(run_path, key, c, kind)
             if path is None or path.is_file():
                 continue
             values = np.ascontiguousarray(v)

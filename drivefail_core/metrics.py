@@ -201,7 +201,8 @@ class Ranking:
     costs one gather and a sort of its positives only, never a sort of N with an index payload.
     """
 
-    def __init__(self, scores, name: str = "scores", order: np.ndarray | None = None):
+    def __init__(self, scores, name: str = "scores", order: np.ndarray | None = None,
+                 sorted_scores: np.ndarray | None = None):
         s = _vector(scores, name, finite=False)
         if s.dtype == bool:
             s = s.astype(np.uint8)
@@ -212,8 +213,16 @@ class Ranking:
         # one thread at a time counts a labels' positives (the page's tables and the curves'
         # threads ask for the same ones): the others wait for them rather than redo them
         self._counting = threading.Lock()
+        # … and one sorts the scores: two threads asking at once (a page's table and a curves'
+        # thread, on a head not sorted yet) sorted them twice, a core each
+        self._sorting = threading.Lock()
         if order is not None:
             self.__dict__["order"] = np.asarray(order, dtype=np.int64)
+        if sorted_scores is not None:  # the same scores in ascending order (kept from a sort)
+            if np.shape(sorted_scores) != (self.n,):
+                raise DrivefailError(f"{name}: expected {self.n} sorted scores, got "
+                                     f"{np.shape(sorted_scores)}")
+            self.__dict__["sorted"] = sorted_scores
 
     @cached_property
     def order(self) -> np.ndarray:
@@ -239,7 +248,9 @@ class Ranking:
         for the next curve). Not through ``cached_property``, whose lock (Python ≤ 3.11) is
         shared by every Ranking: several can sort in threads at once."""
         if scores and "sorted" not in self.__dict__:
-            self.__dict__["sorted"] = self._sort()
+            with self._sorting:
+                if "sorted" not in self.__dict__:
+                    self.__dict__["sorted"] = self._sort()
         if isinstance(labels, np.ndarray) and not labels.flags.writeable:
             kept = self.__dict__.get("_cuts")
             if kept is not None:  # the curves' counts come from the cut codes: no sort

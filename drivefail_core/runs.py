@@ -661,13 +661,38 @@ class Run:
         :mod:`.column_cache`): a later :meth:`read_arrays`, in any process, maps them instead of
         decoding Parquet. Columns that are not float columns of the run, or not one value per
         frame, are skipped. Returns the columns written (none in a read-only folder)."""
+        wanted = {c: v for c, v in arrays.items() if self._fits(c, v)}
+        return column_cache.keep(self.path, self._frames_key, wanted)
+
+    def _fits(self, column: str, values) -> bool:
+        """Whether ``values`` can stand for float column ``column``: one value per frame, of
+        its type."""
         import pyarrow as pa
 
-        wanted = {c: v for c, v in arrays.items()
-                  if c in self.schema.names and pa.types.is_floating(self.schema.field(c).type)
-                  and np.shape(v) == (self.n_frames,)
-                  and np.asarray(v).dtype == np.dtype(self._float_dtypes([c])[c])}
-        return column_cache.keep(self.path, self._frames_key, wanted)
+        return (column in self.schema.names and pa.types.is_floating(self.schema.field(column).type)
+                and np.shape(values) == (self.n_frames,)
+                and np.asarray(values).dtype == np.dtype(self._float_dtypes([column])[column]))
+
+    def keep_sorted(self, column: str, sorted_values) -> bool:
+        """Keep float column ``column``'s values in ascending order (a sort done once: a later
+        ranking of it, in any process, maps them instead of sorting; ``metrics.Ranking``'s
+        ``sorted_scores``). Returns whether it was written."""
+        if not self._fits(column, sorted_values):
+            return False
+        return bool(column_cache.keep(self.path, self._frames_key, {column: sorted_values},
+                                      kind="sorted"))
+
+    def kept_sorted(self, column: str) -> np.ndarray | None:
+        """Column ``column``'s values in ascending order as :meth:`keep_sorted` kept them,
+        memory-mapped read-only; None when not kept (or not in order: a damaged file)."""
+        if column not in self.schema.names or not (self.path / column_cache.CACHE_DIR).is_dir():
+            return None
+        got = column_cache.mapped(self.path, self._frames_key, [column],
+                                  self._float_dtypes([column]), self.n_frames, kind="sorted")
+        s = got.get(column)
+        if s is None or (len(s) > 1 and bool(np.any(s[1:] < s[:-1]))):  # NaN last: no pair <
+            return None
+        return s
 
     @cached_property
     def _frames_key(self) -> str:

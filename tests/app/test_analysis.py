@@ -867,9 +867,15 @@ def test_the_warm_up_keeps_the_columns_it_reads_and_the_next_opening_maps_them(t
     run = write_synthetic_run(tmp_path, "kept", n_frames=3000, n_drives=3, seed=6)
     RunAnalysis.from_run(run, keep_derived=False).warm()
     assert not (run.path / column_cache.CACHE_DIR).exists()
+    def keeping_done():  # columns read on demand are kept by threads of their own
+        deadline = time.monotonic() + 20
+        while (any(t.name == "keep-column" for t in threading.enumerate())
+               and time.monotonic() < deadline):
+            time.sleep(0.05)
     monkeypatch.setattr(analysis_mod, "HEADS_AHEAD_BYTES", 3 * 3000 * 4)  # most heads past it
     first = RunAnalysis.from_run(run)
     first.warm()
+    keeping_done()
     heads = [h["column"] for h in first.heads]
     assert len(first._ahead_columns) < len(heads)
     kept = {p.stem for p in (run.path / column_cache.CACHE_DIR).rglob("*.npy")}
@@ -887,11 +893,45 @@ def test_the_warm_up_keeps_the_columns_it_reads_and_the_next_opening_maps_them(t
     pd.testing.assert_frame_equal(again.reduction_curves(*th), first.reduction_curves(*th))
     for col in heads:
         np.testing.assert_array_equal(again.column(col), run.frames[col].to_numpy())
+        r = again.ranking(col)  # sorted in the first one's warm-up: mapped, not sorted again
+        assert isinstance(r.__dict__.get("sorted"), np.memmap), col
+        np.testing.assert_array_equal(r.sorted, np.sort(run.frames[col].to_numpy()))
+    # a shared deployment (keep_derived=False) maps what is kept and writes nothing
+    before = sorted((run.path / column_cache.CACHE_DIR).rglob("*"))
+    reader = RunAnalysis.from_run(open_run("kept", data_root=tmp_path), keep_derived=False)
+    assert isinstance(reader.ranking(heads[-1]).__dict__.get("sorted"), np.memmap)
+    reader.column("scene_curvature_1pm")
+    keeping_done()
+    assert sorted((run.path / column_cache.CACHE_DIR).rglob("*")) == before
 
     # a column read on demand (not a head: no warm-up keeps it) is kept in the background
     other = "scene_traffic"
     again.column(other)
-    deadline = time.monotonic() + 20
-    while any(t.name == "keep-column" for t in threading.enumerate()) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    keeping_done()
     assert other in {p.stem for p in (run.path / column_cache.CACHE_DIR).rglob("*.npy")}
+
+
+def test_the_run_list_changes_when_a_run_folder_does_and_only_then(tmp_path, monkeypatch):
+    """The sidebar's run list is listed again when a run appears, goes or is rewritten — at
+    once, with no time-to-live — and not on a rerun that changes nothing (it opens every run's
+    JSON and footers)."""
+    import shutil
+
+    from drivefail_app import widgets
+    from drivefail_core import runs as runs_mod
+    from drivefail_core.testing import write_synthetic_run
+
+    write_synthetic_run(tmp_path, "one", n_frames=300, n_drives=1, seed=1)
+    calls = []
+    real = runs_mod.list_runs
+    monkeypatch.setattr(widgets, "list_runs", lambda root: calls.append(root) or real(root))
+    root = str(tmp_path)
+    assert [r[0] for r in widgets.runs_under(root)] == ["one"]
+    assert [r[0] for r in widgets.runs_under(root)] == ["one"] and len(calls) == 1
+    write_synthetic_run(tmp_path, "two", n_frames=300, n_drives=1, seed=2)
+    assert sorted(r[0] for r in widgets.runs_under(root)) == ["one", "two"] and len(calls) == 2
+    write_synthetic_run(tmp_path, "two", n_frames=400, n_drives=1, seed=3)  # rewritten
+    widgets.runs_under(root)
+    assert len(calls) == 3
+    shutil.rmtree(tmp_path / "runs" / "one")
+    assert [r[0] for r in widgets.runs_under(root)] == ["two"] and len(calls) == 4

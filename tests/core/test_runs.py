@@ -546,3 +546,24 @@ def test_a_read_only_run_folder_keeps_nothing(tmp_path, monkeypatch):
     assert run.keep_arrays({"t": t}) == []
     assert not any((run.path / column_cache.CACHE_DIR).rglob("*.npy"))
     np.testing.assert_array_equal(open_run("ro", data_root=tmp_path).read_arrays(["t"])["t"], t)
+
+
+def test_kept_sorted_scores_are_mapped_and_a_file_out_of_order_is_not_used(tmp_path):
+    """A column's scores in ascending order (``keep_sorted``) come back mapped; a file that is
+    not in ascending order (damaged), of another length or not a float column is refused."""
+    from drivefail_core import column_cache
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "sorted", n_frames=1500, n_drives=3, seed=7)
+    head = run.hazard_heads[1]["column"]
+    values = run.read_arrays([head])[head]
+    assert run.kept_sorted(head) is None
+    assert not run.keep_sorted(head, values[:10])            # not one per frame
+    assert not run.keep_sorted("frame", np.sort(values))     # not a float column
+    assert run.keep_sorted(head, np.sort(values))
+    got = open_run("sorted", data_root=tmp_path).kept_sorted(head)
+    assert isinstance(got, np.memmap)
+    np.testing.assert_array_equal(got, np.sort(values))
+    path = next((run.path / column_cache.CACHE_DIR).rglob(f"sorted/{head}.npy"))
+    np.save(path, np.sort(values)[::-1].copy())              # the same length, out of order
+    assert open_run("sorted", data_root=tmp_path).kept_sorted(head) is None
