@@ -225,7 +225,8 @@ class RunAnalysis:
         self.has_gps = {"lat", "lon"} <= set(frames.columns) and bool(frames["lat"].notna().any())
         nan = np.full(self.n, np.nan)
         self.map = MapGrid(frames["lat"].to_numpy() if self.has_gps else nan,
-                           frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes)
+                           frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes,
+                           store=cache if self._order is None else None, keep=keep)
         self._columns = Memo(8)
         self._ahead_columns: dict[str, np.ndarray] = {}  # head columns the warm-up read ahead
         self._ahead_rankings: dict[str, Ranking] = {}  # … and the nearest heads, sorted

@@ -13,12 +13,19 @@ Vectorised: the only Python loops are over road pieces and grid sizes, never ove
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
+from drivefail_core.background import lowest_priority
+
 from .memo import Memo, mask_key
+
+GRID_ARRAYS = ("sel", "rows", "cell", "cells", "counts", "rep", "lon", "lat")  # of a kept grid
+GRID_NUMBERS = ("aggregated", "cell_m", "n_cells", "n_no_gps")
+KEPT_VERSION = 1  # of the grids and outlines kept in run folders: raise it when their making changes
 
 SAFE, HUMAN_DRIVEN, HAZARDOUS = 0, 1, 2   # a point's category
 EARTH_M_PER_DEG = 111_320.0               # metres per degree of latitude
@@ -163,10 +170,13 @@ def categories(hazardous: np.ndarray, handed: np.ndarray) -> np.ndarray:
 class MapGrid:
     """The map side of one run: GPS per frame (NaN where none), in the run's frame order.
 
-    ``segment`` (one id per frame, e.g. the drive code) splits the road outlines.
+    ``segment`` (one id per frame, e.g. the drive code) splits the road outlines. ``store``:
+    where the whole run's grids and road outlines are kept for the next session — an object
+    with ``kept_derived(name)`` and ``keep_derived(name, arrays)`` (the run: ``Run``), or None;
+    ``keep``: whether to write there too (not in a shared deployment).
     """
 
-    def __init__(self, lat, lon, segment):
+    def __init__(self, lat, lon, segment, store=None, keep: bool = False):
         self.lat = np.asarray(lat, dtype=np.float64)
         self.lon = np.asarray(lon, dtype=np.float64)
         self.segment = np.asarray(segment)
@@ -178,12 +188,38 @@ class MapGrid:
         self._cells = Memo(16)
         self._grids = Memo(8)
         self._boxes = Memo(8)
+        self._store, self._keeps = store, store is not None and keep
+
+    def _kept(self, name: str) -> dict | None:
+        return None if self._store is None else self._store.kept_derived(name)
+
+    def _keep_later(self, name: str, arrays: dict) -> None:
+        """Keep ``arrays`` in the run folder from a background thread (a write nothing waits for)."""
+        if not self._keeps:
+            return
+
+        def write():
+            lowest_priority()
+            try:
+                self._store.keep_derived(name, arrays)
+            except OSError:
+                pass  # a full disk: made again next session
+        threading.Thread(target=write, name="keep-map", daemon=True).start()
 
     def road_paths(self) -> list[np.ndarray]:
         """Road outlines from all the run's GPS traces (cached; the same for every threshold)."""
         if self._roads is None:
-            self._roads = (road_paths(self.lat, self.lon, self.segment, tol_m=ROAD_TOL_M)
-                           if self.has_gps else [])
+            name = f"road-paths-v{KEPT_VERSION}-{ROAD_TOL_M:g}m"
+            kept = self._kept(name) if self.has_gps else None
+            if kept is not None and kept["ends"].ndim == 1 and kept["xy"].ndim == 2:
+                self._roads = np.split(np.asarray(kept["xy"]), np.asarray(kept["ends"])[:-1])
+            else:
+                self._roads = (road_paths(self.lat, self.lon, self.segment, tol_m=ROAD_TOL_M)
+                               if self.has_gps else [])
+                if self._roads:
+                    self._keep_later(name, {
+                        "xy": np.concatenate(self._roads),
+                        "ends": np.cumsum([len(p) for p in self._roads])})
         return self._roads
 
     def view_centre(self, mask=None, width_px: int = 900, height_px: int = 560
@@ -304,7 +340,28 @@ class MapGrid:
         """The selection's map grid, cached per (drives, max_points): the finest square grid with
         at most ``max_points`` occupied cells, each frame's cell, and per cell its frame count,
         mean position and a default representative frame. None of it depends on thresholds."""
-        return self._grids((max_points, mask_key(mask)), lambda: self._make_grid(mask, max_points))
+        return self._grids((max_points, mask_key(mask)), lambda: self._stored_grid(mask, max_points))
+
+    def _stored_grid(self, mask, max_points: int) -> dict:
+        """The whole run's grid as an earlier session kept it (mapped), else made (and kept):
+        at 10M frames 0.7 s of a cold first map page."""
+        if mask is not None:
+            return self._make_grid(mask, max_points)
+        name = f"map-grid-v{KEPT_VERSION}-{FIRST_CELL_M:g}m-{MAX_LEVEL}-{int(max_points)}"
+        kept = self._kept(name)
+        if (kept is not None and set(GRID_ARRAYS) | set(GRID_NUMBERS) <= set(kept)
+                and len(kept["sel"]) == self.n and len(kept["cell"]) in (0, self.n)):
+            grid = {k: kept[k] for k in GRID_ARRAYS}
+            grid.update(aggregated=bool(kept["aggregated"]), cell_m=float(kept["cell_m"]),
+                        n_cells=int(kept["n_cells"]), n_no_gps=int(kept["n_no_gps"]))
+            if not grid["aggregated"]:  # a grid of points: only these are read
+                grid = {k: grid[k] for k in ("sel", "rows", "aggregated", "cell_m", "n_no_gps")}
+            return grid
+        grid = self._make_grid(None, max_points)
+        empty = np.zeros(0, dtype=np.int64)
+        self._keep_later(name, {**{k: grid.get(k, empty) for k in GRID_ARRAYS},
+                                **{k: np.asarray(grid.get(k, 0)) for k in GRID_NUMBERS}})
+        return grid
 
     def _make_grid(self, mask, max_points: int) -> dict:
         sel = self.ok if mask is None else (self.ok & mask)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,7 @@ from .state import (BUDGET_RANGE, ENGINES, LAYOUTS, PRESET_CHOICES, PRESETS, STE
 _VIEW, _CTX, _CHECK_DRIVES = "view", "_ctx", "_check_drives"   # session keys of this module
 _SCROLL = "_scroll_to"
 WARM_AFTER_S = 30.0  # a run's warm-up waits for the page that opened it, at most this long
+WARM_GRACE_S = 3.0   # … then for the browser to draw it (deck.gl in software: 2–3 s of a core)
 
 
 def data_root() -> Path:
@@ -102,6 +104,10 @@ def _warm(ana) -> None:
     # at 10M frames the warm-up is ~10 s of CPU, and beside the first page it took half of both
     # cores from that page's script. Not at the lowest priority: a page that needs a value the
     # warm-up is making would wait for it behind the browser
+    DRAWING.wait_quiet(WARM_AFTER_S)
+    # a browser on this machine is drawing the page it was just sent (the demo's laptop, these
+    # benches): its first paint gets the cores; a few seconds' delay to a background job
+    time.sleep(WARM_GRACE_S)
     DRAWING.wait_quiet(WARM_AFTER_S)
     ana.warm(pause=DRAWING.wait_quiet)
 

@@ -34,6 +34,8 @@ def frames_key(frames_path: Path, n_frames: int) -> str:
 
 
 KINDS = ("", "sorted")  # a column's values in row order; the same values in ascending order
+DERIVED = "derived"     # named sets of arrays a reader made of the frames (the app's map grid)
+SMALL_BYTES = 1 << 20   # smaller files are read whole (a 0-d array cannot be mapped)
 
 
 def _file(run_path: Path, key: str, column: str, kind: str = "") -> Path | None:
@@ -87,3 +89,47 @@ def keep(run_path: Path, key: str, arrays: dict, kind: str = "") -> list[str]:
     except PermissionError:
         pass  # a read-only run folder (a shared deployment): nothing kept, nothing lost
     return written
+
+
+def _derived_dir(run_path: Path, key: str, name: str) -> Path | None:
+    if not _SAFE_NAME.match(name):
+        return None
+    return Path(run_path) / CACHE_DIR / key / DERIVED / name
+
+
+def mapped_derived(run_path: Path, key: str, name: str) -> dict[str, np.ndarray] | None:
+    """The arrays :func:`keep_derived` kept as ``name`` under ``key`` (large ones mapped
+    read-only), or None when there are none or one does not load whole."""
+    folder = _derived_dir(run_path, key, name)
+    if folder is None or not (folder / "done").is_file():
+        return None
+    out = {}
+    try:
+        for path in sorted(folder.glob("*.npy")):
+            big = path.stat().st_size >= SMALL_BYTES
+            out[path.stem] = np.load(path, mmap_mode="r" if big else None, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    return out
+
+
+def keep_derived(run_path: Path, key: str, name: str, arrays: dict) -> bool:
+    """Keep ``arrays`` (``{name: array}``, numbers only) as the set ``name`` under ``key``: each
+    file atomic, and the set readable only once its last file is written (a ``done`` mark).
+    False where the folder is read-only or the name is not a plain one."""
+    folder = _derived_dir(run_path, key, name)
+    if folder is None or any(not _SAFE_NAME.match(a) for a in arrays):
+        return False
+    try:
+        keep(run_path, key, {})  # caches of other frames go first
+        for a, v in arrays.items():
+            values = np.asarray(v, order="C")  # 0-d stays 0-d
+
+            def save(tmp: Path, values=values) -> None:
+                with open(tmp, "wb") as f:
+                    np.save(f, values, allow_pickle=False)
+            atomic.write_with(folder / f"{a}.npy", save)
+        atomic.write_bytes(folder / "done", b"")
+    except PermissionError:
+        return False
+    return True

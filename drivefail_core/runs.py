@@ -694,6 +694,20 @@ class Run:
             return None
         return s
 
+    def keep_derived(self, name: str, arrays: dict) -> bool:
+        """Keep a named set of arrays made of these frames (``{array name: values}``: what a
+        reader would otherwise make again each session, e.g. the app's map grid) in
+        ``cache/columns/<key>/derived/<name>/``; :meth:`kept_derived` gives them back. Returns
+        whether they were written."""
+        return column_cache.keep_derived(self.path, self._frames_key, name, arrays)
+
+    def kept_derived(self, name: str) -> dict | None:
+        """The arrays :meth:`keep_derived` kept as ``name`` for these frames (large ones
+        memory-mapped, read-only), or None. The caller checks they are what it expects."""
+        if not (self.path / column_cache.CACHE_DIR).is_dir():
+            return None
+        return column_cache.mapped_derived(self.path, self._frames_key, name)
+
     @cached_property
     def _frames_key(self) -> str:
         return column_cache.frames_key(self.frames_path, self.n_frames)

@@ -935,3 +935,48 @@ def test_the_run_list_changes_when_a_run_folder_does_and_only_then(tmp_path, mon
     assert len(calls) == 3
     shutil.rmtree(tmp_path / "runs" / "one")
     assert [r[0] for r in widgets.runs_under(root)] == ["two"] and len(calls) == 4
+
+
+def test_the_whole_runs_map_grid_and_road_outlines_are_kept_and_the_next_opening_maps_them(tmp_path):
+    """The map grid of all frames (per point budget) and the road outlines, made once, are kept
+    in the run folder; a later opening maps them and draws the same layer to the bit. A drive
+    selection's grid is made, not kept; a shared deployment writes nothing."""
+    import threading
+    import time
+
+    from drivefail_core import column_cache
+    from drivefail_core.runs import open_run
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "map", n_frames=6000, n_drives=3, seed=8)
+    derived = run.path / column_cache.CACHE_DIR
+
+    def written():
+        deadline = time.monotonic() + 20
+        while any(t.name == "keep-map" for t in threading.enumerate()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return sorted(p.name for p in derived.rglob("derived/*"))
+    reader = RunAnalysis.from_run(run, keep_derived=False)
+    reader.map_layer(5.0, 2.0, max_points=500)
+    reader.map.road_paths()
+    assert written() == []
+    first = RunAnalysis.from_run(run)
+    want = first.map_layer(5.0, 2.0, max_points=500).points
+    roads = first.map.road_paths()
+    mask = first.drive_mask([first.drive_ids[0]])
+    first.map_layer(5.0, 2.0, mask=mask, max_points=500)
+    kept = written()
+    assert len(kept) == 2 and any(k.startswith("map-grid-") and k.endswith("-500") for k in kept)
+    assert any(k.startswith("road-paths-") for k in kept)
+
+    again = RunAnalysis.from_run(open_run("map", data_root=tmp_path))
+    made = []
+    make = again.map._make_grid
+    again.map._make_grid = lambda *a: made.append(a) or make(*a)
+    assert again.map.grid(None, 500)["aggregated"] and made == []  # kept: not made again
+    pd.testing.assert_frame_equal(again.map_layer(5.0, 2.0, max_points=500).points, want)
+    got = again.map.road_paths()
+    assert len(got) == len(roads) and all(np.array_equal(a, b) for a, b in zip(got, roads))
+    # another budget: made and kept beside it
+    again.map_layer(7.0, 3.0, max_points=200)
+    assert len(made) == 1 and len(written()) == 3

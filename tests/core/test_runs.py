@@ -567,3 +567,23 @@ def test_kept_sorted_scores_are_mapped_and_a_file_out_of_order_is_not_used(tmp_p
     path = next((run.path / column_cache.CACHE_DIR).rglob(f"sorted/{head}.npy"))
     np.save(path, np.sort(values)[::-1].copy())              # the same length, out of order
     assert open_run("sorted", data_root=tmp_path).kept_sorted(head) is None
+
+
+def test_kept_derived_arrays_come_back_whole_or_not_at_all(tmp_path):
+    """A named set of derived arrays comes back as kept (0-d numbers too, large arrays mapped);
+    a set whose last file was never written (no ``done`` mark) is not read; names that are not
+    plain file names are refused."""
+    from drivefail_core import column_cache
+    from drivefail_core.testing import write_synthetic_run
+
+    run = write_synthetic_run(tmp_path, "derived", n_frames=500, n_drives=1, seed=9)
+    big = np.arange(400_000, dtype=np.int32)
+    assert run.kept_derived("grid") is None
+    assert run.keep_derived("grid", {"cell": big, "cell_m": np.asarray(40.0), "ok": np.asarray(True)})
+    got = open_run("derived", data_root=tmp_path).kept_derived("grid")
+    assert isinstance(got["cell"], np.memmap) and np.array_equal(got["cell"], big)
+    assert got["cell_m"].shape == () and float(got["cell_m"]) == 40.0 and bool(got["ok"])
+    assert not run.keep_derived("../grid", {"a": big}) and not run.keep_derived("g", {"../a": big})
+    done = next((run.path / column_cache.CACHE_DIR).rglob("derived/grid/done"))
+    done.unlink()  # as if killed before its last file
+    assert open_run("derived", data_root=tmp_path).kept_derived("grid") is None
