@@ -43,13 +43,14 @@ def similar_frames(e) -> None:
 @st.fragment
 def episodes() -> None:
     budget = widgets.budget_slider(state, "Alarms: the predictor's top % of frames")
-    table = ww.episodes(ctx.threshold, budget)
+    # every episode's few columns to filter and count; whole rows only for the ones shown
+    table = ww.episode_list(ctx.threshold, budget)
     notes = read_notes(run.path)
     st.markdown(present.md(why.episode_sentence(table)))
     tags = sorted({t for n in notes.values() for t in n["tags"]})
     f = widgets.episode_filters(ctx.drives or ana.drive_ids, tags, why.EPISODE_FILTERS)
-    shown_eps = why.filter_episodes(table, notes, **f)
-    shown = why.episode_display(shown_eps.head(why.EPISODE_ROWS), notes)
+    shown_eps, rows = ww.listed_episodes(ctx.threshold, budget, notes, **f)
+    shown = why.episode_display(rows, notes)
     st.caption(present.md(
         f"{len(shown_eps):,} of {len(table):,} episodes at {ctx.threshold.label}"
         + (f" (the first {why.EPISODE_ROWS:,} listed: filter for the others; the CSV has all)"
@@ -58,7 +59,7 @@ def episodes() -> None:
     pick = widgets.table_pick(shown, key="ep_table", height=360)
     if pick is not None:
         state.episode = str(shown["episode"].iat[pick])
-    chosen = table[table["key"] == state.episode]
+    chosen = ww.episode_rows(ctx.threshold, budget, why.find_episode(table, state.episode))
     if len(chosen):
         e = chosen.iloc[0]
         st.subheader(present.md(f"Episode {e['key']}"))
@@ -94,7 +95,8 @@ def episodes() -> None:
     name = present.safe_filename(run.run_id)
     c1, c2, c3 = st.columns(3)
     c1.download_button("Episodes (CSV)",
-                       lambda: why.table_csv(table, run.run_id, ctx.threshold, budget),
+                       lambda: why.table_csv(ww.episodes(ctx.threshold, budget), run.run_id,
+                                             ctx.threshold, budget),
                        file_name=f"episodes-{name}.csv", mime="text/csv", key="ep_csv")
     c2.download_button("Notes (CSV)", lambda: why.notes_csv(notes),
                        file_name=f"notes-{name}.csv", mime="text/csv", key="notes_csv")

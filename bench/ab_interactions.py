@@ -75,11 +75,15 @@ def main() -> int:
     pairs = iter([((a1, t_s), (a2, t_s)) for t_s in (1.2, 3.8, 6.5)
                   for a1, a2 in ((4.5, 5.5), (6.5, 8.0), (9.0, 11.0), (13.0, 15.5), (2.1, 2.3))])
     budgets = iter(np.linspace(0.05, 0.95, 91))
+    def listed(th, b):  # the page's rows: through the episode list where the checkout has one
+        if hasattr(ww, "listed_episodes"):
+            return ww.listed_episodes(th, b, {})[1]
+        return why.filter_episodes(ww.episodes(th, b), {}).head(why.EPISODE_ROWS)
+
     pages = {
         "hotspots": lambda th, b: why.hotspot_display(ww.hotspots(th, b), "failing frames"),
         "causes": lambda th, b: why.cause_display(ww.causes(th, b)),
-        "episodes": lambda th, b: why.episode_display(
-            why.filter_episodes(ww.episodes(th, b), {}).head(why.EPISODE_ROWS), {}),
+        "episodes": lambda th, b: why.episode_display(listed(th, b), {}),
     }
     for name, page in pages.items():
         page(steady, 0.25)  # the page opened once

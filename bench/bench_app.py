@@ -318,19 +318,18 @@ def why_where(ana, thresholds, repeats: int) -> None:
 
     def episodes(move):  # as the page: the sentence, the filter, the first EPISODE_ROWS shown
         th, b = move()
-        table = ww.episodes(th, b)
-        why.episode_sentence(table)
-        why.episode_display(why.filter_episodes(table, {}).head(why.EPISODE_ROWS), {})
+        why.episode_sentence(ww.episode_list(th, b))
+        why.episode_display(ww.listed_episodes(th, b, {})[1], {})
 
     for page in (hotspots, causes, episodes):
         page(lambda: (steady, 0.25))  # the page opened once at the steady threshold
 
-    eps = ww.episodes(thresholds[0], 0.25)
+    ww.episode_list(thresholds[0], 0.25)
 
     def episodes_filter():
         notes = read_notes(Path(tempfile.gettempdir()))  # no notes folder: the empty case
-        why.episode_display(why.filter_episodes(eps, notes, which="missed", min_duration_s=0.5)
-                            .head(why.EPISODE_ROWS), notes)
+        why.episode_display(ww.listed_episodes(thresholds[0], 0.25, notes, which="missed",
+                                               min_duration_s=0.5)[1], notes)
 
     def explorer_bands():
         rows = ana.drive_rows(ana.drive_ids[0])

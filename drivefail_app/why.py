@@ -22,7 +22,8 @@ from drivefail_core.constants import HORIZON, Threshold
 from drivefail_core.events import Segments, budget_threshold
 from drivefail_core.failures import FailureFrames
 from drivefail_core.hotspots import hotspot_table, road_cells, stored_road_cells
-from drivefail_core.triage import episode_table, with_causes, with_warnings
+from drivefail_core.triage import (episode_list, episode_table, parse_episode_key, with_causes,
+                                   with_warnings)
 
 from .analysis import cpu_pool
 from .memo import Memo
@@ -139,6 +140,42 @@ class WhyWhere:
             table = self._tables(("eps-of-threshold",) + _key(threshold, 0.0)[:2], of_threshold)
             return table if table.attrs["budget"] == ff.budget else with_warnings(table, ff)
         return self._tables(("eps",) + _key(threshold, budget), make)
+
+    def episode_list(self, threshold, budget: float) -> pd.DataFrame:
+        """Every episode with what a list is filtered and counted by (``triage.episode_list``):
+        the episodes page reads this, and :meth:`episode_rows` for the rows it shows."""
+        key = _key(threshold, budget)
+        full = self._tables.peek(("eps",) + key)
+        if full is not None:
+            return full
+        # the likely causes of the rows shown next need the threshold's cause rates: meanwhile
+        cpu_pool().submit(self._quick_causes, threshold, budget)
+        return self._tables(("eps-list",) + key,
+                            lambda: episode_list(self.failures(threshold, budget)))
+
+    def episode_rows(self, threshold, budget: float, episodes) -> pd.DataFrame:
+        """The rows of :meth:`episodes` numbered ``episodes`` (:meth:`episode_list`'s index),
+        made for them alone: at 10M frames a page's 2,000 of ~350,000."""
+        idx = np.asarray(episodes, dtype=np.int64)
+        key = _key(threshold, budget)
+        full = self._tables.peek(("eps",) + key)
+        if full is not None:
+            return full.iloc[idx]
+
+        def make():
+            ff = self.failures(threshold, budget)
+            table = episode_table(ff, self.encoded, self.cells, episodes=idx)
+            return with_causes(table, likely_causes(self._quick_causes(threshold, budget),
+                                                    self.encoded, ff.start[idx]))
+        return self._tables(("eps-rows",) + key + (idx.tobytes(),), make)
+
+    def listed_episodes(self, threshold, budget: float, notes: dict,
+                        **filters) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """What the episodes page lists: (the episodes that pass ``filters`` — those of
+        :func:`filter_episodes` — from :meth:`episode_list`, the first :data:`EPISODE_ROWS`
+        of them made whole)."""
+        passed = filter_episodes(self.episode_list(threshold, budget), notes, **filters)
+        return passed, self.episode_rows(threshold, budget, passed.index[:EPISODE_ROWS])
 
     def likely_cause(self, threshold, budget: float, row: int) -> tuple[str, str, float] | None:
         """The frame's likely cause; None while a big run's labels are still being made."""
@@ -296,10 +333,33 @@ def filter_episodes(table: pd.DataFrame, notes: dict, *, drives=(), which: str =
         t = t[t["warned"]]
     if min_duration_s > 0:
         t = t[t["duration_s"] >= min_duration_s]
-    tags = {k: v["tags"] for k, v in notes.items()}
     if which == "tagged" or tag:
-        t = t[[bool(tags.get(k)) and (not tag or tag in tags[k]) for k in t["key"]]]
+        tagged = [parse_episode_key(k) for k, n in notes.items()
+                  if n["tags"] and (not tag or tag in n["tags"])]
+        t = t[episode_in(t, [k for k in tagged if k is not None])]
     return t
+
+
+def episode_in(table: pd.DataFrame, keys) -> np.ndarray:
+    """Whether each episode of ``table`` is one of ``keys`` ((drive id, frame) pairs, as
+    ``triage.parse_episode_key`` reads an episode key)."""
+    if not len(table) or not len(keys):
+        return np.zeros(len(table), dtype=bool)
+    drive = table["drive_id"]
+    if not isinstance(drive.dtype, pd.CategoricalDtype):
+        drive = drive.astype(str).astype("category")
+    # one integer per (drive, frame): the drive's code above the frame's bits
+    code = drive.cat.categories.get_indexer([str(d) for d, _ in keys]).astype(np.int64)
+    frame = np.array([f for _, f in keys], dtype=np.int64)
+    wanted = (code << 32) + frame
+    at = (drive.cat.codes.to_numpy().astype(np.int64) << 32) + table["frame"].to_numpy(np.int64)
+    return np.isin(at, wanted[code >= 0])
+
+
+def find_episode(table: pd.DataFrame, key: str) -> np.ndarray:
+    """The index (episode numbers) of ``table``'s episode ``key``: empty when it has none."""
+    parsed = parse_episode_key(key) if key else None
+    return table.index[episode_in(table, [parsed] if parsed else [])].to_numpy()
 
 
 def episode_display(table: pd.DataFrame, notes: dict) -> pd.DataFrame:

@@ -2,6 +2,9 @@
 
 :func:`episode_table` lists every failure episode of a threshold — drive, start, duration, worst
 errors, the predictor's warning lead time (or "missed"), conditions, hotspot cell, likely cause.
+:func:`episode_list` is its few columns a list is filtered and counted by, for every episode; an
+:func:`episode_table` of chosen ``episodes`` then makes just those rows whole (a page shows a few
+thousand of a big run's hundreds of thousands).
 
 Notes are kept in the run folder, one JSON file per episode under ``notes/`` (schema in
 ``docs/run-store.md``), each written atomically (:mod:`.atomic`). A change is a read-merge-write
@@ -29,7 +32,7 @@ from .errors import BadDataError, DrivefailError
 from .causes import EncodedConditions, LikelyCauses, unique_codes
 from .failures import FailureFrames
 
-__all__ = ["episode_table", "episode_warnings", "with_warnings", "with_causes", "episode_key", "read_notes", "update_note", "notes_table",
+__all__ = ["episode_table", "episode_list", "episode_warnings", "parse_episode_key", "with_warnings", "with_causes", "episode_key", "read_notes", "update_note", "notes_table",
            "notes_json", "NOTES_DIR", "NOTE_SCHEMA", "EPISODE_COLUMNS"]
 
 NOTE_SCHEMA = 1
@@ -42,11 +45,21 @@ EPISODE_COLUMNS = (
     "key", "drive_id", "row", "frame", "start_s", "duration_s", "frames",
     "worst_steer_err_deg", "worst_speed_err_kmh", "warned", "lead_s", "conditions", "cell",
     "cause")
+# what a list of episodes is filtered and counted by (drive, duration, warned): cheap for all
+LIST_COLUMNS = ("drive_id", "row", "frame", "duration_s", "frames", "warned", "lead_s")
 
 
 def episode_key(drive_id: str, frame: int) -> str:
     """An episode's id in notes and links: ``<drive id>@<frame of its first failing frame>``."""
     return f"{drive_id}@{int(frame)}"
+
+
+def parse_episode_key(key: str) -> tuple[str, int] | None:
+    """(drive id, frame) of an :func:`episode_key`; None when ``key`` is not one."""
+    drive_id, at, frame = str(key).rpartition("@")
+    if not at or not drive_id or not frame.isdigit():
+        return None
+    return drive_id, int(frame)
 
 
 def episode_keys(drive_ids, frames) -> np.ndarray:
@@ -98,11 +111,12 @@ def _categorical(values, codes, *, distinct: bool = False) -> pd.Categorical:
     return pd.Categorical.from_codes(codes, categories=pd.Index(texts, dtype=_TEXT_DTYPE))
 
 
-def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
-    """Per failure episode of ``ff``: (warned, lead_s) — an alarm on one of the ``lead_frames``
-    frames before its first frame (same drive), and the time from the earliest such alarm to
-    the start (NaN: missed)."""
-    start, n = ff.start, ff.n
+def episode_warnings(ff: FailureFrames, lead_frames: int = HORIZON,
+                     episodes=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per failure episode of ``ff`` (or those of ``episodes``, their numbers): (warned, lead_s)
+    — an alarm on one of the ``lead_frames`` frames before its first frame (same drive), and the
+    time from the earliest such alarm to the start (NaN: missed)."""
+    start, n = (ff.start if episodes is None else ff.start[episodes]), ff.n
     lo = np.maximum(start - int(lead_frames), ff.seg.start[start]) if len(start) else start
     # the first alarm at or after each window's start (n: none): a binary search in the alarms
     alarm_rows = ff.alarm_rows
@@ -165,8 +179,38 @@ def _cause_text(cause) -> str:
     return "" if not cause[0] else f"{cause[0]} = {cause[1]}"
 
 
+def episode_list(ff: FailureFrames, lead_frames: int = HORIZON) -> pd.DataFrame:
+    """Every failure episode of ``ff`` with :data:`LIST_COLUMNS` only: :func:`episode_table`'s
+    values, without its keys, worst errors, conditions, cells and causes (at 10M frames ~50
+    against ~160 ms, and no causes). The index numbers the episodes, as ``episodes`` of
+    :func:`episode_table` takes them."""
+    return _episode_frame(_episode_base(ff, lead_frames, None), LIST_COLUMNS, ff, lead_frames,
+                          None)
+
+
+def _episode_base(ff: FailureFrames, lead_frames: int, episodes) -> dict:
+    start = ff.start if episodes is None else ff.start[episodes]
+    stop = ff.stop if episodes is None else ff.stop[episodes]
+    f = ff.frames
+    warned, lead_s = episode_warnings(ff, lead_frames, episodes)
+    frame = (f["frame"].to_numpy()[start] if "frame" in f.columns else start - ff.seg.start[start])
+    drive_names, drive_codes = ff.drive_codes(start)
+    return {"start": start, "stop": stop, "drive_names": drive_names, "drive_codes": drive_codes,
+            "drive_id": _categorical(drive_names, drive_codes), "row": start,
+            "frame": np.asarray(frame).astype(np.int64), "duration_s": (stop - start) / FPS,
+            "frames": stop - start, "warned": warned, "lead_s": lead_s}
+
+
+def _episode_frame(cols: dict, names, ff: FailureFrames, lead_frames: int, episodes) -> pd.DataFrame:
+    table = pd.DataFrame({c: cols[c] for c in names}, columns=list(names),
+                         index=None if episodes is None else np.asarray(episodes, dtype=np.int64))
+    table.attrs.update(n_episodes=len(table), n_warned=int(cols["warned"].sum()), budget=ff.budget,
+                       column=ff.column, lead_frames=int(lead_frames))
+    return table
+
+
 def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cells=None,
-                  causes=None, lead_frames: int = HORIZON) -> pd.DataFrame:
+                  causes=None, lead_frames: int = HORIZON, episodes=None) -> pd.DataFrame:
     """One row per failure episode (columns :data:`EPISODE_COLUMNS`), in drive and time order.
 
     ``warned``: an alarm on one of the ``lead_frames`` frames before the episode's first frame
@@ -175,20 +219,22 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
     :func:`~.causes.condition_columns`' table or its :class:`~.causes.EncodedConditions`);
     ``cell``: its hotspot cell (a :class:`~.hotspots.CellIndex`); ``cause``: per episode the
     ``(attribute, value, lift)`` of :func:`~.causes.likely_cause` at its start, or
-    :func:`~.causes.likely_causes`' codes of them."""
-    f = ff.frames
-    start, stop = ff.start, ff.stop
-    warned, lead_s = episode_warnings(ff, lead_frames)
+    :func:`~.causes.likely_causes`' codes of them. ``episodes``: only these (numbers in drive
+    and time order, ascending, the index of :func:`episode_list`; ``causes`` then of them), the
+    rows of the whole table at that index, made for them alone."""
+    if episodes is not None:
+        episodes = np.asarray(episodes, dtype=np.int64)
+    cols = _episode_base(ff, lead_frames, episodes)
+    f, start, stop = ff.frames, cols["start"], cols["stop"]
     # everything below reads the episodes' rows only, never a pass over all frames
-    frame = (f["frame"].to_numpy()[start] if "frame" in f.columns else start - ff.seg.start[start])
     t = f["t"].to_numpy(np.float64)[start] if "t" in f.columns else start / FPS
     worst_a = worst_s = np.zeros(0)
     if len(start):  # the failing rows are the episodes' rows, back to back, in order
-        failing = ff.failing_rows
         at = np.concatenate(([0], np.cumsum(stop - start)[:-1]))
+        failing = (ff.failing_rows if episodes is None else
+                   np.repeat(start - at, stop - start) + np.arange(int((stop - start).sum())))
         worst_a = np.maximum.reduceat(ff.steer_err_deg[failing], at)
         worst_s = np.maximum.reduceat(ff.speed_err_kmh[failing], at)
-    drive_names, drive_codes = ff.drive_codes(start)
     no_text = np.zeros(len(start), dtype=np.int64)
     cond_text = _categorical([""], no_text)
     if conditions is not None:
@@ -217,19 +263,12 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
                             distinct=True)
     else:
         cell = _categorical([""], no_text)
-    cause = _cause_column(causes, len(start))
-    frame = np.asarray(frame).astype(np.int64)
     # text columns with a few distinct values are categorical (codes); the key is one per episode
-    table = pd.DataFrame({
-        "key": _text_column(_arrow_keys(_gathered(drive_names, drive_codes), frame)),
-        "drive_id": _categorical(drive_names, drive_codes), "row": start, "frame": frame,
-        "start_s": t, "duration_s": (stop - start) / FPS, "frames": stop - start,
-        "worst_steer_err_deg": worst_a, "worst_speed_err_kmh": worst_s, "warned": warned,
-        "lead_s": lead_s, "conditions": cond_text, "cell": cell, "cause": cause,
-    }, columns=list(EPISODE_COLUMNS))
-    table.attrs.update(n_episodes=len(table), n_warned=int(warned.sum()), budget=ff.budget,
-                       column=ff.column, lead_frames=int(lead_frames))
-    return table
+    cols.update(key=_text_column(_arrow_keys(_gathered(cols["drive_names"], cols["drive_codes"]),
+                                             cols["frame"])),
+                start_s=t, worst_steer_err_deg=worst_a, worst_speed_err_kmh=worst_s,
+                conditions=cond_text, cell=cell, cause=_cause_column(causes, len(start)))
+    return _episode_frame(cols, EPISODE_COLUMNS, ff, lead_frames, episodes)
 
 
 # --- notes -----------------------------------------------------------------------------------------

@@ -285,3 +285,33 @@ def test_comparison_on_the_analyses_failures_equals_its_own(tmp_path):
     assert mixed.fa is not ana_a.failure_frames((6.0, 2.5), 0.25)  # A has 50 frames C lacks
     assert mixed.aligned.ranking("a", "mc_score") is not coded
     assert mixed.n == 2350
+
+
+def test_the_episode_list_filters_and_finds_as_the_whole_table(root):
+    """The episodes page reads every episode's few columns and makes whole rows only for those
+    it shows: the same rows, filters and picks as the whole table's."""
+    from drivefail_app.analysis import RunAnalysis
+
+    run = open_run("synthetic", data_root=root)
+    th, budget = (5.0, 2.0), 0.25
+    ww = why.of(RunAnalysis.from_run(run, keep_derived=False))
+    whole = why.of(RunAnalysis.from_run(run, keep_derived=False)).episodes(th, budget)
+    listing = ww.episode_list(th, budget)
+    assert len(listing) == len(whole) > 6 and "key" not in listing.columns
+    pick = listing.index[[1, 4, 5]]
+    rows = ww.episode_rows(th, budget, pick)
+    for c in whole.columns:
+        a, b = rows[c], whole[c].iloc[pick]
+        assert [str(x) for x in a] == [str(x) for x in b], c
+    keys = list(whole["key"].iloc[pick])
+    notes = {keys[0]: {"tags": ["a"]}, keys[1]: {"tags": ["a", "b"]}, keys[2]: {"tags": []},
+             "not-a-key": {"tags": ["a"]}, "nowhere@12345678": {"tags": ["b"]}}
+    for f in ({"which": "tagged"}, {"tag": "b"}, {"which": "missed", "tag": "a"},
+              {"drives": [whole["drive_id"].iat[0]], "min_duration_s": 0.5}):
+        assert list(why.filter_episodes(listing, notes, **f).index) == list(
+            why.filter_episodes(whole, notes, **f).index), f
+    tagged = [i for i, k in enumerate(whole["key"]) if notes.get(k, {}).get("tags")]
+    assert list(why.filter_episodes(listing, notes, which="tagged").index) == tagged == list(pick[:2])
+    assert list(why.find_episode(listing, keys[2])) == [pick[2]]
+    assert len(why.find_episode(listing, "nowhere@3")) == len(why.find_episode(listing, "")) == 0
+    assert len(ww.episode_rows(th, budget, why.find_episode(listing, "x@1"))) == 0

@@ -22,7 +22,8 @@ from drivefail_core.failures import FailureFrames, head_column
 from drivefail_core.hotspots import road_cells, hotspot_table
 from drivefail_core.rates import lift, wilson_interval
 from drivefail_core.testing import synthetic_frames, synthetic_heads
-from drivefail_core.triage import (episode_key, episode_table, notes_json, read_notes,
+from drivefail_core.triage import (EPISODE_COLUMNS, LIST_COLUMNS, episode_key, episode_list,
+                                   episode_table, notes_json, parse_episode_key, read_notes,
                                    update_note)
 
 TH = (5.0, 2.0)
@@ -264,6 +265,44 @@ def test_episode_table_brute_force(frames, ff):
     with_codes = episode_table(ff, cond, cells, coded)
     pd.testing.assert_frame_equal(with_codes, episode_table(ff, cond, cells, per_row))
     assert list(with_codes.cause) == ["" if not c[0] else f"{c[0]} = {c[1]}" for c in per_row]
+
+
+def _same_rows(part: pd.DataFrame, whole: pd.DataFrame) -> None:
+    """``part`` holds ``whole``'s values at its index (categories may differ: a part's own)."""
+    assert list(part.columns) == list(whole.columns)
+    for c in whole.columns:
+        a, b = part[c], whole[c].loc[part.index]
+        if isinstance(b.dtype, pd.CategoricalDtype):
+            a, b = a.astype(str), b.astype(str)
+        pd.testing.assert_series_equal(a, b, check_index_type=False)
+
+
+def test_an_episode_list_and_chosen_rows_are_the_whole_tables(frames, ff):
+    from drivefail_core.causes import EncodedConditions
+
+    cond = EncodedConditions(condition_columns(frames))
+    cells = road_cells(frames.lat, frames.lon)
+    rates = cause_table(ff, cond, reductions=False, intervals=False)
+    whole = episode_table(ff, cond, cells, likely_causes(rates, cond, ff.start))
+    listing = episode_list(ff)
+    assert list(listing.columns) == list(LIST_COLUMNS) and len(listing) == len(whole) > 20
+    _same_rows(listing, whole[list(LIST_COLUMNS)])
+    assert listing.attrs["n_warned"] == whole.attrs["n_warned"]
+    rng = np.random.default_rng(0)
+    for pick in (np.sort(rng.choice(len(whole), 7, replace=False)), np.arange(3),
+                 np.array([len(whole) - 1]), np.zeros(0, dtype=np.int64)):
+        part = episode_table(ff, cond, cells, likely_causes(rates, cond, ff.start[pick]),
+                             episodes=pick)
+        assert list(part.index) == list(pick) and list(part.columns) == list(EPISODE_COLUMNS)
+        _same_rows(part, whole)
+        assert part.attrs["n_warned"] == int(whole["warned"].iloc[pick].sum())
+
+
+def test_episode_keys_read_back():
+    for drive, frame in [("d1", 0), ("a@b", 12), ("<b>x</b> [l](http://evil.invalid)", 7)]:
+        assert parse_episode_key(episode_key(drive, frame)) == (drive, frame)
+    for bad in ["", "d1", "@3", "d1@", "d1@x", "d1@-2", "d1@3.5"]:
+        assert parse_episode_key(bad) is None
 
 
 def test_notes_merge_and_reopen(tmp_path):
