@@ -12,12 +12,13 @@ import pydeck as pdk
 
 from drivefail_core.compare import FIXED, KEPT, NEW, AlignedRuns, RunComparison
 
-from .maps import CompactDeck, json_for_script, road_layer
+from .maps import CompactDeck, category_colour_expr, json_for_script, road_layer
 from .memo import Memo
 from .present import HAZARD_RGB, MC_RGB, SAFE_RGB, css
 
 CATEGORY = {FIXED: ("fixed", SAFE_RGB), NEW: ("new", HAZARD_RGB), KEPT: ("kept", MC_RGB)}
 MAP_POINTS = 8000
+CHANGE_COLOURS = category_colour_expr({k: rgb for k, (_, rgb) in CATEGORY.items()})
 CURVE_BUDGETS = np.linspace(0, 1, 51)
 _CACHE = Memo(12)  # comparisons per threshold, and per budget
 
@@ -74,9 +75,13 @@ def map_points(c: RunComparison, limit: int = MAP_POINTS) -> pd.DataFrame:
         rows = rows[:: int(np.ceil(len(rows) / limit))]
     lat, lon = c.aligned.positions() or (np.zeros(0), np.zeros(0))
     cat = c.category[rows]
+    # the category's name per point (categorical: no text per row) and its code, which the
+    # layer colours in the browser (category_colour_expr)
+    codes = sorted(CATEGORY)
     return pd.DataFrame({"lon": lon[rows], "lat": lat[rows],
-                         "what": [CATEGORY[k][0] for k in cat],
-                         "colour": [list(CATEGORY[k][1]) for k in cat]})
+                         "what": pd.Categorical.from_codes(np.searchsorted(codes, cat),
+                                                           [CATEGORY[k][0] for k in codes]),
+                         "c": cat.astype(np.int64)})
 
 
 def compare_deck(c: RunComparison, roads: str, centre) -> CompactDeck:
@@ -89,7 +94,7 @@ def compare_deck(c: RunComparison, roads: str, centre) -> CompactDeck:
     return CompactDeck(raw=raw, layers=[
         road_layer("@@roads"),
         pdk.Layer("ScatterplotLayer", id="changes", data="@@changes", get_position=["lon", "lat"],
-                  get_fill_color="colour", get_radius=3, radius_units=pdk.types.String("pixels"),
+                  get_fill_color=CHANGE_COLOURS, get_radius=3, radius_units=pdk.types.String("pixels"),
                   pickable=True)],
         map_provider=None, initial_view_state=pdk.ViewState(latitude=lat, longitude=lon, zoom=zoom),
         tooltip={"html": "{what}"})

@@ -150,8 +150,15 @@ def road_layer(data: str) -> pdk.Layer:
 def colour_expr(show_handover: bool) -> str:
     """deck.gl accessor: a point's colour picked in the browser from its category ``c``."""
     pal = palette(show_handover)
-    return (f"c == {HAZARDOUS} ? {list(pal[HAZARDOUS])} : c == {HUMAN_DRIVEN} ? "
-            f"{list(pal[HUMAN_DRIVEN])} : {list(pal[SAFE])}")
+    return category_colour_expr({k: pal[k] for k in (HAZARDOUS, HUMAN_DRIVEN, SAFE)})
+
+
+def category_colour_expr(colours: dict) -> str:
+    """deck.gl accessor: the colour of a point's category ``c`` (``colours``: category → RGB,
+    the last one for any other ``c``), picked in the browser — a number per point in the page,
+    not a colour."""
+    *first, (_, last) = colours.items()
+    return "".join(f"c == {int(k)} ? {list(rgb)} : " for k, rgb in first) + str(list(last))
 
 
 def deck_points(layer: MapLayer) -> pd.DataFrame:

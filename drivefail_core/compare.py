@@ -253,7 +253,7 @@ class RunComparison:
         """Rows of the frames fixed, new or kept that have GPS in run A, in row order (kept: a
         budget move changes none of them)."""
         if "mapped" not in self._kept:
-            rows = np.flatnonzero(self.category)
+            rows = np.flatnonzero(self.category != 0)  # a bool mask: 10M ~6 ms, int8 ~25
             gps = self.aligned.positions()
             if gps is None:
                 rows = rows[:0]

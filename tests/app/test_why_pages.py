@@ -315,3 +315,29 @@ def test_the_episode_list_filters_and_finds_as_the_whole_table(root):
     assert list(why.find_episode(listing, keys[2])) == [pick[2]]
     assert len(why.find_episode(listing, "nowhere@3")) == len(why.find_episode(listing, "")) == 0
     assert len(ww.episode_rows(th, budget, why.find_episode(listing, "x@1"))) == 0
+
+
+def test_the_comparison_map_colours_each_change_in_the_browser(tmp_path):
+    """The changes' layer sends a category code per point, and its colour accessor gives each
+    category its colour (read here as Python: ``c == k ? rgb : …``)."""
+    import json
+    import re
+
+    from drivefail_app.comparing import CATEGORY, CHANGE_COLOURS, compare_deck, map_points
+    from drivefail_core.compare import RunComparison
+
+    write_synthetic_run(tmp_path, "a", n_frames=1600, n_drives=2, seed=1)
+    write_synthetic_run(tmp_path, "b", n_frames=1600, n_drives=2, seed=2)
+    c = RunComparison(open_run("a", data_root=tmp_path), open_run("b", data_root=tmp_path),
+                      (5.0, 2.0), 0.25)
+    pts = map_points(c)
+    rows = c.mapped_changes()
+    assert len(pts) == len(rows) > 0 and set(np.unique(c.category[rows])) == set(CATEGORY)
+    assert list(pts["c"]) == list(c.category[rows])
+    assert list(pts["what"].astype(str)) == [CATEGORY[k][0] for k in c.category[rows]]
+    as_python = re.sub(r"c == (\d+) \? (\[[^\]]*\]) : ", r"\2 if c == \1 else ", CHANGE_COLOURS)
+    for k, (_, rgb) in CATEGORY.items():
+        assert eval(as_python, {"c": k}) == list(rgb)
+    deck = json.loads(compare_deck(c, "[]", (0.0, 0.0, 10)).to_json())
+    layer = next(x for x in deck["layers"] if x["id"] == "changes")
+    assert layer["getFillColor"] == "@@=" + CHANGE_COLOURS
