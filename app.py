@@ -1,7 +1,8 @@
 """drivefail — where and when a camera-based driving model fails (Hecker, Dai, Van Gool, IV 2018).
 
-Run with ``streamlit run app.py``. Runs are read from ``$DRIVEFAIL_DATA_ROOT`` (default ``data/``);
-with none yet, the app opens on a first-run page that builds the demo. ``DRIVEFAIL_SHARED=1`` (or
+Run with ``streamlit run serve.py`` (or ``streamlit run app.py``: the same app, its imports made
+by the first page instead of at start-up). Runs are read from ``$DRIVEFAIL_DATA_ROOT`` (default
+``data/``); with none yet, the app opens on a first-run page that builds the demo. ``DRIVEFAIL_SHARED=1`` (or
 ``[drivefail] shared = true`` in ``.streamlit/secrets.toml``) makes it a shared, read-only
 deployment; an ``[auth]`` section there turns on Streamlit's own login (docs/app.md). UI only: the
 pages are in ``app_pages/``, their numbers and words in ``drivefail_app``.

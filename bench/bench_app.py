@@ -479,6 +479,24 @@ def browser_load(root: Path, run_id: str) -> None:
         ctx.close()
         show("map page, side by side", f"failure_map?run={run_id}&layout=side")
         show("baseline: overview page (no map)", f"?run={run_id}")
+    # the entry point's share of a cold load: fresh servers, `streamlit run app.py` (the pages'
+    # imports in the first page) against serve.py (imported before the server listens), alternated
+    print("  cold map page by entry point (fresh server each; its start-up to listening in brackets):")
+    times: dict[str, list] = {"app.py": [], "serve.py": []}
+    for entry in ("app.py", "serve.py", "serve.py", "app.py"):
+        t_start = time.perf_counter()
+        with streamlit_server(root, app=REPO / entry) as url, browser() as b:
+            up = time.perf_counter() - t_start
+            page = b.new_page(viewport={"width": 1500, "height": 1000})
+            t0 = time.perf_counter()
+            page.goto(f"{url}/failure_map?run={run_id}")
+            page.wait_for_selector(f"{READY} [data-testid='stDeckGlJsonChart'] canvas",
+                                   timeout=600_000)
+            times[entry].append((time.perf_counter() - t0, up))
+            page.close()
+    for entry, v in times.items():
+        print(f"    {'streamlit run ' + entry:<56} "
+              + ", ".join(f"{dt:5.2f} s ({up:4.2f} s)" for dt, up in v))
 
 
 def _server_pid(url: str) -> int | None:

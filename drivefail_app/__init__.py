@@ -17,6 +17,7 @@ that tests and benchmarks import directly:
 - :mod:`.clips` — an episode as an MP4 clip with overlays
 - :mod:`.widgets` — Streamlit: sidebar, bound widgets, caches, URL sync
 - :mod:`.allocator` — the server process keeps the memory it frees (fast fresh arrays)
+- :mod:`.startup` — what ``serve.py``'s server imports before it listens
 
 ``drivefail_core`` never imports this package.
 """

@@ -37,11 +37,12 @@ def free_port() -> int:
 @contextlib.contextmanager
 def streamlit_server(data_root, port: int | None = None, timeout_s: float = 60.0, *, app=None,
                      env: dict | None = None):
-    """``streamlit run app.py`` on a free port with DRIVEFAIL_DATA_ROOT=data_root; yields the URL.
+    """``streamlit run serve.py`` (the app as the README starts it) on a free port with
+    DRIVEFAIL_DATA_ROOT=data_root; yields the URL.
 
-    ``app``: another checkout's app.py (benchmarks compare against a baseline); ``env``: more
-    environment variables for the server."""
-    app = Path(app) if app else REPO / "app.py"
+    ``app``: another entry point, or another checkout's (benchmarks compare against a
+    baseline); ``env``: more environment variables for the server."""
+    app = Path(app) if app else REPO / "serve.py"
     port = port or free_port()
     env = dict(os.environ, DRIVEFAIL_DATA_ROOT=str(data_root),
                STREAMLIT_BROWSER_GATHER_USAGE_STATS="false", **(env or {}))
