@@ -203,8 +203,12 @@ class RunAnalysis:
         self.n = len(frames)
         self.source = source
         signals = [frames[c].to_numpy(dtype=np.float64) for c in SIGNALS]  # no 2-D copy
+        # a NaN or inf makes the sum one (a finite sum: all finite, one pass without a mask)
+        with np.errstate(over="ignore", invalid="ignore"):
+            sums = [v.sum() for v in signals]
         first_bad = [(int(np.argmin(ok)), i) for i, ok in
-                     enumerate(np.isfinite(v) for v in signals) if not ok.all()]
+                     enumerate(np.isfinite(v) if not np.isfinite(t) else None
+                               for v, t in zip(signals, sums)) if ok is not None and not ok.all()]
         if first_bad:
             row, i = min(first_bad)
             col = SIGNALS[i]
@@ -212,7 +216,7 @@ class RunAnalysis:
                                "(expected finite numbers)", path=source, column=col, row=row)
         self.steer_err_deg = _abs_difference(signals[0], signals[1])
         self.speed_err_kmh = _abs_difference(signals[2], signals[3])
-        self.drive_codes = codes.astype(np.int32)
+        self.drive_codes = codes.astype(np.int32, copy=False)
         self.drive_ids: list[str] = [str(u) for u in uniques]
         self.time_s = time_s
         names = set(self.columns)
@@ -222,8 +226,8 @@ class RunAnalysis:
                            "kind": "paper"} for th in PAPER_THRESHOLDS if th.column in names]
         self.has_mc = "mc_score" in names
         self.has_video = {"video", "video_frame"} <= names
-        self.has_gps = {"lat", "lon"} <= set(frames.columns) and bool(frames["lat"].notna().any())
-        nan = np.full(self.n, np.nan)
+        self.has_gps = {"lat", "lon"} <= set(frames.columns) and _any_number(frames["lat"].to_numpy())
+        nan = None if self.has_gps else np.full(self.n, np.nan)  # 80 MB at 10M: only without GPS
         self.map = MapGrid(frames["lat"].to_numpy() if self.has_gps else nan,
                            frames["lon"].to_numpy() if self.has_gps else nan, self.drive_codes,
                            store=cache if self._order is None else None, keep=keep)
@@ -1109,6 +1113,13 @@ def _drive_codes(drive: pd.Series) -> tuple[np.ndarray, list]:
         raise BadDataError(f"column drive_id: empty at row {int(np.flatnonzero(codes < 0)[0])}",
                            column="drive_id", row=int(np.flatnonzero(codes < 0)[0]))
     return codes, ids
+
+
+def _any_number(values: np.ndarray) -> bool:
+    """Whether ``values`` holds a number that is not NaN: the first few thousand looked at first
+    (a run with GPS has it from its first frames), all of them only when those are all NaN."""
+    head = values[:4096]
+    return bool((~np.isnan(head)).any() or (~np.isnan(values[4096:])).any())
 
 
 def _abs_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -980,3 +980,25 @@ def test_the_whole_runs_map_grid_and_road_outlines_are_kept_and_the_next_opening
     # another budget: made and kept beside it
     again.map_layer(7.0, 3.0, max_points=200)
     assert len(made) == 1 and len(written()) == 3
+
+
+@pytest.mark.parametrize("column", ["steer_deg", "steer_pred_deg", "speed_kmh", "speed_pred_kmh"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_signal_that_is_not_a_number_is_named_with_its_row(column, bad):
+    frames = synthetic_frames(600, 2, seed=5)
+    frames.loc[[37, 401], column] = bad
+    with pytest.raises(BadDataError, match=rf"column {column} has a NaN/inf value in row 37"):
+        RunAnalysis(frames, synthetic_heads())
+    # finite values whose sum overflows are numbers: they open
+    big = synthetic_frames(600, 2, seed=5)
+    big[column] = big[column].astype(np.float64)
+    big.loc[[3, 4], column] = 1.7e308
+    assert RunAnalysis(big, synthetic_heads()).n == 600
+
+
+def test_gps_is_there_when_any_frame_has_it():
+    frames = synthetic_frames(9000, 3, seed=6)
+    frames["lat"] = np.nan
+    assert not RunAnalysis(frames, synthetic_heads()).has_gps
+    frames.loc[8500, "lat"] = 60.17  # beyond the first frames looked at
+    assert RunAnalysis(frames, synthetic_heads()).has_gps

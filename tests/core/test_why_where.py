@@ -455,3 +455,18 @@ def test_failure_frames_take_the_heads_alarms_as_given(frames, ff):
             assert np.array_equal(got.lead, want.lead, equal_nan=True)
         moved = ff.at_budget(b, given)
         assert np.array_equal(moved.alarms, want.alarms) and np.array_equal(moved.lead, want.lead)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from(["b", "a", "c", "d", None]), max_size=40),
+       st.permutations(["d", "c", "b", "a", "e"]), st.booleans())
+def test_category_codes_are_a_sorted_factorize(values, categories, in_order):
+    from drivefail_core.causes import category_codes
+
+    if in_order:
+        values = sorted((v for v in values if v is not None))
+    col = pd.Series(pd.Categorical(values, categories=list(categories)))
+    codes, ids = category_codes(col)
+    want_codes, want_ids = pd.factorize(pd.Series(values, dtype=object), sort=True)
+    assert ids == list(want_ids)
+    assert np.array_equal(np.asarray(codes, dtype=np.int64), want_codes)
