@@ -183,6 +183,7 @@ class MapGrid:
         self.ok = np.isfinite(self.lat) & np.isfinite(self.lon)
         self.n = len(self.lat)
         self.has_gps = bool(self.ok.any())
+        self.every = bool(self.ok.all())  # every frame has GPS: its arrays are read as they are
         self._roads: list[np.ndarray] | None = None
         self._base: tuple[np.ndarray, np.ndarray] | None = None
         self._cells = Memo(16)
@@ -241,10 +242,13 @@ class MapGrid:
         """(lat min, lat max, lon min, lon max) of the selected frames with GPS, None if none
         (kept per selection: four passes over the run, ~100 ms at 10M frames, on every rerun)."""
         def make():
-            sel = self.ok if mask is None else self.ok & mask
-            if not sel.any():
-                return None
-            la, lo = self.lat[sel], self.lon[sel]
+            if mask is None and self.every:  # no copies (at 10M frames 2 × 80 MB, ~0.3 s cold)
+                la, lo = self.lat, self.lon
+            else:
+                sel = self.ok if mask is None else self.ok & mask
+                if not sel.any():
+                    return None
+                la, lo = self.lat[sel], self.lon[sel]
             return float(la.min()), float(la.max()), float(lo.min()), float(lo.max())
         return self._boxes(mask_key(mask), make)
 
@@ -253,7 +257,7 @@ class MapGrid:
         the grid of level L (cells of FIRST_CELL_M·2^L) is (ix >> L, iy >> L) — nested grids."""
         if self._base is None:
             # equirectangular metres around the mean position (enough for city-sized runs)
-            every = bool(self.ok.all())
+            every = self.every
             lat, lon = (self.lat, self.lon) if every else (self.lat[self.ok], self.lon[self.ok])
             lat0 = float(np.mean(lat)) if len(lat) else 0.0
             k = EARTH_M_PER_DEG * math.cos(math.radians(lat0)) / FIRST_CELL_M

@@ -33,13 +33,18 @@ def _is_submodule(package: str, name: str) -> bool:
         return False
 
 
+# what Streamlit itself imports on the first page and not at start-up: PIL for the page icon
+# (``st.set_page_config(page_icon=…)`` of an image)
+STREAMLIT_LAZY = ("PIL.Image",)
+
+
 def preload(app_dir: Path = APP_DIR) -> list[str]:
-    """Import :func:`page_modules` (and keep freed memory, as ``app.py`` does first); returns
-    the modules' names."""
+    """Import :func:`page_modules` and :data:`STREAMLIT_LAZY` (and keep freed memory, as
+    ``app.py`` does first); returns the modules' names."""
     from .allocator import keep_freed_memory
 
     keep_freed_memory()
-    names = page_modules(app_dir)
+    names = page_modules(app_dir) + list(STREAMLIT_LAZY)
     for name in names:
         importlib.import_module(name)
     return names
