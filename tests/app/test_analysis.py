@@ -1002,3 +1002,32 @@ def test_gps_is_there_when_any_frame_has_it():
     assert not RunAnalysis(frames, synthetic_heads()).has_gps
     frames.loc[8500, "lat"] = 60.17  # beyond the first frames looked at
     assert RunAnalysis(frames, synthetic_heads()).has_gps
+
+
+def test_the_gallery_from_sorted_scores_picks_the_scans_frames():
+    """With the head's scores sorted (kept, or sorted ahead), the gallery's six frames are found
+    by binary search and one pass: the same rows as the passes over every frame, ties included."""
+    from drivefail_app.analysis import _gallery_picks, _gallery_scan
+
+    rng = np.random.default_rng(0)
+    answered = 0
+    for trial in range(1500):
+        n = int(rng.integers(1, 80))
+        p = [rng.random(n).astype(np.float32), (rng.integers(0, 9, n) / 8).astype(np.float32),
+             rng.choice([0.5, 0.25, 0.75, 0.0, 1.0, 0.4999999, 0.5000001], n).astype(np.float32),
+             rng.random(n) ** 6][trial % 4]
+        if trial % 3 == 0:
+            p = p.copy()
+            p[rng.random(n) < 0.2] = np.nan
+        picks = _gallery_picks(p, np.sort(p))
+        if picks is not None:  # None: a pick's frames all picked already (the scan answers)
+            answered += 1
+            assert picks == _gallery_scan(p, np.isfinite(p)), p
+    assert answered > 1000
+    # through the analysis: a sorted head's gallery is the one of a head never sorted
+    frames = synthetic_frames(3000, 3, seed=8)
+    sorted_ahead, fresh = RunAnalysis(frames, synthetic_heads()), RunAnalysis(frames, synthetic_heads())
+    col = sorted_ahead.hazard_choice(5.0, 2.0).column
+    sorted_ahead.ranking(col).prepare()
+    pd.testing.assert_frame_equal(sorted_ahead.gallery(5.0, 2.0), fresh.gallery(5.0, 2.0))
+    assert "sorted" not in fresh.ranking(col).__dict__
