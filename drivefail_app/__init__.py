@@ -18,6 +18,7 @@ that tests and benchmarks import directly:
 - :mod:`.widgets` — Streamlit: sidebar, bound widgets, caches, URL sync
 - :mod:`.allocator` — the server process keeps the memory it frees (fast fresh arrays)
 - :mod:`.startup` — what ``serve.py``'s server imports before it listens
+- :mod:`.prepare` — ``python -m drivefail_app.prepare RUN``: a run's kept caches made ahead
 
 ``drivefail_core`` never imports this package.
 """

@@ -253,6 +253,7 @@ class RunAnalysis:
         self._method_frames = Memo(2)  # out of core: a few score columns beside the eager ones
         self._history = None
         self._later = Later()
+        self._writes: list[threading.Thread] = []  # kept columns being written (wait_kept)
 
     @classmethod
     def from_run(cls, run, *, keep_derived: bool = True) -> "RunAnalysis":
@@ -295,9 +296,17 @@ class RunAnalysis:
         v = np.asarray(raw)
         if self._keeps and not isinstance(raw, np.memmap):
             # kept off the critical path: the next read of it (this process or the next) maps it
-            threading.Thread(target=self._keep_in_background, args=({name: v},),
-                             name="keep-column", daemon=True).start()
+            t = threading.Thread(target=self._keep_in_background, args=({name: v},),
+                                 name="keep-column", daemon=True)
+            self._writes = [w for w in self._writes if w.is_alive()] + [t]
+            t.start()
         return v if self._order is None else v[self._order]
+
+    def wait_kept(self) -> None:
+        """Wait for the background writes of kept columns and map sets started so far."""
+        for t in list(self._writes):
+            t.join()
+        self.map.wait_kept()
 
     def _keep_in_background(self, arrays: dict) -> None:
         lowest_priority()  # a write nothing waits for

@@ -190,6 +190,7 @@ class MapGrid:
         self._grids = Memo(8)
         self._boxes = Memo(8)
         self._store, self._keeps = store, store is not None and keep
+        self._writes: list[threading.Thread] = []  # keeps under way (wait_kept)
 
     def _kept(self, name: str) -> dict | None:
         return None if self._store is None else self._store.kept_derived(name)
@@ -205,7 +206,14 @@ class MapGrid:
                 self._store.keep_derived(name, arrays)
             except OSError:
                 pass  # a full disk: made again next session
-        threading.Thread(target=write, name="keep-map", daemon=True).start()
+        t = threading.Thread(target=write, name="keep-map", daemon=True)
+        self._writes = [w for w in self._writes if w.is_alive()] + [t]
+        t.start()
+
+    def wait_kept(self) -> None:
+        """Wait for the writes :meth:`_keep_later` started (``drivefail_app.prepare``)."""
+        for t in list(self._writes):
+            t.join()
 
     def road_paths(self) -> list[np.ndarray]:
         """Road outlines from all the run's GPS traces (cached; the same for every threshold)."""

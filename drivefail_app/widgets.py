@@ -22,7 +22,7 @@ import streamlit as st
 from drivefail_core.constants import FPS, FRAME_S, Threshold
 from drivefail_core.errors import DrivefailError, NotFoundError
 from drivefail_core.jobs import DemoBuild
-from drivefail_core.runs import METRICS, RUN_JSON, list_runs, open_run
+from drivefail_core.runs import METRICS, RUN_JSON, default_data_root, list_runs, open_run
 
 from . import PAGE_FILES
 from .analysis import RunAnalysis
@@ -38,7 +38,7 @@ WARM_GRACE_S = 3.0   # … then for the browser to draw it (deck.gl in software:
 
 
 def data_root() -> Path:
-    return Path(os.environ.get("DRIVEFAIL_DATA_ROOT") or "data")
+    return default_data_root()
 
 
 @dataclass

@@ -21,7 +21,9 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def _data_root(args) -> Path:
-    return Path(args.data_root or os.environ.get("DRIVEFAIL_DATA_ROOT") or "data")
+    from .runs import default_data_root
+
+    return default_data_root(args.data_root)
 
 
 # --- core (issue: core) -------------------------------------------------------------------------

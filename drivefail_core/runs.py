@@ -749,6 +749,12 @@ class Run:
         return f"Run({self.run_id!r}, {self.path})"
 
 
+def default_data_root(given=None) -> Path:
+    """Where runs live: ``given``, else ``$DRIVEFAIL_DATA_ROOT``, else ``data/`` (the CLI's,
+    the app's and ``drivefail_app.prepare``'s default)."""
+    return Path(given or os.environ.get("DRIVEFAIL_DATA_ROOT") or "data")
+
+
 def open_run(run_id_or_path, data_root=None) -> Run:
     """A run by id (under ``<data_root>/runs/``, default ``data/``) or by folder path."""
     s = str(run_id_or_path)
