@@ -20,6 +20,7 @@ from drivefail_core.errors import DrivefailError
 from drivefail_core.runs import default_data_root, open_run
 
 from .analysis import RunAnalysis
+from .why import of
 
 
 def prepare(run) -> dict[str, float]:
@@ -27,21 +28,17 @@ def prepare(run) -> dict[str, float]:
     road cells, and wait for every write; returns the seconds each took."""
     if not os.access(run.path, os.W_OK):
         raise DrivefailError(f"{run.path}: the run folder is read-only: nothing can be kept")
-    from .why import of
-
     took = {}
-    t0 = time.perf_counter()
-    ana = RunAnalysis.from_run(run)
-    took["open"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ana.warm()
-    took["warm-up (columns, sorts, map grids, outlines)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    of(ana).cells  # the hotspots' road cells (kept beside the cache)
-    took["road cells"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ana.wait_kept()
-    took["writes"] = time.perf_counter() - t0
+
+    def timed(label: str, step):
+        t0 = time.perf_counter()
+        out = step()
+        took[label] = time.perf_counter() - t0
+        return out
+    ana = timed("open", lambda: RunAnalysis.from_run(run))
+    timed("warm-up (columns, sorts, map grids, outlines)", ana.warm)
+    timed("road cells", lambda: of(ana).cells)  # the hotspots' (kept beside the cache)
+    timed("writes", ana.wait_kept)
     # a write refused (a read-only mount, root or not; a full disk) keeps nothing, silently
     missing = [h["column"] for h in run.hazard_heads if run.kept_sorted(h["column"]) is None]
     if missing:
