@@ -117,6 +117,13 @@ class WhyWhere:
         return self._tables(("why-quick",) + _key(threshold, budget), lambda: cause_table(
             self.failures(threshold, budget), self.encoded, reductions=False, intervals=False))
 
+    def _lifts(self, threshold, budget: float) -> pd.DataFrame:
+        """What likely causes read (the values' lifts, which depend on the failures only): the
+        first budget's :meth:`_quick_causes` serves every budget of the threshold, so a budget
+        move on the episodes page counts no causes."""
+        return self._tables(("why-lifts",) + _key(threshold, 0.0)[:2],
+                            lambda: self._quick_causes(threshold, budget))
+
     def hotspots(self, threshold, budget: float) -> pd.DataFrame:
         return self._tables(("hot",) + _key(threshold, budget),
                             lambda: hotspot_table(self.failures(threshold, budget), self.cells))
@@ -134,7 +141,7 @@ class WhyWhere:
 
             def of_threshold():  # the likely causes worked out beside the rest of the table
                 causes = cpu_pool().submit(lambda: likely_causes(
-                    self._quick_causes(threshold, budget), self.encoded, ff.start))
+                    self._lifts(threshold, budget), self.encoded, ff.start))
                 return with_causes(episode_table(ff, self.encoded, self.cells), causes.result())
             # all but the warnings depend on the threshold only: a budget move redoes those
             table = self._tables(("eps-of-threshold",) + _key(threshold, 0.0)[:2], of_threshold)
@@ -149,9 +156,15 @@ class WhyWhere:
         if full is not None:
             return full
         # the likely causes of the rows shown next need the threshold's cause rates: meanwhile
-        cpu_pool().submit(self._quick_causes, threshold, budget)
-        return self._tables(("eps-list",) + key,
-                            lambda: episode_list(self.failures(threshold, budget)))
+        cpu_pool().submit(self._lifts, threshold, budget)
+        def make():
+            ff = self.failures(threshold, budget)
+            # all but the warnings depend on the threshold only: a budget move redoes those
+            of_threshold = self._tables(("eps-list-of-threshold",) + key[:2],
+                                        lambda: episode_list(ff))
+            return (of_threshold if of_threshold.attrs["budget"] == ff.budget
+                    else with_warnings(of_threshold, ff))
+        return self._tables(("eps-list",) + key, make)
 
     def episode_rows(self, threshold, budget: float, episodes) -> pd.DataFrame:
         """The rows of :meth:`episodes` numbered ``episodes`` (:meth:`episode_list`'s index),
@@ -165,7 +178,7 @@ class WhyWhere:
         def make():
             ff = self.failures(threshold, budget)
             table = episode_table(ff, self.encoded, self.cells, episodes=idx)
-            return with_causes(table, likely_causes(self._quick_causes(threshold, budget),
+            return with_causes(table, likely_causes(self._lifts(threshold, budget),
                                                     self.encoded, ff.start[idx]))
         return self._tables(("eps-rows",) + key + (idx.tobytes(),), make)
 

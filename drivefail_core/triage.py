@@ -257,7 +257,11 @@ def episode_table(ff: FailureFrames, conditions: pd.DataFrame | None = None, cel
                                zip(attrs, values, combo) if str(v[j]) not in ("", "none", "nan"))
                      for combo in combos.T]
             cond_text = _categorical(texts, inverse.reshape(-1))
-    if cells is not None and len(cells.ids):
+    if cells is not None and len(cells.ids) and episodes is not None:
+        # a few rows: their own cells' names, not all of a run's (~100,000 at 10M)
+        used, inverse = np.unique(cells.codes[start], return_inverse=True)
+        cell = _categorical([cells.ids[c] if c >= 0 else "" for c in used], inverse.reshape(-1))
+    elif cells is not None and len(cells.ids):
         code = cells.codes[start]
         cell = _categorical(list(cells.ids) + [""], np.where(code < 0, len(cells.ids), code),
                             distinct=True)

@@ -303,6 +303,12 @@ def test_the_episode_list_filters_and_finds_as_the_whole_table(root):
     for c in whole.columns:
         a, b = rows[c], whole[c].iloc[pick]
         assert [str(x) for x in a] == [str(x) for x in b], c
+    # a budget move: the same rows as a fresh analysis's whole table at that budget (the
+    # likely causes read lifts, which the budget does not change)
+    other = why.of(RunAnalysis.from_run(run, keep_derived=False)).episodes(th, 0.4)
+    moved = ww.episode_rows(th, 0.4, pick)
+    for c in other.columns:
+        assert [str(x) for x in moved[c]] == [str(x) for x in other[c].iloc[pick]], c
     keys = list(whole["key"].iloc[pick])
     notes = {keys[0]: {"tags": ["a"]}, keys[1]: {"tags": ["a", "b"]}, keys[2]: {"tags": []},
              "not-a-key": {"tags": ["a"]}, "nowhere@12345678": {"tags": ["b"]}}
